@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fdsim.analysis import analyse  # noqa: E402
+from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.scenario import load_scenario  # noqa: E402
 
 

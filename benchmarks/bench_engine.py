@@ -31,10 +31,10 @@ from threadpoolctl import threadpool_limits
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fdsim.analysis import analyse  # noqa: E402
-from fdsim.reference import reference_residuals  # noqa: E402
+from fdsim.analysis.core import analyse  # noqa: E402
+from fdsim.simulation.reference import reference_residuals  # noqa: E402
 from fdsim.scenario import load_scenario  # noqa: E402
-from fdsim.simulate import block_seeds, make_plan, run, simulate_block  # noqa: E402
+from fdsim.simulation.engine import block_seeds, make_plan, run, simulate_block  # noqa: E402
 from fdsim.study import hybrid_detector  # noqa: E402
 
 
@@ -71,9 +71,9 @@ def peak_rss(runs: int, steps: int) -> dict:
     code = f"""
 import resource, sys, time
 sys.path.insert(0, {str(ROOT)!r})
-from fdsim.analysis import analyse
+from fdsim.analysis.core import analyse
 from fdsim.scenario import load_scenario
-from fdsim.simulate import make_plan, run
+from fdsim.simulation.engine import make_plan, run
 from fdsim.study import hybrid_detector
 sc = load_scenario({str(ROOT / 'scenarios/manipulator.toml')!r})
 an = analyse(sc.model, sc.alpha)

@@ -20,8 +20,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from fdsim.membership import MembershipOracle
-from fdsim.zonotope import Zonotope
+from fdsim.sets.membership import MembershipOracle
+from fdsim.sets.zonotope import Zonotope
 
 N = 16384
 BATCHES = 8

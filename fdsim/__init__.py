@@ -3,16 +3,16 @@
 The data flow, one module each:
 
 scenario file -> :mod:`fdsim.scenario` -> :class:`fdsim.model.Model`
--> sets and MDF (:mod:`fdsim.zonotope`, :mod:`fdsim.invariant`,
-:mod:`fdsim.gaussian`, :mod:`fdsim.mdf`, :mod:`fdsim.analysis`)
--> simulation (:mod:`fdsim.simulate`, :mod:`fdsim.detectors`)
+-> sets and MDF (:mod:`fdsim.sets.zonotope`, :mod:`fdsim.sets.invariant`,
+:mod:`fdsim.analysis.gaussian`, :mod:`fdsim.analysis.mdf`, :mod:`fdsim.analysis.core`)
+-> simulation (:mod:`fdsim.simulation.engine`, :mod:`fdsim.simulation.detectors`)
 -> statistics (:mod:`fdsim.stats`, :mod:`fdsim.study`)
--> report and figures (:mod:`fdsim.plotting`, :mod:`fdsim.report`).
+-> report and figures (:mod:`fdsim.report.figures`, :mod:`fdsim.report.markdown`).
 """
-from .analysis import Analysis, analyse
-from .errors import FdsimError, ScenarioError, SimulationError, StabilityError
-from .scenario import Scenario, load_scenario
-from .zonotope import Zonotope
+from fdsim.analysis.core import Analysis, analyse
+from fdsim.errors import FdsimError, ScenarioError, SimulationError, StabilityError
+from fdsim.scenario import Scenario, load_scenario
+from fdsim.sets.zonotope import Zonotope
 
 __version__ = "0.1.0"
 __all__ = ["Analysis", "analyse", "FdsimError", "ScenarioError", "SimulationError", "StabilityError",

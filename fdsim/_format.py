@@ -36,3 +36,13 @@ def json_value(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
+
+
+def format_table(rows: list[dict], columns: list[str]) -> str:
+    """A plain-text table of ``rows`` (dicts) in ``columns``, right-aligned."""
+    cells = [[number(r.get(c)) if not isinstance(r.get(c), str) else r.get(c) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[j]) for row in cells)) if cells else len(c) for j, c in enumerate(columns)]
+    line = "  ".join(c.rjust(w) for c, w in zip(columns, widths))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
+    return "\n".join(out)

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 
-from .errors import ScenarioError, ShapeError
+from fdsim.errors import ScenarioError, ShapeError
 
 
 def _shape_str(shape) -> str:

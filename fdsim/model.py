@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import tolerances as tol
-from ._validate import as_matrix, as_vector, check_covariance
-from .errors import ScenarioError, ShapeError, StabilityError
-from .zonotope import Zonotope
+from fdsim import tolerances as tol
+from fdsim._validate import as_matrix, as_vector, check_covariance
+from fdsim.errors import ScenarioError, ShapeError, StabilityError
+from fdsim.sets.zonotope import Zonotope
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import tolerances as tol
-from ._validate import as_choice, as_float, as_int, as_matrix, as_vector, check_keys
-from .errors import ScenarioError
-from .gaussian import CONFIDENCE_SETS
-from .mdf import FAULT_KINDS
-from .model import Model, make_model
-from .zonotope import Zonotope
+from fdsim import tolerances as tol
+from fdsim._validate import as_choice, as_float, as_int, as_matrix, as_vector, check_keys
+from fdsim.errors import ScenarioError
+from fdsim.analysis.gaussian import CONFIDENCE_SETS
+from fdsim.analysis.mdf import FAULT_KINDS
+from fdsim.model import Model, make_model
+from fdsim.sets.zonotope import Zonotope
 
 DISTURBANCES = ("uniform", "vertex", "worst")
 INITS = ("stationary", "zero")

@@ -1,16 +1,21 @@
 """Statistics of simulated runs: Clopper-Pearson intervals and result tables.
 
 Every rate comes with an exact binomial (Clopper-Pearson) interval at a level
-the user chooses (99% by default).  Verdicts compare the interval's upper end
-with ``alpha``.
+the user chooses (99% by default).  A verdict compares that interval with the
+bound (:func:`check_rate`): ``holds`` when the whole interval is at or below it,
+``violated`` when the whole interval is above it, ``inconclusive`` otherwise.
 """
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
-from .simulate import Counts
+from fdsim.simulation.engine import Counts
 
 
 def clopper_pearson(k, n, level: float = 0.99):
@@ -27,6 +32,100 @@ def clopper_pearson(k, n, level: float = 0.99):
     if lo.ndim == 0:
         return float(lo), float(hi)
     return lo, hi
+
+
+class Verdict(str, Enum):
+    """The three verdicts on a rate that must not exceed a bound."""
+
+    HOLDS = "holds"
+    VIOLATED = "violated"
+    INCONCLUSIVE = "inconclusive"
+
+    def __str__(self) -> str:
+        return self.value
+
+
+@dataclass(frozen=True)
+class RateCheck:
+    """A failure rate against its bound, with the interval that decides it.
+
+    ``runs_to_decide`` is the number of runs that would decide an
+    ``inconclusive`` verdict if the observed rate stayed the same (with zero
+    failures: if none occurred); ``None`` when decided, or when the observed
+    rate equals the bound (no number of runs decides it).
+    """
+
+    failures: int
+    runs: int
+    rate: float
+    ci_low: float
+    ci_high: float
+    level: float
+    bound: float
+    verdict: Verdict
+    runs_to_decide: int | None = None
+
+    def as_dict(self) -> dict:
+        return {"failures": self.failures, "runs": self.runs, "rate": self.rate, "ci_low": self.ci_low,
+                "ci_high": self.ci_high, "level": self.level, "bound": self.bound, "verdict": self.verdict.value,
+                "runs_to_decide": self.runs_to_decide}
+
+
+def verdict_of(ci_low: float, ci_high: float, bound: float) -> Verdict:
+    """The verdict rule: holds if ``ci_high <= bound``, violated if ``ci_low > bound``."""
+    if ci_high <= bound:
+        return Verdict.HOLDS
+    if ci_low > bound:
+        return Verdict.VIOLATED
+    return Verdict.INCONCLUSIVE
+
+
+def runs_to_decide(failures: int, runs: int, bound: float, level: float, cap: int = 10**13) -> int | None:
+    """Smallest number of runs whose interval decides the verdict when the rate
+    stays at ``failures / runs`` (``None`` if the rate equals the bound or more
+    than ``cap`` runs are needed)."""
+    rate = failures / runs if runs > 0 else 0.0
+    if rate == bound:
+        return None
+
+    def decided(n: int) -> bool:
+        lo, hi = clopper_pearson(round(rate * n), n, level)
+        return verdict_of(lo, hi, bound) is not Verdict.INCONCLUSIVE
+
+    if rate == 0.0:                     # closed form: 1 - (a/2)^(1/n) <= bound
+        n = math.ceil(math.log((1.0 - level) / 2.0) / math.log1p(-bound)) if bound > 0 else None
+        while n is not None and n > 1 and decided(n - 1):
+            n -= 1
+        return n
+    hi = max(1, runs)
+    while not decided(hi):
+        hi *= 2
+        if hi > cap:
+            return None
+    lo = hi // 2
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if decided(mid) else (mid, hi)
+    return hi
+
+
+def check_rate(failures: int, runs: int, bound: float, level: float = 0.99) -> RateCheck:
+    """The verdict on a failure rate that must stay at or below ``bound``.
+
+    Examples
+    --------
+    >>> check_rate(0, 50, 0.05).verdict          # too few runs to show anything
+    <Verdict.INCONCLUSIVE: 'inconclusive'>
+    >>> check_rate(0, 50, 0.05).runs_to_decide
+    104
+    >>> check_rate(30, 100, 0.05).verdict
+    <Verdict.VIOLATED: 'violated'>
+    """
+    failures, runs = int(failures), int(runs)
+    lo, hi = clopper_pearson(failures, runs, level)
+    v = verdict_of(lo, hi, bound)
+    need = runs_to_decide(failures, runs, bound, level) if v is Verdict.INCONCLUSIVE else None
+    return RateCheck(failures, runs, failures / runs, float(lo), float(hi), level, float(bound), v, need)
 
 
 def per_step_table(c: Counts, level: float, onset: int, **tags) -> pd.DataFrame:

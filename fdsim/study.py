@@ -14,18 +14,18 @@ stable key, the same for every detector so that comparisons are paired):
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
 
-from ._format import json_value
-from .detectors import SetDetector
-from .errors import SimulationError
-from .io import write_csv, write_json
-from .simulate import DISTURBANCES, INITS, MODES, FaultInjection, make_plan, run
-from .stats import (clopper_pearson, delay_summary, isolation_summary, per_step_table, steady_rate,
+from fdsim._format import json_value
+from fdsim.errors import SimulationError
+from fdsim.io import write_csv, write_json
+from fdsim.methods.compare import check_kappa, check_methods
+from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
+from fdsim.simulation.engine import DISTURBANCES, INITS, MODES, FaultInjection, config_seed, make_plan, run
+from fdsim.stats import (clopper_pearson, delay_summary, isolation_summary, per_step_table, steady_rate,
                     worst_vertex)
 
 #: The miss-rate verdict needs the noise-free residual at step K within this
@@ -72,7 +72,6 @@ class StudyOptions:
         for m in self.magnitudes:
             if not (math.isfinite(m) and m >= 0):
                 raise SimulationError(f"magnitudes must be finite and >= 0, got {m}")
-        from .compare import check_kappa, check_methods  # registers the comparison methods
 
         check_kappa(self.kappa)
         check_methods(self.methods, ("hybrid", *DETECTOR_BUILDERS))
@@ -85,34 +84,6 @@ def options_from_scenario(sc, **overrides) -> StudyOptions:
                         init=s.init, mode=s.mode, jobs=s.jobs, level=s.level, magnitudes=s.magnitudes,
                         methods=sc.comparison.methods, kappa=sc.comparison.kappa)
     return replace(base, **{k: v for k, v in overrides.items() if v is not None}).validate()
-
-
-def config_seed(seed: int, *key) -> list[int]:
-    """Entropy for one configuration: the scenario seed and a stable key hash."""
-    return [int(seed), zlib.crc32("|".join(map(str, key)).encode())]
-
-
-#: Builders of extra detectors by method name; each takes (scenario, analysis, options)
-#: and returns a detector.  The comparison methods register themselves here.
-DETECTOR_BUILDERS: dict = {}
-
-
-def hybrid_detector(analysis) -> SetDetector:
-    return SetDetector.from_sets("hybrid", analysis.R, analysis.faults)
-
-
-def build_detectors(sc, analysis, opts: StudyOptions, healthy_set=None) -> list:
-    dets = []
-    for m in opts.methods:
-        if m == "hybrid":
-            dets.append(SetDetector.from_sets("hybrid", analysis.R, analysis.faults, healthy_set))
-        else:
-            if m not in DETECTOR_BUILDERS:
-                from . import compare  # noqa: F401  (registers the comparison methods)
-            if m not in DETECTOR_BUILDERS:
-                raise SimulationError(f"unknown method {m!r}; expected one of hybrid, {', '.join(DETECTOR_BUILDERS)}")
-            dets.append(DETECTOR_BUILDERS[m](sc, analysis, opts))
-    return dets
 
 
 def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direction: np.ndarray) -> float:

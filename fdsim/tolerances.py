@@ -35,7 +35,7 @@ CENTER_ROUNDOFF_RTOL = 1e-13
 #: zonotope-norm linear programme.
 LP_FEASIBILITY_TOL = 1e-10
 
-# --- fast membership oracle (fdsim.membership) ---------------------------------
+# --- fast membership oracle (fdsim.sets.membership) ---------------------------------
 #: Widening of each bucket of the planar membership table (in the pseudo-angle
 #: key, whose range is [-1, 1]) before it is declared to meet a single edge;
 #: covers the rounding of the key and of the bucket index (a few ulp of 4).

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdsim.analysis import analyse
+from fdsim.analysis.core import analyse
 from fdsim.model import make_model
 from fdsim.scenario import load_scenario
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"

@@ -43,11 +43,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fdsim.analysis import analyse, bounded_disturbance_set
-from fdsim.invariant import mrpi_outer
-from fdsim.mdf import fault_direction
+from fdsim.analysis.core import analyse, bounded_disturbance_set
+from fdsim.sets.invariant import mrpi_outer
+from fdsim.analysis.mdf import fault_direction
 from fdsim.model import make_model
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 ALPHA = 0.05
 

@@ -18,14 +18,15 @@ import pytest
 from scipy import linalg, stats
 
 from fdsim import cli
-from fdsim import compare as cp
-from fdsim.analysis import analyse
+from fdsim.methods import compare as cp
+from fdsim.methods import paired as pp
+from fdsim.analysis.core import analyse
 from fdsim.errors import FdsimError
 from fdsim.model import make_model
-from fdsim.simulate import FaultInjection, make_plan, run, simulate_block
+from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
 from fdsim.stats import clopper_pearson
 from fdsim.study import DETECTOR_BUILDERS, config_seed, hybrid_detector, options_from_scenario
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 VEH = str(Path(__file__).resolve().parent.parent / "scenarios" / "vehicle.toml")
 
@@ -168,13 +169,13 @@ class _Recorder:
 def test_same_seed_same_noise_for_every_method(vehicle, vehicle_analysis):
     sc, an = vehicle, vehicle_analysis
     opts = options_from_scenario(sc, runs=1500, steps=30, power=False, methods=("hybrid", "bounded", "chi2"))
-    dets = cp.comparison_detectors(sc, an, opts)
+    dets = pp.comparison_detectors(sc, an, opts)
     assert [d.name for d in dets] == ["hybrid", "bounded", "chi2", "chi2-gauss-only", "chi2-kalman",
                                       "chi2-kalman-gauss-only"]
     plan = make_plan(sc.model, an, steps=30, fault=FaultInjection("sensor", 1, an.faults[2].mdf))
     seed = config_seed(sc.simulation.seed, "paired-test")
     a, b = _Recorder("a"), _Recorder("b")
-    pr = cp.run_paired(plan, [a, *dets, b], 1500, seed, jobs=1)
+    pr = pp.run_paired(plan, [a, *dets, b], 1500, seed, jobs=1)
     assert len(a.seen) == 30
     for ra, rb in zip(a.seen, b.seen):
         np.testing.assert_array_equal(ra, rb)
@@ -197,10 +198,10 @@ def test_same_seed_same_noise_for_every_method(vehicle, vehicle_analysis):
 def test_run_paired_does_not_depend_on_jobs(vehicle, vehicle_analysis):
     sc, an = vehicle, vehicle_analysis
     opts = options_from_scenario(sc, runs=10, power=False, methods=("hybrid", "chi2"))
-    dets = cp.comparison_detectors(sc, an, opts)
+    dets = pp.comparison_detectors(sc, an, opts)
     plan = make_plan(sc.model, an, steps=15, fault=FaultInjection("actuator", 1, an.faults[0].mdf))
-    p1 = cp.run_paired(plan, dets, 9000, 5, jobs=1)
-    p2 = cp.run_paired(plan, dets, 9000, 5, jobs=2)
+    p1 = pp.run_paired(plan, dets, 9000, 5, jobs=1)
+    p2 = pp.run_paired(plan, dets, 9000, 5, jobs=2)
     for d in dets:
         np.testing.assert_array_equal(p1.detection_delay[d.name], p2.detection_delay[d.name])
         np.testing.assert_array_equal(p1.counts[d.name].alarms, p2.counts[d.name].alarms)
@@ -216,7 +217,7 @@ def test_kalman_variant_needs_per_block_state(vehicle):
 def _healthy_alarms(model, det, runs, seed, steps=40, disturbance="uniform"):
     an = analyse(model, 0.05)
     plan = make_plan(model, an, steps=steps, disturbance=disturbance)
-    return cp.run_paired(plan, [det], runs, seed, jobs=2).counts[det.name].alarms[-1]
+    return pp.run_paired(plan, [det], runs, seed, jobs=2).counts[det.name].alarms[-1]
 
 
 @pytest.mark.parametrize("variant", ["chi2", "chi2-kalman-gauss-only"])
@@ -296,7 +297,7 @@ def test_bounded_only_has_no_guarantee(vehicle, vehicle_analysis):
     bo = cp.bounded_only_analysis(vehicle.model, vehicle.alpha, kappa=0.5, mrpi_rtol=vehicle.mrpi_rtol)
     det = cp.bounded_detector(bo)
     plan = make_plan(vehicle.model, vehicle_analysis, steps=30)
-    c = cp.run_paired(plan, [det], 4000, 8, jobs=2).counts["bounded"]
+    c = pp.run_paired(plan, [det], 4000, 8, jobs=2).counts["bounded"]
     lo, _ = clopper_pearson(int(c.alarms[-1]), c.runs, 0.99)
     assert lo > vehicle.alpha
 
@@ -306,9 +307,9 @@ def test_comparison_table_and_claim(vehicle, vehicle_analysis):
     sc, an = vehicle, vehicle_analysis
     opts = options_from_scenario(sc, runs=1500, steps=40, power=False, disturbances=("uniform",),
                                  methods=("hybrid", "bounded", "chi2"))
-    res = cp.run_comparison(sc, an, opts)
+    res = pp.run_comparison(sc, an, opts)
     t = res.table
-    assert set(cp.COLUMNS) == set(t.columns)
+    assert set(pp.COLUMNS) == set(t.columns)
     assert set(t["magnitude_basis"]) == {"hybrid_mdf", "bounded_mdf"}
     assert len(t) == 4 * 2 * 6
     bo = res.bounded
@@ -322,7 +323,7 @@ def test_comparison_table_and_claim(vehicle, vehicle_analysis):
         assert rows[rows["method"] == "hybrid"]["hybrid_earlier_fraction"].isna().all()
     # One healthy run per method: the same false-alarm rate on every row of a method.
     assert (t.groupby("method")["steady_false_alarm_rate"].nunique() == 1).all()
-    claim = cp.paper_claim(t, an, bo)
+    claim = pp.paper_claim(t, an, bo)
     assert claim["mdf_smaller_all"] is True
     assert all(m["ratio"] < 1 for m in claim["mdf"])
     # Detection, paired run by run (seed of the scenario, 1500 runs, K = 40): never
@@ -352,7 +353,7 @@ def test_chi2_false_alarm_exceeds_alpha_under_the_worst_case(vehicle, vehicle_an
     sc, an = vehicle, vehicle_analysis
     chi2 = cp.chi2_detector(sc.model, sc.alpha, "chi2", "worst")
     plan = make_plan(sc.model, an, steps=sc.simulation.steps, disturbance="worst")
-    counts = cp.run_paired(plan, [hybrid_detector(an), chi2], 4000, 8, jobs=2).counts
+    counts = pp.run_paired(plan, [hybrid_detector(an), chi2], 4000, 8, jobs=2).counts
     lo, _ = clopper_pearson(int(counts["chi2"].alarms[-1]), counts["chi2"].runs, 0.99)
     assert lo > sc.alpha, (counts["chi2"].alarms[-1], lo)
     _, hi = clopper_pearson(int(counts["hybrid"].alarms[-1]), counts["hybrid"].runs, 0.99)
@@ -360,10 +361,10 @@ def test_chi2_false_alarm_exceeds_alpha_under_the_worst_case(vehicle, vehicle_an
 
 
 def test_paired_outcome_sign_test():
-    assert cp._paired_outcome(0.6, 0.1, 1000, 0.99)["outcome"] == "faster"
-    assert cp._paired_outcome(0.1, 0.6, 1000, 0.99)["outcome"] == "slower"
-    assert cp._paired_outcome(0.0, 0.0, 1000, 0.99)["outcome"] == "tie"
-    assert cp._paired_outcome(0.051, 0.049, 1000, 0.99)["outcome"] == "tie"
+    assert pp._paired_outcome(0.6, 0.1, 1000, 0.99)["outcome"] == "faster"
+    assert pp._paired_outcome(0.1, 0.6, 1000, 0.99)["outcome"] == "slower"
+    assert pp._paired_outcome(0.0, 0.0, 1000, 0.99)["outcome"] == "tie"
+    assert pp._paired_outcome(0.051, 0.049, 1000, 0.99)["outcome"] == "tie"
 
 
 # --------------------------------------------------------------- bad input

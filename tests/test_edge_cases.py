@@ -8,10 +8,10 @@ import tomllib
 import numpy as np
 import pytest
 
-from fdsim.analysis import analyse
-from fdsim.detectors import SetDetector
+from fdsim.analysis.core import analyse
+from fdsim.simulation.detectors import SetDetector
 from fdsim.scenario import scenario_from_dict
-from fdsim.simulate import Counts, FaultInjection, make_plan, run
+from fdsim.simulation.engine import Counts, FaultInjection, make_plan, run
 from fdsim.stats import clopper_pearson, worst_vertex
 
 

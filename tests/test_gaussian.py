@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fdsim.analysis import analyse
-from fdsim.gaussian import confidence_radius, confidence_zonotope, phi_kronecker, steady_state
+from fdsim.analysis.core import analyse
+from fdsim.analysis.gaussian import confidence_radius, confidence_zonotope, phi_kronecker, steady_state
 from fdsim.model import make_model
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 ALPHA = 0.05
 RANDOM_SHAPES = [(1, 1, 21), (2, 2, 22), (3, 1, 23), (4, 3, 24), (5, 2, 25)]

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from fdsim.analysis import analyse
-from fdsim.cli import main
-from fdsim.mdf import compute_mdf, difference_facets
-from fdsim.zonotope import Zonotope
+from fdsim.analysis.core import analyse
+from fdsim.cli.main import main
+from fdsim.analysis.mdf import compute_mdf, difference_facets
+from fdsim.sets.zonotope import Zonotope
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

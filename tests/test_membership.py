@@ -1,5 +1,5 @@
-"""Tests of fdsim.membership: hand-computed cases first, then agreement with
-an independent membership test of fdsim.zonotope on points within 1e-6
+"""Tests of fdsim.sets.membership: hand-computed cases first, then agreement with
+an independent membership test of fdsim.sets.zonotope on points within 1e-6
 (relative) of the boundary, then the shifted variant, a negative control and
 the bookkeeping.
 
@@ -19,8 +19,8 @@ from threadpoolctl import threadpool_limits
 
 from fdsim import tolerances
 from fdsim.errors import ScenarioError, ShapeError, TooManyFacetsError
-from fdsim.membership import MembershipOracle, _symmetric_rows
-from fdsim.zonotope import Zonotope
+from fdsim.sets.membership import MembershipOracle, _symmetric_rows
+from fdsim.sets.zonotope import Zonotope
 
 
 @pytest.fixture(autouse=True, scope="module")

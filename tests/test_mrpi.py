@@ -15,10 +15,10 @@ import warnings
 import numpy as np
 import pytest
 
-from fdsim.analysis import bounded_disturbance_set
+from fdsim.analysis.core import bounded_disturbance_set
 from fdsim.errors import FdsimError
-from fdsim.invariant import mrpi_outer
-from fdsim.zonotope import Zonotope
+from fdsim.sets.invariant import mrpi_outer
+from fdsim.sets.zonotope import Zonotope
 
 RANDOM_SHAPES = [(2, 1, 1), (3, 2, 2), (4, 2, 3), (5, 3, 4)]   # (n_x, n_y, seed)
 

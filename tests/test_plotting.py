@@ -20,10 +20,10 @@ import pytest  # noqa: E402
 from matplotlib import colors as mcolors  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from fdsim import plotting as pl  # noqa: E402
-from fdsim.analysis import analyse  # noqa: E402
-from fdsim.cli_plot import decision_traces, fault_trajectory, fdi_detectors  # noqa: E402
-from fdsim.zonotope import Zonotope  # noqa: E402
+from fdsim.report import figures as pl  # noqa: E402
+from fdsim.analysis.core import analyse  # noqa: E402
+from fdsim.cli.plot import decision_traces, fault_trajectory, fdi_detectors  # noqa: E402
+from fdsim.sets.zonotope import Zonotope  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 PDF_MAGIC = b"%PDF-"

@@ -15,7 +15,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from fdsim import cli  # noqa: E402
-from fdsim.report import (METHOD_TITLES, broken_links, detection_table, false_alarm_table,  # noqa: E402
+from fdsim.report.markdown import (METHOD_TITLES, broken_links, detection_table, false_alarm_table,  # noqa: E402
                           markdown_links, num)
 
 from conftest import SCENARIOS  # noqa: E402
@@ -204,8 +204,8 @@ def test_plot_computes_what_is_missing_then_reads_it(tmp_path, capsys):
         assert (tmp_path / "vehicle" / f).is_file()
     for fig in FIGURES:
         assert (tmp_path / "vehicle" / "figures" / f"{fig}.png").stat().st_size > 0
-    from fdsim.cli_plot import check_mdf_file, read_study_tables
-    from fdsim.analysis import analyse
+    from fdsim.cli.plot import check_mdf_file, read_study_tables
+    from fdsim.analysis.core import analyse
     from fdsim.scenario import load_scenario
 
     sc = load_scenario(VEH)

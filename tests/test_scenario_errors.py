@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from fdsim.cli import main
+from fdsim.cli.main import main
 from fdsim.errors import FdsimError, ScenarioError, ShapeError, StabilityError
 from fdsim.scenario import load_scenario
 

@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fdsim.analysis import analyse
+from fdsim.analysis.core import analyse
 from fdsim.errors import SimulationError
 from fdsim.model import lqr_gain
-from fdsim.reference import reference_residuals
+from fdsim.simulation.reference import reference_residuals
 from fdsim.scenario import load_scenario
-from fdsim.simulate import (BLOCK_RUNS, FaultInjection, block_seeds, make_plan, run, simulate_block,
+from fdsim.simulation.engine import (BLOCK_RUNS, FaultInjection, block_seeds, make_plan, run, simulate_block,
                             worst_case_directions)
 from fdsim.study import hybrid_detector
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 from conftest import rebuild
 

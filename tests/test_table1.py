@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from fdsim.analysis import analyse
+from fdsim.analysis.core import analyse
 from fdsim.scenario import load_scenario
 
 

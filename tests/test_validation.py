@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import pytest
 
-from fdsim.analysis import analyse
-from fdsim.detectors import SetDetector
+from fdsim.analysis.core import analyse
+from fdsim.simulation.detectors import SetDetector
 from fdsim.scenario import load_scenario
-from fdsim.simulate import make_plan, run
+from fdsim.simulation.engine import make_plan, run
 from fdsim.stats import clopper_pearson, steady_rate
 from fdsim.study import options_from_scenario, run_study
 

@@ -15,7 +15,7 @@ import pytest
 from fdsim import tolerances
 from fdsim.errors import (FdsimError, ScenarioError, ShapeError,
                           TooManyFacetsError)
-from fdsim.zonotope import Zonotope, nx_cross
+from fdsim.sets.zonotope import Zonotope, nx_cross
 
 
 def unit_rows(rng, k, n):

@@ -46,8 +46,8 @@ import numpy as np
 from scipy import sparse
 from scipy.optimize import linprog
 
-from . import tolerances
-from .errors import FdsimError, ScenarioError, ShapeError, TooManyFacetsError
+from fdsim import tolerances
+from fdsim.errors import FdsimError, ScenarioError, ShapeError, TooManyFacetsError
 
 __all__ = ["Zonotope", "nx_cross"]
 

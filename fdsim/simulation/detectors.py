@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .membership import MembershipOracle
+from fdsim.sets.membership import MembershipOracle
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,11 +5,11 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from . import tolerances as tol
-from .gaussian import ConfidenceZonotope, GaussianSteadyState, confidence_zonotope, steady_state
-from .invariant import MRPIResult, mrpi_outer
-from .mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
-from .zonotope import Zonotope
+from fdsim import tolerances as tol
+from fdsim.analysis.gaussian import ConfidenceZonotope, GaussianSteadyState, confidence_zonotope, steady_state
+from fdsim.sets.invariant import MRPIResult, mrpi_outer
+from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
+from fdsim.sets.zonotope import Zonotope
 
 
 @dataclass(frozen=True, eq=False)

@@ -15,8 +15,8 @@ from math import comb
 
 import numpy as np
 
-from . import tolerances as tol
-from .zonotope import Zonotope
+from fdsim import tolerances as tol
+from fdsim.sets.zonotope import Zonotope
 
 FAULT_KINDS = ("actuator", "sensor")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, stats
 
-from .zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 #: Names of the confidence boxes, see :func:`confidence_radius`.
 CONFIDENCE_SETS = ("paper", "exact-box")

@@ -13,21 +13,12 @@ import math
 import sys
 from pathlib import Path
 
-from ._format import number
-from .errors import FdsimError, Interrupted
-from .io import output_dir
+from fdsim._format import format_table
+from fdsim.errors import FdsimError, Interrupted
+from fdsim.io import output_dir
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
-
-
-def format_table(rows: list[dict], columns: list[str]) -> str:
-    cells = [[number(r.get(c)) if not isinstance(r.get(c), str) else r.get(c) for c in columns] for r in rows]
-    widths = [max(len(c), *(len(row[j]) for row in cells)) if cells else len(c) for j, c in enumerate(columns)]
-    line = "  ".join(c.rjust(w) for c, w in zip(columns, widths))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
-    return "\n".join(out)
 
 
 def _out_dir(args, scenario) -> Path:
@@ -58,7 +49,7 @@ def write_mdf(scenario, analysis, out: Path) -> list[dict]:
     """Write ``out/mdf.csv``, the table of ``fdsim mdf``; returns its rows."""
     import pandas as pd
 
-    from .io import write_csv
+    from fdsim.io import write_csv
 
     rows = mdf_rows(scenario, analysis)
     vectors = ("lambda", "facet_normal", "faulty_set_center")
@@ -70,8 +61,8 @@ def write_mdf(scenario, analysis, out: Path) -> list[dict]:
 
 
 def cmd_mdf(args) -> int:
-    from .analysis import analyse_scenario
-    from .scenario import load_scenario
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     an = analyse_scenario(sc)
@@ -140,9 +131,9 @@ def _extend_parser(sub) -> None:
     """Sub-commands defined in other modules register here."""
     for name in ("run", "plot", "reproduce"):
         try:
-            mod = __import__(f"fdsim.cli_{name}", fromlist=["register"])
+            mod = __import__(f"fdsim.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:
-            if exc.name != f"fdsim.cli_{name}":
+            if exc.name != f"fdsim.cli.{name}":
                 raise
             continue
         mod.register(sub)

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-from ._format import number
-from .io import atomic_write_text
+from fdsim._format import number
+from fdsim.io import atomic_write_text
 
 #: ``[text](target)`` and ``![alt](target)``, with an optional title.
 _LINK = re.compile(r"!?\[(?P<text>[^\]]*)\]\((?P<target>[^)\s]+)(?:\s+\"[^\"]*\")?\)")

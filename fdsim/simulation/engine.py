@@ -33,12 +33,13 @@ Bounded disturbance models (``xi`` are the generator coefficients of ``W_z`` and
 """
 from __future__ import annotations
 
+import zlib
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SimulationError
+from fdsim.errors import SimulationError
 
 #: Runs per block: the unit of randomness.  Changing it changes the numbers.
 BLOCK_RUNS = 16384
@@ -66,7 +67,7 @@ class FaultInjection:
 def _sqrt_factor(Q: np.ndarray) -> np.ndarray:
     """``S`` with ``S S^T = Q`` for a positive semidefinite ``Q``; zero-variance
     directions are dropped (so semidefinite covariances draw fewer numbers).  The
-    rule is the one of :func:`fdsim.gaussian.confidence_zonotope`."""
+    rule is the one of :func:`fdsim.analysis.gaussian.confidence_zonotope`."""
     lam, V = np.linalg.eigh(Q)
     keep = lam > 0.0
     return V[:, keep] * np.sqrt(lam[keep])
@@ -515,3 +516,8 @@ def map_blocks(fn, blocks, jobs: int, on_result) -> None:
                 for f in futs:
                     f.cancel()
                 raise
+
+
+def config_seed(seed: int, *key) -> list[int]:
+    """Entropy for one configuration: the scenario seed and a stable key hash."""
+    return [int(seed), zlib.crc32("|".join(map(str, key)).encode())]

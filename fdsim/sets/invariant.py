@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import tolerances as tol
-from .errors import FdsimError
-from .zonotope import Zonotope
+from fdsim import tolerances as tol
+from fdsim.errors import FdsimError
+from fdsim.sets.zonotope import Zonotope
 
 
 @dataclass(frozen=True, eq=False)

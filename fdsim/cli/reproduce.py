@@ -17,9 +17,9 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import format_table, write_mdf
-from .io import output_dir
-from .errors import FdsimError, Interrupted, ScenarioError
+from fdsim.cli.main import format_table, write_mdf
+from fdsim.io import output_dir
+from fdsim.errors import FdsimError, Interrupted, ScenarioError
 
 #: The shipped scenarios, looked up in ./scenarios and then beside the package.
 DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
@@ -63,12 +63,12 @@ def scenario_paths(arg: str | None) -> list[Path]:
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None, power_runs: int | None, jobs: int | None,
                        scale: float, t0: float, progress=None):
     """Everything for one scenario; returns a :class:`fdsim.report.ScenarioResults`."""
-    from .analysis import analyse_scenario
-    from .cli_plot import available_methods, draw_figures
-    from .io import write_csv
-    from .report import ScenarioResults
-    from .simulate import DISTURBANCES
-    from .study import options_from_scenario, run_study
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.cli.plot import available_methods, draw_figures
+    from fdsim.io import write_csv
+    from fdsim.report.markdown import ScenarioResults
+    from fdsim.simulation.engine import DISTURBANCES
+    from fdsim.study import options_from_scenario, run_study
 
     start = time.perf_counter()
     an = analyse_scenario(sc)
@@ -101,7 +101,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None, power_runs: int 
     res.write(out)
     comp = None
     if any(m != "hybrid" for m in methods):
-        from .compare import run_comparison
+        from fdsim.methods.paired import run_comparison
 
         log(f"{sc.name}: paired comparison of {', '.join(methods)} ({opts.runs} runs per configuration)", t0)
         comp = run_comparison(sc, an, opts, progress=progress)
@@ -131,13 +131,13 @@ def _command(args) -> str:
 
 
 def _version() -> str:
-    from . import __version__
+    from fdsim import __version__
 
     return __version__
 
 
 def summary_rows(results) -> list[dict]:
-    from .report import verdicts
+    from fdsim.report.markdown import verdicts
 
     rows = []
     for r in results:
@@ -151,16 +151,16 @@ def summary_rows(results) -> list[dict]:
 
 
 def cmd_reproduce(args) -> int:
-    from .cli_plot import _positive_float
-    from .cli_run import Progress, _int
-    from .report import render_report, write_report
+    from fdsim.cli.plot import _positive_float
+    from fdsim.cli.run import Progress, _int
+    from fdsim.report.markdown import render_report, write_report
 
     t0 = time.perf_counter()
     runs = None if args.runs is None else _int(args.runs, "--runs", 1)
     power_runs = None if args.power_runs is None else _int(args.power_runs, "--power-runs", 1)
     jobs = None if args.jobs is None else _int(args.jobs, "--jobs", 1)
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
-    from .scenario import load_scenario
+    from fdsim.scenario import load_scenario
 
     # Load (and so validate) every scenario, and check the output folder, before any work.
     scenarios = [load_scenario(p) for p in scenario_paths(args.scenarios)]

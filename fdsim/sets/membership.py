@@ -76,9 +76,9 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.special import ndtri
 from scipy.stats import qmc
 
-from . import tolerances
-from .errors import ScenarioError, ShapeError, TooManyFacetsError
-from .zonotope import Zonotope
+from fdsim import tolerances
+from fdsim.errors import ScenarioError, ShapeError, TooManyFacetsError
+from fdsim.sets.zonotope import Zonotope
 
 __all__ = ["MembershipOracle", "MembershipStats", "DIRECT_MAX_PAIRS", "METHODS"]
 
@@ -267,7 +267,7 @@ class MembershipOracle:
     Examples
     --------
     >>> import numpy as np
-    >>> from fdsim.zonotope import Zonotope
+    >>> from fdsim.sets.zonotope import Zonotope
     >>> oracle = MembershipOracle(Zonotope([0.0, 0.0], np.eye(2)))
     >>> oracle.method
     'angular'

@@ -4,7 +4,7 @@ The plant (1) is stepped in plain numpy and the Luenberger observer (2) by
 filterpy's :class:`~filterpy.kalman.KalmanFilter` used as a fixed-gain
 observer: its ``predict`` step with ``F = A - L C`` and control input
 ``[u; y]`` through ``B = [B  L]`` is exactly (2a), and ``residual_of`` is (3b).
-It consumes the same random draws as :func:`fdsim.simulate.simulate_block`
+It consumes the same random draws as :func:`fdsim.simulation.engine.simulate_block`
 (taken from a recorded draw array), so that residuals can be compared.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ def reference_residuals(plan, draws: np.ndarray, e0: np.ndarray) -> np.ndarray:
     ``draws`` is ``(K, p_b + p_g)``: the bounded coefficients (as the engine
     draws them) and the standard normals of each step; ``e0`` the initial error.
     """
-    from .simulate import _sqrt_factor
+    from fdsim.simulation.engine import _sqrt_factor
 
     m = plan.model
     n_x, n_y = m.n_x, m.n_y

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .cli import _out_dir, write_mdf
-from .io import output_dir
-from .errors import FdsimError, SimulationError
-from .simulate import DISTURBANCES, FaultInjection, make_plan, simulate_block
+from fdsim.cli.main import _out_dir, write_mdf
+from fdsim.io import output_dir
+from fdsim.errors import FdsimError, SimulationError
+from fdsim.simulation.engine import DISTURBANCES, FaultInjection, make_plan, simulate_block
 
 #: Result files of ``fdsim run`` that the figures read.
 STUDY_FILES = ("per_step.csv", "power.csv", "summary.json")
@@ -44,21 +44,15 @@ def log(msg: str) -> None:
 
 
 def available_methods(requested) -> tuple[str, ...]:
-    """``requested`` without the comparison methods when fdsim.compare is absent."""
-    try:
-        from . import compare  # noqa: F401  (registers the comparison detectors)
-    except ModuleNotFoundError as exc:
-        if exc.name != f"{__package__}.compare":
-            raise
-        return tuple(m for m in requested if m == "hybrid") or ("hybrid",)
-    from .study import DETECTOR_BUILDERS
+    """``requested`` restricted to the methods a study can run."""
+    from fdsim.methods.registry import DETECTOR_BUILDERS
 
     return tuple(m for m in requested if m == "hybrid" or m in DETECTOR_BUILDERS)
 
 
 # ------------------------------------------------------------ simulation
 def trajectory_seed(seed: int, label: str, scale: float, disturbance: str) -> np.random.SeedSequence:
-    from .study import config_seed
+    from fdsim.study import config_seed
 
     return np.random.SeedSequence(config_seed(seed, "figure", label, f"{scale:g}", disturbance))
 
@@ -81,7 +75,7 @@ def fault_trajectory(sc, analysis, fault, *, scale: float = 1.0, seed: int | Non
 
 def decision_traces(detectors, r: np.ndarray, true_label: str, onset: int):
     """Detection and isolation decisions of each detector along ``r`` (K, n_y)."""
-    from .plotting import DecisionTrace
+    from fdsim.report.figures import DecisionTrace
 
     pts = np.ascontiguousarray(r.T)
     out = []
@@ -93,8 +87,8 @@ def decision_traces(detectors, r: np.ndarray, true_label: str, onset: int):
 
 
 def fdi_detectors(sc, analysis, methods=("hybrid", "bounded")):
-    """The hybrid detector and, when fdsim.compare is available, the bounded one."""
-    from .study import build_detectors, options_from_scenario
+    """The hybrid detector and, when fdsim.methods.compare is available, the bounded one."""
+    from fdsim.study import build_detectors, options_from_scenario
 
     use = available_methods(methods)
     opts = options_from_scenario(sc, methods=use)
@@ -144,7 +138,7 @@ def check_mdf_file(path: Path, analysis) -> None:
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
                  disturbance: str = "uniform", seed: int | None = None) -> list[FigureFile]:
     """Draw and write every figure of one scenario; returns what was written."""
-    from . import plotting as pl
+    from fdsim.report import figures as pl
 
     s = sc.simulation
     summary = tables.get("summary", {}) or {}
@@ -213,7 +207,7 @@ def _positive_float(value, name) -> float:
 def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: int | None = None,
                    jobs: int | None = None, power_runs: int | None = None) -> dict:
     """mdf.csv and the study files in ``out``, computing what is missing."""
-    from .study import options_from_scenario, run_study
+    from fdsim.study import options_from_scenario, run_study
 
     mdf_path = out / "mdf.csv"
     if recompute or not mdf_path.is_file():
@@ -234,9 +228,9 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
 
 
 def cmd_plot(args) -> int:
-    from .analysis import analyse_scenario
-    from .cli_run import _int
-    from .scenario import load_scenario
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.cli.run import _int
+    from fdsim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     scale = _positive_float(args.scale, "--scale") if args.scale is not None else 1.0

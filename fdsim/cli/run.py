@@ -5,11 +5,11 @@ import json
 import sys
 import time
 
-from ._validate import as_choice
-from .cli import _out_dir, format_table
-from .errors import Interrupted, SimulationError
-from .io import output_dir
-from .simulate import DISTURBANCES, INITS, MODES
+from fdsim._validate import as_choice
+from fdsim.cli.main import _out_dir, format_table
+from fdsim.errors import Interrupted, SimulationError
+from fdsim.io import output_dir
+from fdsim.simulation.engine import DISTURBANCES, INITS, MODES
 
 
 class Progress:
@@ -63,19 +63,19 @@ def add_run_options(p) -> None:
 
 
 def options_from_args(sc, args):
-    from .study import options_from_scenario
+    from fdsim.study import options_from_scenario
 
     dist = None
     if args.disturbance:
         dist = tuple(as_choice(d.strip(), "--disturbance", DISTURBANCES) for d in args.disturbance.split(","))
     methods = None
     if getattr(args, "methods", None):
-        from .scenario import METHODS
+        from fdsim.scenario import METHODS
 
         methods = tuple(as_choice(m.strip(), "--methods", METHODS) for m in args.methods.split(","))
     kappa = None
     if getattr(args, "kappa", None) is not None:
-        from .compare import check_kappa
+        from fdsim.methods.compare import check_kappa
 
         kappa = check_kappa(args.kappa)
     mag = None
@@ -124,9 +124,9 @@ def summary_tables(res) -> str:
 
 
 def cmd_run(args) -> int:
-    from .analysis import analyse_scenario
-    from .scenario import load_scenario
-    from .study import run_study
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.scenario import load_scenario
+    from fdsim.study import run_study
 
     sc = load_scenario(args.scenario)
     opts = options_from_args(sc, args)
@@ -138,7 +138,7 @@ def cmd_run(args) -> int:
         try:
             res = run_study(sc, an, opts, progress=prog)
             if any(m != "hybrid" for m in opts.methods):
-                from .compare import run_comparison
+                from fdsim.methods.paired import run_comparison
 
                 comparison = run_comparison(sc, an, opts, progress=prog)
         except KeyboardInterrupt:
@@ -149,14 +149,14 @@ def cmd_run(args) -> int:
         res.timing["seconds"] = time.perf_counter() - t0
         res.write(out)
         if comparison is not None:
-            from .io import write_csv
+            from fdsim.io import write_csv
 
             write_csv(out / "comparison.csv", comparison.table)
             write_csv(out / "comparison_per_step.csv", comparison.per_step)
         if args.json:
             doc = res.summary()
             if comparison is not None:
-                from .compare import comparison_records
+                from fdsim.methods.paired import comparison_records
 
                 doc["kappa"] = opts.kappa
                 doc["comparison"] = comparison_records(comparison.table)
@@ -167,7 +167,7 @@ def cmd_run(args) -> int:
                   f"init {opts.init}, mode {opts.mode} ({res.timing['seconds']:.1f} s)")
             print(summary_tables(res))
             if comparison is not None:
-                from .compare import format_comparison
+                from fdsim.methods.paired import format_comparison
 
                 print()
                 print(format_comparison(comparison))

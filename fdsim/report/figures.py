@@ -44,8 +44,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
-from .io import atomic_write_bytes
-from .zonotope import Zonotope
+from fdsim.io import atomic_write_bytes
+from fdsim.sets.zonotope import Zonotope
 
 __all__ = [
     "OKABE_ITO", "COLORS", "METHOD_COLORS", "DISTURBANCE_COLORS", "FAULT_COLORS", "STYLE", "DPI",

@@ -1,0 +1,425 @@
+"""Paired comparison runs of Section 6.2 (Fig. 8): every detector on the same
+simulated residuals, the comparison tables and the paper's comparison claim.
+
+The detectors themselves live in :mod:`fdsim.methods.compare`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pandas as pd
+from scipy import stats as _st
+
+from fdsim._format import format_table, json_value, number
+from fdsim.analysis.core import Analysis
+from fdsim.errors import SimulationError
+from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnlyAnalysis, ComparisonError,
+                                   cached_bounded_analysis, check_kappa, check_methods, chi2_detector)
+from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
+from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, config_seed, make_plan, map_blocks,
+                                     simulate_block)
+from fdsim.stats import delay_summary, isolation_summary, per_step_table, steady_rate
+
+
+# ------------------------------------------------------------ paired runs
+class _Probe:
+    """Delegates to a detector and records, per run, the first detection and
+    isolation delays (steps after the onset, ``inf`` if never)."""
+
+    def __init__(self, det, plan, n: int):
+        self.d = det
+        self.name, self.labels, self.can_isolate = det.name, det.labels, det.can_isolate
+        self.onset = plan.onset
+        f = plan.fault
+        self.true_label = 0 if f is None else (det.labels.index(f.label) if f.label in det.labels else -1)
+        self.k = -1
+        self.det = np.full(n, np.inf)
+        self.iso = np.full(n, np.inf)
+
+    def inside(self, r):
+        self.k += 1
+        ins = self.d.inside(r)
+        if self.k >= self.onset:
+            new = ~ins & np.isinf(self.det)
+            self.det[new] = self.k - self.onset + 1
+        return ins
+
+    def decide(self, r, inside):
+        lab = self.d.decide(r, inside)
+        if self.k >= self.onset and self.true_label > 0:
+            new = (lab == self.true_label) & np.isinf(self.iso)
+            self.iso[new] = self.k - self.onset + 1
+        return lab
+
+
+@dataclass
+class PairedRuns:
+    """Counts of every detector and the per-run delays (same runs, same order)."""
+
+    counts: dict
+    detection_delay: dict           # name -> (runs,) float, inf = never
+    isolation_delay: dict
+
+
+def run_paired(plan, detectors, runs: int, seed, jobs: int = 2, progress=None, isolate: bool = True) -> PairedRuns:
+    """Like :func:`fdsim.simulation.engine.run` (same blocks, same seeds, so the same
+    numbers), and also per-run first-detection and first-isolation delays of
+    every detector.  Detectors with a ``fresh()`` method get a new instance
+    per block (stateful tests such as :class:`KalmanChi2Detector`)."""
+    if runs < 1:
+        raise SimulationError(f"runs must be >= 1, got {runs}")
+    if jobs < 1:
+        raise SimulationError(f"jobs must be >= 1, got {jobs}")
+    names = [d.name for d in detectors]
+    if len(set(names)) != len(names):
+        raise ComparisonError(f"detector names must be unique, got {', '.join(names)}")
+    totals = {d.name: Counts.zeros(plan.steps, plan.onset, len(d.labels), plan.n_vertices) for d in detectors}
+    det = {n: np.full(runs, np.inf) for n in names}
+    iso = {n: np.full(runs, np.inf) for n in names}
+    def one(ss, first, n):
+        probes = [_Probe(d.fresh() if hasattr(d, "fresh") else d, plan, n) for d in detectors]
+        out = simulate_block(plan, probes, ss, n, first, isolate=isolate)
+        return first, n, out, probes
+
+    def merge(part):
+        first, n, out, probes = part
+        for p in probes:
+            totals[p.name].add(out[p.name])
+            det[p.name][first:first + n] = p.det
+            iso[p.name][first:first + n] = p.iso
+        if progress:
+            progress(next(iter(totals.values())).runs)
+
+    map_blocks(one, block_seeds(seed, runs), jobs, merge)
+    return PairedRuns(totals, det, iso)
+
+
+# ------------------------------------------------------ comparison table
+MAGNITUDE_BASES = ("hybrid_mdf", "bounded_mdf")
+COLUMNS = ("fault", "kind", "index", "magnitude_basis", "magnitude", "method", "mdf", "magnitude_over_mdf",
+           "disturbance", "runs", "steady_detection_rate", "detected_fraction", "mean_detection_delay",
+           "median_detection_delay", "isolated_fraction", "mean_isolation_delay", "median_isolation_delay",
+           "steady_false_alarm_rate", "false_alarm_lo", "false_alarm_upper", "alpha", "hybrid_earlier_fraction",
+           "hybrid_later_fraction", "paired_delay_diff_mean", "paired_delay_diff_lo", "paired_delay_diff_hi",
+           "hybrid_isolated_earlier_fraction", "hybrid_isolated_later_fraction")
+
+
+@dataclass
+class ComparisonResult:
+    """The Fig. 8 style table, the per-step alarm rates (Fig. 7 style) and the
+    two analyses it compares."""
+
+    table: pd.DataFrame
+    per_step: pd.DataFrame
+    hybrid: Analysis
+    bounded: BoundedOnlyAnalysis
+    disturbance: str
+    alpha: float
+    claim: dict = field(default_factory=dict)
+
+
+def comparison_detectors(sc, analysis, opts, variants: bool = True) -> list:
+    """Every detector of the comparison: ``opts.methods`` in order, and, when
+    ``chi2`` is among them and ``variants``, every chi-square variant."""
+    known = ("hybrid", *COMPARISON_METHODS)
+    methods = list(check_methods(opts.methods, known))
+    if variants and "chi2" in methods:
+        methods += [v for v in CHI2_VARIANTS if v not in methods]
+    plain = [m for m in methods if m == "hybrid" or m in _stateless()]
+    built = dict(zip(plain, build_detectors(sc, analysis, replace(opts, methods=tuple(plain)))))
+    dist = opts.disturbances[0]
+    for m in methods:
+        if m not in built:
+            built[m] = chi2_detector(sc.model, sc.alpha, m, dist)
+    return [built[m] for m in methods]
+
+
+def _stateless():
+    return set(DETECTOR_BUILDERS)
+
+
+def _paired_columns(pr: PairedRuns, name: str, ref: str | None, level: float) -> dict:
+    nan = math.nan
+    out = dict.fromkeys(("hybrid_earlier_fraction", "hybrid_later_fraction", "paired_delay_diff_mean",
+                         "paired_delay_diff_lo", "paired_delay_diff_hi", "hybrid_isolated_earlier_fraction",
+                         "hybrid_isolated_later_fraction"), nan)
+    if ref is None or name == ref:
+        return out
+    a, b = pr.detection_delay[ref], pr.detection_delay[name]
+    n = a.size
+    out["hybrid_earlier_fraction"] = float(np.count_nonzero(a < b) / n)
+    out["hybrid_later_fraction"] = float(np.count_nonzero(a > b) / n)
+    both = np.isfinite(a) & np.isfinite(b)
+    if np.count_nonzero(both) >= 2:
+        d = b[both] - a[both]
+        m, se = float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
+        z = float(_st.norm.ppf(0.5 + level / 2))
+        out |= {"paired_delay_diff_mean": m, "paired_delay_diff_lo": m - z * se, "paired_delay_diff_hi": m + z * se}
+    ia, ib = pr.isolation_delay[ref], pr.isolation_delay[name]
+    if np.any(np.isfinite(ia)) or np.any(np.isfinite(ib)):
+        out["hybrid_isolated_earlier_fraction"] = float(np.count_nonzero(ia < ib) / n)
+        out["hybrid_isolated_later_fraction"] = float(np.count_nonzero(ia > ib) / n)
+    return out
+
+
+def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> ComparisonResult:
+    """Fig. 8 style comparison of every method, paired.
+
+    One disturbance model (``opts.disturbances[0]``).  A healthy run (seed key
+    ``("healthy", dist)``, as in :func:`fdsim.study.run_study`) gives each
+    method's steady false-alarm rate at the evaluation step.  Then each fault
+    is injected once at its hybrid MDF and once at its bounded-only MDF (seed
+    key ``("fault", label, magnitude, dist)``) and *every* method is evaluated
+    on the same residuals: the same magnitude and the same noise draws, so that
+    delays are paired run by run.  Detection delays count steps after the
+    onset (1 = the first faulty step); the paired columns compare each method
+    with ``hybrid`` run by run (never detected counts as later than any
+    detection; ``paired_delay_diff`` is method minus hybrid over the runs both
+    detect, with a normal interval at ``opts.level``).
+    """
+    opts = replace(opts, kappa=check_kappa(opts.kappa))
+    model = sc.model
+    dist = opts.disturbances[0]
+    bnd = cached_bounded_analysis(sc, opts.kappa)
+    dets = comparison_detectors(sc, analysis, opts, variants)
+    names = [d.name for d in dets]
+    ref = "hybrid" if "hybrid" in names else None
+    mdf_of = {"hybrid": {f.label: f.mdf for f in analysis.faults}, "bounded": {f.label: f.mdf for f in bnd.faults}}
+    u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
+    level, alpha = opts.level, sc.alpha
+
+    def simulate(label, fault, key):
+        plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
+                         mode=opts.mode, fault=fault, feedback=model.K, u_ref=u_ref)
+        cb = (lambda done: progress(label, done, opts.runs)) if progress else None
+        return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), opts.jobs, cb)
+
+    steps_frames = []
+    healthy = simulate(f"compare healthy/{dist}", None, ("healthy", dist))
+    fa = {}
+    for n in names:
+        c = healthy.counts[n]
+        fa[n] = steady_rate(c, level)
+        steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault="none",
+                                           magnitude_basis="none", magnitude=0.0))
+    rows = []
+    seen = set()
+    for spec in sc.all_faults():
+        if (spec.kind, spec.index) in seen:
+            continue
+        seen.add((spec.kind, spec.index))
+        label = spec.label
+        for basis in MAGNITUDE_BASES:
+            mag = mdf_of["hybrid" if basis == "hybrid_mdf" else "bounded"][label]
+            if not (math.isfinite(mag) and mag > 0):
+                continue
+            pr = simulate(f"compare {label}@{basis}", FaultInjection(spec.kind, spec.index, mag),
+                          ("fault", label, mag, dist))
+            for n in names:
+                c = pr.counts[n]
+                st = steady_rate(c, level)
+                ds, iso = delay_summary(c, opts.onset), isolation_summary(c)
+                mdf = mdf_of[n][label] if n in mdf_of else math.nan
+                rows.append({
+                    "fault": label, "kind": spec.kind, "index": spec.index, "magnitude_basis": basis,
+                    "magnitude": mag, "method": n, "mdf": mdf,
+                    "magnitude_over_mdf": mag / mdf if math.isfinite(mdf) and mdf > 0 else math.nan,
+                    "disturbance": dist, "runs": c.runs, "steady_detection_rate": st["rate"],
+                    "detected_fraction": 1.0 - ds["never_detected_fraction"],
+                    "mean_detection_delay": ds["mean_delay"], "median_detection_delay": ds["median_delay"],
+                    "isolated_fraction": iso["isolated_runs"] / c.runs if c.runs else math.nan,
+                    "mean_isolation_delay": iso["mean_isolation_delay"],
+                    "median_isolation_delay": iso["median_isolation_delay"],
+                    "steady_false_alarm_rate": fa[n]["rate"], "false_alarm_lo": fa[n]["lo"],
+                    "false_alarm_upper": fa[n]["upper"], "alpha": alpha,
+                    **_paired_columns(pr, n, ref, level),
+                })
+                steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault=label,
+                                                   magnitude_basis=basis, magnitude=mag))
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
+    res.claim = paper_claim(table, analysis, bnd, false_alarm=fa, scenario=sc.name, level=level)
+    return res
+
+
+def comparison_study(sc, analysis, opts, progress=None) -> pd.DataFrame:
+    """The Fig. 8 style table of :func:`run_comparison`."""
+    return run_comparison(sc, analysis, opts, progress).table
+
+
+def _paired_outcome(earlier: float, later: float, runs: int, level: float) -> dict:
+    """Sign test on the paired runs: ``faster`` / ``slower`` when the two-sided
+    binomial test of ``earlier`` against ``later`` rejects at ``1 - level``,
+    else ``tie``."""
+    if not (math.isfinite(earlier) and math.isfinite(later)) or runs <= 0:
+        return {"outcome": "n/a", "earlier_runs": None, "later_runs": None, "p_value": None}
+    e, l = int(round(earlier * runs)), int(round(later * runs))
+    p = float(_st.binomtest(e, e + l, 0.5).pvalue) if e + l > 0 else 1.0
+    outcome = "tie" if p >= 1.0 - level else ("faster" if e > l else "slower")
+    return {"outcome": outcome, "earlier_runs": e, "later_runs": l, "p_value": p}
+
+
+def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm: dict | None = None,
+                scenario: str = "", level: float = 0.99) -> dict:
+    """Whether the claim of Section 6.2 holds, with the numbers.
+
+    The claim has three parts: (i) every hybrid MDF is smaller than the
+    bounded-only MDF; (ii) hybrid detection is faster; (iii) hybrid isolation
+    is faster.  (ii) and (iii) are judged run by run on the paired runs of
+    ``df`` (both magnitude bases) by a sign test at ``1 - level``: each
+    configuration is ``faster``, ``slower`` or ``tie`` (no significant
+    difference, e.g. both detect at the first faulty step in every run).  A
+    part holds when no configuration is ``slower`` and at least one is
+    ``faster``.  The steady false-alarm rates are reported beside it: a
+    faster detector that raises more false alarms is not simply better.
+    """
+    hy = {f.label: f.mdf for f in analysis_hybrid.faults}
+    bo = {f.label: f.mdf for f in analysis_bounded.faults}
+    mdf = []
+    for lab in hy:
+        h, b = hy[lab], bo.get(lab, math.nan)
+        mdf.append({"fault": lab, "hybrid": _num(h), "bounded": _num(b),
+                    "ratio": _num(h / b) if math.isfinite(h) and math.isfinite(b) and b > 0 else None,
+                    "smaller": bool(h < b)})
+    mdf_ok = bool(mdf) and all(m["smaller"] for m in mdf)
+    det, iso = [], []
+    have = len(df) > 0 and {"hybrid", "bounded"} <= set(df["method"])
+    sub = df[df["method"] == "bounded"] if have else df.iloc[0:0]
+    for _, r in sub.iterrows():
+        h = df[(df["method"] == "hybrid") & (df["fault"] == r["fault"]) &
+               (df["magnitude_basis"] == r["magnitude_basis"])].iloc[0]
+        runs = int(r["runs"])
+        key = {"fault": r["fault"], "magnitude_basis": r["magnitude_basis"], "magnitude": _num(r["magnitude"])}
+        det.append({**key, "hybrid_mean_delay": _num(h["mean_detection_delay"]),
+                    "bounded_mean_delay": _num(r["mean_detection_delay"]),
+                    "hybrid_median_delay": _num(h["median_detection_delay"]),
+                    "bounded_median_delay": _num(r["median_detection_delay"]),
+                    "hybrid_detected_fraction": _num(h["detected_fraction"]),
+                    "bounded_detected_fraction": _num(r["detected_fraction"]),
+                    "hybrid_earlier_fraction": _num(r["hybrid_earlier_fraction"]),
+                    "hybrid_later_fraction": _num(r["hybrid_later_fraction"]),
+                    **_paired_outcome(r["hybrid_earlier_fraction"], r["hybrid_later_fraction"], runs, level)})
+        iso.append({**key, "hybrid_mean_isolation_delay": _num(h["mean_isolation_delay"]),
+                    "bounded_mean_isolation_delay": _num(r["mean_isolation_delay"]),
+                    "hybrid_isolated_fraction": _num(h["isolated_fraction"]),
+                    "bounded_isolated_fraction": _num(r["isolated_fraction"]),
+                    "hybrid_earlier_fraction": _num(r["hybrid_isolated_earlier_fraction"]),
+                    "hybrid_later_fraction": _num(r["hybrid_isolated_later_fraction"]),
+                    **_paired_outcome(r["hybrid_isolated_earlier_fraction"], r["hybrid_isolated_later_fraction"],
+                                      runs, level)})
+
+    def part_ok(rows):
+        out = [x["outcome"] for x in rows]
+        return bool(rows) and "slower" not in out and "faster" in out
+
+    det_ok, iso_ok = part_ok(det), part_ok(iso)
+    fa_out = {}
+    if false_alarm:
+        fa_out = {m: {"rate": _num(v["rate"]), "lo": _num(v["lo"]), "upper": _num(v["upper"])}
+                  for m, v in false_alarm.items()}
+    elif len(df):
+        for m, g in df.groupby("method", sort=False):
+            r = g.iloc[0]
+            fa_out[m] = {"rate": _num(r["steady_false_alarm_rate"]), "lo": _num(r["false_alarm_lo"]),
+                         "upper": _num(r["false_alarm_upper"])}
+    holds = mdf_ok and det_ok and iso_ok
+    ratios = [m["ratio"] for m in mdf if m["ratio"] is not None]
+    parts = [f"(i) MDF smaller for {sum(m['smaller'] for m in mdf)}/{len(mdf)} faults"
+             + (f", hybrid/bounded ratio {min(ratios):.3g}-{max(ratios):.3g}" if ratios else "")]
+
+    def count(rows, name):
+        c = {o: sum(x["outcome"] == o for x in rows) for o in ("faster", "tie", "slower", "n/a")}
+        out = (f"{name} faster in {c['faster']}, tied in {c['tie']}, slower in {c['slower']} of {len(rows)} "
+               f"paired configurations" + (f" ({c['n/a']} where neither method ever isolates)" if c["n/a"] else ""))
+        return out
+
+    def slower_iso(rows):
+        bad = [x for x in rows if x["outcome"] == "slower"]
+        if not bad:
+            return ""
+        return ("; isolation slower at " + ", ".join(
+            f"{x['fault']}@{x['magnitude_basis'].split('_')[0]} (isolated in {_pct(x['hybrid_isolated_fraction'])} "
+            f"vs {_pct(x['bounded_isolated_fraction'])} of runs)" for x in bad)
+            + ": the hybrid faulty sets sit at its own, smaller MDFs, so a larger fault leaves them")
+
+    if det:
+        parts.append("(ii) " + count(det, "detection") + " (mean delay hybrid vs bounded: "
+                     + ", ".join(f"{d['fault']}@{d['magnitude_basis'].split('_')[0]} {_fmt(d['hybrid_mean_delay'])}"
+                                 f" vs {_fmt(d['bounded_mean_delay'])}" for d in det) + ")")
+        parts.append("(iii) " + count(iso, "isolation") + " (mean isolation delay: "
+                     + ", ".join(f"{d['fault']}@{d['magnitude_basis'].split('_')[0]} "
+                                 f"{_fmt(d['hybrid_mean_isolation_delay'])} vs "
+                                 f"{_fmt(d['bounded_mean_isolation_delay'])}" for d in iso) + ")" + slower_iso(iso))
+        own = _own_mdf(df)
+        if own:
+            parts.append("each method at its own MDF (unpaired): mean detection delay hybrid vs bounded "
+                         + ", ".join(f"{o['fault']} {_fmt(o['hybrid_mean_delay'])} vs {_fmt(o['bounded_mean_delay'])}"
+                                     for o in own)
+                         + "; mean isolation delay "
+                         + ", ".join(f"{o['fault']} {_fmt(o['hybrid_mean_isolation_delay'])} vs "
+                                     f"{_fmt(o['bounded_mean_isolation_delay'])}" for o in own))
+    else:
+        own = []
+        parts.append("(ii)-(iii) not evaluated: the table needs both the hybrid and the bounded method")
+    if fa_out:
+        parts.append("steady false-alarm rate " + ", ".join(f"{m} {_fmt(v['rate'])}" for m, v in fa_out.items()))
+    name = f"on {scenario} " if scenario else ""
+    statement = (f"The paper's claim {'holds' if holds else 'does NOT hold'} {name}"
+                 f"(kappa = {analysis_bounded.kappa:g}, alpha = {analysis_hybrid.alpha:g}): "
+                 + "; ".join(parts) + ".")
+    return {"holds": bool(holds), "mdf_smaller_all": bool(mdf_ok), "detection_faster": bool(det_ok),
+            "isolation_faster": bool(iso_ok), "kappa": float(analysis_bounded.kappa),
+            "alpha": float(analysis_hybrid.alpha), "level": float(level), "mdf": mdf, "detection": det,
+            "isolation": iso, "own_mdf": own, "false_alarm": fa_out, "statement": statement}
+
+
+def _own_mdf(df: pd.DataFrame) -> list[dict]:
+    """Hybrid at the hybrid MDF beside bounded at the bounded MDF (as in Fig. 8;
+    different magnitudes, so not paired and not part of the verdict)."""
+    out = []
+    for lab in dict.fromkeys(df["fault"]):
+        h = df[(df["fault"] == lab) & (df["method"] == "hybrid") & (df["magnitude_basis"] == "hybrid_mdf")]
+        b = df[(df["fault"] == lab) & (df["method"] == "bounded") & (df["magnitude_basis"] == "bounded_mdf")]
+        if len(h) and len(b):
+            h, b = h.iloc[0], b.iloc[0]
+            out.append({"fault": lab, "hybrid_mean_delay": _num(h["mean_detection_delay"]),
+                        "bounded_mean_delay": _num(b["mean_detection_delay"]),
+                        "hybrid_mean_isolation_delay": _num(h["mean_isolation_delay"]),
+                        "bounded_mean_isolation_delay": _num(b["mean_isolation_delay"]),
+                        "hybrid_isolated_fraction": _num(h["isolated_fraction"]),
+                        "bounded_isolated_fraction": _num(b["isolated_fraction"])})
+    return out
+
+
+def _pct(v) -> str:
+    return "-" if v is None else f"{100 * v:.3g}%"
+
+
+def _num(v):
+    return None if v is None else json_value(float(v))
+
+
+def _fmt(v) -> str:
+    return number(v, 3)
+
+
+def comparison_records(df: pd.DataFrame) -> list[dict]:
+    """The table as JSON-ready records (NaN and infinities become ``None``)."""
+    out = []
+    for rec in df.to_dict("records"):
+        out.append({k: (_num(v) if isinstance(v, (float, np.floating)) else
+                        (v.item() if isinstance(v, np.generic) else v)) for k, v in rec.items()})
+    return out
+
+
+def format_comparison(res: ComparisonResult) -> str:
+    """The Fig. 8 style table as text, and the claim."""
+    cols = ["fault", "magnitude_basis", "magnitude", "method", "mdf", "steady_detection_rate",
+            "mean_detection_delay", "median_detection_delay", "mean_isolation_delay", "median_isolation_delay",
+            "steady_false_alarm_rate"]
+    rows = comparison_records(res.table)
+    head = (f"Comparison (Fig. 8 style; disturbance {res.disturbance}, kappa = {res.bounded.kappa:g}, "
+            f"alpha = {res.alpha:g}; delays in steps after the onset, paired runs):")
+    return "\n".join([head, format_table(rows, cols), res.claim.get("statement", "")])

@@ -1,0 +1,35 @@
+"""The detectors a study can run, by method name.
+
+``hybrid`` is the method of the paper (the healthy set R and the faulty sets of
+:func:`fdsim.analysis.analyse`); the comparison methods of Section 6.2 come
+from :mod:`fdsim.methods.compare`.  The table is explicit: nothing registers
+itself by being imported.
+"""
+from __future__ import annotations
+
+from fdsim.errors import SimulationError
+from fdsim.methods.compare import stateless_builders
+from fdsim.simulation.detectors import SetDetector
+
+#: Builders of the stateless comparison detectors by method name; each takes
+#: ``(scenario, analysis, options)`` and returns a detector.
+DETECTOR_BUILDERS: dict = stateless_builders()
+
+
+def hybrid_detector(analysis, healthy_set=None) -> SetDetector:
+    """The paper's set-based detector: healthy set R (Theorem 5.2) and one
+    faulty set per fault (Theorem 5.3)."""
+    return SetDetector.from_sets("hybrid", analysis.R, analysis.faults, healthy_set)
+
+
+def build_detectors(sc, analysis, opts, healthy_set=None) -> list:
+    """The detectors of ``opts.methods``, in order."""
+    dets = []
+    for m in opts.methods:
+        if m == "hybrid":
+            dets.append(hybrid_detector(analysis, healthy_set))
+        elif m in DETECTOR_BUILDERS:
+            dets.append(DETECTOR_BUILDERS[m](sc, analysis, opts))
+        else:
+            raise SimulationError(f"unknown method {m!r}; expected one of hybrid, {', '.join(DETECTOR_BUILDERS)}")
+    return dets
