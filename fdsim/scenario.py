@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from fdsim import tolerances as tol
+from fdsim.choices import DISTURBANCES, INITS, METHODS, MODES
 from fdsim._validate import as_choice, as_float, as_int, as_matrix, as_vector, check_keys
 from fdsim.errors import ScenarioError
 from fdsim.analysis.gaussian import CONFIDENCE_SETS
@@ -22,10 +23,6 @@ from fdsim.analysis.mdf import FAULT_KINDS
 from fdsim.model import Model, make_model
 from fdsim.sets.zonotope import Zonotope
 
-DISTURBANCES = ("uniform", "vertex", "worst")
-INITS = ("stationary", "zero")
-MODES = ("error", "plant")
-METHODS = ("hybrid", "bounded", "chi2")
 FAULT_UNITS = ("mdf", "absolute")
 
 _TABLES = {

@@ -39,13 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
 
 #: Runs per block: the unit of randomness.  Changing it changes the numbers.
 BLOCK_RUNS = 16384
-DISTURBANCES = ("uniform", "vertex", "worst")
-INITS = ("stationary", "zero")
-MODES = ("error", "plant")
 #: The stationary bounded error is drawn by a burn-in long enough that the
 #: neglected tail is below this fraction of the residual response.
 BURN_IN_RTOL = 1e-3
