@@ -22,6 +22,8 @@ from fdsim.analysis.gaussian import CONFIDENCE_SETS
 from fdsim.analysis.mdf import FAULT_KINDS
 from fdsim.model import Model, make_model
 from fdsim.sets.zonotope import Zonotope
+from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
+from fdsim.truth import Truth, truth_from_table
 
 FAULT_UNITS = ("mdf", "absolute")
 
@@ -32,11 +34,11 @@ _TABLES = {
     "gaussian": ("E_g", "F_g", "w_mean", "Q_w", "v_mean", "Q_v"),
     "analysis": ("alpha", "confidence_set", "mrpi_rtol", "mdf_method"),
     "simulation": ("runs", "steps", "seed", "onset", "disturbance", "init", "mode", "magnitudes",
-                   "u_ref", "jobs", "level"),
+                   "u_ref", "jobs", "level", "max_runs"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
 }
-_TOP = ("name", "description", *_TABLES, "faults")
+_TOP = ("name", "description", *_TABLES, "faults", "truth")
 _SET_KEYS = ("radius", "center", "generators")
 _FAULT_KEYS = ("kind", "index", "magnitude", "unit")
 
@@ -69,6 +71,8 @@ class SimulationSettings:
     u_ref: tuple[float, ...] | None = None
     jobs: int = 2
     level: float = 0.99
+    #: ``runs = "auto"``: ``runs`` is the first round and this the cap (None: fixed runs).
+    max_runs: int | None = None
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,8 @@ class Scenario:
     reference_source: str = ""
     reference_mdf: dict[str, float] = field(default_factory=dict)
     path: Path | None = None
+    #: Model mismatch of the optional ``[truth]`` table (:class:`fdsim.truth.Truth`).
+    truth: Truth | None = None
 
     def all_faults(self) -> tuple[FaultSpec, ...]:
         """The faults to simulate: those listed, or every fault at 1 x MDF."""
@@ -178,8 +184,18 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     mags = sim.get("magnitudes", list(d.magnitudes))
     if not isinstance(mags, list) or not mags:
         raise ScenarioError(f"simulation.magnitudes must be a non-empty list of numbers, got {mags!r}")
-    settings = SimulationSettings(
-        runs=as_int(sim.get("runs", d.runs), "simulation.runs", low=1),
+    runs, max_runs = sim.get("runs", d.runs), None
+    if "max_runs" in sim:
+        max_runs = as_int(sim["max_runs"], "simulation.max_runs", low=1)
+    if runs == "auto":
+        max_runs = max_runs or AUTO_MAX_RUNS
+        runs = min(AUTO_FIRST_RUNS, max_runs)
+    elif max_runs is not None:
+        raise ScenarioError(f"simulation.max_runs needs runs = \"auto\", got runs = {runs!r}")
+    else:
+        runs = as_int(runs, "simulation.runs", low=1)
+    settings = SimulationSettings(max_runs=max_runs,
+        runs=runs,
         steps=steps,
         seed=as_int(sim.get("seed", d.seed), "simulation.seed", low=0),
         onset=onset,
@@ -228,7 +244,8 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     return Scenario(name=nm, description=str(doc.get("description", "")), model=model, alpha=alpha,
                     confidence_set=conf, mrpi_rtol=rtol, mdf_method=mdf_method, simulation=settings,
                     comparison=comparison, faults=tuple(faults),
-                    reference_source=str(ref.get("source", "")), reference_mdf=ref_mdf, path=path)
+                    reference_source=str(ref.get("source", "")), reference_mdf=ref_mdf, path=path,
+                    truth=truth_from_table(doc.get("truth"), model))
 
 
 def load_scenario(path: str | Path) -> Scenario:

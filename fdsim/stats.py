@@ -128,17 +128,132 @@ def check_rate(failures: int, runs: int, bound: float, level: float = 0.99) -> R
     return RateCheck(failures, runs, failures / runs, float(lo), float(hi), level, float(bound), v, need)
 
 
+def combine(*verdicts: Verdict) -> Verdict:
+    """The verdict on several claims made together: ``violated`` if any is,
+    ``holds`` if all hold, ``inconclusive`` otherwise."""
+    vs = [Verdict(v) for v in verdicts]
+    if Verdict.VIOLATED in vs:
+        return Verdict.VIOLATED
+    if all(v is Verdict.HOLDS for v in vs):
+        return Verdict.HOLDS
+    return Verdict.INCONCLUSIVE
+
+
+@dataclass(frozen=True)
+class GroupCheck:
+    """The verdict on a family of rates (one per group), each at the
+    Bonferroni-adjusted level ``1 - (1 - level) / groups``.
+
+    ``verdict``: ``holds`` when every group's upper end is at or below the bound
+    (the largest upper end, that of ``worst``, decides it), ``violated`` when some
+    group's lower end is above it, ``inconclusive`` otherwise.  ``worst`` is the
+    group that decides the verdict: the one with the highest lower end among the
+    violated groups, or else the one with the highest upper end (not the highest
+    rate: a small group with a high rate can have a lower upper end than a large
+    group with a slightly lower rate).  ``index`` is its position.
+    """
+
+    worst: RateCheck
+    index: int
+    groups: int
+    level: float
+    verdict: Verdict
+    violated_groups: int
+
+
+def check_groups(failures, runs, bound: float, level: float = 0.99) -> GroupCheck:
+    """Bonferroni-grouped verdict on per-group failure counts (groups with no runs are ignored).
+
+    Examples
+    --------
+    >>> g = check_groups([0, 5, 1], [400, 400, 100], 0.05)   # rates 0, 0.0125, 0.01
+    >>> g.verdict, g.index, g.groups                          # the 100-run group has the highest upper end
+    (<Verdict.INCONCLUSIVE: 'inconclusive'>, 2, 3)
+    """
+    failures = np.asarray(failures, dtype=np.int64)
+    runs = np.asarray(runs, dtype=np.int64)
+    keep = np.flatnonzero(runs > 0)
+    if keep.size == 0:
+        raise ValueError("check_groups needs at least one group with runs")
+    n_groups = int(keep.size)
+    each = 1.0 - (1.0 - level) / n_groups
+    lo, hi = clopper_pearson(failures[keep], runs[keep], each)
+    lo, hi = np.atleast_1d(lo), np.atleast_1d(hi)
+    bad = np.flatnonzero(lo > bound)
+    j = int(bad[np.argmax(lo[bad])]) if bad.size else int(np.argmax(hi))
+    worst = check_rate(int(failures[keep[j]]), int(runs[keep[j]]), bound, each)
+    verdict = Verdict.VIOLATED if bad.size else (Verdict.HOLDS if hi.max() <= bound else Verdict.INCONCLUSIVE)
+    return GroupCheck(worst, int(keep[j]), n_groups, each, verdict, int(bad.size))
+
+
+#: ``--runs auto`` / ``runs = "auto"``: runs of the first round, and the default cap.
+AUTO_FIRST_RUNS = 1000
+AUTO_MAX_RUNS = 128_000
+
+
+@dataclass(frozen=True)
+class Looks:
+    """The sample sizes at which a sequential check looks at its counts, and the
+    level of every look.
+
+    The totals double from ``first`` until ``cap`` (the last look is at ``cap``).
+    The error is spent evenly over the known number of looks (Bonferroni): every
+    interval is at level ``1 - (1 - level) / looks``, so that the probability that
+    any look gives a wrong ``holds`` or ``violated`` is at most ``1 - level``
+    whatever the stopping rule.  A fixed number of runs is one look at ``level``.
+
+    Examples
+    --------
+    >>> Looks.doubling(1000, 10000, 0.99).totals
+    (1000, 2000, 4000, 8000, 10000)
+    >>> round(Looks.doubling(1000, 10000, 0.99).look_level, 6)
+    0.998
+    """
+
+    totals: tuple[int, ...]
+    level: float
+
+    @classmethod
+    def fixed(cls, runs: int, level: float) -> "Looks":
+        return cls((int(runs),), level)
+
+    @classmethod
+    def doubling(cls, first: int, cap: int, level: float) -> "Looks":
+        first, cap = int(first), int(cap)
+        if first < 1 or cap < first:
+            raise ValueError(f"doubling looks need 1 <= first <= cap, got first {first}, cap {cap}")
+        totals = [first]
+        while totals[-1] < cap:
+            totals.append(min(2 * totals[-1], cap))
+        return cls(tuple(totals), level)
+
+    @property
+    def count(self) -> int:
+        return len(self.totals)
+
+    @property
+    def look_level(self) -> float:
+        return 1.0 - (1.0 - self.level) / len(self.totals)
+
+    @property
+    def sequential(self) -> bool:
+        return len(self.totals) > 1
+
+
 def per_step_table(c: Counts, level: float, onset: int, **tags) -> pd.DataFrame:
-    """Alarm rate at every step with its interval."""
+    """Alarm rate at every step with its interval (``rate, ci_low, ci_high, level``)."""
     K = c.alarms.size
     lo, hi = clopper_pearson(c.alarms, c.runs, level)
     steps = np.arange(1, K + 1)
     return pd.DataFrame({**tags, "k": steps, "phase": np.where(steps > onset, "faulty", "healthy"),
-                         "alarms": c.alarms, "runs": c.runs, "rate": c.alarms / c.runs, "lo": lo, "hi": hi})
+                         "alarms": c.alarms, "runs": c.runs, "rate": c.alarms / c.runs, "ci_low": lo,
+                         "ci_high": hi, "level": level})
 
 
 def steady_rate(c: Counts, level: float) -> dict:
-    """Alarm rate at the evaluation step ``K`` (one independent sample per run)."""
+    """Alarm rate at the evaluation step ``K`` (one independent sample per run),
+    with its interval as ``lo`` and ``upper`` (the keys of the comparison tables;
+    the study tables use :func:`check_rate`)."""
     k = int(c.alarms[-1])
     lo, hi = clopper_pearson(k, c.runs, level)
     return {"alarms": k, "runs": c.runs, "rate": k / c.runs, "lo": lo, "upper": hi}
@@ -172,27 +287,32 @@ def isolation_summary(c: Counts) -> dict:
             "median_isolation_delay": float(delays[np.searchsorted(cdf, 0.5)])}
 
 
-def worst_vertex(c: Counts, directions: np.ndarray | None, level: float, min_runs: int = 1000) -> dict | None:
-    """The group of worst-case targets with the highest false-alarm rate at step K.
+def worst_vertex(c: Counts, directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
+                 ) -> dict | None:
+    """The verdict on the worst-case targets' false-alarm rate at step K.
 
     Runs cycle through the target vertices.  Neighbouring vertices (contiguous in
-    angle in the plane) are pooled into groups of at least ``min_runs`` runs.  The
-    interval of the worst group is Bonferroni-adjusted for the number of groups
-    (each at level ``1 - (1 - level) / groups``), so that its upper end bounds the
-    false-alarm rate of every group at once with confidence ``level``.
+    angle in the plane) are pooled into groups of at least ``min_runs`` runs, and
+    the groups are judged together by :func:`check_groups` (Bonferroni: each
+    interval at level ``1 - (1 - level) / groups``), so that ``holds`` bounds the
+    rate of every group at once with confidence ``level``.  The group reported is
+    the one that decides the verdict (picked by its upper end, not its rate).
     """
-    if c.vertex_runs.size == 0 or directions is None:
+    if c.vertex_runs.size == 0 or directions is None or c.vertex_runs.sum() == 0:
         return None
     n_v = c.vertex_runs.size
     n_groups = int(max(1, min(n_v, c.runs // min_runs)))
     edges = np.linspace(0, n_v, n_groups + 1).astype(int)
     runs = np.add.reduceat(c.vertex_runs, edges[:-1])
     alarms = np.add.reduceat(c.vertex_alarms, edges[:-1])
-    rate = np.where(runs > 0, alarms / np.maximum(runs, 1), -1.0)
-    g = int(np.argmax(rate))
-    j0, j1 = int(edges[g]), int(edges[g + 1])
-    lo, hi = clopper_pearson(int(alarms[g]), int(runs[g]), 1.0 - (1.0 - level) / n_groups)
+    g = check_groups(alarms, runs, bound, level)
+    j0, j1 = int(edges[g.index]), int(edges[g.index + 1])
     mid = (j0 + j1 - 1) // 2
+    w = g.worst
     return {"vertices_from": j0, "vertices_to": j1 - 1, "direction": [float(v) for v in directions[:, mid]],
-            "alarms": int(alarms[g]), "runs": int(runs[g]), "rate": float(rate[g]), "lo": lo, "upper": hi,
-            "groups": n_groups, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v}
+            "alarms": w.failures, "runs": w.runs, "rate": w.rate, "ci_low": w.ci_low, "ci_high": w.ci_high,
+            "level": w.level, "verdict": g.verdict.value, "violated_groups": g.violated_groups,
+            # in runs of the whole configuration (the group gets its share of them)
+            "runs_to_decide": (math.ceil(w.runs_to_decide * c.runs / w.runs)
+                               if g.verdict is Verdict.INCONCLUSIVE and w.runs_to_decide is not None else None),
+            "groups": g.groups, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v}

@@ -1,15 +1,26 @@
 """A validation study of one scenario: every configuration, every detector,
-and the tables that say whether the guarantee of Theorem 5.2 holds.
+and the verdicts that say whether the guarantee of Theorem 5.2 holds.
 
 Configurations (each with its own seed derived from the scenario seed and a
 stable key, the same for every detector so that comparisons are paired):
 
 * healthy runs under each bounded-disturbance model: the steady false-alarm
-  rate at the evaluation step ``K`` against ``alpha``;
+  rate at the evaluation step ``K`` against ``alpha`` (and, under ``worst``,
+  every group of target vertices at once);
 * each fault at its magnitude (by default 1 x its MDF) under each model: the
   steady detection rate at ``K``, the miss rate against ``alpha``, the delay and
   isolation-time distributions and the confusion matrix;
 * a power curve: each fault over a range of magnitudes (in MDF units).
+
+Every verdict is :func:`fdsim.stats.check_rate` (``holds`` / ``violated`` /
+``inconclusive``).  With ``max_runs`` set (``--runs auto``) every configuration
+samples in rounds of doubling size (:class:`fdsim.stats.Looks`) until all its
+guaranteed verdicts are decided or ``max_runs`` is reached; every interval is
+then at the level that spends the error evenly over the possible looks.  Round
+``j`` draws from its own seed (the configuration's, extended by ``j``), so the
+counts, the stopping point and the files do not depend on the number of workers.
+With a :class:`fdsim.truth.Truth` the simulator draws from the true model while
+the detectors keep the nominal sets.
 """
 from __future__ import annotations
 
@@ -25,8 +36,10 @@ from fdsim.io import write_csv, write_json
 from fdsim.methods.compare import check_kappa, check_methods
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
 from fdsim.simulation.engine import DISTURBANCES, INITS, MODES, FaultInjection, config_seed, make_plan, run
-from fdsim.stats import (clopper_pearson, delay_summary, isolation_summary, per_step_table, steady_rate,
-                    worst_vertex)
+from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS  # noqa: F401  (re-exported)
+from fdsim.stats import (Looks, Verdict, check_rate, clopper_pearson, combine, delay_summary, isolation_summary,
+                         per_step_table, worst_vertex)
+from fdsim.truth import Truth, simulation_analysis
 
 #: The miss-rate verdict needs the noise-free residual at step K within this
 #: relative distance of its steady value lambda f.
@@ -52,10 +65,23 @@ class StudyOptions:
     magnitude_scale: float | None = None
     methods: tuple[str, ...] = ("hybrid",)
     kappa: float = 3.0
+    #: Sequential sampling (``--runs auto``): ``runs`` is the first round, this the cap.
+    max_runs: int | None = None
+    #: Model mismatch: what the simulator draws (the analysis stays nominal).
+    truth: Truth | None = None
+
+    @property
+    def looks(self) -> Looks:
+        """The sample sizes at which every configuration is judged."""
+        if self.max_runs is None:
+            return Looks.fixed(self.runs, self.level)
+        return Looks.doubling(self.runs, self.max_runs, self.level)
 
     def validate(self) -> "StudyOptions":
         if self.runs < 1:
             raise SimulationError(f"runs must be >= 1, got {self.runs}")
+        if self.max_runs is not None and self.max_runs < self.runs:
+            raise SimulationError(f"max_runs must be >= the first round's runs ({self.runs}), got {self.max_runs}")
         if self.jobs < 1:
             raise SimulationError(f"jobs must be >= 1, got {self.jobs}")
         if self.steps <= self.onset:
@@ -82,7 +108,8 @@ def options_from_scenario(sc, **overrides) -> StudyOptions:
     s = sc.simulation
     base = StudyOptions(runs=s.runs, steps=s.steps, seed=s.seed, onset=s.onset, disturbances=s.disturbance,
                         init=s.init, mode=s.mode, jobs=s.jobs, level=s.level, magnitudes=s.magnitudes,
-                        methods=sc.comparison.methods, kappa=sc.comparison.kappa)
+                        methods=sc.comparison.methods, kappa=sc.comparison.kappa,
+                        max_runs=getattr(s, "max_runs", None), truth=getattr(sc, "truth", None))
     return replace(base, **{k: v for k, v in overrides.items() if v is not None}).validate()
 
 
@@ -115,17 +142,37 @@ class StudyResult:
     skipped_faults: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
 
+    def verdicts(self) -> list[dict]:
+        """Every verdict that checks a guarantee (hybrid false alarms, with the
+        worst vertex group, and hybrid miss rates at >= 1 x MDF), one dict each."""
+        out = []
+        for _, r in self.false_alarm.iterrows():
+            if bool(r["guaranteed"]):
+                out.append({"check": "false_alarm", "method": r["method"], "disturbance": r["disturbance"],
+                            "fault": "none", "verdict": Verdict(r["verdict"]), "runs": int(r["runs"])})
+        for _, r in self.detection.iterrows():
+            if isinstance(r["verdict"], str) and r["verdict"]:
+                out.append({"check": "miss", "method": r["method"], "disturbance": r["disturbance"],
+                            "fault": r["fault"], "verdict": Verdict(r["verdict"]), "runs": int(r["runs"])})
+        return out
+
+    def verdict_counts(self) -> dict[str, int]:
+        """How many guaranteed verdicts are ``holds``, ``violated``, ``inconclusive``."""
+        vs = [v["verdict"] for v in self.verdicts()]
+        return {v.value: vs.count(v) for v in Verdict}
+
     def summary(self) -> dict:
-        fa = [{k: _py(r[k]) for k in ("method", "disturbance", "rate", "lo", "upper", "alpha", "holds",
-                                      "guaranteed", "vs_alpha", "runs", "any_alarm_fraction")}
-              for _, r in self.false_alarm.iterrows()]
-        faults = [{k: _py(r[k]) for k in ("method", "disturbance", "kind", "index", "fault", "magnitude",
-                                          "magnitude_mdf", "steady_detection_rate", "miss_rate", "miss_upper",
-                                          "miss_holds", "median_delay", "mean_delay", "never_detected_fraction",
-                                          "median_isolation_delay")} for _, r in self.detection.iterrows()]
+        fa = [{k: _py(r[k]) for k in FA_SUMMARY if k in r} for _, r in self.false_alarm.iterrows()]
+        faults = [{k: _py(r[k]) for k in DET_SUMMARY if k in r} for _, r in self.detection.iterrows()]
         o = self.options
+        lk = o.looks
         return {"scenario": self.scenario, "alpha": self.alpha, "runs": o.runs, "steps": o.steps, "seed": o.seed,
                 "onset": o.onset, "init": o.init, "mode": o.mode, "level": o.level,
+                "sampling": {"mode": "auto" if lk.sequential else "fixed", "first_runs": lk.totals[0],
+                             "max_runs": lk.totals[-1], "looks": list(lk.totals), "look_level": lk.look_level,
+                             "error_spending": "Bonferroni over the looks"},
+                "truth": None if o.truth is None else {"description": o.truth.describe(), **o.truth.to_dict()},
+                "verdict_counts": self.verdict_counts(),
                 "evaluation_step": o.steps, "false_alarm": fa, "any_alarm_note": ANY_ALARM_NOTE,
                 "faults": faults, "worst_vertex": self.worst_vertices,
                 "skipped_faults": self.skipped_faults}
@@ -144,52 +191,114 @@ class StudyResult:
 
 
 _py = json_value
+FA_SUMMARY = ("method", "disturbance", "runs", "looks", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
+              "runs_to_decide", "guaranteed", "worst_group_rate", "worst_group_ci_low", "worst_group_ci_high",
+              "worst_group_level", "worst_group_verdict", "any_alarm_fraction")
+DET_SUMMARY = ("method", "disturbance", "kind", "index", "fault", "magnitude", "magnitude_mdf", "magnitude_unit",
+               "runs", "looks", "steady_detection_rate", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
+               "runs_to_decide", "median_delay", "mean_delay", "never_detected_fraction", "median_isolation_delay")
+
+
+def _decided(*checks) -> bool:
+    return all(c is not Verdict.INCONCLUSIVE for c in checks)
+
+
+def _need(*items) -> int | None:
+    """The runs that would decide the inconclusive parts (the largest), if known."""
+    need = [n for v, n in items if v is Verdict.INCONCLUSIVE]
+    return None if not need or any(n is None for n in need) else max(need)
+
+
+def false_alarm_check(c, plan, alpha: float, level: float) -> dict:
+    """The verdict on the steady false-alarm rate of one detector: the pooled
+    interval, and under the adversary the groups of target vertices (the
+    guarantee is for every admissible disturbance), combined by
+    :func:`fdsim.stats.combine`."""
+    pooled = check_rate(int(c.alarms[-1]), c.runs, alpha, level)
+    wv = worst_vertex(c, plan.worst_directions, level, alpha)
+    if wv is None:
+        return {"pooled": pooled, "worst": None, "verdict": pooled.verdict,
+                "runs_to_decide": pooled.runs_to_decide}
+    wverdict = Verdict(wv["verdict"])
+    return {"pooled": pooled, "worst": wv, "verdict": combine(pooled.verdict, wverdict),
+            "runs_to_decide": _need((pooled.verdict, pooled.runs_to_decide), (wverdict, wv["runs_to_decide"]))}
 
 
 def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -> StudyResult:
     """Run every configuration of a study.  ``progress(label, done, total)``."""
     model = sc.model
     dets = detectors if detectors is not None else build_detectors(sc, analysis, opts)
-    level, alpha = opts.level, sc.alpha
+    alpha = sc.alpha
+    looks = opts.looks
+    level = looks.look_level
+    truth = opts.truth
+    sim_model = model if truth is None else truth.model
+    sim_analysis = simulation_analysis(analysis, truth, sc.mrpi_rtol)
     feedback = model.K
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     steps_frames, fa_rows, det_rows, conf_rows, pow_rows, worst, skipped = [], [], [], [], [], [], []
+    guaranteed = [d.name for d in dets if d.name == "hybrid"]
 
-    def simulate(label, fault, disturbance, runs, key, isolate=True):
-        plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=disturbance,
+    def make(fault, disturbance):
+        return make_plan(sim_model, sim_analysis, steps=opts.steps, onset=opts.onset, disturbance=disturbance,
                          init=opts.init, mode=opts.mode, fault=fault, feedback=feedback, u_ref=u_ref)
-        cb = (lambda done: progress(label, done, runs)) if progress else None
-        return plan, run(plan, dets, runs, config_seed(opts.seed, *key), opts.jobs, cb, isolate)
+
+    def simulate(label, plan, key, decided=None, isolate=True, totals=None):
+        """Sample the configuration at the looks until ``decided(counts)`` (one
+        look when ``decided`` is None or the looks are fixed); returns the counts
+        and the number of looks taken."""
+        totals = looks.totals if totals is None else totals
+        counts, done = None, 0
+        for j, target in enumerate(totals):
+            seed = config_seed(opts.seed, *key) + ([j] if j else [])
+            cb = (lambda n, d0=done, t=target: progress(label, d0 + n, t)) if progress else None
+            part = run(plan, dets, target - done, seed, opts.jobs, cb, isolate, first_run=done)
+            if counts is None:
+                counts = part
+            else:
+                for name, c in part.items():
+                    counts[name].add(c)
+            done = target
+            if decided is None or decided(counts):
+                break
+        return counts, j + 1
 
     for dist in opts.disturbances:
-        plan, res = simulate(f"healthy/{dist}", None, dist, opts.runs, ("healthy", dist))
+        plan = make(None, dist)
+
+        def fa_decided(res, plan=plan):
+            return _decided(*(false_alarm_check(res[n], plan, alpha, level)["verdict"] for n in guaranteed))
+
+        res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided)
         for d in dets:
             c = res[d.name]
-            st = steady_rate(c, level)
+            chk = false_alarm_check(c, plan, alpha, level)
+            p, wv = chk["pooled"], chk["worst"]
             steps_frames.append(per_step_table(c, level, opts.onset, method=d.name, disturbance=dist,
-                                               fault="none", magnitude=0.0))
-            wv = worst_vertex(c, plan.worst_directions, level)
-            # Under the adversary the guarantee is for every target vertex: the verdict
-            # also needs the worst group of vertices (Bonferroni-adjusted) below alpha.
-            holds = bool(st["upper"] <= alpha) and (wv is None or wv["upper"] <= alpha)
-            fa_rows.append({"method": d.name, "disturbance": dist, **st, "alpha": alpha,
-                            "holds": holds,
+                                               fault="none", magnitude=0.0, magnitude_mdf=0.0))
+            fa_rows.append({"method": d.name, "disturbance": dist, "alarms": p.failures, "runs": c.runs,
+                            "looks": taken, "rate": p.rate, "ci_low": p.ci_low, "ci_high": p.ci_high,
+                            "level": p.level, "alpha": alpha, "verdict": chk["verdict"].value,
+                            "runs_to_decide": chk["runs_to_decide"],
+                            # Only the hybrid method guarantees rate <= alpha (Theorem 5.2); the others
+                            # get the same rule, and their verdicts do not enter the exit status.
+                            "guaranteed": d.name in guaranteed,
                             "worst_group_rate": None if wv is None else wv["rate"],
-                            "worst_group_upper": None if wv is None else wv["upper"],
-                            # Only the hybrid method guarantees rate <= alpha (Theorem 5.2); for the
-                            # others the interval is compared with alpha and no guarantee is implied.
-                            "guaranteed": d.name == "hybrid", "vs_alpha": vs_alpha(st, alpha),
-                            "any_alarm_fraction": float(c.first_alarm[:-1].sum() / c.runs),
-                            "any_alarm_note": ANY_ALARM_NOTE})
+                            "worst_group_ci_low": None if wv is None else wv["ci_low"],
+                            "worst_group_ci_high": None if wv is None else wv["ci_high"],
+                            "worst_group_level": None if wv is None else wv["level"],
+                            "worst_group_verdict": None if wv is None else wv["verdict"],
+                            "any_alarm_fraction": float(c.first_alarm[:-1].sum() / c.runs)})
             conf_rows.append(_confusion_row(d, c, "healthy", dist, 0.0))
             if wv is not None:
-                worst.append({"method": d.name, **wv})
+                worst.append({"method": d.name, "disturbance": dist, **wv})
 
     mdfs = {(f.kind, f.index): f for f in analysis.faults}
     for spec in sc.all_faults():
         m = mdfs[(spec.kind, spec.index)]
         mag_mdf = spec.magnitude if opts.magnitude_scale is None else opts.magnitude_scale
-        if spec.unit == "mdf" or opts.magnitude_scale is not None:
+        unit = "mdf" if (spec.unit == "mdf" or opts.magnitude_scale is not None) else "absolute"
+        if unit == "mdf":
             if not m.simulable:
                 skipped.append({"fault": spec.label, "mdf": _py(m.mdf), "method": m.method,
                                 "reason": "MDF infinite: the fault does not move the steady residual"
@@ -202,27 +311,34 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
         fault = FaultInjection(spec.kind, spec.index, mag)
         transient = fault_transient(model, FaultInjection(spec.kind, spec.index, 1.0), opts.steps, opts.onset,
                                     m.direction)
+        # magnitude_mdf is in units of the hybrid MDF: the miss bound applies to hybrid only.
+        # Not judged when the evaluation step is still in the fault's transient.
+        judged = [n for n in guaranteed if mag_mdf >= 1.0 and transient <= TRANSIENT_RTOL]
+
+        def miss(c):
+            return check_rate(c.runs - int(c.alarms[-1]), c.runs, alpha, level)
+
+        def miss_decided(res, judged=judged):
+            return _decided(*(miss(res[n]).verdict for n in judged))
+
         for dist in opts.disturbances:
-            _, res = simulate(f"{spec.label}/{dist}", fault, dist, opts.runs, ("fault", spec.label, mag, dist))
+            plan = make(fault, dist)
+            res, taken = simulate(f"{spec.label}/{dist}", plan, ("fault", spec.label, mag, dist), miss_decided)
             for d in dets:
                 c = res[d.name]
-                st = steady_rate(c, level)
-                miss = c.runs - st["alarms"]
-                lo, hi = clopper_pearson(miss, c.runs, level)
+                ms = miss(c)
                 steps_frames.append(per_step_table(c, level, opts.onset, method=d.name, disturbance=dist,
-                                                   fault=spec.label, magnitude=mag))
+                                                   fault=spec.label, magnitude=mag, magnitude_mdf=mag_mdf))
                 det_rows.append({
                     "method": d.name, "disturbance": dist, "fault": spec.label, "kind": spec.kind,
-                    "index": spec.index, "magnitude": mag, "magnitude_mdf": mag_mdf,
-                    "steady_detection_rate": st["rate"], "detection_lo": st["lo"], "detection_hi": st["upper"],
-                    "miss_rate": miss / c.runs, "miss_upper": hi, "alpha": alpha,
-                    # magnitude_mdf is in units of the hybrid MDF: the miss bound applies to hybrid only.
-                    # Not judged when the evaluation step is still in the fault's transient.
-                    "miss_holds": bool(hi <= alpha) if (mag_mdf >= 1.0 and d.name == "hybrid"
-                                                        and transient <= TRANSIENT_RTOL) else None,
+                    "index": spec.index, "magnitude": mag, "magnitude_mdf": mag_mdf, "magnitude_unit": unit,
+                    "runs": c.runs, "looks": taken, "steady_detection_rate": 1.0 - ms.rate,
+                    "misses": ms.failures, "rate": ms.rate, "ci_low": ms.ci_low, "ci_high": ms.ci_high,
+                    "level": ms.level, "alpha": alpha,
+                    "verdict": ms.verdict.value if d.name in judged else None,
+                    "runs_to_decide": ms.runs_to_decide if d.name in judged else None,
                     "pre_onset_alarm_fraction": c.pre_onset_alarm_runs / c.runs,
                     "transient_at_K": transient, **delay_summary(c, opts.onset), **isolation_summary(c),
-                    "runs": c.runs,
                 })
                 conf_rows.append(_confusion_row(d, c, spec.label, dist, mag))
 
@@ -235,27 +351,18 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
                 continue
             for mm in opts.magnitudes:
                 fault = FaultInjection(spec.kind, spec.index, mm * m.mdf)
-                _, res = simulate(f"power {spec.label} x{mm:g}", fault, dist, runs,
-                                  ("power", spec.label, mm, dist), isolate=False)
+                res, _ = simulate(f"power {spec.label} x{mm:g}", make(fault, dist), ("power", spec.label, mm, dist),
+                                  isolate=False, totals=(runs,))
                 for d in dets:
                     c = res[d.name]
-                    st = steady_rate(c, level)
+                    k = int(c.alarms[-1])         # one look, so the nominal level; no verdict
+                    lo, hi = clopper_pearson(k, c.runs, opts.level)
                     pow_rows.append({"method": d.name, "disturbance": dist, "fault": spec.label,
-                                     "magnitude_mdf": mm, "magnitude": mm * m.mdf, "detection_rate": st["rate"],
-                                     "lo": st["lo"], "hi": st["upper"], "runs": c.runs})
+                                     "magnitude_mdf": mm, "magnitude": mm * m.mdf, "alarms": k, "runs": c.runs,
+                                     "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped)
-
-
-def vs_alpha(st: dict, alpha: float) -> str:
-    """The rate against ``alpha``: ``below`` (interval under alpha), ``consistent``
-    (interval contains alpha) or ``above`` (interval over alpha)."""
-    if st["upper"] < alpha:
-        return "below"
-    if st["lo"] > alpha:
-        return "above"
-    return "consistent"
 
 
 def _confusion_row(det, c, truth: str, dist: str, mag: float) -> dict:

@@ -11,6 +11,31 @@ from fdsim.errors import Interrupted, SimulationError
 from fdsim.io import output_dir
 from fdsim.simulation.engine import DISTURBANCES, INITS, MODES
 
+#: Exit status of ``fdsim run`` and ``fdsim reproduce`` (2: bad input, 130: interrupted).
+EXIT_OK = 0
+EXIT_VIOLATED = 1
+EXIT_INCONCLUSIVE = 3
+EXIT_CODES_HELP = """exit status:
+  0    no guaranteed verdict is violated (each holds or is inconclusive)
+  1    some verdict is violated: its whole interval lies above alpha
+  2    bad input (scenario, option or output folder)
+  3    with --strict: none violated, but some verdict is inconclusive
+  130  interrupted
+
+Guaranteed verdicts: the hybrid false-alarm rate at k = K (with the worst
+vertex groups under the worst-case adversary) and the hybrid miss rate at
+>= 1 x MDF.  holds: the interval's upper end is <= alpha; violated: its lower
+end is > alpha; inconclusive: neither (more runs would decide it)."""
+
+
+def exit_status(counts: dict, strict: bool = False) -> int:
+    """The exit status for verdict counts ``{"holds": n, "violated": n, "inconclusive": n}``."""
+    if counts.get("violated", 0):
+        return EXIT_VIOLATED
+    if strict and counts.get("inconclusive", 0):
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK
+
 
 class Progress:
     """A one-line progress display on a terminal; silent otherwise."""
@@ -26,7 +51,7 @@ class Progress:
             fill = int(w * done / max(total, 1))
             self.stream.write(f"\r{label:<28.28} [{'#' * fill}{'.' * (w - fill)}] {done}/{total}   ")
             self.stream.flush()
-        if done >= total:
+        if done >= total and (not self.done_configs or self.done_configs[-1] != label):
             self.done_configs.append(label)
 
     def close(self) -> None:
@@ -47,7 +72,10 @@ def _int(value: str, name: str, low: int) -> int:
 
 def add_run_options(p) -> None:
     p.add_argument("scenario")
-    p.add_argument("--runs", help="runs per configuration")
+    p.add_argument("--runs", help="runs per configuration, or 'auto': rounds of doubling size from 1000 runs "
+                                  "until every verdict is decided or --max-runs is reached (default: scenario)")
+    p.add_argument("--max-runs", help="cap on the runs per configuration of --runs auto (default: scenario, "
+                                      "else 128000)")
     p.add_argument("--steps", help="horizon K (evaluation step)")
     p.add_argument("--seed")
     p.add_argument("--disturbance", help=f"{'|'.join(DISTURBANCES)}, comma-separated (default: scenario)")
@@ -60,6 +88,11 @@ def add_run_options(p) -> None:
     p.add_argument("--no-power", action="store_true", help="skip the power curve")
     p.add_argument("--out", help="results folder (default results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--truth", action="append", metavar="KEY=VALUE",
+                   help="simulate a model mismatch, the detector keeps the nominal model; repeatable; KEY one of "
+                        "Q_w, Q_v, w_mean, v_mean, W_z, V_z (replacement, TOML value) or KEY_scale (factor), e.g. "
+                        "--truth Q_v_scale=4 --truth 'V_z={radius = 0.02}' (default: the scenario's [truth])")
+    p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
 
 
 def options_from_args(sc, args):
@@ -84,9 +117,14 @@ def options_from_args(sc, args):
             mag = float(args.magnitude)
         except ValueError:
             raise SimulationError(f"--magnitude must be a number, got {args.magnitude!r}") from None
-    return options_from_scenario(
+    runs, max_runs = _runs(sc, args)
+    from dataclasses import replace
+
+    from fdsim.truth import merge_truth
+
+    opts = options_from_scenario(
         sc,
-        runs=None if args.runs is None else _int(args.runs, "--runs", 1),
+        runs=runs,
         steps=None if args.steps is None else _int(args.steps, "--steps", 1),
         seed=None if args.seed is None else _int(args.seed, "--seed", 0),
         disturbances=dist,
@@ -95,31 +133,76 @@ def options_from_args(sc, args):
         jobs=None if args.jobs is None else _int(args.jobs, "--jobs", 1),
         methods=methods, magnitude_scale=mag, power=not args.no_power, kappa=kappa,
     )
+    truth = merge_truth(getattr(sc, "truth", None), getattr(args, "truth", None), sc.model)
+    return replace(opts, max_runs=max_runs, truth=truth).validate()
+
+
+def _runs(sc, args) -> tuple[int, int | None]:
+    """(runs of the first round, cap) from ``--runs``/``--max-runs`` and the
+    scenario: a cap means sequential sampling (``--runs auto``)."""
+    from fdsim.study import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
+
+    cap = None if getattr(args, "max_runs", None) is None else _int(args.max_runs, "--max-runs", 1)
+    scenario_cap = getattr(sc.simulation, "max_runs", None)
+    if args.runs is not None and str(args.runs).strip().lower() == "auto":
+        cap = cap or scenario_cap or AUTO_MAX_RUNS
+        return min(AUTO_FIRST_RUNS, cap), cap
+    if args.runs is not None:
+        if cap is not None:
+            raise SimulationError(f"--max-runs needs --runs auto, got --runs {args.runs}")
+        return _int(args.runs, "--runs", 1), None
+    if scenario_cap is None:
+        if cap is not None:
+            raise SimulationError("--max-runs needs --runs auto (or runs = \"auto\" in [simulation]), got neither")
+        return sc.simulation.runs, None
+    cap = cap or scenario_cap
+    return min(sc.simulation.runs, cap), cap
+
+
+def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
+    """A verdict for the terminal: ``holds``, ``VIOLATED``, ``inconclusive (~N runs)``;
+    for methods without a guarantee, where the interval lies against alpha."""
+    v = str(verdict) if verdict is not None and verdict == verdict else ""
+    if not v:
+        return "-"
+    if not guaranteed:
+        return {"holds": "< alpha", "violated": "> alpha", "inconclusive": "~ alpha"}[v] + " (no guarantee)"
+    if v == "inconclusive":
+        ok = runs_to_decide is not None and runs_to_decide == runs_to_decide
+        return f"inconclusive (~{int(runs_to_decide)} runs)" if ok else "inconclusive"
+    return "VIOLATED" if v == "violated" else v
 
 
 def summary_tables(res) -> str:
+    o = res.options
+    lk = o.looks
+    how = (f"{o.level:.0%} Clopper-Pearson" if not lk.sequential else
+           f"--runs auto: looks at {', '.join(map(str, lk.totals))} runs, each interval at level "
+           f"{lk.look_level:.5g} (Bonferroni over {lk.count} looks)")
     fa = res.false_alarm
-    verdict = fa["holds"].map({True: "holds", False: "VIOLATED"})
-    if "guaranteed" in fa:      # no guarantee for the comparison methods: where alpha lies instead
-        verdict = verdict.where(fa["guaranteed"], "rate " + fa["vs_alpha"].map(
-            {"below": "< alpha", "consistent": "~ alpha", "above": "> alpha"}))
-    fa = fa.assign(verdict=verdict)
-    out = [f"False alarms at the evaluation step k = {res.options.steps} (alpha = {res.alpha:g}, "
-           f"{res.options.level:.0%} Clopper-Pearson):",
-           format_table(fa.to_dict("records"), ["method", "disturbance", "rate", "lo", "upper", "verdict",
-                                                "any_alarm_fraction"]),
-           "  (any_alarm_fraction: at least one alarm over the horizon; the theorem bounds the per-step rate)"]
+    fa = fa.assign(verdict=[verdict_text(r["verdict"], bool(r["guaranteed"]), r["runs_to_decide"])
+                            for _, r in fa.iterrows()])
+    out = []
+    if o.truth is not None:
+        out.append(f"truth (what the simulator draws): {o.truth.describe()}; the detector keeps the nominal model")
+    out += [f"False alarms at the evaluation step k = {o.steps} (alpha = {res.alpha:g}, {how}):",
+            format_table(fa.to_dict("records"), ["method", "disturbance", "runs", "rate", "ci_low", "ci_high",
+                                                 "verdict", "any_alarm_fraction"]),
+            "  (any_alarm_fraction: at least one alarm over the horizon; the theorem bounds the per-step rate)"]
     if len(res.detection):
-        d = res.detection.assign(miss_verdict=res.detection["miss_holds"].map(
-            {True: "holds", False: "VIOLATED", None: "-"}))
-        out += ["", "Detection at the evaluation step (fault after k = %d):" % res.options.onset,
-                format_table(d.to_dict("records"), ["method", "fault", "disturbance", "magnitude_mdf",
-                                                    "steady_detection_rate", "miss_upper", "miss_verdict",
+        d = res.detection
+        d = d.assign(miss_verdict=[verdict_text(r["verdict"], True, r["runs_to_decide"]) for _, r in d.iterrows()])
+        out += ["", "Detection at the evaluation step (fault after k = %d; rate = miss rate):" % o.onset,
+                format_table(d.to_dict("records"), ["method", "fault", "disturbance", "magnitude_mdf", "runs",
+                                                    "steady_detection_rate", "ci_high", "miss_verdict",
                                                     "median_delay", "median_isolation_delay"])]
     for w in res.worst_vertices:
         out.append(f"worst-case targets ({w['method']}): {w['vertices_covered']} of {w['vertices']} vertices of R_z "
-                   f"covered; highest false-alarm rate {w['rate']:.4g} (upper {w['upper']:.4g}, {w['runs']} runs) "
-                   f"at vertices {w['vertices_from']}-{w['vertices_to']} of {w['groups']} groups")
+                   f"covered in {w['groups']} groups; deciding group (vertices {w['vertices_from']}-"
+                   f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
+                   f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
+    c = res.verdict_counts()
+    out.append(f"verdicts: {c['holds']} holds, {c['violated']} violated, {c['inconclusive']} inconclusive")
     return "\n".join(out)
 
 
@@ -137,7 +220,7 @@ def cmd_run(args) -> int:
         comparison = None
         try:
             res = run_study(sc, an, opts, progress=prog)
-            if any(m != "hybrid" for m in opts.methods):
+            if any(m != "hybrid" for m in opts.methods) and opts.truth is None:
                 from fdsim.methods.paired import run_comparison
 
                 comparison = run_comparison(sc, an, opts, progress=prog)
@@ -163,19 +246,25 @@ def cmd_run(args) -> int:
                 doc["paper_claim"] = comparison.claim
             print(json.dumps(doc, indent=2))
         else:
-            print(f"scenario {sc.name}: {opts.runs} runs x {opts.steps} steps per configuration, seed {opts.seed}, "
+            size = f"{opts.runs} runs" if opts.max_runs is None else f"{opts.runs} to {opts.max_runs} runs (auto)"
+            print(f"scenario {sc.name}: {size} x {opts.steps} steps per configuration, seed {opts.seed}, "
                   f"init {opts.init}, mode {opts.mode} ({res.timing['seconds']:.1f} s)")
             print(summary_tables(res))
+            if opts.truth is not None and any(m != "hybrid" for m in opts.methods):
+                print("(the paired comparison is defined for the nominal model: skipped under --truth / [truth])")
             if comparison is not None:
                 from fdsim.methods.paired import format_comparison
 
                 print()
                 print(format_comparison(comparison))
             print(f"wrote {out}/")
-        return 0
+        return exit_status(res.verdict_counts(), getattr(args, "strict", False))
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="Monte Carlo validation of a scenario")
+    import argparse
+
+    p = sub.add_parser("run", help="Monte Carlo validation of a scenario", epilog=EXIT_CODES_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_options(p)
     p.set_defaults(func=cmd_run)

@@ -473,10 +473,12 @@ def block_seeds(seed, runs: int) -> list[tuple[np.random.SeedSequence, int, int]
 
 
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
-        isolate: bool = True) -> dict[str, Counts]:
+        isolate: bool = True, first_run: int = 0) -> dict[str, Counts]:
     """Simulate ``runs`` runs in blocks on ``jobs`` threads and evaluate every
     detector.  The result does not depend on ``jobs`` or on completion order.
-    ``progress(done_runs)`` is called as blocks complete."""
+    ``progress(done_runs)`` is called as blocks complete.  ``first_run`` numbers
+    the runs from there on (the worst-case targets cycle on from it), so that a
+    later round of a sequential study continues the cycle of the earlier ones."""
     if runs < 1:
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
@@ -489,7 +491,7 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
         if progress:
             progress(next(iter(totals.values())).runs)
 
-    map_blocks(lambda ss, first, n: simulate_block(plan, detectors, ss, n, first, isolate=isolate),
+    map_blocks(lambda ss, first, n: simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate),
                block_seeds(seed, runs), jobs, merge)
     return totals
 

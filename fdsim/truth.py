@@ -1,0 +1,211 @@
+"""Model mismatch: what the simulator draws when it differs from what the analysis assumes.
+
+A robustness study asks what happens when the real noise is not the noise the
+detector was designed for ("the sensor noise is twice what the design assumed").
+A :class:`Truth` holds the model the simulator draws from; the sets ``R``, the
+faulty sets and every MDF stay those of the nominal model.  It is given by the
+optional ``[truth]`` table of a scenario and by ``fdsim run --truth KEY=VALUE``.
+
+Keys (each optional; a key and its ``_scale`` form exclude each other):
+
+``Q_w``, ``Q_v``
+    replacement covariance (``n x n``, symmetric positive semidefinite);
+``Q_w_scale``, ``Q_v_scale``
+    factor ``c >= 0`` on the covariance (variance ``x c``, standard deviation ``x sqrt(c)``);
+``w_mean``, ``v_mean``
+    replacement mean;
+``w_mean_scale``, ``v_mean_scale``
+    factor on a non-zero nominal mean;
+``W_z``, ``V_z``
+    replacement set, ``{radius = r}`` or ``{center = ..., generators = ...}`` as in ``[bounded]``;
+``W_z_scale``, ``V_z_scale``
+    factor ``c >= 0`` on the generators about the centre (radius ``x c``).
+
+The dynamics (``A``, ``B``, ``C``, ``L``, ``E_z``, ``F_z``, ``E_g``, ``F_g``) are
+never changed: the mismatch is in the uncertainty only.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fdsim import tolerances as tol
+from fdsim._validate import as_float, as_matrix, as_vector, check_covariance, check_keys
+from fdsim.errors import ScenarioError
+from fdsim.sets.zonotope import Zonotope
+
+#: The uncertainty parameters a truth may change, with the dimension they live in.
+TRUTH_PARAMETERS = ("Q_w", "Q_v", "w_mean", "v_mean", "W_z", "V_z")
+SCALE = "_scale"
+TRUTH_KEYS = tuple(k for p in TRUTH_PARAMETERS for k in (p, p + SCALE))
+_SET_KEYS = ("radius", "center", "generators")
+
+
+@dataclass(frozen=True, eq=False)
+class Truth:
+    """A validated mismatch: the ``entries`` as given (key, value) and the
+    ``model`` the simulator draws from (the nominal one with those changes)."""
+
+    entries: tuple[tuple[str, object], ...]
+    model: object
+
+    def describe(self) -> str:
+        """One line, e.g. ``"Q_v x4, V_z = {radius = 0.02}"``."""
+        parts = []
+        for k, v in self.entries:
+            if k.endswith(SCALE):
+                parts.append(f"{k[:-len(SCALE)]} x{v:g}")
+            else:
+                parts.append(f"{k} = {_toml(v)}")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        """The entries as a JSON-ready dict."""
+        return {k: v for k, v in self.entries}
+
+
+def _toml(v) -> str:
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def _plain(v):
+    """A TOML value as plain Python (lists of floats), for the summary."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, bool):
+        return v
+    if isinstance(v, (int, float)):
+        return float(v)
+    return v
+
+
+def _set(value, name: str, nominal: Zonotope) -> Zonotope:
+    """A replacement bounded set in the space of ``nominal``."""
+    dim = nominal.dim
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{name} must be a table {{radius = ...}} or {{center = ..., generators = ...}}, "
+                            f"got {value!r}")
+    check_keys(value, _SET_KEYS, name)
+    c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
+    if "radius" in value:
+        if "generators" in value:
+            raise ScenarioError(f"{name} must give either radius or generators, got both")
+        r = value["radius"]
+        r = np.full(dim, as_float(r, f"{name}.radius")) if np.isscalar(r) else as_vector(r, f"{name}.radius", dim)
+        if np.any(r < 0):
+            raise ScenarioError(f"{name}.radius must be >= 0, got {r[r < 0][0]:g}")
+        return Zonotope(c, np.diag(r))
+    if "generators" not in value:
+        raise ScenarioError(f"{name} must give radius or generators, got neither")
+    H = as_matrix(value["generators"], f"{name}.generators", (dim, None), f"{dim} x number of generators")
+    return Zonotope(c, H)
+
+
+def truth_from_table(table, nominal, where: str = "truth") -> Truth | None:
+    """Validate a ``[truth]`` table against the nominal model; ``None`` when empty.
+
+    Errors name the key (``truth.Q_v``), what was expected and what was found.
+    """
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where} must be a table, got {type(table).__name__}")
+    check_keys(table, TRUTH_KEYS, where)
+    if not table:
+        return None
+    m = nominal
+    changes: dict = {}
+    entries = []
+    for p in TRUTH_PARAMETERS:
+        if p in table and p + SCALE in table:
+            raise ScenarioError(f"{where} must give either {p} or {p}{SCALE}, got both")
+    for key, value in table.items():
+        p = key[:-len(SCALE)] if key.endswith(SCALE) else key
+        name = f"{where}.{key}"
+        cur = getattr(m, p)
+        if key.endswith(SCALE):
+            c = as_float(value, name, low=0)
+            if not np.isfinite(c):
+                raise ScenarioError(f"{name} must be a finite number >= 0, got {value!r}")
+            if p in ("w_mean", "v_mean") and not np.any(cur):
+                raise ScenarioError(f"{name} changes nothing: the nominal gaussian.{p} is zero; give {where}.{p} "
+                                    f"instead")
+            if p in ("W_z", "V_z"):
+                new = Zonotope(cur.center, c * cur.generators)
+            else:
+                new = c * cur
+            entries.append((key, c))
+        else:
+            if p in ("Q_w", "Q_v"):
+                n = cur.shape[0]
+                Q = as_matrix(value, name, (n, n), f"n x n, n = {n} as gaussian.{p}")
+                new = check_covariance(Q, name, tol.COV_PSD_ATOL, tol.COV_SYM_RTOL)
+            elif p in ("w_mean", "v_mean"):
+                new = as_vector(value, name, cur.size)
+            else:
+                new = _set(value, name, cur)
+            entries.append((key, _plain(value)))
+        if isinstance(new, np.ndarray):
+            new = np.array(new, dtype=float)
+            new.setflags(write=False)
+        changes[p] = new
+    return Truth(tuple(entries), replace(m, **changes))
+
+
+def parse_truth_option(text: str, option: str = "--truth") -> tuple[str, object]:
+    """``KEY=VALUE`` with ``VALUE`` a TOML value: ``Q_v_scale=4``, ``v_mean=[0.1, 0]``,
+    ``V_z={radius = 0.02}``.  Returns ``(key, value)``."""
+    key, eq, value = str(text).partition("=")
+    key = key.strip()
+    if not eq or not key or not value.strip():
+        raise ScenarioError(f"{option} must be KEY=VALUE (e.g. Q_v_scale=4), got {text!r}")
+    if key not in TRUTH_KEYS:
+        from fdsim._validate import suggest
+
+        raise ScenarioError(f"{option} key must be one of {', '.join(TRUTH_KEYS)}, got {key!r}{suggest(key, TRUTH_KEYS)}")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise ScenarioError(f"{option} {key}: VALUE must be a number, an array or an inline table in TOML syntax, "
+                            f"got {value.strip()!r}") from None
+    return key, parsed
+
+
+def merge_truth(base: Truth | None, options, nominal) -> Truth | None:
+    """The scenario's truth with the ``--truth`` options on top: an option for a
+    parameter replaces both forms of that parameter from the file."""
+    if not options:
+        return base
+    table = dict(base.entries) if base is not None else {}
+    for text in options:
+        key, value = parse_truth_option(text)
+        p = key[:-len(SCALE)] if key.endswith(SCALE) else key
+        table.pop(p, None)
+        table.pop(p + SCALE, None)
+        table[key] = value
+    return truth_from_table(table, nominal, where="--truth")
+
+
+def simulation_analysis(analysis, truth: Truth | None, rtol: float | None = None):
+    """The analysis the simulator draws from: the nominal one, or under a truth a
+    copy whose mRPI set, Gaussian steady state and ``R_z`` are those of the true
+    model (the stationary start and the worst-case adversary live in the true
+    sets), while ``R``, the faulty sets and the MDFs stay nominal."""
+    if truth is None:
+        return analysis
+    from fdsim.analysis.core import bounded_disturbance_set, residual_bounded_set
+    from fdsim.analysis.gaussian import steady_state
+    from fdsim.sets.invariant import mrpi_outer
+
+    tm = truth.model
+    rtol = analysis.mrpi.rtol if rtol is None else rtol
+    mrpi = mrpi_outer(tm.A_cl, bounded_disturbance_set(tm), rtol=rtol)
+    return replace(analysis, model=tm, mrpi=mrpi, gaussian=steady_state(tm), R_z=residual_bounded_set(tm, mrpi))
