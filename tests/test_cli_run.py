@@ -24,8 +24,8 @@ def test_json_summary(tmp_path, capsys):
     fa = doc["false_alarm"]
     assert {e["disturbance"] for e in fa} == {"uniform", "vertex", "worst"}
     for e in fa:
-        assert set(e) >= {"disturbance", "rate", "upper", "alpha", "holds"}
-        assert e["rate"] <= e["upper"] and e["alpha"] == 0.05
+        assert set(e) >= {"disturbance", "rate", "ci_low", "ci_high", "level", "alpha", "verdict"}
+        assert e["ci_low"] <= e["rate"] <= e["ci_high"] and e["alpha"] == 0.05 and e["level"] == 0.99
     assert {(f["kind"], f["index"]) for f in doc["faults"]} == {("actuator", 1), ("actuator", 2),
                                                                 ("sensor", 1), ("sensor", 2)}
     for f in doc["faults"]:
@@ -54,7 +54,7 @@ def test_result_files_are_byte_identical_whatever_the_jobs(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, message", [
     (["--runs", "0"], "--runs must be >= 1, got 0"),
-    (["--runs", "ten"], "--runs must be an integer, got 'ten'"),
+    (["--runs", "ten"], "--runs must be an integer or 'auto', got 'ten'"),
     (["--steps", "10"], r"steps must be after the fault onset (10), got 10"),
     (["--disturbance", "gaussian"], "--disturbance must be one of uniform, vertex, worst, got 'gaussian'"),
     (["--mode", "plnt"], "--mode must be one of error, plant, got 'plnt' (did you mean 'plant'?)"),

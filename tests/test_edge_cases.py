@@ -79,8 +79,11 @@ def _counts_with(vertex_runs, vertex_alarms):
 def test_worst_vertex_group_is_bonferroni_adjusted():
     runs = np.full(10, 1000)
     alarms = np.array([10, 12, 9, 11, 30, 10, 8, 12, 11, 10])
-    wv = worst_vertex(_counts_with(runs, alarms), np.eye(2)[:, [0] * 10], 0.99, min_runs=1000)
+    wv = worst_vertex(_counts_with(runs, alarms), np.eye(2)[:, [0] * 10], 0.99, 0.05, min_runs=1000)
     assert wv["groups"] == 10 and wv["vertices_from"] == 4 and wv["rate"] == pytest.approx(0.03)
     plain = clopper_pearson(30, 1000, 0.99)[1]
     adjusted = clopper_pearson(30, 1000, 1 - 0.01 / 10)[1]
-    assert wv["upper"] == pytest.approx(adjusted) and adjusted > plain
+    assert wv["ci_high"] == pytest.approx(adjusted) and adjusted > plain
+    # Unadjusted the group would hold (upper 0.0475 <= 0.05); adjusted for 10 groups it does not.
+    assert plain < 0.05 < adjusted
+    assert wv["level"] == pytest.approx(1 - 0.01 / 10) and wv["verdict"] == "inconclusive"

@@ -249,9 +249,9 @@ def _per_step(alpha=0.05, K=30, onset=10):
     for dist, base in (("uniform", 0.01), ("worst", 0.03)):
         for k in range(1, K + 1):
             rows.append({"method": "hybrid", "disturbance": dist, "fault": "none", "k": k, "rate": base,
-                         "lo": base / 2, "hi": base * 1.5})
+                         "ci_low": base / 2, "ci_high": base * 1.5})
             rows.append({"method": "hybrid", "disturbance": dist, "fault": "f1", "k": k,
-                         "rate": 0.0 if k <= onset else 1.0, "lo": 0.0, "hi": 1.0})
+                         "rate": 0.0 if k <= onset else 1.0, "ci_low": 0.0, "ci_high": 1.0})
     return pd.DataFrame(rows)
 
 
@@ -271,8 +271,8 @@ def test_coverage_lines_band_and_alpha():
 
 
 def test_power_marks_mdf_and_one_minus_alpha():
-    power = pd.DataFrame([{"method": "hybrid", "fault": f, "magnitude_mdf": m, "detection_rate": min(1.0, m),
-                           "lo": max(0.0, m - 0.1), "hi": min(1.0, m + 0.1), "runs": 100, "disturbance": "uniform"}
+    power = pd.DataFrame([{"method": "hybrid", "fault": f, "magnitude_mdf": m, "rate": min(1.0, m),
+                           "ci_low": max(0.0, m - 0.1), "ci_high": min(1.0, m + 0.1), "runs": 100, "disturbance": "uniform"}
                           for f in ("f1", "s1") for m in (0.5, 1.0, 1.5)])
     out = pl.plot_power(power, 0.05, _ax())
     np.testing.assert_allclose(out["mdf"].get_xdata(), [1.0, 1.0])

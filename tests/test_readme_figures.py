@@ -25,11 +25,11 @@ def _fa(out, name):
 @pytest.mark.slow
 def test_readme_false_alarm_figures(reproduced):
     m, v = _fa(reproduced, "manipulator"), _fa(reproduced, "vehicle")
-    assert m.loc[("hybrid", "worst"), "upper"] == pytest.approx(0.0099, abs=5e-5)
-    assert v.loc[("hybrid", "worst"), "upper"] == pytest.approx(0.0090, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0099, abs=5e-5)
+    assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0090, abs=5e-5)
     for t in (m, v):
         h = t.loc["hybrid"]
-        assert h["holds"].all()
+        assert (h["verdict"] == "holds").all()
         assert h.loc["worst", "rate"] > max(h.loc["uniform", "rate"], h.loc["vertex", "rate"])
     assert m.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.052, abs=5e-4)
     assert v.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.050, abs=5e-4)

@@ -131,15 +131,21 @@ def _detection_verdicts(section: str) -> dict:
 
 def _expected_fa(row) -> str:
     if bool(row["guaranteed"]):
-        return "**holds**" if bool(row["holds"]) else "**VIOLATED**"
-    where = {"below": "below alpha", "consistent": "consistent with alpha", "above": "above alpha"}
-    return f"{where[row['vs_alpha']]} (no guarantee)"
+        return {"holds": "**holds**", "violated": "**VIOLATED**"}.get(row["verdict"], "**inconclusive**")
+    where = {"holds": "below alpha", "inconclusive": "consistent with alpha", "violated": "above alpha"}
+    return f"{where[row['verdict']]} (no guarantee)"
 
 
 def _expected_miss(value) -> str:
     if pd.isna(value):
         return "-"
-    return "**holds**" if str(value) == "True" else "**VIOLATED**"
+    return {"holds": "**holds**", "violated": "**VIOLATED**"}.get(value, "**inconclusive**")
+
+
+def _rule(row) -> str:
+    """The verdict rule, recomputed from the interval in the file."""
+    return ("holds" if row["ci_high"] <= row["alpha"] else
+            "violated" if row["ci_low"] > row["alpha"] else "inconclusive")
 
 
 def test_verdict_columns(reproduced):
@@ -155,21 +161,25 @@ def test_verdict_columns(reproduced):
         for _, r in fa.iterrows():
             # The file's verdicts against its own numbers.
             assert bool(r["guaranteed"]) == (r["method"] == "hybrid")
-            assert r["vs_alpha"] == ("below" if r["upper"] < r["alpha"] else
-                                     "above" if r["lo"] > r["alpha"] else "consistent")
-            if bool(r["holds"]):
-                assert r["upper"] <= r["alpha"]
+            if pd.isna(r["worst_group_verdict"]):
+                assert r["verdict"] == _rule(r)
+            else:   # the pooled interval and the worst vertex group together
+                group = {"ci_low": r["worst_group_ci_low"], "ci_high": r["worst_group_ci_high"], "alpha": r["alpha"]}
+                assert r["worst_group_verdict"] == _rule(group)
+                both = {_rule(r), r["worst_group_verdict"]}
+                assert r["verdict"] == ("violated" if "violated" in both else
+                                        "holds" if both == {"holds"} else "inconclusive")
             assert cells[(r["method"], r["disturbance"])] == _expected_fa(r), (name, r.to_dict())
         det = pd.read_csv(reproduced / name / "detection.csv")
         hyb = det[det["method"] == "hybrid"]
         cells = _detection_verdicts(section)
         assert set(cells) == set(zip(hyb["fault"], hyb["disturbance"]))
         for _, r in hyb.iterrows():
-            if not pd.isna(r["miss_holds"]):
-                assert (str(r["miss_holds"]) == "True") == (r["miss_upper"] <= r["alpha"])
-            assert cells[(r["fault"], r["disturbance"])] == _expected_miss(r["miss_holds"]), (name, r.to_dict())
+            if not pd.isna(r["verdict"]):
+                assert r["verdict"] == _rule(r)
+            assert cells[(r["fault"], r["disturbance"])] == _expected_miss(r["verdict"]), (name, r.to_dict())
         # Only the hybrid method is judged on misses.
-        assert det.loc[det["method"] != "hybrid", "miss_holds"].isna().all()
+        assert det.loc[det["method"] != "hybrid", "verdict"].isna().all()
 
 
 def test_violated_verdicts_reach_the_tables(reproduced):
@@ -181,9 +191,10 @@ def test_violated_verdicts_reach_the_tables(reproduced):
     bad_fa = fa.index[(fa["method"] == "hybrid") & (fa["disturbance"] == "worst")]
     bad_det = det.index[(det["method"] == "hybrid") & (det["fault"] == "s1") & (det["disturbance"] == "vertex")]
     assert len(bad_fa) == 1 and len(bad_det) == 1
-    fa.loc[bad_fa, "holds"] = False
-    det["miss_holds"] = det["miss_holds"].astype(object)
-    det.loc[bad_det, "miss_holds"] = False
+    fa.loc[bad_fa, "verdict"] = "violated"
+    det.loc[bad_det, "verdict"] = "violated"
+    und = det.index[(det["method"] == "hybrid") & (det["fault"] == "f1") & (det["disturbance"] == "uniform")]
+    det.loc[und, "verdict"] = "inconclusive"
     study = SimpleNamespace(false_alarm=fa, detection=det, alpha=0.05,
                             options=SimpleNamespace(steps=60, level=0.99))
     section = "\n\n".join(["### False alarms", false_alarm_table(study), "### Detection", detection_table(study)])
@@ -193,6 +204,7 @@ def test_violated_verdicts_reach_the_tables(reproduced):
     misses = _detection_verdicts(section)
     assert [k for k, v in misses.items() if "VIOLATED" in v] == [("s1", "vertex")]
     assert misses[("s1", "uniform")] == "**holds**"
+    assert misses[("f1", "uniform")].startswith("**inconclusive**")
 
 
 def test_plot_computes_what_is_missing_then_reads_it(tmp_path, capsys):

@@ -44,13 +44,13 @@ def _check_guarantee(name, runs):
     sc, res = _study(name, runs)
     fa = res.false_alarm.set_index("disturbance")
     for d in ("uniform", "vertex", "worst"):
-        assert fa.loc[d, "upper"] <= sc.alpha, (d, fa.loc[d].to_dict())
-        assert bool(fa.loc[d, "holds"])
+        assert fa.loc[d, "ci_high"] <= sc.alpha, (d, fa.loc[d].to_dict())
+        assert fa.loc[d, "verdict"] == "holds"
     det = res.detection
     assert len(det) == 3 * len(sc.all_faults())
     assert (det["magnitude_mdf"] == 1.0).all()
-    assert (det["miss_upper"] <= sc.alpha).all(), det[["fault", "disturbance", "miss_upper"]]
-    assert det["miss_holds"].all()
+    assert (det["ci_high"] <= sc.alpha).all(), det[["fault", "disturbance", "ci_high"]]
+    assert (det["verdict"] == "holds").all()
     # The evaluation step is at steady state: the fault transient has died out.
     assert (det["transient_at_K"] < 1e-3).all()
     # The worst case is the hardest admissible input: more false alarms than random
@@ -58,7 +58,7 @@ def _check_guarantee(name, runs):
     assert fa.loc["worst", "rate"] > fa.loc["uniform", "rate"], fa["rate"].to_dict()
     assert fa.loc["worst", "rate"] >= fa.loc["vertex", "rate"], fa["rate"].to_dict()
     # ... and, for every fault, at least as many misses as uniform sampling.
-    miss = det.pivot(index="fault", columns="disturbance", values="miss_rate")
+    miss = det.pivot(index="fault", columns="disturbance", values="rate")
     assert len(miss) == len(sc.all_faults())
     assert (miss["worst"] >= miss["uniform"]).all(), miss
 

@@ -143,8 +143,9 @@ def summary_rows(results) -> list[dict]:
     for r in results:
         v = verdicts(r)
         rows.append({"scenario": r.scenario.name, "runs": r.study.options.runs,
-                     "false_alarm": "-" if v["fa_holds"] is None else ("holds" if v["fa_holds"] else "VIOLATED"),
-                     "max_upper": v["max_upper"],
+                     "false_alarm": "-" if v["fa_verdict"] is None else
+                     ("VIOLATED" if v["fa_verdict"] == "violated" else v["fa_verdict"]),
+                     "max_upper": v["max_ci_high"],
                      "miss_at_mdf": "-" if v["miss_held"] is None else f"{v['miss_held']}/{v['miss_total']} hold",
                      "paper_claim": v["claim"], "figures": len(r.figures), "seconds": round(r.seconds, 1)})
     return rows
@@ -152,7 +153,7 @@ def summary_rows(results) -> list[dict]:
 
 def cmd_reproduce(args) -> int:
     from fdsim.cli.plot import _positive_float
-    from fdsim.cli.run import Progress, _int
+    from fdsim.cli.run import Progress, _int, exit_status
     from fdsim.report.markdown import render_report, write_report
 
     t0 = time.perf_counter()
@@ -186,15 +187,22 @@ def cmd_reproduce(args) -> int:
         print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                    "paper_claim", "figures", "seconds"]))
         print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
-        return 0
+        counts = {k: sum(r.study.verdict_counts()[k] for r in results) for k in ("holds", "violated", "inconclusive")}
+        return exit_status(counts, getattr(args, "strict", False))
 
 
 def register(sub) -> None:
-    p = sub.add_parser("reproduce", help="every result of the shipped scenarios, and REPORT.md")
+    import argparse
+
+    from fdsim.cli.run import EXIT_CODES_HELP
+
+    p = sub.add_parser("reproduce", help="every result of the shipped scenarios, and REPORT.md", epilog=EXIT_CODES_HELP,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--runs", help=f"runs per configuration (default: the scenario's, at most {DEFAULT_RUNS})")
     p.add_argument("--power-runs", help=f"runs per point of the power curve (default runs / {POWER_FRACTION})")
     p.add_argument("--jobs", help="worker threads (default: scenario, 2)")
     p.add_argument("--scale", help="fault magnitude of the figure trajectories in MDF units (default 1)")
     p.add_argument("--scenarios", help="comma-separated scenario files (default: the shipped ones)")
     p.add_argument("--out", help="results folder (default results/)")
+    p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
     p.set_defaults(func=cmd_reproduce)

@@ -150,6 +150,10 @@ def _runs(sc, args) -> tuple[int, int | None]:
     if args.runs is not None:
         if cap is not None:
             raise SimulationError(f"--max-runs needs --runs auto, got --runs {args.runs}")
+        try:
+            int(args.runs)
+        except ValueError:
+            raise SimulationError(f"--runs must be an integer or 'auto', got {args.runs!r}") from None
         return _int(args.runs, "--runs", 1), None
     if scenario_cap is None:
         if cap is not None:

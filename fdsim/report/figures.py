@@ -482,13 +482,13 @@ def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, meth
     out = {}
     for dist, g in d.groupby("disturbance", sort=False):
         g = g.sort_values("k")
-        out[dist] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["lo"].to_numpy(), g["hi"].to_numpy(),
-                          DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]), DISTURBANCE_STYLES.get(dist, "-"),
+        out[dist] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["ci_low"].to_numpy(),
+                          g["ci_high"].to_numpy(), DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]), DISTURBANCE_STYLES.get(dist, "-"),
                           f"{dist}")
     out["alpha"] = ax.axhline(alpha, color=COLORS["alpha"], ls="--", lw=0.9, label=rf"$\alpha = {alpha:g}$")
     ax.set_xlabel("$k$")
     ax.set_ylabel(r"false-alarm rate " + _alarm_symbol(method, "k"))
-    top = max(2.2 * alpha, float(d["hi"].max()) * 1.1 if len(d) else 0.0)
+    top = max(2.2 * alpha, float(d["ci_high"].max()) * 1.1 if len(d) else 0.0)
     ax.set_ylim(0, top)
     if len(d):
         ax.set_xlim(0, int(d["k"].max()) + 1)
@@ -512,8 +512,8 @@ def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method
     for (fault, dist), g in d.groupby(["fault", "disturbance"], sort=False):
         g = g.sort_values("k")
         color = FAULT_COLORS[faults.index(fault) % len(FAULT_COLORS)]
-        out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["lo"].to_numpy(),
-                                   g["hi"].to_numpy(), color, DISTURBANCE_STYLES.get(dist, "-"), None)
+        out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["ci_low"].to_numpy(),
+                                   g["ci_high"].to_numpy(), color, DISTURBANCE_STYLES.get(dist, "-"), None)
     out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9)
     out["onset"] = ax.axvline(onset, color=COLORS["onset"], ls="--", lw=0.9)
     ax.set_xlabel("$k$")
@@ -544,8 +544,8 @@ def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hyb
     for fault, g in d.groupby("fault", sort=False):
         g = g.sort_values("magnitude_mdf")
         color = FAULT_COLORS[faults.index(fault) % len(FAULT_COLORS)]
-        x, y = g["magnitude_mdf"].to_numpy(), g["detection_rate"].to_numpy()
-        err = np.vstack([y - g["lo"].to_numpy(), g["hi"].to_numpy() - y])
+        x, y = g["magnitude_mdf"].to_numpy(), g["rate"].to_numpy()
+        err = np.vstack([y - g["ci_low"].to_numpy(), g["ci_high"].to_numpy() - y])
         out[fault] = ax.errorbar(x, y, yerr=np.clip(err, 0, None), color=color, marker="o", ms=3, lw=1.0,
                                  capsize=2, elinewidth=0.7, label=f"${_fault_symbol(fault)}$")
     out["mdf"] = ax.axvline(1.0, color=COLORS["direction"], ls=":", lw=1.1, label="hybrid MDF $f^*$")

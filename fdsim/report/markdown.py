@@ -91,23 +91,29 @@ def _method_title(m: str) -> str:
     return METHOD_TITLES.get(m, m)
 
 
+def _verdict_word(v, runs_to_decide=None) -> str:
+    """A three-way verdict (``holds`` / ``violated`` / ``inconclusive``) in bold."""
+    if v is None or (isinstance(v, float) and math.isnan(v)) or v == "":
+        return "-"
+    v = str(v)
+    if v == "inconclusive":
+        ok = runs_to_decide is not None and not (isinstance(runs_to_decide, float) and math.isnan(runs_to_decide))
+        return "**inconclusive**" + (f" (~{int(runs_to_decide)} runs would decide)" if ok else "")
+    return "**VIOLATED**" if v == "violated" else f"**{v}**"
+
+
 def _verdict_fa(row) -> str:
     """Theorem 5.2 verdict for the hybrid method; the position of alpha for the
-    others, which carry no guarantee."""
+    others, which carry no guarantee (the same rule on the same interval)."""
     guaranteed = row.get("guaranteed", row["method"] == "hybrid")
     if bool(guaranteed):
-        return "**holds**" if bool(row["holds"]) else "**VIOLATED**"
-    where = row.get("vs_alpha")
-    if where is None or (isinstance(where, float) and math.isnan(where)):
-        where = "below" if row["upper"] < row["alpha"] else ("above" if row["lo"] > row["alpha"] else "consistent")
-    return {"below": "below alpha (no guarantee)", "consistent": "consistent with alpha (no guarantee)",
-            "above": "above alpha (no guarantee)"}.get(str(where), str(where))
+        return _verdict_word(row["verdict"], row.get("runs_to_decide"))
+    return {"holds": "below alpha (no guarantee)", "inconclusive": "consistent with alpha (no guarantee)",
+            "violated": "above alpha (no guarantee)"}.get(str(row["verdict"]), str(row["verdict"]))
 
 
-def _verdict_miss(v) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
-        return "-"
-    return "**holds**" if bool(v) else "**VIOLATED**"
+def _verdict_miss(row) -> str:
+    return _verdict_word(row.get("verdict"), row.get("runs_to_decide"))
 
 
 # ------------------------------------------------------------------ tables
@@ -149,7 +155,7 @@ def false_alarm_table(study) -> str:
     rows = []
     for _, r in fa.iterrows():
         rows.append({"method": _method_title(r["method"]), "disturbance": r["disturbance"],
-                     "rate": num(r["rate"]), "ci": interval(r["lo"], r["upper"]),
+                     "rate": num(r["rate"]), "ci": interval(r["ci_low"], r["ci_high"]),
                      "any": num(r.get("any_alarm_fraction")), "verdict": _verdict_fa(r)})
     cols = [("method", "method"), ("disturbance", "disturbance"),
             ("rate", f"false-alarm rate at k = {study.options.steps}"),
@@ -173,8 +179,8 @@ def detection_table(study) -> str:
         row = {"fault": fault, "disturbance": dist}
         if h is not None:
             row |= {"mag": num(h["magnitude_mdf"], 3), "rate": num(h["steady_detection_rate"]),
-                    "miss": num(h["miss_rate"]), "miss_upper": num(h["miss_upper"]),
-                    "verdict": _verdict_miss(h.get("miss_holds")), "delay": num(h.get("median_delay")),
+                    "miss": num(h["rate"]), "miss_upper": num(h["ci_high"]),
+                    "verdict": _verdict_miss(h), "delay": num(h.get("median_delay")),
                     "iso": num(h.get("median_isolation_delay"))}
         for m in others:
             if m in by:
@@ -268,16 +274,21 @@ def shows_paragraph(res: ScenarioResults) -> str:
     fa = st.false_alarm
     h = fa[fa["method"] == "hybrid"]
     if len(h):
-        worst = h.loc[h["upper"].idxmax()]
-        if bool(h["holds"].all()):
+        worst = h.loc[h["ci_high"].idxmax()]
+        if (h["verdict"] == "holds").all():
             out.append(f"Theorem 5.2 holds for the hybrid detector under every disturbance model: the highest "
                        f"steady false-alarm rate is {num(worst['rate'])} (`{worst['disturbance']}`, upper bound "
-                       f"{num(worst['upper'])} <= alpha = {sc.alpha:g}).")
-        else:
-            bad = h[~h["holds"].astype(bool)]
+                       f"{num(worst['ci_high'])} <= alpha = {sc.alpha:g}).")
+        bad = h[h["verdict"] == "violated"]
+        if len(bad):
             out.append("The hybrid false-alarm rate EXCEEDS alpha under "
-                       + _join([f"`{r['disturbance']}` (rate {num(r['rate'])}, upper {num(r['upper'])})"
+                       + _join([f"`{r['disturbance']}` (rate {num(r['rate'])}, lower bound {num(r['ci_low'])})"
                                 for _, r in bad.iterrows()]) + ".")
+        und = h[h["verdict"] == "inconclusive"]
+        if len(und):
+            out.append("The hybrid false-alarm verdict is inconclusive under "
+                       + _join([f"`{r['disturbance']}` (rate {num(r['rate'])}, interval {interval(r['ci_low'], r['ci_high'])})"
+                                for _, r in und.iterrows()]) + ": more runs would decide it.")
         anyf = h["any_alarm_fraction"]
         out.append(f"Over the whole horizon, a fraction {_span(anyf)} of the healthy runs raise at least one "
                    f"alarm, which the per-step theorem does not bound.")
@@ -290,8 +301,8 @@ def shows_paragraph(res: ScenarioResults) -> str:
     d = st.detection
     dh = d[d["method"] == "hybrid"] if len(d) else d
     if len(dh):
-        judged = dh[dh["miss_holds"].notna()] if "miss_holds" in dh else dh.iloc[0:0]
-        ok = int(judged["miss_holds"].astype(bool).sum()) if len(judged) else 0
+        judged = dh[dh["verdict"].isin(["holds", "violated", "inconclusive"])]
+        ok = int((judged["verdict"] == "holds").sum())
         out.append(f"At the simulated magnitude ({_join(sorted({num(v, 3) for v in dh['magnitude_mdf']}))} x MDF) "
                    f"the hybrid steady detection rate is {_span(dh['steady_detection_rate'], 4)}; the miss rate's "
                    f"upper bound is <= alpha in {ok} of {len(judged)} fault and disturbance configurations; the "
@@ -353,11 +364,15 @@ def verdicts(r: ScenarioResults) -> dict:
     fa = r.study.false_alarm
     h = fa[fa["method"] == "hybrid"]
     d = r.study.detection
-    dh = d[(d["method"] == "hybrid") & d["miss_holds"].notna()] if len(d) else d
+    dh = d[(d["method"] == "hybrid") & d["verdict"].isin(["holds", "violated", "inconclusive"])] if len(d) else d
     claim = r.comparison.claim if r.comparison is not None else {}
-    return {"fa_holds": bool(h["holds"].all()) if len(h) else None,
-            "max_upper": float(h["upper"].max()) if len(h) else None,
-            "miss_held": int(dh["miss_holds"].astype(bool).sum()) if len(dh) else None, "miss_total": len(dh),
+    from fdsim.stats import combine
+
+    return {"fa_verdict": combine(*h["verdict"]).value if len(h) else None,
+            "max_ci_high": float(h["ci_high"].max()) if len(h) else None,
+            "miss_held": int((dh["verdict"] == "holds").sum()) if len(dh) else None,
+            "miss_violated": int((dh["verdict"] == "violated").sum()) if len(dh) else None,
+            "miss_total": len(dh),
             "claim": ("holds" if claim.get("holds") else "does not hold") if claim else "-"}
 
 
@@ -367,8 +382,8 @@ def overview_table(results: list[ScenarioResults]) -> str:
         v = verdicts(r)
         rows.append({
             "scenario": f"[{r.scenario.name}](#{r.scenario.name})",
-            "fa": "-" if v["fa_holds"] is None else
-            ("**holds**" if v["fa_holds"] else "**VIOLATED**") + f" (max upper {num(v['max_upper'], 3)})",
+            "fa": "-" if v["fa_verdict"] is None else
+            _verdict_word(v["fa_verdict"]) + f" (max upper {num(v['max_ci_high'], 3)})",
             "miss": "-" if v["miss_held"] is None else f"{v['miss_held']} of {v['miss_total']} hold",
             "claim": v["claim"],
             "runs": str(r.study.options.runs), "time": f"{r.seconds:.0f} s",
