@@ -192,6 +192,8 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
         runs = min(AUTO_FIRST_RUNS, max_runs)
     elif max_runs is not None:
         raise ScenarioError(f"simulation.max_runs needs runs = \"auto\", got runs = {runs!r}")
+    elif isinstance(runs, str):
+        raise ScenarioError(f"simulation.runs must be an integer or \"auto\", got {runs!r}")
     else:
         runs = as_int(runs, "simulation.runs", low=1)
     settings = SimulationSettings(max_runs=max_runs,

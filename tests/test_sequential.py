@@ -1,0 +1,183 @@
+"""`--runs auto`: rounds of doubling size until every verdict is decided, the
+stopping point recomputed from the rounds' own seeds, the same files whatever
+`--jobs`, and the exit status of `fdsim run`."""
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from fdsim import cli
+from fdsim.analysis.core import analyse_scenario
+from fdsim.errors import ScenarioError
+from fdsim.methods.registry import hybrid_detector
+from fdsim.scenario import load_scenario
+from fdsim.simulation.engine import config_seed, make_plan, run
+from fdsim.stats import Verdict, check_rate
+from fdsim.study import options_from_scenario, run_study
+from fdsim.truth import merge_truth, simulation_analysis
+
+#: The exact-probability box with negligible bounded noise: P(r_K in R) = 1 - alpha
+#: up to 1e-9, so no number of runs decides the false-alarm verdict.
+EXACT_BOX = """
+name = "exactbox"
+[plant]
+A = [[0.5, 0.1], [0.0, 0.3]]
+C = [[1, 0], [0, 1]]
+[observer]
+L = [[0.0, 0.0], [0.0, 0.0]]
+[bounded]
+E_z = [[1.0], [0.0]]
+F_z = [[1.0], [0.0]]
+W_z = { radius = 1e-9 }
+V_z = { radius = 1e-9 }
+[gaussian]
+E_g = [[1, 0], [0, 1]]
+F_g = [[1, 0], [0, 1]]
+Q_w = [[0.01, 0], [0, 0.01]]
+Q_v = [[0.01, 0.004], [0.004, 0.01]]
+[analysis]
+alpha = 0.05
+confidence_set = "exact-box"
+[simulation]
+runs = "auto"
+max_runs = 40000
+steps = 30
+seed = 1
+onset = 10
+disturbance = ["uniform"]
+[comparison]
+methods = ["hybrid"]
+"""
+
+
+@pytest.fixture(scope="module")
+def exact_box(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sc") / "exactbox.toml"
+    path.write_text(EXACT_BOX, encoding="utf-8")
+    return path
+
+
+def _run(capsys, *args):
+    rc = cli.main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def test_scenario_runs_auto(exact_box):
+    sc = load_scenario(exact_box)
+    assert sc.simulation.runs == 1000 and sc.simulation.max_runs == 40000
+    opts = options_from_scenario(sc)
+    assert opts.looks.totals == (1000, 2000, 4000, 8000, 16000, 32000, 40000)
+
+
+@pytest.mark.parametrize("sim, message", [
+    ('runs = "sometimes"', 'simulation.runs must be an integer or "auto", got \'sometimes\''),
+    ("runs = 500\nmax_runs = 4000", 'simulation.max_runs needs runs = "auto", got runs = 500'),
+    ('runs = "auto"\nmax_runs = 0', "simulation.max_runs must be an integer >= 1, got 0"),
+])
+def test_scenario_runs_errors(tmp_path, sim, message):
+    text = EXACT_BOX.replace('runs = "auto"\nmax_runs = 40000', sim)
+    p = tmp_path / "bad.toml"
+    p.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    assert message in str(exc.value)
+
+
+def test_auto_stops_at_the_first_decided_look(exact_box):
+    """A true rate a little below alpha (the sensor noise at 0.8 x the design) is
+    decided after a few rounds.  The stopping point is recomputed here from the
+    rounds' own seeds: undecided at every earlier look, decided at the last."""
+    sc = load_scenario(exact_box)
+    an = analyse_scenario(sc)
+    truth = merge_truth(None, ["Q_v_scale=0.8"], sc.model)
+    opts = options_from_scenario(sc, methods=("hybrid",), power=False, truth=truth, jobs=1)
+    res = run_study(sc, an, opts)
+    row = res.false_alarm.iloc[0]
+    looks = opts.looks
+    taken = int(row["looks"])
+    assert 1 < taken < looks.count, row.to_dict()              # neither the first look nor the cap
+    assert int(row["runs"]) == looks.totals[taken - 1]
+    assert row["level"] == pytest.approx(1 - 0.01 / looks.count)
+    plan = make_plan(truth.model, simulation_analysis(an, truth), steps=opts.steps, onset=opts.onset,
+                     disturbance="uniform", init=opts.init)
+    det = hybrid_detector(an)
+    alarms, done = 0, 0
+    for j in range(taken):
+        seed = config_seed(opts.seed, "healthy", "uniform") + ([j] if j else [])
+        c = run(plan, [det], looks.totals[j] - done, seed, 1, first_run=done)["hybrid"]
+        alarms += int(c.alarms[-1])
+        done = looks.totals[j]
+        chk = check_rate(alarms, done, sc.alpha, looks.look_level)
+        if j < taken - 1:
+            assert chk.verdict is Verdict.INCONCLUSIVE, (j, chk)
+    assert chk.verdict is Verdict.HOLDS and row["verdict"] == "holds"
+    assert int(row["alarms"]) == alarms and row["ci_high"] == pytest.approx(chk.ci_high)
+
+
+def test_auto_reaches_the_cap_and_is_the_same_whatever_the_jobs(exact_box, tmp_path, capsys):
+    """At a true rate equal to alpha the verdict stays inconclusive up to the cap:
+    exit status 0, or 3 with --strict; the files are byte-identical for 1 and 2
+    workers (the 32000-run round spans two blocks)."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    rc1, out1, err1 = _run(capsys, "run", exact_box, "--jobs", "1", "--strict", "--out", a, "--json")
+    rc2, out2, err2 = _run(capsys, "run", exact_box, "--jobs", "2", "--out", b, "--json")
+    assert (rc1, rc2) == (3, 0), (err1, err2)
+    for name in ("per_step.csv", "false_alarm.csv", "confusion.csv", "summary.json"):
+        assert (a / "exactbox" / name).read_bytes() == (b / "exactbox" / name).read_bytes(), name
+    fa = pd.read_csv(a / "exactbox" / "false_alarm.csv")
+    assert list(fa["runs"]) == [40000] and list(fa["looks"]) == [7] and list(fa["verdict"]) == ["inconclusive"]
+    assert fa["ci_low"].iloc[0] <= 0.05 <= fa["ci_high"].iloc[0]
+    doc = json.loads(out1)
+    assert doc["sampling"]["looks"] == [1000, 2000, 4000, 8000, 16000, 32000, 40000]
+    assert doc["sampling"]["look_level"] == pytest.approx(1 - 0.01 / 7)
+    assert doc["verdict_counts"] == {"holds": 0, "violated": 0, "inconclusive": 1}
+
+
+def test_max_runs_caps_auto(exact_box, tmp_path, capsys):
+    rc, out, err = _run(capsys, "run", exact_box, "--runs", "auto", "--max-runs", "3000", "--out", tmp_path)
+    assert rc == 0, err
+    fa = pd.read_csv(tmp_path / "exactbox" / "false_alarm.csv")
+    assert list(fa["runs"]) == [3000] and list(fa["looks"]) == [3]
+    assert "looks at 1000, 2000, 3000 runs" in out
+
+
+# ------------------------------------------------------------ exit status, CLI
+VEH = "scenarios/vehicle.toml"
+
+
+def test_fifty_runs_are_inconclusive_not_violated(tmp_path, capsys):
+    """The case of the issue: 50 runs cannot show anything."""
+    args = ["run", VEH, "--runs", "50", "--methods", "hybrid", "--no-power", "--disturbance", "uniform",
+            "--out", tmp_path]
+    rc, out, err = _run(capsys, *args)
+    assert rc == 0, err
+    assert "VIOLATED" not in out and "inconclusive (~104 runs)" in out
+    fa = pd.read_csv(tmp_path / "vehicle" / "false_alarm.csv")
+    det = pd.read_csv(tmp_path / "vehicle" / "detection.csv")
+    assert list(fa["verdict"]) == ["inconclusive"] and (det["verdict"] == "inconclusive").all()
+    assert list(fa["runs_to_decide"]) == [104]
+    rc, out, err = _run(capsys, *args, "--strict")
+    assert rc == 3
+
+
+def test_help_documents_the_exit_status(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--help"])
+    out = capsys.readouterr().out
+    assert "exit status:" in out and "--strict" in out and "--runs" in out and "auto" in out
+    for code in ("0 ", "1 ", "3 "):
+        assert f"\n  {code}" in out
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--runs", "100", "--max-runs", "5000"], "--max-runs needs --runs auto, got --runs 100"),
+    (["--max-runs", "5000"], "--max-runs needs --runs auto"),
+    (["--runs", "auto", "--max-runs", "0"], "--max-runs must be >= 1, got 0"),
+    (["--runs", "often"], "--runs must be an integer or 'auto', got 'often'"),
+])
+def test_run_size_errors(tmp_path, capsys, args, message):
+    rc, out, err = _run(capsys, "run", VEH, *args, "--out", tmp_path)
+    assert rc == 2 and message in err and "Traceback" not in err
