@@ -132,9 +132,9 @@ def truth_from_table(table, nominal, where: str = "truth") -> Truth | None:
         name = f"{where}.{key}"
         cur = getattr(m, p)
         if key.endswith(SCALE):
-            c = as_float(value, name, low=0)
-            if not np.isfinite(c):
-                raise ScenarioError(f"{name} must be a finite number >= 0, got {value!r}")
+            c = as_float(value, name)
+            if c < 0:
+                raise ScenarioError(f"{name} must be a factor >= 0, got {value!r}")
             if p in ("w_mean", "v_mean") and not np.any(cur):
                 raise ScenarioError(f"{name} changes nothing: the nominal gaussian.{p} is zero; give {where}.{p} "
                                     f"instead")
