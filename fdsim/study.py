@@ -15,7 +15,8 @@ stable key, the same for every detector so that comparisons are paired):
 Every verdict is :func:`fdsim.stats.check_rate` (``holds`` / ``violated`` /
 ``inconclusive``).  With ``max_runs`` set (``--runs auto``) every configuration
 samples in rounds of doubling size (:class:`fdsim.stats.Looks`) until all its
-guaranteed verdicts are decided or ``max_runs`` is reached; every interval is
+guaranteed verdicts are decided (and, under ``worst``, every target vertex has
+been used) or ``max_runs`` is reached; every interval is
 then at the level that spends the error evenly over the possible looks.  Round
 ``j`` draws from its own seed (the configuration's, extended by ``j``), so the
 counts, the stopping point and the files do not depend on the number of workers.
@@ -267,6 +268,10 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
         plan = make(None, dist)
 
         def fa_decided(res, plan=plan):
+            # Under the adversary the guarantee is for every target: sample until each
+            # has been used at least once, as well as until the verdicts are decided.
+            if guaranteed and plan.n_vertices and np.any(res[guaranteed[0]].vertex_runs == 0):
+                return False
             return _decided(*(false_alarm_check(res[n], plan, alpha, level)["verdict"] for n in guaranteed))
 
         res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -15,7 +16,7 @@ from fdsim.methods.registry import hybrid_detector
 from fdsim.scenario import load_scenario
 from fdsim.simulation.engine import config_seed, make_plan, run
 from fdsim.stats import Verdict, check_rate
-from fdsim.study import options_from_scenario, run_study
+from fdsim.study import false_alarm_check, options_from_scenario, run_study
 from fdsim.truth import merge_truth, simulation_analysis
 
 #: The exact-probability box with negligible bounded noise: P(r_K in R) = 1 - alpha
@@ -181,3 +182,28 @@ def test_help_documents_the_exit_status(capsys):
 def test_run_size_errors(tmp_path, capsys, args, message):
     rc, out, err = _run(capsys, "run", VEH, *args, "--out", tmp_path)
     assert rc == 2 and message in err and "Traceback" not in err
+
+
+def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
+    """Under the adversary the guarantee is for every vertex of R_z: with 1262
+    target vertices the first round (1000 runs) already holds but leaves
+    vertices untried, so the study takes one more round."""
+    rng = np.random.default_rng(0)
+    text = (EXACT_BOX.replace("E_z = [[1.0], [0.0]]", f"E_z = {rng.standard_normal((2, 30)).round(3).tolist()}")
+            .replace("W_z = { radius = 1e-9 }", "W_z = { radius = 0.001 }")
+            .replace('disturbance = ["uniform"]', 'disturbance = ["worst"]')
+            .replace('confidence_set = "exact-box"', 'confidence_set = "paper"'))
+    p = tmp_path / "many.toml"
+    p.write_text(text, encoding="utf-8")
+    sc = load_scenario(p)
+    an = analyse_scenario(sc)
+    opts = options_from_scenario(sc, power=False, jobs=1)
+    plan = make_plan(sc.model, an, steps=opts.steps, onset=opts.onset, disturbance="worst", init=opts.init)
+    assert 1000 < plan.n_vertices <= 2000
+    first = run(plan, [hybrid_detector(an)], 1000, config_seed(opts.seed, "healthy", "worst"), 1)["hybrid"]
+    assert false_alarm_check(first, plan, sc.alpha, opts.looks.look_level)["verdict"] is Verdict.HOLDS
+    assert np.any(first.vertex_runs == 0)
+    res = run_study(sc, an, opts)
+    row = res.false_alarm.iloc[0]
+    assert (int(row["runs"]), int(row["looks"]), row["verdict"]) == (2000, 2, "holds")
+    assert res.worst_vertices[0]["vertices_covered"] == plan.n_vertices
