@@ -163,3 +163,39 @@ def test_sequential_check_decides_clear_cases_early():
     for p, which in ((0.005, 0), (0.2, 1)):
         out = _sequential_errors(Looks((looks.totals[0],), 0.99), looks.look_level, p, ALPHA, 2000, seed=3)
         assert out[which] == 1.0
+
+
+# ------------------------------------------------------------------ one detector's false alarms
+def _healthy_counts(vertex_runs, vertex_alarms):
+    from fdsim.simulation.engine import Counts
+
+    c = Counts.zeros(20, 10, 4, len(vertex_runs))
+    c.runs = int(np.sum(vertex_runs))
+    c.vertex_runs[:] = vertex_runs
+    c.vertex_alarms[:] = vertex_alarms
+    c.alarms[-1] = int(np.sum(vertex_alarms))
+    return c
+
+
+def test_false_alarm_verdict_needs_the_worst_group_too():
+    """Pooled over all targets the rate holds, but one group of targets is above
+    alpha: the row's verdict is violated, and the group is the one reported."""
+    from types import SimpleNamespace
+
+    from fdsim.study import false_alarm_check
+
+    plan = SimpleNamespace(worst_directions=np.eye(2)[:, [0] * 10])
+    c = _healthy_counts([1000] * 10, [10] * 9 + [150])
+    chk = false_alarm_check(c, plan, ALPHA, 0.99)
+    assert chk["pooled"].verdict is Verdict.HOLDS
+    assert chk["worst"]["verdict"] == "violated" and chk["worst"]["vertices_from"] == 9
+    assert chk["verdict"] is Verdict.VIOLATED
+    # Neither decided: inconclusive, with the runs that would decide both.
+    c = _healthy_counts([1000] * 10, [47] * 10)
+    chk = false_alarm_check(c, plan, ALPHA, 0.99)
+    assert chk["pooled"].verdict is Verdict.INCONCLUSIVE and chk["worst"]["verdict"] == "inconclusive"
+    assert chk["verdict"] is Verdict.INCONCLUSIVE
+    assert chk["runs_to_decide"] == max(chk["pooled"].runs_to_decide, chk["worst"]["runs_to_decide"]) > 10_000
+    # Without the adversary there are no groups: the pooled verdict alone.
+    chk = false_alarm_check(c, SimpleNamespace(worst_directions=None), ALPHA, 0.99)
+    assert chk["worst"] is None and chk["verdict"] is Verdict.INCONCLUSIVE
