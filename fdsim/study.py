@@ -221,8 +221,10 @@ def false_alarm_check(c, plan, alpha: float, level: float) -> dict:
         return {"pooled": pooled, "worst": None, "verdict": pooled.verdict,
                 "runs_to_decide": pooled.runs_to_decide}
     wverdict = Verdict(wv["verdict"])
-    return {"pooled": pooled, "worst": wv, "verdict": combine(pooled.verdict, wverdict),
-            "runs_to_decide": _need((pooled.verdict, pooled.runs_to_decide), (wverdict, wv["runs_to_decide"]))}
+    verdict = combine(pooled.verdict, wverdict)
+    need = (_need((pooled.verdict, pooled.runs_to_decide), (wverdict, wv["runs_to_decide"]))
+            if verdict is Verdict.INCONCLUSIVE else None)
+    return {"pooled": pooled, "worst": wv, "verdict": verdict, "runs_to_decide": need}
 
 
 def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -> StudyResult:

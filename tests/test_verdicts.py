@@ -189,7 +189,12 @@ def test_false_alarm_verdict_needs_the_worst_group_too():
     chk = false_alarm_check(c, plan, ALPHA, 0.99)
     assert chk["pooled"].verdict is Verdict.HOLDS
     assert chk["worst"]["verdict"] == "violated" and chk["worst"]["vertices_from"] == 9
-    assert chk["verdict"] is Verdict.VIOLATED
+    assert chk["verdict"] is Verdict.VIOLATED and chk["runs_to_decide"] is None
+    # Pooled inconclusive, one group violated: violated, nothing left to decide.
+    c = _healthy_counts([1000] * 10, [40] * 9 + [120])
+    chk = false_alarm_check(c, plan, ALPHA, 0.99)
+    assert chk["pooled"].verdict is Verdict.INCONCLUSIVE and chk["worst"]["verdict"] == "violated"
+    assert chk["verdict"] is Verdict.VIOLATED and chk["runs_to_decide"] is None
     # Neither decided: inconclusive, with the runs that would decide both.
     c = _healthy_counts([1000] * 10, [47] * 10)
     chk = false_alarm_check(c, plan, ALPHA, 0.99)
