@@ -139,8 +139,10 @@ def test_reproduce_checks_every_scenario_before_running(tmp_path, capsys):
 
 def test_reproduce_accepts_shipped_names_and_records_no_paths(tmp_path, capsys):
     rc, out, err = _run(capsys, "reproduce", "--scenarios", "vehicle,vehicle", "--runs", "64",
-                        "--power-runs", "16", "--out", str(tmp_path))
-    assert rc == 0, err
+                        "--power-runs", "16", "--out", str(tmp_path), "--strict")
+    # 64 runs decide no verdict: the report is written, and --strict exits with status 3.
+    assert rc == 3, err
     report = (tmp_path / "REPORT.md").read_text()
+    assert "inconclusive" in report and "VIOLATED" not in report
     assert report.count("\n## vehicle") == 1
     assert "--scenarios vehicle.toml" in report and str(tmp_path) not in report

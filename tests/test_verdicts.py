@@ -204,3 +204,16 @@ def test_false_alarm_verdict_needs_the_worst_group_too():
     # Without the adversary there are no groups: the pooled verdict alone.
     chk = false_alarm_check(c, SimpleNamespace(worst_directions=None), ALPHA, 0.99)
     assert chk["worst"] is None and chk["verdict"] is Verdict.INCONCLUSIVE
+
+
+@pytest.mark.slow
+def test_sequential_error_at_the_default_schedule():
+    """The default schedule (1000 to 128000 runs, 8 looks at 99.875%): at a true
+    rate equal to alpha the wrong decisions stay below 1%, and the plain 99% on
+    every look exceeds it.  Seeded, 200000 sequences."""
+    looks = Looks.doubling(1000, 128_000, 0.99)
+    n_seq = 200_000
+    h, v = _sequential_errors(looks, looks.look_level, ALPHA, ALPHA, n_seq, seed=5)
+    assert clopper_pearson(round((h + v) * n_seq), n_seq, 0.999)[1] <= 0.01, (h, v)
+    h0, v0 = _sequential_errors(looks, 0.99, ALPHA, ALPHA, n_seq, seed=5)
+    assert clopper_pearson(round((h0 + v0) * n_seq), n_seq, 0.999)[0] > 0.01, (h0, v0)
