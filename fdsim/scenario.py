@@ -1,8 +1,9 @@
 """Scenario files (TOML): the boundary where user input becomes a validated model.
 
 A scenario file has the tables ``[plant]``, ``[observer]``, ``[bounded]``,
-``[gaussian]``, ``[analysis]``, ``[simulation]``, ``[comparison]`` and an optional
-array ``[[faults]]``.  See ``scenarios/manipulator.toml`` for a commented example.
+``[gaussian]``, ``[analysis]``, ``[simulation]``, ``[comparison]``, an optional
+array ``[[faults]]`` and an optional ``[truth]`` (a model mismatch for the
+simulator, :mod:`fdsim.truth`).  See ``scenarios/manipulator.toml`` for a commented example.
 Every value is checked here; errors name the field (``plant.C``), what was
 expected and what was found.
 """

@@ -106,11 +106,18 @@ class StudyOptions:
 
 
 def options_from_scenario(sc, **overrides) -> StudyOptions:
+    """The study options of a scenario with ``overrides`` (``None`` values ignored).
+
+    An explicit ``runs`` means that many runs: it turns off the scenario's
+    ``runs = "auto"`` unless ``max_runs`` is given too.
+    """
     s = sc.simulation
     base = StudyOptions(runs=s.runs, steps=s.steps, seed=s.seed, onset=s.onset, disturbances=s.disturbance,
                         init=s.init, mode=s.mode, jobs=s.jobs, level=s.level, magnitudes=s.magnitudes,
                         methods=sc.comparison.methods, kappa=sc.comparison.kappa,
                         max_runs=getattr(s, "max_runs", None), truth=getattr(sc, "truth", None))
+    if overrides.get("runs") is not None and overrides.get("max_runs") is None:
+        base = replace(base, max_runs=None)
     return replace(base, **{k: v for k, v in overrides.items() if v is not None}).validate()
 
 

@@ -71,6 +71,10 @@ def test_scenario_runs_auto(exact_box):
     assert sc.simulation.runs == 1000 and sc.simulation.max_runs == 40000
     opts = options_from_scenario(sc)
     assert opts.looks.totals == (1000, 2000, 4000, 8000, 16000, 32000, 40000)
+    # An explicit number of runs means that many (as `fdsim run --runs 500`).
+    fixed = options_from_scenario(sc, runs=500)
+    assert fixed.max_runs is None and fixed.looks.totals == (500,)
+    assert options_from_scenario(sc, runs=500, max_runs=4000).looks.totals == (500, 1000, 2000, 4000)
 
 
 @pytest.mark.parametrize("sim, message", [
