@@ -49,3 +49,20 @@ MEMBERSHIP_ROW_DEDUP_RTOL = 1e-12
 #: An MDF shift ||lambda|| f* below this fraction of the size of R is flagged
 #: degenerate: it is at the resolution of floating-point membership tests.
 MDF_RESOLUTION_RTOL = 1e-6
+
+# --- numerical coverage (fdsim.coverage) ------------------------------------
+#: Largest Gaussian mass of the shell left by dropping the thinnest generators
+#: of R before a coverage evaluation (a one-sided error, part of the stated one).
+COVERAGE_REDUCE_ATOL = 1e-12
+#: A covariance whose smallest eigenvalue is below this (relative) is singular
+#: for the coverage computation.
+COVERAGE_MIN_EIG_RTOL = 1e-12
+#: Largest facet count of R for the spherical-radial coverage (n_y >= 3).
+COVERAGE_MAX_FACETS = 200_000
+#: Sobol directions per scrambling (doubled by antithetic pairs), and scramblings.
+RQMC_POINTS = 1024
+RQMC_REPEATS = 8
+#: The stated error of a randomised QMC estimate, in standard errors.
+RQMC_ERROR_SIGMAS = 4.0
+#: Absolute tolerance, on the coverage, of the calibrated confidence scale.
+CALIBRATION_ATOL = 1e-9
