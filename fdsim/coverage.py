@@ -256,8 +256,6 @@ def _planar(V: np.ndarray, Z: np.ndarray, gradient: bool):
         sa = sa0[None, :] - z @ u.T
         sb = sa + length[None, :]
         ah = np.abs(h)
-        sg = np.sign(h)
-        ang = (np.arctan2(sb, ah) - np.arctan2(sa, ah)) / (2.0 * np.pi)
         near = (ah <= OWENS_T_CUT) & (ah > 0)
         tt = np.zeros_like(h)
         hn = ah[near]
@@ -265,8 +263,15 @@ def _planar(V: np.ndarray, Z: np.ndarray, gradient: bool):
             ta = np.clip(sa[near] / hn, -1e300, 1e300)
             tb = np.clip(sb[near] / hn, -1e300, 1e300)
         tt[near] = special.owens_t(hn, tb) - special.owens_t(hn, ta)
-        terms = sg * (ang - tt)
-        val[start:start + z.shape[0]] = terms.sum(axis=1)
+        inside = np.all(h > 0, axis=1)
+        if np.all(inside):
+            # The origin is inside: the angles of the triangles add up to one turn.
+            terms = -tt
+            val[start:start + z.shape[0]] = 1.0 + terms.sum(axis=1)
+        else:
+            ang = (np.arctan2(sb, ah) - np.arctan2(sa, ah)) / (2.0 * np.pi)
+            terms = np.sign(h) * (ang - tt)
+            val[start:start + z.shape[0]] = terms.sum(axis=1)
         far = ah > OWENS_T_CUT
         err[start:start + z.shape[0]] = (np.where(far, special.ndtr(-ah), 0.0).sum(axis=1)
                                          + 16 * E * eps * (1.0 + np.abs(terms).sum(axis=1)))
@@ -327,3 +332,162 @@ def _spherical_radial(A, b, Z, gradient, m, repeats, seed):
             mom = np.where(good, _chi_moment(hi, n) - _chi_moment(np.where(good, lo, 0.0), n), 0.0)
             grad[i] = (mom[:, None] * U).mean(axis=0)               # E[w; w in P - z] = d/dz
     return np.clip(val, 0.0, 1.0), err, grad
+
+
+# ---------------------------------------------------------------------------
+# the worst vertex of R_z
+# ---------------------------------------------------------------------------
+#: ``|grad c| <= E|w| = sqrt(2) Gamma((n+1)/2) / Gamma(n/2)`` in whitened units:
+#: ``grad c = E[w; w in P - z]``.
+def _lipschitz(n: int) -> float:
+    return sqrt(2.0) * gamma((n + 1) / 2.0) / gamma(n / 2.0)
+
+
+def decimate_polygon(V: np.ndarray, delta: float) -> np.ndarray:
+    """Indices of a subset of the vertices of the convex polygon ``V`` (CCW)
+    such that every dropped vertex lies within ``delta`` of the chord joining
+    the kept vertices around it (greedy, one pass)."""
+    E = V.shape[0]
+    if E <= 3 or delta <= 0:
+        return np.arange(E)
+    keep = [0]
+    i = 0
+    while i < E:
+        j = i + 2
+        a = V[i]
+        while j <= E:
+            b = V[j % E]
+            mid = V[i + 1:j]
+            d = b - a
+            L = float(np.hypot(d[0], d[1]))
+            if L > 0:
+                dist = np.abs(d[0] * (mid[:, 1] - a[1]) - d[1] * (mid[:, 0] - a[0])) / L
+            else:
+                dist = np.hypot(mid[:, 0] - a[0], mid[:, 1] - a[1])
+            if dist.max() > delta:
+                break
+            j += 1
+        i = j - 1
+        if i < E:
+            keep.append(i)
+    return np.asarray(keep)
+
+
+def _area(V: np.ndarray) -> float:
+    x, y = V[:, 0], V[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+@dataclass(frozen=True, eq=False)
+class VertexCoverage:
+    """The smallest coverage over the vertices of ``R_z``.
+
+    ``coverage`` is the value at ``point`` (a vertex of ``R_z``, or within
+    ``vertex_delta`` of one in whitened units), ``error`` bounds
+    ``|coverage - min over vertices|`` (in the plane: evaluation error plus
+    ``Lipschitz * vertex_delta``, since the coverage is quasi-concave, so on a
+    chord it is at least its smaller end value).  ``method`` is ``exhaustive``
+    (every vertex, n <= 2) or ``local-search`` (n >= 3: descent over vertices
+    from support directions, a local minimum).  ``evaluated``: vertices
+    evaluated exactly; ``screened``: vertices bounded in the screening pass.
+    ``direction`` is a support direction of ``R_z`` whose support point is
+    ``point``.
+    """
+
+    point: np.ndarray
+    coverage: float
+    error: float
+    method: str
+    direction: np.ndarray
+    evaluated: int
+    screened: int
+    #: The lowest vertices evaluated exactly (at most ``CANDIDATES_KEPT``), lowest first.
+    candidates: np.ndarray | None = None
+
+
+#: Vertices kept in :attr:`VertexCoverage.candidates`.
+CANDIDATES_KEPT = 64
+
+
+def _support_points(R_z, D: np.ndarray) -> np.ndarray:
+    """Support points (k, n) of ``R_z`` in the directions D (k, n)."""
+    G = R_z.generators
+    return R_z.center[None, :] + (np.where(D @ G >= 0, 1.0, -1.0)) @ G.T
+
+
+def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.COVERAGE_VERTEX_DELTA,
+                        screen_delta: float = tol.COVERAGE_SCREEN_DELTA, n_random: int = 512,
+                        seed: int = 12345, starts: int = 8, max_iter: int = 50) -> VertexCoverage:
+    """``min over the vertices v of R_z of P(v + r_g in R)`` (``gp`` prepared for ``R``).
+
+    In the plane every vertex is bounded in a screening pass on an inner
+    polygon of ``R`` (a subset of its vertices, lost mass ``area / (2 pi)``
+    exactly), and only those whose lower bound is below the smallest upper
+    bound are evaluated on ``R`` itself.  In higher dimension: the support
+    points of ``n_random`` seeded directions are evaluated, and from the
+    ``starts`` lowest the descent ``x <- support point of R_z in -grad c(x)``
+    is iterated until it repeats a vertex.
+    """
+    n = R_z.dim
+    Rz = R_z.compact()
+    if n == 1:
+        pts = np.array([[Rz.center[0] - np.abs(Rz.generators).sum()], [Rz.center[0] + np.abs(Rz.generators).sum()]])
+        cv = gp.coverage(pts)
+        i = int(np.argmin(cv.value))
+        return VertexCoverage(pts[i], float(cv.value[i]), float(cv.error[i]), "exhaustive",
+                              np.array([2.0 * i - 1.0]), 2, 2)
+    if n == 2:
+        Vw = _zonotope_polygon(gp.W @ Rz.center, gp.W @ Rz.generators)
+        keep = decimate_polygon(Vw, vertex_delta)
+        Zw = Vw[keep]
+        Winv = np.linalg.inv(gp.W)
+        X = Zw @ Winv.T
+        # Screening on an inner polygon of R.
+        Vr = gp.vertices
+        sub = decimate_polygon(Vr, screen_delta)
+        lost = max(_area(Vr) - _area(Vr[sub]), 0.0) / (2.0 * np.pi)
+        if sub.size < Vr.shape[0]:
+            val, err, _ = _planar(Vr[sub], Zw, False)
+            lo, hi = val - err, val + err + lost + gp.reduce_error
+            cand = np.flatnonzero(lo <= hi.min())
+        else:
+            cand = np.arange(Zw.shape[0])
+        cv = gp.coverage(X[cand])
+        i = int(np.argmin(cv.value))
+        v = int(cand[i])
+        # A support direction of the vertex: bisector of the outward normals of its edges (original coordinates).
+        prev_e = X[v] - X[v - 1]
+        next_e = X[(v + 1) % X.shape[0]] - X[v]
+        nrm = lambda e: np.array([e[1], -e[0]]) / max(np.hypot(e[0], e[1]), 1e-300)  # noqa: E731
+        d = nrm(prev_e) + nrm(next_e)
+        err = float(cv.error[i]) + _lipschitz(2) * vertex_delta
+        low = X[cand[np.argsort(cv.value)[:CANDIDATES_KEPT]]]
+        return VertexCoverage(X[v], float(cv.value[i]), err, "exhaustive", d / np.linalg.norm(d),
+                              int(cand.size), int(Zw.shape[0]), low)
+    rng = np.random.default_rng(seed)
+    D = rng.standard_normal((n_random, n))
+    D /= np.linalg.norm(D, axis=1, keepdims=True)
+    X = _support_points(Rz, D)
+    cv = gp.coverage(X)
+    order = np.argsort(cv.value)[:starts]
+    best = (float(cv.value[order[0]]), float(cv.error[order[0]]), X[order[0]], D[order[0]])
+    evaluated = n_random
+    for s in order:
+        x, d = X[s], D[s]
+        seen = set()
+        for _ in range(max_iter):
+            c = gp.coverage(x, gradient=True)
+            evaluated += 1
+            if c.value[0] < best[0]:
+                best = (float(c.value[0]), float(c.error[0]), x, d)
+            key = tuple(np.sign(d @ Rz.generators).astype(int))
+            if key in seen:
+                break
+            seen.add(key)
+            g = c.gradient[0]
+            if not np.any(g):
+                break
+            d = -g / np.linalg.norm(g)
+            x = _support_points(Rz, d[None, :])[0]
+    return VertexCoverage(best[2], best[0], best[1], "local-search", best[3], evaluated, n_random,
+                          best[2][None, :])

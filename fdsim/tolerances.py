@@ -66,3 +66,9 @@ RQMC_REPEATS = 8
 RQMC_ERROR_SIGMAS = 4.0
 #: Absolute tolerance, on the coverage, of the calibrated confidence scale.
 CALIBRATION_ATOL = 1e-9
+#: Vertices of R_z within this (whitened) distance of a chord of other vertices
+#: are not evaluated in the plane; the coverage is quasi-concave and Lipschitz,
+#: so the minimum moves by at most sqrt(pi/2) times this.
+COVERAGE_VERTEX_DELTA = 1e-8
+#: Tolerance of the inner polygon used to screen vertices (whitened units).
+COVERAGE_SCREEN_DELTA = 1e-4

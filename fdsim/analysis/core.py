@@ -82,7 +82,11 @@ def analyse(
     mrpi = mrpi_outer(model.A_cl, bounded_disturbance_set(model), rtol=mrpi_rtol)
     R_z = residual_bounded_set(model, mrpi)
     gss = steady_state(model)
-    conf = confidence_zonotope(gss.mu, gss.Q, alpha, confidence_set)
+    if confidence_set == "calibrated":
+        from .calibration import calibrated_confidence
+        conf = calibrated_confidence(R_z, gss.mu, gss.Q, alpha)
+    else:
+        conf = confidence_zonotope(gss.mu, gss.Q, alpha, confidence_set)
     R_g = Zonotope(conf.set.center, gaussian_scale * conf.set.generators)
     R = (R_z + R_g).compact()
     facets, count = (None, 0) if mdf_method == "lp" else difference_facets(R, max_facets)

@@ -16,8 +16,18 @@ from scipy import linalg, stats
 
 from fdsim.sets.zonotope import Zonotope
 
-#: Names of the confidence boxes, see :func:`confidence_radius`.
-CONFIDENCE_SETS = ("paper", "exact-box")
+#: The confidence sets R_g, name -> what it is.  Every dispatch on the name and
+#: every "unknown confidence set" message comes from this one dict.
+CONFIDENCE_SETS = {
+    "paper": "box around the 1 - alpha ellipsoid in the eigenbasis of Q (Theorem 5.1), radius sqrt(chi2_ny(1 - alpha))",
+    "exact-box": "eigenbasis box of probability exactly 1 - alpha, radius Phi^-1((1 + (1 - alpha)^(1/r)) / 2)",
+    "calibrated": "smallest eigenbasis box with min over x in R_z of P(x + r_g in R_z + R_g) >= 1 - alpha "
+                  "(numerical coverage, fdsim.calibration)",
+}
+
+
+def _unknown_confidence_set(method) -> ValueError:
+    return ValueError(f"confidence_set must be one of {', '.join(CONFIDENCE_SETS)}, got {method!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,18 +83,28 @@ def confidence_radius(alpha: float, rank: int, n_y: int, method: str) -> float:
         return float(np.sqrt(stats.chi2.ppf(1.0 - alpha, n_y)))
     if method == "exact-box":
         return float(stats.norm.ppf(0.5 * (1.0 + (1.0 - alpha) ** (1.0 / max(rank, 1)))))
-    raise ValueError(f"confidence_set must be one of {', '.join(CONFIDENCE_SETS)}, got {method!r}")
+    if method == "calibrated":
+        raise ValueError("confidence_set 'calibrated' depends on R_z: use fdsim.calibration.calibrated_confidence")
+    raise _unknown_confidence_set(method)
 
 
 @dataclass(frozen=True, eq=False)
 class ConfidenceZonotope:
-    """``R_g = <mu, c S^T Lambda^{1/2}>`` and its exact probability under ``N(mu, Q)``."""
+    """``R_g = <mu, c S^T Lambda^{1/2}>`` and its exact probability under ``N(mu, Q)``.
+
+    For ``calibrated`` also ``calibration`` (a :class:`fdsim.calibration.Calibration`:
+    the scale relative to the paper's box, the smallest coverage over the
+    vertices of ``R_z`` and its error); ``None`` otherwise.
+    """
 
     set: Zonotope
     radius: float
     method: str
     probability: float
     rank: int
+    calibration: object = None
+    #: Radius relative to the paper's, ``c / sqrt(chi2_{n_y}(1 - alpha))``.
+    scale: float = float("nan")
 
 
 def confidence_zonotope(mu: np.ndarray, Q: np.ndarray, alpha: float, method: str = "paper") -> ConfidenceZonotope:
@@ -94,10 +114,19 @@ def confidence_zonotope(mu: np.ndarray, Q: np.ndarray, alpha: float, method: str
     are dropped: a tiny but positive variance still gets its generator, so that
     ``R_g`` is never thinner than the simulated noise in any direction.
     """
-    lam, V = np.linalg.eigh(Q)            # Q = V diag(lam) V^T, so S = V^T
+    lam = np.linalg.eigvalsh(Q)           # Q = V diag(lam) V^T, so S = V^T
+    r = int((lam > 0.0).sum())
+    c = confidence_radius(alpha, r, Q.shape[0], method)
+    return box_confidence(mu, Q, c, method, alpha)
+
+
+def box_confidence(mu: np.ndarray, Q: np.ndarray, c: float, method: str, alpha: float,
+                   calibration=None) -> ConfidenceZonotope:
+    """The eigenbasis box of whitened half-width ``c`` (A.16) and its probability."""
+    lam, V = np.linalg.eigh(Q)
     keep = lam > 0.0
     r = int(keep.sum())
-    c = confidence_radius(alpha, r, Q.shape[0], method)
     gens = c * V[:, keep] * np.sqrt(lam[keep])
     prob = float((2.0 * stats.norm.cdf(c) - 1.0) ** r)
-    return ConfidenceZonotope(Zonotope(mu, gens), c, method, prob, r)
+    paper = float(np.sqrt(stats.chi2.ppf(1.0 - alpha, Q.shape[0])))
+    return ConfidenceZonotope(Zonotope(mu, gens), float(c), method, prob, r, calibration, float(c) / paper)
