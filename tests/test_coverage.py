@@ -1,0 +1,149 @@
+"""Numerical coverage P(x + r_g in R): closed forms, gradients, seeded Monte Carlo,
+the worst vertex of R_z."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from fdsim.coverage import GaussianPolytope, coverage, min_vertex_coverage
+from fdsim.errors import FdsimError
+from fdsim.zonotope import Zonotope
+
+
+def clopper_pearson(k: int, n: int, level: float = 0.999) -> tuple[float, float]:
+    a = 1.0 - level
+    lo = stats.beta.ppf(a / 2, k, n - k + 1) if k > 0 else 0.0
+    hi = stats.beta.ppf(1 - a / 2, k + 1, n - k) if k < n else 1.0
+    return float(lo), float(hi)
+
+
+def _gaussian(n: int, seed: int):
+    rng = np.random.default_rng(seed)
+    M = rng.standard_normal((n, n))
+    return rng.standard_normal(n) * 0.3, M @ M.T + 0.3 * np.eye(n)
+
+
+def _eigen_box(mu, Q, centre, half):
+    """A box aligned with the eigenbasis of Q, and its closed-form coverage."""
+    lam, V = np.linalg.eigh(Q)
+    R = Zonotope(centre, V * half)
+    sd = np.sqrt(lam)
+
+    def exact(x):
+        t = V.T @ (centre - mu - x)               # box centre relative to x + mu, eigen coordinates
+        return float(np.prod(stats.norm.cdf((t + half) / sd) - stats.norm.cdf((t - half) / sd)))
+    return R, exact
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_eigenbasis_box_is_a_product_of_erf(n):
+    mu, Q = _gaussian(n, 3 + n)
+    centre = np.linspace(-0.2, 0.4, n)
+    half = np.linspace(1.1, 2.3, n)
+    R, exact = _eigen_box(mu, Q, centre, half)
+    X = np.array([np.zeros(n), np.full(n, 0.7), np.linspace(3.0, -1.0, n), np.full(n, 6.0)])
+    cv = coverage(R, mu, Q, X)
+    ref = np.array([exact(x) for x in X])
+    assert np.all(np.abs(cv.value - ref) <= cv.error), (cv.value, ref, cv.error)
+    if n <= 2:
+        assert cv.method == ("erf" if n == 1 else "owens-t")
+        assert np.all(cv.error < 1e-12)
+        np.testing.assert_allclose(cv.value, ref, rtol=0, atol=1e-13)
+    else:
+        assert cv.method == "rqmc" and np.all(cv.error < 5e-3)
+
+
+def test_planar_gradient_matches_finite_differences():
+    mu, Q = _gaussian(2, 11)
+    R = Zonotope([0.2, -0.1], [[1.0, 0.4, -0.3, 0.2], [0.1, 0.8, 0.5, -0.6]])
+    gp = GaussianPolytope.prepare(R, mu, Q)
+    X = np.array([[0.0, 0.0], [1.5, -0.4], [-2.0, 2.5]])      # inside, near the edge, outside
+    g = gp.coverage(X, gradient=True).gradient
+    h = 1e-6
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        fd = (gp.coverage(X + e).value - gp.coverage(X - e).value) / (2 * h)
+        np.testing.assert_allclose(g[:, i], fd, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_coverage_against_seeded_monte_carlo(n):
+    rng = np.random.default_rng(100 + n)
+    mu, Q = _gaussian(n, 7 * n)
+    H = rng.standard_normal((n, 7)) * 0.6
+    R = Zonotope(rng.standard_normal(n) * 0.2, H)
+    X = np.vstack([np.zeros(n), R.support_point(np.ones(n)) - R.center, rng.standard_normal(n) * 2.0])
+    cv = coverage(R, mu, Q, X)
+    lam, V = np.linalg.eigh(Q)
+    N = 200_000
+    for x, value, err in zip(X, cv.value, cv.error):
+        r = mu + (rng.standard_normal((N, n)) * np.sqrt(lam)) @ V.T
+        k = int(np.count_nonzero(R.contains(x + r)))
+        lo, hi = clopper_pearson(k, N)
+        assert lo - err <= value <= hi + err, (k / N, value, err)
+
+
+def test_monte_carlo_check_can_fail():
+    """Negative control: a 2 % larger set is outside the Monte Carlo interval."""
+    mu, Q = _gaussian(2, 14)
+    R = Zonotope([0.0, 0.0], [[1.0, 0.3], [0.2, 0.9]])
+    rng = np.random.default_rng(5)
+    N = 200_000
+    lam, V = np.linalg.eigh(Q)
+    r = mu + (rng.standard_normal((N, 2)) * np.sqrt(lam)) @ V.T
+    lo, hi = clopper_pearson(int(np.count_nonzero(R.contains(r))), N)
+    wrong = coverage(R * 1.02, mu, Q, np.zeros(2)).value[0]
+    assert not lo <= wrong <= hi
+
+
+def test_thin_generators_dropped_within_the_stated_error():
+    mu, Q = _gaussian(2, 21)
+    rng = np.random.default_rng(2)
+    thin = rng.standard_normal((2, 200)) * 1e-13
+    R = Zonotope([0.1, 0.0], np.hstack([[[1.0, 0.2], [0.3, 1.1]], thin]))
+    X = np.array([[0.0, 0.0], [1.0, 1.0]])
+    full = coverage(R, mu, Q, X, reduce_atol=0.0)
+    red = GaussianPolytope.prepare(R, mu, Q)
+    assert red.generators.shape[1] < 202 and red.reduce_error > 0
+    cv = red.coverage(X)
+    assert np.all(np.abs(cv.value - full.value) <= cv.error + full.error)
+
+
+def test_singular_covariance_is_refused():
+    R = Zonotope.box([1.0, 1.0])
+    with pytest.raises(FdsimError, match="positive definite covariance"):
+        coverage(R, np.zeros(2), np.diag([1.0, 0.0]), np.zeros(2))
+
+
+def test_planar_worst_vertex_is_the_minimum_over_every_vertex(manip_analysis, vehicle_analysis):
+    for an in (vehicle_analysis, manip_analysis):
+        g = an.gaussian
+        gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
+        w = min_vertex_coverage(an.R_z, gp)
+        V = an.R_z.vertices_2d()
+        if V.shape[0] > 400:          # every vertex of the manipulator costs seconds: a seeded subset plus its neighbours
+            i = int(np.argmin(np.linalg.norm(V - w.point, axis=1)))
+            idx = np.unique(np.r_[np.random.default_rng(0).choice(V.shape[0], 300, replace=False),
+                                  np.arange(i - 20, i + 21) % V.shape[0]])
+            V = V[idx]
+        every = gp.coverage(V)
+        assert w.method == "exhaustive"
+        assert w.coverage - w.error <= every.value.min() + every.error.max()
+        assert np.all(every.value + every.error >= w.coverage - w.error)
+
+
+def test_local_search_in_three_dimensions_is_no_worse_than_random_directions(make_random_model):
+    from fdsim.analysis import analyse
+    model = make_random_model(np.random.default_rng(8), 4, 3)
+    an = analyse(model, 0.05)
+    g = an.gaussian
+    gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
+    w = min_vertex_coverage(an.R_z, gp, n_random=64)
+    rng = np.random.default_rng(12345)
+    D = rng.standard_normal((64, 3))
+    V = an.R_z.center + np.where(D @ an.R_z.generators >= 0, 1.0, -1.0) @ an.R_z.generators.T
+    assert w.method == "local-search"
+    assert w.coverage <= gp.coverage(V).value.min() + 1e-15
+    assert an.R_z.contains(w.point)
