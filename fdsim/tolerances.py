@@ -57,10 +57,11 @@ COVERAGE_REDUCE_ATOL = 1e-12
 #: A covariance whose smallest eigenvalue is below this (relative) is singular
 #: for the coverage computation.
 COVERAGE_MIN_EIG_RTOL = 1e-12
-#: Largest facet count of R for the spherical-radial coverage (n_y >= 3).
+#: Largest facet count of R for the spherical-radial coverage (n_y >= 3); a
+#: larger R is bracketed by an inner and an outer reduced zonotope.
 COVERAGE_MAX_FACETS = 200_000
 #: Sobol directions per scrambling (doubled by antithetic pairs), and scramblings.
-RQMC_POINTS = 1024
+RQMC_POINTS = 512
 RQMC_REPEATS = 8
 #: The stated error of a randomised QMC estimate, in standard errors.
 RQMC_ERROR_SIGMAS = 4.0

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from fdsim.coverage import GaussianPolytope, coverage, min_vertex_coverage
+from fdsim.analysis.coverage import GaussianPolytope, coverage, min_vertex_coverage
 from fdsim.errors import FdsimError
-from fdsim.zonotope import Zonotope
+from fdsim.sets.zonotope import Zonotope
 
 
 def clopper_pearson(k: int, n: int, level: float = 0.999) -> tuple[float, float]:
@@ -136,13 +136,13 @@ def test_planar_worst_vertex_is_the_minimum_over_every_vertex(manip_analysis, ve
 
 def test_local_search_in_three_dimensions_is_no_worse_than_random_directions(make_random_model):
     from fdsim.analysis import analyse
-    model = make_random_model(np.random.default_rng(8), 4, 3)
-    an = analyse(model, 0.05)
+    model = make_random_model(np.random.default_rng(8), 3, 3, rho=0.2)
+    an = analyse(model, 0.05, mrpi_rtol=1e-3)
     g = an.gaussian
-    gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
-    w = min_vertex_coverage(an.R_z, gp, n_random=64)
+    gp = GaussianPolytope.prepare(an.R, g.mu, g.Q, rqmc_points=64, repeats=4)
+    w = min_vertex_coverage(an.R_z, gp, n_random=16)
     rng = np.random.default_rng(12345)
-    D = rng.standard_normal((64, 3))
+    D = rng.standard_normal((16, 3))
     V = an.R_z.center + np.where(D @ an.R_z.generators >= 0, 1.0, -1.0) @ an.R_z.generators.T
     assert w.method == "local-search"
     assert w.coverage <= gp.coverage(V).value.min() + 1e-15

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import pandas as pd
 
 from fdsim import tolerances as tol
+from fdsim.analysis.calibration import calibrated_confidence
 from fdsim.analysis.gaussian import ConfidenceZonotope, GaussianSteadyState, confidence_zonotope, steady_state
 from fdsim.sets.invariant import MRPIResult, mrpi_outer
 from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
@@ -83,7 +84,6 @@ def analyse(
     R_z = residual_bounded_set(model, mrpi)
     gss = steady_state(model)
     if confidence_set == "calibrated":
-        from .calibration import calibrated_confidence
         conf = calibrated_confidence(R_z, gss.mu, gss.Q, alpha)
     else:
         conf = confidence_zonotope(gss.mu, gss.Q, alpha, confidence_set)

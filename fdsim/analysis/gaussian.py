@@ -84,7 +84,7 @@ def confidence_radius(alpha: float, rank: int, n_y: int, method: str) -> float:
     if method == "exact-box":
         return float(stats.norm.ppf(0.5 * (1.0 + (1.0 - alpha) ** (1.0 / max(rank, 1)))))
     if method == "calibrated":
-        raise ValueError("confidence_set 'calibrated' depends on R_z: use fdsim.calibration.calibrated_confidence")
+        raise ValueError("confidence_set 'calibrated' depends on R_z: use fdsim.analysis.calibration.calibrated_confidence")
     raise _unknown_confidence_set(method)
 
 
@@ -92,7 +92,7 @@ def confidence_radius(alpha: float, rank: int, n_y: int, method: str) -> float:
 class ConfidenceZonotope:
     """``R_g = <mu, c S^T Lambda^{1/2}>`` and its exact probability under ``N(mu, Q)``.
 
-    For ``calibrated`` also ``calibration`` (a :class:`fdsim.calibration.Calibration`:
+    For ``calibrated`` also ``calibration`` (a :class:`fdsim.analysis.calibration.Calibration`:
     the scale relative to the paper's box, the smallest coverage over the
     vertices of ``R_z`` and its error); ``None`` otherwise.
     """

@@ -10,7 +10,7 @@ whitened half-width ``c`` with
     min over vertices x of R_z of P(x + r_g in R_z ⊕ R_g(c)) = 1 - alpha.
 
 The minimum over ``R_z`` is at a vertex because the coverage is log-concave
-(:mod:`fdsim.coverage`), and it grows with ``c`` (the set grows), so a
+(:mod:`fdsim.analysis.coverage`), and it grows with ``c`` (the set grows), so a
 bracketing root finder (Brent) on ``[0, c_exact]`` finds it: at the exact box's
 half-width ``c_exact`` the coverage is at least ``P(r_g - mu in box) = 1 - alpha``
 at every ``x``.  The returned half-width is the upper end of the final bracket,
@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, stats
 
-from . import tolerances as tol
-from .coverage import GaussianPolytope, VertexCoverage, min_vertex_coverage
-from .errors import FdsimError
-from .gaussian import ConfidenceZonotope, box_confidence, confidence_radius
+from fdsim import tolerances as tol
+from fdsim.analysis.coverage import GaussianPolytope, VertexCoverage, min_vertex_coverage
+from fdsim.analysis.gaussian import ConfidenceZonotope, box_confidence, confidence_radius
+from fdsim.errors import FdsimError
 
 
 #: Scale (relative to the paper's radius) of the first full vertex search.
@@ -77,7 +77,7 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
 
     ``atol`` bounds the half-width bracket, in whitened units, at the end of
     Brent's method; the coverage error adds the evaluation error of
-    :func:`fdsim.coverage.min_vertex_coverage`.
+    :func:`fdsim.analysis.coverage.min_vertex_coverage`.
     """
     n = Q.shape[0]
     lam = np.linalg.eigvalsh(Q)

@@ -52,15 +52,16 @@ A. Prekopa, "On logarithmic concave measures and functions", Acta Sci. Math.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from math import gamma, sqrt
+from dataclasses import dataclass, replace
+from math import comb, gamma, sqrt
 
 import numpy as np
 from scipy import special, stats
 from scipy.stats import qmc
 
-from . import tolerances as tol
-from .errors import FdsimError
+from fdsim import tolerances as tol
+from fdsim.errors import FdsimError
+from fdsim.sets.zonotope import Zonotope
 
 #: Coverage methods by dimension, see the module docstring.
 COVERAGE_METHODS = {1: "erf", 2: "owens-t"}
@@ -68,6 +69,8 @@ COVERAGE_METHODS = {1: "erf", 2: "owens-t"}
 OWENS_T_CUT = 12.0
 #: Points evaluated together in the planar method (bounds the memory).
 _POINT_CHUNK = 64
+#: Direction-by-facet entries per block of the spherical-radial method.
+_RQMC_CHUNK = 1 << 20
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +114,7 @@ class GaussianPolytope:
     vertices: np.ndarray | None     # (E, 2) CCW, n = 2
     A: np.ndarray | None            # (f, n) unit rows, n >= 3 (and n = 1)
     b: np.ndarray | None
+    outer: tuple[np.ndarray, np.ndarray] | None   # halfspaces of an outer set when A, b describe an inner one
     rqmc_points: int
     repeats: int
     seed: int
@@ -119,7 +123,7 @@ class GaussianPolytope:
     def prepare(cls, R, mu, Q, *, reduce_atol: float = tol.COVERAGE_REDUCE_ATOL,
                 max_facets: int = tol.COVERAGE_MAX_FACETS, rqmc_points: int = tol.RQMC_POINTS,
                 repeats: int = tol.RQMC_REPEATS, seed: int = 0) -> "GaussianPolytope":
-        """Whiten ``R = <c, H>`` (a :class:`~fdsim.zonotope.Zonotope`) for ``N(mu, Q)``."""
+        """Whiten ``R = <c, H>`` (a :class:`~fdsim.sets.zonotope.Zonotope`) for ``N(mu, Q)``."""
         mu = np.asarray(mu, float)
         Q = np.asarray(Q, float)
         n = R.dim
@@ -134,13 +138,18 @@ class GaussianPolytope:
         vertices = A = b = None
         if n == 2:
             vertices = _zonotope_polygon(c, G)
-        else:
-            from .zonotope import Zonotope      # local: keeps this module free of set types
-            Z = Zonotope(c, G)
-            A, b = Z.halfspaces(max_facets=max_facets)
-            nrm = np.linalg.norm(A, axis=1)
-            A, b = A / nrm[:, None], b / nrm
-        return cls(n, W, mu, c, G, shell, vertices, A, b, int(rqmc_points), int(repeats), int(seed))
+        outer = None
+        if n != 2:
+            G = Zonotope(c, G).compact().generators
+            keep = _facet_budget(G, max_facets)
+            if keep is not None:
+                # Inner <c, G_kept> ⊆ R ⊆ outer <c, [G_kept, box of the rest]> (Girard's reduction):
+                # both are evaluated, and half their difference is part of the stated error.
+                rest = np.abs(np.delete(G, keep, axis=1)).sum(axis=1)
+                outer = _unit_halfspaces(Zonotope(c, np.hstack([G[:, keep], np.diag(rest)])), max_facets)
+                G = G[:, keep]
+            A, b = _unit_halfspaces(Zonotope(c, G), max_facets)
+        return cls(n, W, mu, c, G, shell, vertices, A, b, outer, int(rqmc_points), int(repeats), int(seed))
 
     def coverage(self, points, *, gradient: bool = False) -> Coverage:
         """``P(x + r_g in R)`` at each row ``x`` of ``points`` (k, n) or (n,)."""
@@ -156,6 +165,10 @@ class GaussianPolytope:
             val, err, grad = _spherical_radial(self.A, self.b, Z, gradient, self.rqmc_points,
                                                self.repeats, self.seed)
             method = "rqmc"
+            if self.outer is not None:
+                v2, e2, g2 = _spherical_radial(*self.outer, Z, gradient, self.rqmc_points, self.repeats, self.seed)
+                val, err = 0.5 * (val + v2), 0.5 * np.abs(v2 - val) + np.maximum(err, e2)
+                grad = None if grad is None else 0.5 * (grad + g2)
         err = err + self.reduce_error
         if grad is not None:
             grad = grad @ self.W                  # d/dx = W^T d/dz, rows
@@ -204,6 +217,28 @@ def _drop_thin(G: np.ndarray, atol: float) -> tuple[np.ndarray, float]:
     if j <= 0:
         return G, 0.0
     return G[:, np.sort(order[j:])], float(bound[j - 1])
+
+
+def _unit_halfspaces(Z, max_facets):
+    A, b = Z.halfspaces(max_facets=max_facets)
+    nrm = np.linalg.norm(A, axis=1)
+    return A / nrm[:, None], b / nrm
+
+
+def _facet_budget(G: np.ndarray, max_facets: int) -> np.ndarray | None:
+    """Indices of the generators to keep so that the facet count ``2 C(k, n-1)`` of
+    the kept ones (plus ``n`` box generators) stays within ``max_facets``; ``None``
+    when every generator fits.  Kept: the largest by Girard's criterion
+    ``||h||_1 - ||h||_inf`` (what boxing them would lose)."""
+    n, m = G.shape
+    if 2 * comb(m, n - 1) <= max_facets:
+        return None
+    k = m
+    while k > n and 2 * comb(k + n, n - 1) > max_facets:
+        k -= 1
+    A = np.abs(G)
+    crit = A.sum(axis=0) - A.max(axis=0)
+    return np.sort(np.argsort(-crit, kind="stable")[:k])
 
 
 def _zonotope_polygon(c: np.ndarray, G: np.ndarray) -> np.ndarray:
@@ -307,30 +342,31 @@ def _sphere_points(n: int, m: int, repeats: int, seed: int) -> np.ndarray:
 def _spherical_radial(A, b, Z, gradient, m, repeats, seed):
     n = Z.shape[1]
     U = _sphere_points(n, m, repeats, seed).reshape(-1, n)          # (repeats * 2m, n)
-    T = U @ A.T                                                     # (N, f)
+    N = U.shape[0]
     k = Z.shape[0]
-    val = np.empty(k)
-    err = np.empty(k)
-    grad = np.empty((k, n)) if gradient else None
-    pos = T > 0
-    neg = T < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(T != 0, 1.0 / T, 0.0)
-    for i in range(k):
-        s = b - A @ Z[i]                                            # slack at the point (f,)
-        ratio = s[None, :] * inv
-        hi = np.min(np.where(pos, ratio, np.inf), axis=1)
-        lo = np.max(np.where(neg, ratio, -np.inf), axis=1)
-        blocked = np.any((T == 0) & (s[None, :] < 0), axis=1)
-        lo = np.maximum(lo, 0.0)
-        good = (hi > lo) & ~blocked
-        mass = np.where(good, _chi_cdf(hi, n) - _chi_cdf(np.where(good, lo, 0.0), n), 0.0)
-        per = mass.reshape(repeats, -1).mean(axis=1)
-        val[i] = per.mean()
-        err[i] = tol.RQMC_ERROR_SIGMAS * per.std(ddof=1) / sqrt(repeats) + 1e-15
-        if gradient:
-            mom = np.where(good, _chi_moment(hi, n) - _chi_moment(np.where(good, lo, 0.0), n), 0.0)
-            grad[i] = (mom[:, None] * U).mean(axis=0)               # E[w; w in P - z] = d/dz
+    mass = np.zeros((k, N))
+    mom = np.zeros((k, N)) if gradient else None
+    S = b[None, :] - Z @ A.T                                         # slack at each point (k, f)
+    step = max(1, _RQMC_CHUNK // max(A.shape[0], 1))
+    for start in range(0, N, step):
+        T = U[start:start + step] @ A.T                              # (c, f)
+        pos, neg = T > 0, T < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(T != 0, 1.0 / T, 0.0)
+        zero = T == 0
+        for i in range(k):
+            ratio = S[i][None, :] * inv
+            hi = np.min(np.where(pos, ratio, np.inf), axis=1)
+            lo = np.maximum(np.max(np.where(neg, ratio, -np.inf), axis=1), 0.0)
+            good = (hi > lo) & ~np.any(zero & (S[i][None, :] < 0), axis=1)
+            hi_g, lo_g = np.where(good, hi, 0.0), np.where(good, lo, 0.0)
+            mass[i, start:start + step] = _chi_cdf(hi_g, n) - _chi_cdf(lo_g, n)
+            if gradient:
+                mom[i, start:start + step] = _chi_moment(hi_g, n) - _chi_moment(lo_g, n)
+    per = mass.reshape(k, repeats, -1).mean(axis=2)
+    val = per.mean(axis=1)
+    err = tol.RQMC_ERROR_SIGMAS * per.std(axis=1, ddof=1) / sqrt(repeats) + 1e-15
+    grad = (mom @ U) / N if gradient else None                        # E[w; w in P - z] = d/dz
     return np.clip(val, 0.0, 1.0), err, grad
 
 
@@ -405,6 +441,9 @@ class VertexCoverage:
     candidates: np.ndarray | None = None
 
 
+#: The cheaper rule that screens vertices in n >= 3 (Sobol points per scrambling, scramblings).
+SCREEN_POINTS = 64
+SCREEN_REPEATS = 4
 #: Vertices kept in :attr:`VertexCoverage.candidates`.
 CANDIDATES_KEPT = 64
 
@@ -417,7 +456,7 @@ def _support_points(R_z, D: np.ndarray) -> np.ndarray:
 
 def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.COVERAGE_VERTEX_DELTA,
                         screen_delta: float = tol.COVERAGE_SCREEN_DELTA, n_random: int = 512,
-                        seed: int = 12345, starts: int = 8, max_iter: int = 50) -> VertexCoverage:
+                        seed: int = 12345, starts: int = 4, max_iter: int = 12) -> VertexCoverage:
     """``min over the vertices v of R_z of P(v + r_g in R)`` (``gp`` prepared for ``R``).
 
     In the plane every vertex is bounded in a screening pass on an inner
@@ -468,26 +507,29 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
     D = rng.standard_normal((n_random, n))
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     X = _support_points(Rz, D)
-    cv = gp.coverage(X)
+    # Screening and descent on a cheaper rule (fewer directions); the vertices met are
+    # then evaluated with the full rule.
+    cheap = replace(gp, rqmc_points=SCREEN_POINTS, repeats=SCREEN_REPEATS)
+    cv = cheap.coverage(X)
     order = np.argsort(cv.value)[:starts]
-    best = (float(cv.value[order[0]]), float(cv.error[order[0]]), X[order[0]], D[order[0]])
-    evaluated = n_random
+    met = {}
     for s in order:
         x, d = X[s], D[s]
-        seen = set()
         for _ in range(max_iter):
-            c = gp.coverage(x, gradient=True)
-            evaluated += 1
-            if c.value[0] < best[0]:
-                best = (float(c.value[0]), float(c.error[0]), x, d)
             key = tuple(np.sign(d @ Rz.generators).astype(int))
-            if key in seen:
+            if key in met:
                 break
-            seen.add(key)
-            g = c.gradient[0]
+            met[key] = (x, d)
+            g = cheap.coverage(x, gradient=True).gradient[0]
             if not np.any(g):
                 break
             d = -g / np.linalg.norm(g)
             x = _support_points(Rz, d[None, :])[0]
+    pts = np.array([v[0] for v in met.values()])
+    dirs = np.array([v[1] for v in met.values()])
+    full = gp.coverage(pts)
+    i = int(np.argmin(full.value))
+    best = (float(full.value[i]), float(full.error[i]), pts[i], dirs[i])
+    evaluated = len(met)
     return VertexCoverage(best[2], best[0], best[1], "local-search", best[3], evaluated, n_random,
                           best[2][None, :])
