@@ -13,6 +13,9 @@ MEMBERSHIP_RTOL = 1e-9
 MRPI_RTOL = 1e-6
 #: Largest facet count the enumeration of Theorem 5.3 will attempt.
 MAX_FACETS = 50_000
+#: The same limit in three dimensions, where each normal is a 3-vector of 2x2
+#: determinants and a million facets take about a second.
+MAX_FACETS_3D = 2_000_000
 #: Eigenvalues of a covariance below -COV_PSD_ATOL * scale make it indefinite.
 COV_PSD_ATOL = 1e-10
 #: Symmetry tolerance for covariances (relative).

@@ -72,7 +72,7 @@ def analyse(
     confidence_set: str = "paper",
     mrpi_rtol: float = tol.MRPI_RTOL,
     mdf_method: str = "auto",
-    max_facets: int = tol.MAX_FACETS,
+    max_facets: int | None = None,
     gaussian_scale: float = 1.0,
 ) -> Analysis:
     """Run the whole analysis.

@@ -15,8 +15,13 @@ from math import comb
 
 import numpy as np
 
+from itertools import combinations
+
+from scipy.optimize import linprog
+
 from fdsim import tolerances as tol
-from fdsim.sets.zonotope import Zonotope
+from fdsim.errors import FdsimError
+from fdsim.sets.zonotope import Zonotope, nx_cross
 
 FAULT_KINDS = ("actuator", "sensor")
 
@@ -116,8 +121,7 @@ def compute_mdf(
         return FaultMDF(kind, index, direction, np.inf, "none", None, None, 0, None, None, None)
     f_lp = None
     if method in ("auto", "lp", "both") or facets is None:
-        zn = D.norm(direction)
-        f_lp = 0.0 if not np.isfinite(zn) else 1.0 / zn
+        f_lp = mdf_lp_certified(D, direction).mdf
     f_fac = normal = offset = None
     n_fac = 0
     if facets is not None and method in ("auto", "facets", "both"):
@@ -142,11 +146,116 @@ def compute_mdf(
                     R + direction * f)
 
 
-def difference_facets(R: Zonotope, max_facets: int = tol.MAX_FACETS):
+def difference_facets(R: Zonotope, max_facets: int | None = None):
     """H-representation of ``<0, 2 H_R>`` or ``None`` when its facet count
-    ``2 C(m, n_y - 1)`` exceeds ``max_facets``."""
+    ``2 C(m, n_y - 1)`` exceeds ``max_facets`` (default ``tol.MAX_FACETS``, and
+    ``tol.MAX_FACETS_3D`` in three dimensions, where the cross products are
+    2x2 determinants and the enumeration stays cheap)."""
+    if max_facets is None:
+        max_facets = tol.MAX_FACETS_3D if R.dim == 3 else tol.MAX_FACETS
     D = Zonotope(np.zeros(R.dim), 2.0 * R.generators).compact()
     count = 2 * comb(D.n_generators, max(R.dim - 1, 0))
     if count > max_facets:
         return None, count
     return D.halfspaces(max_facets=max_facets), count
+
+
+@dataclass(frozen=True, eq=False)
+class CertifiedLP:
+    """The LP value of the MDF with the certificate that makes it an upper bound.
+
+    ``mdf = h_D(y) / (y^T lambda)`` for a direction ``y`` (the equality duals of
+    the zonotope-norm programme, polished by a local facet search).  For every
+    ``y`` with ``y^T lambda > 0`` this ratio is at least the distance from the
+    origin to the boundary of ``D`` along ``lambda``, because the support
+    function bounds the gauge (``f lambda in D`` implies ``f y^T lambda <=
+    h_D(y)``).  So the value never falls below the MDF, whatever entries the
+    solver dropped (HiGHS drops matrix entries under 1e-9) or rounded; the
+    sums are rounded upward.  ``raw`` is HiGHS's primal optimum, which can be
+    below; ``polish_steps``: facet searches that lowered the bound.
+    """
+
+    mdf: float
+    normal: np.ndarray
+    raw: float
+    polish_steps: int
+
+
+def _ratio(G: np.ndarray, y: np.ndarray, lam: np.ndarray) -> float:
+    """``h_<0,G>(y) / (y^T lam)``, rounded upward (``inf`` when ``y^T lam <= 0``)."""
+    den = float(y @ lam)
+    if not den > 0:
+        return np.inf
+    terms = np.abs(y @ G)
+    u = np.finfo(float).eps
+    num = float(terms.sum()) * (1.0 + 2.0 * (terms.size + lam.size) * u)
+    return num / (den * (1.0 - 2.0 * lam.size * u))
+
+
+def _polish(G: np.ndarray, y: np.ndarray, lam: np.ndarray, best: float, width: int, rounds: int):
+    """Local facet search around ``y``: the facet normals spanned by ``n - 1`` of the
+    ``width`` generators most nearly orthogonal to ``y`` (Lemma 2.1), kept when they
+    lower the bound."""
+    n, m = G.shape
+    steps = 0
+    lengths = np.linalg.norm(G, axis=0)
+    for _ in range(rounds):
+        cosines = np.abs(y @ G) / (lengths * np.linalg.norm(y))
+        near = np.argsort(cosines, kind="stable")[:min(width, m)]
+        if n == 1:
+            cands = np.ones((1, 1))
+        else:
+            combos = np.array(list(combinations(near, n - 1)))
+            cands = nx_cross(np.moveaxis(G[:, combos], 0, 1))
+        improved = False
+        for c in cands:
+            nc = np.linalg.norm(c)
+            if not nc > 0:
+                continue
+            c = c / nc
+            c = c if c @ lam > 0 else -c
+            r = _ratio(G, c, lam)
+            if r < best:
+                best, y, improved = r, c, True
+        if not improved:
+            break
+        steps += 1
+    return best, y, steps
+
+
+def mdf_lp_certified(D: Zonotope, direction: np.ndarray, *, width: int = 16, rounds: int = 6) -> CertifiedLP:
+    """MDF along ``direction`` from the zonotope-norm LP, as a certified upper
+    bound (:class:`CertifiedLP`); ``D = <0, H~'>`` (proof of Theorem 5.3).
+
+    The LP ``max s : H xi = s lambda_bar, |xi| <= 1`` is solved by HiGHS on the
+    scaled generators; its equality duals give ``y``, and ``h_D(y) / (y^T lambda)``
+    is evaluated on the unscaled generators.  A flat ``D`` goes through
+    :meth:`Zonotope.norm` (``lambda`` outside its span: MDF 0).
+    """
+    z = D.compact()
+    G = z.generators
+    n, m = G.shape
+    lam = np.asarray(direction, float)
+    if m == 0 or z._range_basis()[1] < n:
+        zn = D.norm(lam)
+        f = 0.0 if not np.isfinite(zn) else 1.0 / zn
+        return CertifiedLP(float(f), np.full(n, np.nan), float(f), 0)
+    nrm = float(np.linalg.norm(lam))
+    lam_bar = lam / nrm
+    scale = float(np.abs(G).sum(axis=1).max())
+    A_eq = np.hstack([G / scale, -lam_bar[:, None]])
+    cost = np.zeros(m + 1)
+    cost[m] = -1.0
+    bounds = [(-1.0, 1.0)] * m + [(0.0, None)]
+    opts = {"primal_feasibility_tolerance": tol.LP_FEASIBILITY_TOL,
+            "dual_feasibility_tolerance": tol.LP_FEASIBILITY_TOL}
+    res = linprog(cost, A_eq=A_eq, b_eq=np.zeros(n), bounds=bounds, method="highs", options=opts)
+    if res.status != 0:
+        raise FdsimError(f"MDF linear programme failed: {res.message}")
+    raw = float(res.x[m]) * scale / nrm
+    y = np.asarray(res.eqlin.marginals, float)
+    if not np.any(y):
+        y = lam_bar.copy()
+    y = y if y @ lam > 0 else -y
+    best, y, steps = _polish(G, y, lam, _ratio(G, y, lam), width, rounds)
+    return CertifiedLP(float(best), y / np.linalg.norm(y), raw, steps)
