@@ -76,3 +76,8 @@ CALIBRATION_ATOL = 1e-9
 COVERAGE_VERTEX_DELTA = 1e-8
 #: Tolerance of the inner polygon used to screen vertices (whitened units).
 COVERAGE_SCREEN_DELTA = 1e-4
+#: Frank-Wolfe duality gap, in log-coverage, at which the faulty adversary stops.
+ADVERSARY_GAP_TOL = 1e-6
+#: Largest facet count of R for which healthy worst-case runs with n_y >= 3 search
+#: the vertex of smallest coverage (the spherical-radial rule costs facets x directions).
+ADVERSARY_MAX_FACETS = 20_000

@@ -350,11 +350,20 @@ def _spherical_radial(A, b, Z, gradient, m, repeats, seed):
     step = max(1, _RQMC_CHUNK // max(A.shape[0], 1))
     for start in range(0, N, step):
         T = U[start:start + step] @ A.T                              # (c, f)
-        pos, neg = T > 0, T < 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(T != 0, 1.0 / T, 0.0)
-        zero = T == 0
+        if not np.all(S > 0):
+            pos, neg = T > 0, T < 0
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = np.where(T != 0, 1.0 / T, 0.0)
+            zero = T == 0
         for i in range(k):
+            if np.all(S[i] > 0):
+                # The point is inside: the ray leaves once, at 1 / max_f (u . a_f) / s_f.
+                gauge = np.max(T * (1.0 / S[i])[None, :], axis=1)
+                hi_g = np.where(gauge > 0, 1.0 / np.maximum(gauge, 1e-300), np.inf)
+                mass[i, start:start + step] = _chi_cdf(hi_g, n)
+                if gradient:
+                    mom[i, start:start + step] = _chi_moment(hi_g, n)
+                continue
             ratio = S[i][None, :] * inv
             hi = np.min(np.where(pos, ratio, np.inf), axis=1)
             lo = np.maximum(np.max(np.where(neg, ratio, -np.inf), axis=1), 0.0)
@@ -442,8 +451,8 @@ class VertexCoverage:
 
 
 #: The cheaper rule that screens vertices in n >= 3 (Sobol points per scrambling, scramblings).
-SCREEN_POINTS = 64
-SCREEN_REPEATS = 4
+SCREEN_POINTS = 32
+SCREEN_REPEATS = 2
 #: Vertices kept in :attr:`VertexCoverage.candidates`.
 CANDIDATES_KEPT = 64
 
@@ -452,6 +461,11 @@ def _support_points(R_z, D: np.ndarray) -> np.ndarray:
     """Support points (k, n) of ``R_z`` in the directions D (k, n)."""
     G = R_z.generators
     return R_z.center[None, :] + (np.where(D @ G >= 0, 1.0, -1.0)) @ G.T
+
+
+def screening_rule(gp: GaussianPolytope) -> GaussianPolytope:
+    """The same set with the cheaper rule (``SCREEN_POINTS``, ``SCREEN_REPEATS``) in n >= 3."""
+    return gp if gp.dim <= 2 else replace(gp, rqmc_points=SCREEN_POINTS, repeats=SCREEN_REPEATS)
 
 
 def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.COVERAGE_VERTEX_DELTA,
@@ -509,7 +523,7 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
     X = _support_points(Rz, D)
     # Screening and descent on a cheaper rule (fewer directions); the vertices met are
     # then evaluated with the full rule.
-    cheap = replace(gp, rqmc_points=SCREEN_POINTS, repeats=SCREEN_REPEATS)
+    cheap = screening_rule(gp)
     cv = cheap.coverage(X)
     order = np.argsort(cv.value)[:starts]
     met = {}

@@ -41,6 +41,7 @@ import numpy as np
 
 from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
+from fdsim.simulation.adversary import faulty_target, healthy_target
 
 #: Runs per block: the unit of randomness.  Changing it changes the numbers.
 BLOCK_RUNS = 16384
@@ -142,7 +143,7 @@ class SimulationPlan:
     H_W: np.ndarray                # bounded input generators in the error equation
     c_W: np.ndarray
     burn_in: int
-    worst_signs: np.ndarray | None  # (K, p_b, n_vertices) int8
+    worst_signs: np.ndarray | None  # (K, p_b, n_vertices): signs (int8), or float coefficients in [-1, 1]
     worst_init: np.ndarray | None   # (n_x, n_vertices)
     worst_directions: np.ndarray | None
     model: object = None
@@ -179,11 +180,28 @@ def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray):
     return signs, init
 
 
-def worst_case_directions(R_z, n_random: int = 512, seed: int = 12345) -> np.ndarray:
+def _coverage_affordable(R) -> bool:
+    from math import comb
+
+    from fdsim import tolerances as tol
+    m = R.compact().n_generators
+    return 2 * comb(m, R.dim - 1) <= tol.ADVERSARY_MAX_FACETS
+
+
+def worst_case_directions(R_z, n_random: int = 512, seed: int = 12345, analysis=None) -> np.ndarray:
     """Target directions, one per vertex of ``R_z`` in the plane (the bisector of the
     two edge normals, inside the vertex's normal cone); otherwise seeded random
-    directions (and both signs in one dimension)."""
+    directions (and both signs in one dimension).  For ``n_y >= 3`` with an
+    ``analysis`` whose ``R`` has at most ``ADVERSARY_MAX_FACETS`` facets, the first
+    random direction is replaced by the support direction of the vertex of smallest
+    coverage found by :func:`fdsim.simulation.adversary.healthy_target`."""
     n = R_z.dim
+    if n >= 3 and analysis is not None and _coverage_affordable(analysis.R):
+        rng = np.random.default_rng(seed)
+        d = rng.standard_normal((n, n_random))
+        d /= np.linalg.norm(d, axis=0)
+        d[:, 0] = healthy_target(analysis, n_random=n_random, seed=seed).direction
+        return d
     if n == 1:
         return np.array([[1.0, -1.0]])
     if n == 2:
@@ -259,15 +277,25 @@ def make_plan(
     signs = w_init = dirs = None
     if disturbance == "worst":
         if fault is None:
-            dirs = worst_case_directions(analysis.R_z)
+            dirs = worst_case_directions(analysis.R_z, analysis=analysis)
+            signs, w_init = _worst_case_tables(model, analysis, steps, dirs)
         else:
-            # Hide the fault: push r_z back across the facet of R ⊕ -R that lambda f* hits
-            # (the faulty set touches R there), or against lambda when no facet is known.
             fm = analysis.fault(fault.kind, fault.index)
             d = fm.facet_normal if fm.facet_normal is not None else fm.direction
             nrm = np.linalg.norm(d)
-            dirs = (-d / nrm)[:, None] if nrm > 0 else worst_case_directions(analysis.R_z)[:, :1]
-        signs, w_init = _worst_case_tables(model, analysis, steps, dirs)
+            if n_y <= 2 and nrm > 0 and fm.simulable:
+                # The hardest reachable r_z,K: Frank-Wolfe on log P(x + lambda f + r_g in R),
+                # realised by the same convex combination of sign tables (fdsim.simulation.adversary).
+                tgt = faulty_target(model, analysis, fm, fault.magnitude, steps)
+                S, init = _worst_case_tables(model, analysis, steps, tgt.directions)
+                signs = (S.astype(float) @ tgt.weights)[:, :, None]
+                w_init = (init @ tgt.weights)[:, None]
+                dirs = tgt.directions[:, :1]
+            else:
+                # Push r_z back across the facet of R ⊕ -R that lambda f* hits (the faulty set
+                # touches R there), or against lambda when no facet is known.
+                dirs = (-d / nrm)[:, None] if nrm > 0 else worst_case_directions(analysis.R_z)[:, :1]
+                signs, w_init = _worst_case_tables(model, analysis, steps, dirs)
     plant = None
     if mode == "plant":
         K = model.K if feedback is None else feedback
