@@ -287,9 +287,9 @@ def make_plan(
                 # The hardest reachable r_z,K: Frank-Wolfe on log P(x + lambda f + r_g in R),
                 # realised by the same convex combination of sign tables (fdsim.simulation.adversary).
                 tgt = faulty_target(model, analysis, fm, fault.magnitude, steps)
-                S, init = _worst_case_tables(model, analysis, steps, tgt.directions)
+                S, e1 = _worst_case_tables(model, analysis, steps, tgt.directions)
                 signs = (S.astype(float) @ tgt.weights)[:, :, None]
-                w_init = (init @ tgt.weights)[:, None]
+                w_init = (e1 @ tgt.weights)[:, None]
                 dirs = tgt.directions[:, :1]
             else:
                 # Push r_z back across the facet of R ⊕ -R that lambda f* hits (the faulty set
