@@ -26,9 +26,13 @@ Bounded disturbance models (``xi`` are the generator coefficients of ``W_z`` and
     are ``sign(d^T C A_cl^{K-1-k} [E_z H_w, -L F_z H_v])`` and the initial bounded
     error is the support point of ``E_z`` in direction ``(C A_cl^{K-1})^T d``.
     Healthy runs cycle systematically through the vertices of ``R_z`` (in the
-    plane; random directions from a fixed seed otherwise); faulty runs use
-    ``d = -n``, with ``n`` the normal of the facet of ``R ⊕ -R`` hit by
-    ``lambda f*`` (hiding the fault where the faulty set touches ``R``).  The coverage ``x -> P(x + r_g in R)`` is
+    plane; otherwise seeded random directions, the first replaced by the vertex
+    of smallest coverage found by :func:`fdsim.simulation.adversary.healthy_target`).
+    Faulty runs (n_y <= 2) aim at the reachable point that maximises the miss
+    probability ``P(x + lambda f + r_g in R)``, found by Frank-Wolfe
+    (:func:`fdsim.simulation.adversary.faulty_target`) and driven by a convex
+    combination of sign tables; for n_y >= 3 they use ``d = -n``, with ``n`` the
+    normal of the facet of ``R ⊕ -R`` hit by ``lambda f*``.  The coverage ``x -> P(x + r_g in R)`` is
     log-concave, so its minimum over ``R_z`` is at a vertex.
 """
 from __future__ import annotations

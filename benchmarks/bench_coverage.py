@@ -1,0 +1,56 @@
+"""Figures of the calibrated confidence sets and of the coverage-argued adversaries.
+
+Prints, for the shipped scenarios: per confidence set (paper, exact-box,
+calibrated) the scale relative to the paper's radius, P(r_g in R_g), the
+smallest coverage over the vertices of R_z and every MDF; per fault the miss
+probability at the Frank-Wolfe target and at the facet-normal point; the
+facet/LP agreement; and the analysis times.
+
+    python benchmarks/bench_coverage.py [--tri3]
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from fdsim.analysis import analyse
+from fdsim.analysis.calibration import worst_vertex
+from fdsim.scenario import load_scenario
+from fdsim.simulation.adversary import faulty_target, healthy_target
+
+
+def main(tri3: bool) -> None:
+    for name in ("vehicle", "manipulator"):
+        sc = load_scenario(f"scenarios/{name}.toml")
+        print(f"## {name}")
+        print("set | scale | P(r_g in R_g) | min vertex coverage | " + " | ".join(
+            f.label for f in analyse(sc.model, sc.alpha).faults) + " | seconds")
+        base = None
+        for cs in ("paper", "exact-box", "calibrated"):
+            t = time.perf_counter()
+            an = analyse(sc.model, sc.alpha, cs)
+            dt = time.perf_counter() - t
+            g = an.gaussian
+            w = worst_vertex(an.R_z, g.mu, g.Q, an.confidence.radius)
+            base = base or an
+            mdfs = " | ".join(f"{f.mdf:.4g} ({f.mdf / b.mdf - 1:+.1%})" for f, b in zip(an.faults, base.faults))
+            print(f"{cs} | {an.confidence.scale:.4f} | {an.confidence.probability:.4f} | {w.coverage:.6f} "
+                  f"(+-{w.error:.1e}) | {mdfs} | {dt:.1f}")
+        print("fault | miss P at Frank-Wolfe target | at facet-normal point | ratio | FW gap | facets/LP rel. diff")
+        for fm in base.faults:
+            tg = faulty_target(sc.model, base, fm, fm.mdf, sc.simulation.steps)
+            print(f"{fm.label} | {tg.coverage:.6g} | {tg.facet_coverage:.6g} | {tg.coverage / tg.facet_coverage:.3f} "
+                  f"| {tg.gap:.1e} | {fm.agreement:.1e}")
+    if tri3:
+        sc = load_scenario("scenarios/tri3.toml")
+        an = analyse(sc.model, sc.alpha)
+        print("## tri3")
+        print("facets", an.facet_count, "agreement", max(f.agreement for f in an.faults))
+        t = time.perf_counter()
+        h = healthy_target(an)
+        print(f"healthy vertex search: chosen {h.coverage:.6f} (+-{h.error:.1e}), best of 512 random "
+              f"{h.random_coverage:.6f}, {time.perf_counter() - t:.1f} s")
+
+
+if __name__ == "__main__":
+    main("--tri3" in sys.argv)
