@@ -52,6 +52,7 @@ def _prepared(analysis) -> GaussianPolytope:
 
 _GP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _HEALTHY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_FAULTY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def reach_generators(model, analysis, steps: int) -> np.ndarray:
@@ -134,7 +135,16 @@ class FaultyTarget:
 
 def faulty_target(model, analysis, fault_mdf, magnitude: float, steps: int, *,
                   gap_tol: float = tol.ADVERSARY_GAP_TOL, max_iter: int = 200) -> FaultyTarget:
-    """Frank-Wolfe maximisation of ``log P(x + lambda f + r_g in R)`` over the reachable set."""
+    """Frank-Wolfe maximisation of ``log P(x + lambda f + r_g in R)`` over the reachable set
+    (cached per analysis, fault, magnitude, steps and settings)."""
+    key = (fault_mdf.kind, fault_mdf.index, float(magnitude), int(steps), float(gap_tol), int(max_iter))
+    per = _FAULTY_CACHE.setdefault(analysis, {})
+    if key not in per:
+        per[key] = _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter)
+    return per[key]
+
+
+def _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter) -> FaultyTarget:
     gp = _prepared(analysis)
     G = reach_generators(model, analysis, steps)
     c = analysis.R_z.center
