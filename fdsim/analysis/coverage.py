@@ -138,6 +138,7 @@ class GaussianPolytope:
         vertices = A = b = None
         if n == 2:
             vertices = _zonotope_polygon(c, G)
+            vertices.setflags(write=False)
         outer = None
         if n != 2:
             G = Zonotope(c, G).compact().generators
@@ -269,6 +270,21 @@ def _interval(A, b, Z, gradient):
     return val, err, grad
 
 
+def _edge_geometry(V: np.ndarray):
+    """Unit directions ``u``, outward normals, offsets ``h0 = n . a``, ``s_a0 = u . a``
+    and lengths of the non-degenerate edges of the CCW polygon ``V``."""
+    e = np.roll(V, -1, axis=0) - V
+    length = np.linalg.norm(e, axis=1)
+    ok = length > 0
+    Va, e, length = V[ok], e[ok], length[ok]
+    u = e / length[:, None]
+    nrm = np.stack([u[:, 1], -u[:, 0]], axis=1)          # outward for CCW
+    return u, nrm, np.einsum("ij,ij->i", nrm, Va), np.einsum("ij,ij->i", u, Va), length
+
+
+_GEOMETRY: "dict[int, tuple]" = {}
+
+
 def _planar(V: np.ndarray, Z: np.ndarray, gradient: bool):
     """Exact N(0, I) mass of the polygon ``V - z`` for each row ``z`` of ``Z``."""
     k = Z.shape[0]
@@ -276,14 +292,14 @@ def _planar(V: np.ndarray, Z: np.ndarray, gradient: bool):
     err = np.empty(k)
     grad = np.empty((k, 2)) if gradient else None
     E = V.shape[0]
-    e = np.roll(V, -1, axis=0) - V                       # edge vectors (E, 2)
-    length = np.linalg.norm(e, axis=1)
-    ok = length > 0
-    Va, e, length = V[ok], e[ok], length[ok]
-    u = e / length[:, None]
-    nrm = np.stack([u[:, 1], -u[:, 0]], axis=1)          # outward for CCW
-    h0 = np.einsum("ij,ij->i", nrm, Va)                  # distance of each edge line from the origin
-    sa0 = np.einsum("ij,ij->i", u, Va)
+    hit = _GEOMETRY.get(id(V))
+    if hit is None or hit[0] is not V:
+        hit = (V, _edge_geometry(V))
+        if not V.flags.writeable:          # only the read-only vertex arrays of prepared sets are cached
+            if len(_GEOMETRY) > 64:
+                _GEOMETRY.clear()
+            _GEOMETRY[id(V)] = hit
+    u, nrm, h0, sa0, length = hit[1]
     eps = np.finfo(float).eps
     for start in range(0, k, _POINT_CHUNK):
         z = Z[start:start + _POINT_CHUNK]                # (c, 2)

@@ -177,7 +177,7 @@ def _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_it
             break
         step = s - x
         res = optimize.minimize_scalar(lambda t: -np.log(max(value(x + t * step), 1e-300)),
-                                       bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-8})
+                                       bounds=(0.0, 1.0), method="bounded", options={"xatol": 1e-6})
         t = float(res.x)
         if value(x + t * step) < cval:
             t = 0.0
