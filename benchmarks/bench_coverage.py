@@ -6,7 +6,10 @@ smallest coverage over the vertices of R_z and every MDF; per fault the miss
 probability at the Frank-Wolfe target and at the facet-normal point; the
 facet/LP agreement; and the analysis times.
 
-    python benchmarks/bench_coverage.py [--tri3]
+    python benchmarks/bench_coverage.py [--tri3] [--mc]
+
+``--mc``: seeded Monte Carlo (60 000 runs) of the steady false-alarm rate with the
+``worst`` adversary aimed at the worst vertex, paper box against calibrated set.
 """
 from __future__ import annotations
 
@@ -52,5 +55,29 @@ def main(tri3: bool) -> None:
               f"{h.random_coverage:.6f}, {time.perf_counter() - t:.1f} s")
 
 
+def false_alarms() -> None:
+    from dataclasses import replace
+
+    from fdsim.simulation.engine import _worst_case_tables, make_plan, run
+    from fdsim.stats import check_rate
+    from fdsim.study import hybrid_detector
+
+    for name, steps in (("vehicle", 12), ("manipulator", 300)):
+        sc = load_scenario(f"scenarios/{name}.toml")
+        for cs in ("paper", "calibrated"):
+            an = analyse(sc.model, sc.alpha, cs)
+            g = an.gaussian
+            w = worst_vertex(an.R_z, g.mu, g.Q, an.confidence.radius)
+            plan = make_plan(sc.model, an, steps=steps, onset=10, disturbance="worst")
+            signs, init = _worst_case_tables(sc.model, an, steps, w.direction[:, None])
+            plan = replace(plan, worst_signs=signs, worst_init=init, worst_directions=w.direction[:, None])
+            c = next(iter(run(plan, [hybrid_detector(an)], 60_000, 2026, jobs=1).values()))
+            r = check_rate(int(c.alarms[-1]), c.runs, sc.alpha, 0.99)
+            print(f"{name} {cs}: false alarms {r.failures}/{r.runs} = {r.rate:.4f}, 99% CI "
+                  f"[{r.ci_low:.4f}, {r.ci_high:.4f}], {r.verdict}; worst-vertex coverage {w.coverage:.6f}")
+
+
 if __name__ == "__main__":
     main("--tri3" in sys.argv)
+    if "--mc" in sys.argv:
+        false_alarms()
