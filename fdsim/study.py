@@ -244,6 +244,15 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
     truth = opts.truth
     sim_model = model if truth is None else truth.model
     sim_analysis = simulation_analysis(analysis, truth, sc.mrpi_rtol)
+    # Detectors per disturbance model (a chi-square test is moment-matched to each); same names and labels.
+    per_model = {} if detectors is None else None
+
+    def dets_for(disturbance):
+        if per_model is None:
+            return dets
+        if disturbance not in per_model:
+            per_model[disturbance] = build_detectors(sc, analysis, opts, disturbance=disturbance)
+        return per_model[disturbance]
     feedback = model.K
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     steps_frames, fa_rows, det_rows, conf_rows, pow_rows, worst, skipped = [], [], [], [], [], [], []
@@ -262,7 +271,7 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
         for j, target in enumerate(totals):
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
             cb = (lambda n, d0=done, t=target: progress(label, d0 + n, t)) if progress else None
-            part = run(plan, dets, target - done, seed, opts.jobs, cb, isolate, first_run=done)
+            part = run(plan, dets_for(plan.disturbance), target - done, seed, opts.jobs, cb, isolate, first_run=done)
             if counts is None:
                 counts = part
             else:

@@ -24,7 +24,7 @@ from fdsim.analysis.core import analyse
 from fdsim.errors import FdsimError
 from fdsim.model import make_model
 from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
-from fdsim.stats import clopper_pearson
+from fdsim.stats import Verdict, clopper_pearson
 from fdsim.study import DETECTOR_BUILDERS, config_seed, hybrid_detector, options_from_scenario
 from fdsim.sets.zonotope import Zonotope
 
@@ -324,25 +324,41 @@ def test_comparison_table_and_claim(vehicle, vehicle_analysis):
     # One healthy run per method: the same false-alarm rate on every row of a method.
     assert (t.groupby("method")["steady_false_alarm_rate"].nunique() == 1).all()
     claim = pp.paper_claim(t, an, bo)
-    assert claim["mdf_smaller_all"] is True
-    assert all(m["ratio"] < 1 for m in claim["mdf"])
-    # Detection, paired run by run (seed of the scenario, 1500 runs, K = 40): never
-    # slower; faster at the hybrid MDFs and for the actuator faults at the bounded
-    # MDFs; a tie for the sensor faults at the bounded MDFs, where both methods
+    assert claim.mdf.verdict is Verdict.HOLDS
+    assert all(m.ratio < 1 and m.verdict is Verdict.HOLDS for m in claim.mdf.checks)
+    # Detection, paired run by run (seed of the scenario, 1500 runs, K = 40):
+    # faster at the hybrid MDFs and for the actuator faults at the bounded MDFs;
+    # no difference for the sensor faults at the bounded MDFs, where both methods
     # detect at the first faulty step in every run.
-    det = {(d["fault"], d["magnitude_basis"]): d for d in claim["detection"]}
+    det = {(d.fault, d.magnitude_basis): d for d in claim.detection.checks}
     assert len(det) == 8
-    assert [d["outcome"] for d in claim["detection"]].count("slower") == 0
     faster = {(f, "hybrid_mdf") for f in ("f1", "f2", "s1", "s2")} | {("f1", "bounded_mdf"), ("f2", "bounded_mdf")}
     for key, d in det.items():
-        assert d["outcome"] == ("faster" if key in faster else "tie"), (key, d)
-    for f in ("s1", "s2"):
-        d = det[(f, "bounded_mdf")]
-        assert d["hybrid_mean_delay"] == d["bounded_mean_delay"] == 1.0
-        assert d["hybrid_earlier_fraction"] == d["hybrid_later_fraction"] == 0.0
-    assert claim["detection_faster"] is True
-    assert "MDF smaller for 4/4 faults" in claim["statement"]
-    assert "detection faster in 6, tied in 2, slower in 0 of 8 paired configurations" in claim["statement"]
+        if key in faster:
+            assert d.verdict is Verdict.HOLDS and d.later == 0 and d.earlier > 0, (key, d)
+        else:
+            assert d.no_difference and d.verdict is Verdict.INCONCLUSIVE and d.test is None, (key, d)
+            assert d.hybrid_mean == d.bounded_mean == 1.0
+    assert claim.detection.verdict is Verdict.HOLDS
+    # Isolation: at the bounded MDF of s2 the fault lies beyond the hybrid faulty
+    # sets (never isolated), while bounded-only isolates it in some runs.
+    iso = {(d.fault, d.magnitude_basis): d for d in claim.isolation.checks}
+    slow = iso[("s2", "bounded_mdf")]
+    assert slow.verdict is Verdict.VIOLATED and slow.earlier == 0 and slow.later > 0
+    assert claim.isolation.verdict is Verdict.VIOLATED
+    assert claim.verdict is Verdict.VIOLATED
+    # The paired columns are counts / runs: the checks recover them exactly.
+    for (f, basis), d in det.items():
+        row = t[(t["fault"] == f) & (t["magnitude_basis"] == basis) & (t["method"] == "bounded")].iloc[0]
+        assert d.earlier == round(row["hybrid_earlier_fraction"] * 1500)
+        assert d.level == pytest.approx(1 - 0.01 / 8)
+    # One slower configuration does not sink the other parts: the text gives one line per part.
+    text = claim.statement
+    assert "MDF smaller: holds (smaller for 4 of 4 faults" in text
+    assert ("detection faster: holds (faster in 6, slower in 0, no difference in 2, undecided in 0 of 8 paired "
+            "configurations)") in text
+    assert "isolation faster: violated" in text and "slower at s2 at the bounded MDF" in text
+    assert "does NOT hold" not in text
 
 
 def test_chi2_false_alarm_exceeds_alpha_under_the_worst_case(vehicle, vehicle_analysis):
@@ -360,11 +376,6 @@ def test_chi2_false_alarm_exceeds_alpha_under_the_worst_case(vehicle, vehicle_an
     assert hi <= sc.alpha, (counts["hybrid"].alarms[-1], hi)
 
 
-def test_paired_outcome_sign_test():
-    assert pp._paired_outcome(0.6, 0.1, 1000, 0.99)["outcome"] == "faster"
-    assert pp._paired_outcome(0.1, 0.6, 1000, 0.99)["outcome"] == "slower"
-    assert pp._paired_outcome(0.0, 0.0, 1000, 0.99)["outcome"] == "tie"
-    assert pp._paired_outcome(0.051, 0.049, 1000, 0.99)["outcome"] == "tie"
 
 
 # --------------------------------------------------------------- bad input
@@ -435,7 +446,10 @@ def test_cli_run_with_comparison(tmp_path, capsys):
     assert set(table["method"]) >= {"hybrid", "bounded", "chi2"}
     assert len(doc["comparison"]) == len(table)
     claim = doc["paper_claim"]
-    assert set(claim) >= {"holds", "mdf_smaller_all", "detection_faster", "isolation_faster", "statement"}
+    assert set(claim["parts"]) == {"mdf", "detection", "isolation"}
+    assert {p["verdict"] for p in claim["parts"].values()} <= {"holds", "violated", "inconclusive"}
+    assert claim["verdict"] in {"holds", "violated", "inconclusive"} and "statement" in claim
+    assert len(claim["parts"]["detection"]["checks"]) == 8
     assert doc["kappa"] == 3.0
     # The comparison's healthy run is the study's: same seed key, same rates.
     for e in fa:
@@ -449,7 +463,8 @@ def test_cli_text_output_and_kappa(tmp_path, capsys):
                         "--disturbance", "uniform", "--no-power", "--kappa", "2", "--out", str(tmp_path))
     assert rc == 0, err
     assert "Comparison (Fig. 8 style; disturbance uniform, kappa = 2" in out
-    assert "The paper's claim" in out
+    assert "Paper claim (Section 6.2) on vehicle, part by part" in out
+    assert "MDF smaller: " in out and "detection faster: " in out and "isolation faster: " in out
     assert (tmp_path / "vehicle" / "comparison.csv").is_file()
 
 

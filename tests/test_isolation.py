@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from fdsim.analysis import analyse
-from fdsim.detectors import SetDetector
+from fdsim.simulation.detectors import SetDetector
 from fdsim.scenario import load_scenario
-from fdsim.simulate import FaultInjection, make_plan, simulate_block
-from fdsim.study import hybrid_detector
-from fdsim.zonotope import Zonotope
+from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
+from fdsim.methods.registry import hybrid_detector
+from fdsim.sets.zonotope import Zonotope
 
 SEED = np.random.SeedSequence(8_2024)
 

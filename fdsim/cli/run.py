@@ -247,7 +247,7 @@ def cmd_run(args) -> int:
 
                 doc["kappa"] = opts.kappa
                 doc["comparison"] = comparison_records(comparison.table)
-                doc["paper_claim"] = comparison.claim
+                doc["paper_claim"] = comparison.claim.as_dict() if comparison.claim is not None else None
             print(json.dumps(doc, indent=2))
         else:
             size = f"{opts.runs} runs" if opts.max_runs is None else f"{opts.runs} to {opts.max_runs} runs (auto)"

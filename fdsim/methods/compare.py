@@ -31,9 +31,18 @@ noise), so that every rate and every delay is paired:
     ============================  ====================  =========================
 
     *Moment-matched* replaces the bounded inputs by independent noises of the
-    same mean and covariance under the chosen disturbance model: generator
-    coefficients ``U[-1, 1]`` have variance 1/3 (``uniform``), random signs
-    variance 1 (``vertex``; also used for ``worst``, whose inputs are vertices).
+    same mean and covariance, separately for each disturbance model the test
+    is judged under (:data:`CHI2_MATCHED_MODEL`): generator coefficients
+    ``U[-1, 1]`` have variance 1/3 (``uniform``), random signs variance 1
+    (``vertex``).  Under ``worst`` the test is the one matched to ``uniform``,
+    the nominal random model: the adversary is not a distribution but a
+    deterministic sign sequence chosen per target vertex (its coefficients
+    have mean ``+-1`` per run, not 0), so there are no moments of its own to
+    match, and the point of the ``worst`` rows is how a test designed for
+    random disturbances fares against it.  (Matching the adversary's
+    second moment, variance 1, instead lowers the vehicle's false-alarm rate
+    under ``worst`` from about 0.12 to about 0.11: still more than twice
+    alpha.)
     With the Kalman gain the test is applied to the innovation of a Kalman
     predictor run, as a monitor, on the same measurements: it is obtained from
     the scenario residual by the linear filter ``d+ = (A - K C) d + (K - L) r``,
@@ -75,6 +84,9 @@ from fdsim.sets.zonotope import Zonotope
 #: Variance of one bounded generator coefficient under each disturbance model
 #: of :mod:`fdsim.simulation.engine` (``worst`` drives the inputs to vertices: variance 1).
 BOUNDED_VARIANCE = {"uniform": 1.0 / 3.0, "vertex": 1.0, "worst": 1.0}
+#: The bounded model whose moments the chi-square test is matched to, by the
+#: disturbance model it is judged under (see the module docstring for ``worst``).
+CHI2_MATCHED_MODEL = {"uniform": "uniform", "vertex": "vertex", "worst": "uniform"}
 #: Eigenvalues of the residual covariance below this, relative to the largest
 #: (or absolutely, if all are zero), make it singular.
 SINGULAR_RTOL = 1e-12
@@ -499,13 +511,15 @@ def kalman_gain_filterpy(model, bounded: str | None = None, rtol: float = KALMAN
 
 
 def chi2_detector(model, alpha: float, variant: str = "chi2", disturbance: str = "uniform"):
-    """Build the chi-square test ``variant`` (a key of :data:`CHI2_VARIANTS`);
-    ``disturbance`` is the bounded model whose moments are matched."""
+    """Build the chi-square test ``variant`` (a key of :data:`CHI2_VARIANTS`)
+    for judging under the disturbance model ``disturbance``: its bounded terms
+    are moment-matched to ``CHI2_MATCHED_MODEL[disturbance]``."""
     if variant not in CHI2_VARIANTS:
         raise ComparisonError(f"unknown method {variant!r}; expected one of {', '.join(CHI2_VARIANTS)}")
+    if disturbance not in CHI2_MATCHED_MODEL:
+        raise ComparisonError(f"disturbance must be one of {', '.join(CHI2_MATCHED_MODEL)}, got {disturbance!r}")
     spec = CHI2_VARIANTS[variant]
-    bounded = disturbance if spec.bounded else None
-    _check_bounded_model(bounded)
+    bounded = CHI2_MATCHED_MODEL[disturbance] if spec.bounded else None
     if spec.gain == "scenario":
         mo = residual_moments(model, None, bounded)
         return Chi2Detector.from_moments(variant, mo.mean, mo.S, alpha, mo, spec.description)
@@ -528,7 +542,9 @@ def _chi2_builder(variant):
 
 def stateless_builders() -> dict:
     """Builders ``(scenario, analysis, options) -> detector`` of the comparison
-    methods that keep no state per run (usable by :func:`fdsim.study.run_study`)."""
+    methods that keep no state per run (usable by :func:`fdsim.study.run_study`).
+    A builder makes the detector for the disturbance model ``opts.disturbances[0]``
+    (:func:`fdsim.methods.registry.build_detectors` sets it per model)."""
     out = {"bounded": _build_bounded}
     for name, spec in CHI2_VARIANTS.items():
         if spec.gain == "scenario":

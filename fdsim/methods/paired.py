@@ -6,21 +6,22 @@ The detectors themselves live in :mod:`fdsim.methods.compare`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
-from fdsim._format import format_table, json_value, number
+from fdsim._format import format_table, json_value
 from fdsim.analysis.core import Analysis
 from fdsim.errors import SimulationError
+from fdsim.methods.claim import Claim, paper_claim, render_claim
 from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnlyAnalysis, ComparisonError,
                                    cached_bounded_analysis, check_kappa, check_methods, chi2_detector)
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
 from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, config_seed, make_plan, map_blocks,
                                      simulate_block)
-from fdsim.stats import delay_summary, isolation_summary, per_step_table, steady_rate
+from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
 
 
 # ------------------------------------------------------------ paired runs
@@ -117,7 +118,7 @@ class ComparisonResult:
     bounded: BoundedOnlyAnalysis
     disturbance: str
     alpha: float
-    claim: dict = field(default_factory=dict)
+    claim: Claim | None = None
 
 
 def comparison_detectors(sc, analysis, opts, variants: bool = True) -> list:
@@ -240,7 +241,9 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
                                                    magnitude_basis=basis, magnitude=mag))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
-    res.claim = paper_claim(table, analysis, bnd, false_alarm=fa, scenario=sc.name, level=level)
+    fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}
+    res.claim = paper_claim(table, analysis, bnd, false_alarm=fa_checks, scenario=sc.name, level=level,
+                            disturbance=dist)
     return res
 
 
@@ -249,160 +252,8 @@ def comparison_study(sc, analysis, opts, progress=None) -> pd.DataFrame:
     return run_comparison(sc, analysis, opts, progress).table
 
 
-def _paired_outcome(earlier: float, later: float, runs: int, level: float) -> dict:
-    """Sign test on the paired runs: ``faster`` / ``slower`` when the two-sided
-    binomial test of ``earlier`` against ``later`` rejects at ``1 - level``,
-    else ``tie``."""
-    if not (math.isfinite(earlier) and math.isfinite(later)) or runs <= 0:
-        return {"outcome": "n/a", "earlier_runs": None, "later_runs": None, "p_value": None}
-    e, l = int(round(earlier * runs)), int(round(later * runs))
-    p = float(_st.binomtest(e, e + l, 0.5).pvalue) if e + l > 0 else 1.0
-    outcome = "tie" if p >= 1.0 - level else ("faster" if e > l else "slower")
-    return {"outcome": outcome, "earlier_runs": e, "later_runs": l, "p_value": p}
-
-
-def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm: dict | None = None,
-                scenario: str = "", level: float = 0.99) -> dict:
-    """Whether the claim of Section 6.2 holds, with the numbers.
-
-    The claim has three parts: (i) every hybrid MDF is smaller than the
-    bounded-only MDF; (ii) hybrid detection is faster; (iii) hybrid isolation
-    is faster.  (ii) and (iii) are judged run by run on the paired runs of
-    ``df`` (both magnitude bases) by a sign test at ``1 - level``: each
-    configuration is ``faster``, ``slower`` or ``tie`` (no significant
-    difference, e.g. both detect at the first faulty step in every run).  A
-    part holds when no configuration is ``slower`` and at least one is
-    ``faster``.  The steady false-alarm rates are reported beside it: a
-    faster detector that raises more false alarms is not simply better.
-    """
-    hy = {f.label: f.mdf for f in analysis_hybrid.faults}
-    bo = {f.label: f.mdf for f in analysis_bounded.faults}
-    mdf = []
-    for lab in hy:
-        h, b = hy[lab], bo.get(lab, math.nan)
-        mdf.append({"fault": lab, "hybrid": _num(h), "bounded": _num(b),
-                    "ratio": _num(h / b) if math.isfinite(h) and math.isfinite(b) and b > 0 else None,
-                    "smaller": bool(h < b)})
-    mdf_ok = bool(mdf) and all(m["smaller"] for m in mdf)
-    det, iso = [], []
-    have = len(df) > 0 and {"hybrid", "bounded"} <= set(df["method"])
-    sub = df[df["method"] == "bounded"] if have else df.iloc[0:0]
-    for _, r in sub.iterrows():
-        h = df[(df["method"] == "hybrid") & (df["fault"] == r["fault"]) &
-               (df["magnitude_basis"] == r["magnitude_basis"])].iloc[0]
-        runs = int(r["runs"])
-        key = {"fault": r["fault"], "magnitude_basis": r["magnitude_basis"], "magnitude": _num(r["magnitude"])}
-        det.append({**key, "hybrid_mean_delay": _num(h["mean_detection_delay"]),
-                    "bounded_mean_delay": _num(r["mean_detection_delay"]),
-                    "hybrid_median_delay": _num(h["median_detection_delay"]),
-                    "bounded_median_delay": _num(r["median_detection_delay"]),
-                    "hybrid_detected_fraction": _num(h["detected_fraction"]),
-                    "bounded_detected_fraction": _num(r["detected_fraction"]),
-                    "hybrid_earlier_fraction": _num(r["hybrid_earlier_fraction"]),
-                    "hybrid_later_fraction": _num(r["hybrid_later_fraction"]),
-                    **_paired_outcome(r["hybrid_earlier_fraction"], r["hybrid_later_fraction"], runs, level)})
-        iso.append({**key, "hybrid_mean_isolation_delay": _num(h["mean_isolation_delay"]),
-                    "bounded_mean_isolation_delay": _num(r["mean_isolation_delay"]),
-                    "hybrid_isolated_fraction": _num(h["isolated_fraction"]),
-                    "bounded_isolated_fraction": _num(r["isolated_fraction"]),
-                    "hybrid_earlier_fraction": _num(r["hybrid_isolated_earlier_fraction"]),
-                    "hybrid_later_fraction": _num(r["hybrid_isolated_later_fraction"]),
-                    **_paired_outcome(r["hybrid_isolated_earlier_fraction"], r["hybrid_isolated_later_fraction"],
-                                      runs, level)})
-
-    def part_ok(rows):
-        out = [x["outcome"] for x in rows]
-        return bool(rows) and "slower" not in out and "faster" in out
-
-    det_ok, iso_ok = part_ok(det), part_ok(iso)
-    fa_out = {}
-    if false_alarm:
-        fa_out = {m: {"rate": _num(v["rate"]), "lo": _num(v["lo"]), "upper": _num(v["upper"])}
-                  for m, v in false_alarm.items()}
-    elif len(df):
-        for m, g in df.groupby("method", sort=False):
-            r = g.iloc[0]
-            fa_out[m] = {"rate": _num(r["steady_false_alarm_rate"]), "lo": _num(r["false_alarm_lo"]),
-                         "upper": _num(r["false_alarm_upper"])}
-    holds = mdf_ok and det_ok and iso_ok
-    ratios = [m["ratio"] for m in mdf if m["ratio"] is not None]
-    parts = [f"(i) MDF smaller for {sum(m['smaller'] for m in mdf)}/{len(mdf)} faults"
-             + (f", hybrid/bounded ratio {min(ratios):.3g}-{max(ratios):.3g}" if ratios else "")]
-
-    def count(rows, name):
-        c = {o: sum(x["outcome"] == o for x in rows) for o in ("faster", "tie", "slower", "n/a")}
-        out = (f"{name} faster in {c['faster']}, tied in {c['tie']}, slower in {c['slower']} of {len(rows)} "
-               f"paired configurations" + (f" ({c['n/a']} where neither method ever isolates)" if c["n/a"] else ""))
-        return out
-
-    def slower_iso(rows):
-        bad = [x for x in rows if x["outcome"] == "slower"]
-        if not bad:
-            return ""
-        return ("; isolation slower at " + ", ".join(
-            f"{x['fault']}@{x['magnitude_basis'].split('_')[0]} (isolated in {_pct(x['hybrid_isolated_fraction'])} "
-            f"vs {_pct(x['bounded_isolated_fraction'])} of runs)" for x in bad)
-            + ": the hybrid faulty sets sit at its own, smaller MDFs, so a larger fault leaves them")
-
-    if det:
-        parts.append("(ii) " + count(det, "detection") + " (mean delay hybrid vs bounded: "
-                     + ", ".join(f"{d['fault']}@{d['magnitude_basis'].split('_')[0]} {_fmt(d['hybrid_mean_delay'])}"
-                                 f" vs {_fmt(d['bounded_mean_delay'])}" for d in det) + ")")
-        parts.append("(iii) " + count(iso, "isolation") + " (mean isolation delay: "
-                     + ", ".join(f"{d['fault']}@{d['magnitude_basis'].split('_')[0]} "
-                                 f"{_fmt(d['hybrid_mean_isolation_delay'])} vs "
-                                 f"{_fmt(d['bounded_mean_isolation_delay'])}" for d in iso) + ")" + slower_iso(iso))
-        own = _own_mdf(df)
-        if own:
-            parts.append("each method at its own MDF (unpaired): mean detection delay hybrid vs bounded "
-                         + ", ".join(f"{o['fault']} {_fmt(o['hybrid_mean_delay'])} vs {_fmt(o['bounded_mean_delay'])}"
-                                     for o in own)
-                         + "; mean isolation delay "
-                         + ", ".join(f"{o['fault']} {_fmt(o['hybrid_mean_isolation_delay'])} vs "
-                                     f"{_fmt(o['bounded_mean_isolation_delay'])}" for o in own))
-    else:
-        own = []
-        parts.append("(ii)-(iii) not evaluated: the table needs both the hybrid and the bounded method")
-    if fa_out:
-        parts.append("steady false-alarm rate " + ", ".join(f"{m} {_fmt(v['rate'])}" for m, v in fa_out.items()))
-    name = f"on {scenario} " if scenario else ""
-    statement = (f"The paper's claim {'holds' if holds else 'does NOT hold'} {name}"
-                 f"(kappa = {analysis_bounded.kappa:g}, alpha = {analysis_hybrid.alpha:g}): "
-                 + "; ".join(parts) + ".")
-    return {"holds": bool(holds), "mdf_smaller_all": bool(mdf_ok), "detection_faster": bool(det_ok),
-            "isolation_faster": bool(iso_ok), "kappa": float(analysis_bounded.kappa),
-            "alpha": float(analysis_hybrid.alpha), "level": float(level), "mdf": mdf, "detection": det,
-            "isolation": iso, "own_mdf": own, "false_alarm": fa_out, "statement": statement}
-
-
-def _own_mdf(df: pd.DataFrame) -> list[dict]:
-    """Hybrid at the hybrid MDF beside bounded at the bounded MDF (as in Fig. 8;
-    different magnitudes, so not paired and not part of the verdict)."""
-    out = []
-    for lab in dict.fromkeys(df["fault"]):
-        h = df[(df["fault"] == lab) & (df["method"] == "hybrid") & (df["magnitude_basis"] == "hybrid_mdf")]
-        b = df[(df["fault"] == lab) & (df["method"] == "bounded") & (df["magnitude_basis"] == "bounded_mdf")]
-        if len(h) and len(b):
-            h, b = h.iloc[0], b.iloc[0]
-            out.append({"fault": lab, "hybrid_mean_delay": _num(h["mean_detection_delay"]),
-                        "bounded_mean_delay": _num(b["mean_detection_delay"]),
-                        "hybrid_mean_isolation_delay": _num(h["mean_isolation_delay"]),
-                        "bounded_mean_isolation_delay": _num(b["mean_isolation_delay"]),
-                        "hybrid_isolated_fraction": _num(h["isolated_fraction"]),
-                        "bounded_isolated_fraction": _num(b["isolated_fraction"])})
-    return out
-
-
-def _pct(v) -> str:
-    return "-" if v is None else f"{100 * v:.3g}%"
-
-
 def _num(v):
     return None if v is None else json_value(float(v))
-
-
-def _fmt(v) -> str:
-    return number(v, 3)
 
 
 def comparison_records(df: pd.DataFrame) -> list[dict]:
@@ -422,4 +273,4 @@ def format_comparison(res: ComparisonResult) -> str:
     rows = comparison_records(res.table)
     head = (f"Comparison (Fig. 8 style; disturbance {res.disturbance}, kappa = {res.bounded.kappa:g}, "
             f"alpha = {res.alpha:g}; delays in steps after the onset, paired runs):")
-    return "\n".join([head, format_table(rows, cols), res.claim.get("statement", "")])
+    return "\n".join([head, format_table(rows, cols), render_claim(res.claim) if res.claim is not None else ""])

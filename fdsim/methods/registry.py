@@ -7,6 +7,8 @@ itself by being imported.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 from fdsim.errors import SimulationError
 from fdsim.methods.compare import stateless_builders
 from fdsim.simulation.detectors import SetDetector
@@ -22,8 +24,13 @@ def hybrid_detector(analysis, healthy_set=None) -> SetDetector:
     return SetDetector.from_sets("hybrid", analysis.R, analysis.faults, healthy_set)
 
 
-def build_detectors(sc, analysis, opts, healthy_set=None) -> list:
-    """The detectors of ``opts.methods``, in order."""
+def build_detectors(sc, analysis, opts, healthy_set=None, disturbance: str | None = None) -> list:
+    """The detectors of ``opts.methods``, in order, for judging under the
+    disturbance model ``disturbance`` (default ``opts.disturbances[0]``): a
+    chi-square test is moment-matched to that model
+    (:data:`fdsim.methods.compare.CHI2_MATCHED_MODEL`)."""
+    if disturbance is not None:
+        opts = replace(opts, disturbances=(disturbance,))
     dets = []
     for m in opts.methods:
         if m == "hybrid":

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from fdsim._format import number
 from fdsim.io import atomic_write_text
+from fdsim.methods.claim import claim_summary, render_claim
 
 #: ``[text](target)`` and ``![alt](target)``, with an optional title.
 _LINK = re.compile(r"!?\[(?P<text>[^\]]*)\]\((?P<target>[^)\s]+)(?:\s+\"[^\"]*\")?\)")
@@ -196,10 +197,10 @@ def detection_table(study) -> str:
 
 def comparison_tables(comp, methods) -> tuple[str, str]:
     """The MDF comparison and the paired delays (Fig. 8 style) for ``methods``."""
-    claim = comp.claim or {}
-    mdf_rows = [{"fault": m["fault"], "hybrid": num(m["hybrid"]), "bounded": num(m["bounded"]),
-                 "ratio": num(m["ratio"], 3), "smaller": "yes" if m["smaller"] else "**no**"}
-                for m in claim.get("mdf", [])]
+    checks = comp.claim.mdf.checks if comp.claim is not None else ()
+    mdf_rows = [{"fault": m.fault, "hybrid": num(m.hybrid), "bounded": num(m.bounded),
+                 "ratio": num(m.ratio, 3), "smaller": m.verdict.value if m.verdict.value == "holds"
+                 else f"**{m.verdict.value}**"} for m in checks]
     t1 = md_table(mdf_rows, [("fault", "fault"), ("hybrid", "hybrid MDF"), ("bounded", "bounded-only MDF"),
                              ("ratio", "hybrid / bounded"), ("smaller", "hybrid smaller")])
     t = comp.table
@@ -307,15 +308,12 @@ def shows_paragraph(res: ScenarioResults) -> str:
                    f"the hybrid steady detection rate is {_span(dh['steady_detection_rate'], 4)}; the miss rate's "
                    f"upper bound is <= alpha in {ok} of {len(judged)} fault and disturbance configurations; the "
                    f"median detection delay is {_span(dh['median_delay'])} steps after the onset.")
-    if res.comparison is not None and res.comparison.claim:
+    if res.comparison is not None and res.comparison.claim is not None:
         c = res.comparison.claim
-        ratios = [m["ratio"] for m in c.get("mdf", []) if m.get("ratio") is not None]
+        ratios = [m.ratio for m in c.mdf.checks if math.isfinite(m.ratio)]
         if ratios:
             out.append(f"The hybrid MDFs are {_span(ratios)} times the bounded-only ones.")
-        out.append("Paper claim (Section 6.2): " + ("**holds**" if c.get("holds") else "**does not hold**")
-                   + f" (MDF smaller for every fault: {'yes' if c.get('mdf_smaller_all') else 'no'}; detection "
-                   f"faster: {'yes' if c.get('detection_faster') else 'no'}; isolation faster: "
-                   f"{'yes' if c.get('isolation_faster') else 'no'}).")
+        out.append(f"Paper claim (Section 6.2), part by part: {claim_summary(c)}.")
     ratios = [r["ratio"] for r in res.mdf_rows if r.get("ratio") is not None]
     if ratios:
         out.append(f"The computed MDFs are {_span(ratios)} times those of {sc.reference_source or 'the reference'}, "
@@ -342,7 +340,7 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
     if comp is not None:
         t1c, t2c = comparison_tables(comp, st.options.methods)
         parts += ["### Comparison with the bounded-only method (Fig. 8 style)", "", t1c, "", t2c, "",
-                  comp.claim.get("statement", ""), ""]
+                  "```", render_claim(comp.claim) if comp.claim is not None else "", "```", ""]
         if any(m not in st.options.methods for m in dict.fromkeys(comp.table["method"])):
             parts += ["The chi-square variants (Kalman gain, Gaussian terms only) are in "
                       f"[comparison.csv]({rel(res.out_dir / 'comparison.csv', report_dir)}).", ""]
@@ -365,7 +363,7 @@ def verdicts(r: ScenarioResults) -> dict:
     h = fa[fa["method"] == "hybrid"]
     d = r.study.detection
     dh = d[(d["method"] == "hybrid") & d["verdict"].isin(["holds", "violated", "inconclusive"])] if len(d) else d
-    claim = r.comparison.claim if r.comparison is not None else {}
+    claim = r.comparison.claim if r.comparison is not None else None
     from fdsim.stats import combine
 
     return {"fa_verdict": combine(*h["verdict"]).value if len(h) else None,
@@ -373,7 +371,7 @@ def verdicts(r: ScenarioResults) -> dict:
             "miss_held": int((dh["verdict"] == "holds").sum()) if len(dh) else None,
             "miss_violated": int((dh["verdict"] == "violated").sum()) if len(dh) else None,
             "miss_total": len(dh),
-            "claim": ("holds" if claim.get("holds") else "does not hold") if claim else "-"}
+            "claim": claim_summary(claim)}
 
 
 def overview_table(results: list[ScenarioResults]) -> str:
