@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fdsim.analysis import analyse
+from fdsim.choices import DISTURBANCES
 from fdsim.methods import compare as cp
 from fdsim.methods.paired import run_paired
 from fdsim.methods.registry import build_detectors
@@ -34,6 +35,7 @@ def test_matched_moments_per_model(veh, dist, matched, variance):
     """The covariance is the Lyapunov solution with the bounded generators at
     the matched variance, computed here from scratch."""
     sc, _ = veh
+    assert set(cp.CHI2_MATCHED_MODEL) == set(DISTURBANCES)
     m = sc.model
     d = cp.chi2_detector(m, sc.alpha, "chi2", dist)
     assert d.moments.bounded == matched == cp.CHI2_MATCHED_MODEL[dist]
