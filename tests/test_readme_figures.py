@@ -33,6 +33,9 @@ def test_readme_false_alarm_figures(reproduced):
         assert h.loc["worst", "rate"] > max(h.loc["uniform", "rate"], h.loc["vertex", "rate"])
     assert m.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.052, abs=5e-4)
     assert v.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.050, abs=5e-4)
+    # Matched to each model: under vertex the test has the variance-1 moments.
+    assert m.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.048, abs=5e-4)
+    assert v.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.051, abs=5e-4)
     assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.093, abs=5e-4)
     assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.12, abs=5e-3)
 
