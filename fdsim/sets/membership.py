@@ -646,18 +646,20 @@ class MembershipOracle:
         np.add(c, 3.0, out=c)
         u = c.view(np.uint64)
         np.right_shift(u, self._shift, out=u)
+        np.minimum(u, self._base + self._bucket.size - 1, out=u)    # NaN keys: the last slot
         iv = c.view(np.int64)
         np.subtract(iv, self._base, out=iv)
-        np.take(self._bucket, iv, mode="clip", out=idx)
+        # Indices are in range from here on: "wrap" is the cheap gather mode.
+        np.take(self._bucket, iv, mode="wrap", out=idx)
         np.less(idx, 0, out=flag)
         amb = np.flatnonzero(flag)
         if amb.size:                             # buckets holding a vertex: binary search
             xa, ya = a[amb], b[amb]
             idx[amb] = np.searchsorted(self._keys, xa / (np.abs(xa) + ya))
         # One scaled edge test: n_t . p / (off_t + tol) <= 1.
-        np.take(self._tx, idx, mode="clip", out=c)
+        np.take(self._tx, idx, mode="wrap", out=c)
         np.multiply(c, a, out=c)
-        np.take(self._ty, idx, mode="clip", out=a)
+        np.take(self._ty, idx, mode="wrap", out=a)
         np.multiply(a, b, out=a)
         np.add(c, a, out=c)
         np.less_equal(c, 1.0, out=out)

@@ -340,18 +340,28 @@ def _draw_bounded(plan: SimulationPlan, rng, out: np.ndarray, k: int, vert: np.n
 
 def _initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
     """Initial estimation error (n_x, n): zero, or stationary (e_z inside E_z by a
-    bounded burn-in, e_g ~ N(beta_inf, Phi_inf) exactly)."""
+    bounded burn-in, e_g ~ N(beta_inf, Phi_inf) exactly).
+
+    The burn-in step ``e <- A_cl e + H_W (2 u - 1) + c_W`` (4) is one product of
+    ``[A_cl | c_W - H_W 1 | 2 H_W]`` with the stacked ``[e; 1; u]``, on two
+    preallocated buffers; ``u`` is drawn straight into its rows."""
     e = np.zeros((plan.n_x, n))
     if plan.init == "zero":
         return e
     if plan.disturbance == "worst":
         e += plan.worst_init[:, vert]
-    else:
-        xi = np.empty((plan.p_b, n))
-        for k in range(plan.burn_in):
-            _draw_bounded(plan, rng, xi, 0, None)
-            coef = 2.0 * xi - 1.0
-            e = plan.model.A_cl @ e + plan.H_W @ coef + plan.c_W[:, None]
+    elif plan.burn_in:
+        n_x = plan.n_x
+        T = np.hstack([plan.model.A_cl, (plan.c_W - plan.H_W.sum(axis=1))[:, None], 2.0 * plan.H_W])
+        X = np.empty((n_x + 1 + plan.p_b, n))
+        Xn = np.empty_like(X)
+        X[:n_x] = 0.0
+        X[n_x] = Xn[n_x] = 1.0
+        for _ in range(plan.burn_in):
+            _draw_bounded(plan, rng, X[n_x + 1:], 0, None)
+            np.matmul(T, X, out=Xn[:n_x])
+            X, Xn = Xn, X
+        e[...] = X[:n_x]
     z = rng.standard_normal((plan.e_g_factor.shape[1], n))
     e += plan.e_g_mean[:, None] + plan.e_g_factor @ z
     return e
@@ -370,31 +380,35 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     if plan.disturbance == "worst":
         vert = (first_run + np.arange(n)) % plan.n_vertices
     trackers = [_Tracker(d, plan, n, vert) for d in detectors]
-    rows = n_x + 1 + plan.p_b + plan.p_g
+    # State rows [r; e; 1; xi; z]: one product of [T_r; T_e] with the rows [e; 1; xi; z]
+    # gives [r_k; e_{k+1}], (5) and (4), straight into the other buffer.
+    ne = n_x + n_y
+    rows = ne + 1 + plan.p_b + plan.p_g
     X = np.empty((rows, n))
     Xn = np.empty((rows, n))
-    X[n_x] = 1.0
-    Xn[n_x] = 1.0
+    X[ne] = 1.0
+    Xn[ne] = 1.0
     e0 = _initial_error(plan, rng, n, vert)
-    X[:n_x] = e0
-    b0, b1 = n_x + 1, n_x + 1 + plan.p_b
-    Y = np.empty((n_y, n))
-    rec = {"r": np.empty((K, n_y, n)), "draws": np.empty((K, rows - b0, n)), "e0": e0.copy()} if record else None
+    X[n_y:ne] = e0
+    b0, b1 = ne + 1, ne + 1 + plan.p_b
     ps = _PlantState(plan, e0, n) if plan.mode == "plant" else None
+    if ps is None:
+        fused = [np.ascontiguousarray(np.vstack([T[n_x:], T[:n_x]])) for T in (plan.T_healthy, plan.T_faulty)]
+    rec = {"r": np.empty((K, n_y, n)), "draws": np.empty((K, rows - b0, n)), "e0": e0.copy()} if record else None
     for k in range(K):                              # step k+1
         _draw_bounded(plan, rng, X[b0:b1], k, vert)
         rng.standard_normal(out=X[b1:])
         if ps is not None:
-            r = ps.step(X, k >= onset)
+            r = ps.step(X[b0:b1], X[b1:], k >= onset)
+            drawn = X
         else:
-            T = plan.T_faulty if k >= onset else plan.T_healthy
-            np.matmul(T[n_x:], X, out=Y)                 # r_k, (5)
-            np.matmul(T[:n_x], X, out=Xn[:n_x])          # e_{k+1}, (4)
-            r = Y
+            np.matmul(fused[k >= onset], X[n_y:], out=Xn[:ne])    # [r_k; e_{k+1}]
+            r = Xn[:n_y]
+            drawn = X
             X, Xn = Xn, X
         if record:
             rec["r"][k] = r
-            rec["draws"][k] = (X if ps is not None else Xn)[b0:]
+            rec["draws"][k] = drawn[b0:]
         for t in trackers:
             t.update(k, r, isolate)
     out = {d.name: t.finish() for d, t in zip(detectors, trackers)}
@@ -467,15 +481,13 @@ class _PlantState:
         Sw, Sv = _sqrt_factor(m.Q_w), _sqrt_factor(m.Q_v)
         self.Hw, self.Hv, self.Sw, self.Sv = Hw, Hv, Sw, Sv
 
-    def step(self, X: np.ndarray, faulty: bool) -> np.ndarray:
+    def step(self, xi: np.ndarray, z: np.ndarray, faulty: bool) -> np.ndarray:
+        """One step from the drawn bounded coefficients ``xi`` (p_b, n) and standard normals ``z``."""
         p, m = self.plan, self.m
         n_x = p.n_x
-        b0 = n_x + 1
         n_w = self.Hw.shape[1]
-        xi = X[b0:b0 + p.p_b]
         if p.disturbance in ("uniform", "vertex"):
             xi = 2.0 * xi - 1.0
-        z = X[b0 + p.p_b:]
         nw_g = self.Sw.shape[1]
         w_z = m.W_z.center[:, None] + self.Hw @ xi[:n_w]
         v_z = m.V_z.center[:, None] + self.Hv @ xi[n_w:]
