@@ -92,7 +92,8 @@ def near_boundary(name):
     (seed 17), computed once: the LP reference is the dear part."""
     if name not in _NEAR:
         Z = case(name)
-        P = test_points(Z, np.random.default_rng(17))
+        k = (600, 300) if name in LOOKUP_CASES else (1500, 1500)
+        P = test_points(Z, np.random.default_rng(17), *k)
         _NEAR[name] = (Z, P, reference(Z, P))
     return _NEAR[name]
 
@@ -116,10 +117,19 @@ def _case(name):
         return Zonotope(rng.standard_normal(4), rng.standard_normal((4, 12)))
     if name == "6d-12":
         return Zonotope(rng.standard_normal(6), rng.standard_normal((6, 12)))
+    if name == "3d-60":           # C(60, 2) = 1770 facet pairs: the direction lookup
+        return Zonotope(rng.standard_normal(3), rng.standard_normal((3, 60)))
+    if name == "3d-elongated":    # half-widths spread over two decades, as a residual set
+        return Zonotope(rng.standard_normal(3), np.diag([1.0, 30.0, 0.3]) @ rng.standard_normal((3, 40)))
+    if name == "4d-24":           # C(24, 3) = 2024 facet pairs
+        return Zonotope(rng.standard_normal(4), rng.standard_normal((4, 24)))
     raise KeyError(name)
 
 
 CASES = ["2d-5", "2d-50", "2d-5-offcentre", "2d-reach-3000", "1d", "3d-15", "4d-12", "6d-12"]
+#: Cases of the direction lookup (n = 3, 4 with many facets), tested on fewer
+#: points: the LP reference is the dear part.
+LOOKUP_CASES = ["3d-60", "3d-elongated", "4d-24"]
 _CACHE: dict = {}
 
 
@@ -197,6 +207,8 @@ def test_segment_in_the_plane(method):
 
 # -- agreement with the H-representation and the norm --------------------------------
 def _methods(Z):
+    if Z.dim in (3, 4):
+        return ["auto", "bracket", "lookup"]
     return ["auto", "bracket"] if Z.dim >= 3 else ["auto"]
 
 
@@ -215,6 +227,72 @@ def test_agrees_with_reference_near_the_boundary(name):
             assert 0 < st.exact < st.points and st.exact_method == "halfspace"
     if Z.dim == 2:
         assert MembershipOracle(Z).method == "angular"
+
+
+@pytest.mark.parametrize("name", LOOKUP_CASES)
+def test_lookup_agrees_with_reference_near_the_boundary(name):
+    Z, P, ref = near_boundary(name)
+    assert 0.3 < ref[:600].mean() < 0.7, "the near-boundary points must fall on both sides"
+    assert MembershipOracle(Z).method == "lookup"
+    oracle = MembershipOracle(Z, method="lookup")
+    sent = []
+    bracket = oracle._kernel_bracket
+    oracle._kernel_bracket = lambda Q, c, out: sent.append(Q.shape[1]) or bracket(Q, c, out)
+    got = oracle.contains(cols(P))
+    mismatch = np.flatnonzero(got != ref)
+    assert mismatch.size == 0, f"{mismatch.size} disagreements, e.g. {P[mismatch[:3]]}"
+    # The points within 1e-6 of the boundary reached the bracket and its exact
+    # test; the table itself decided most of the uniform ones, both ways.
+    assert sent and oracle.stats.exact > 0
+    sent.clear()
+    uniform = cols(P[600:])
+    np.testing.assert_array_equal(oracle.contains(uniform), ref[600:])
+    assert sum(sent) < 0.2 * uniform.shape[1]
+    assert ref[600:].any() and not ref[600:].all()
+
+
+@pytest.mark.parametrize("name", LOOKUP_CASES)
+def test_lookup_answers_are_the_brackets(name):
+    # Many points spread like residuals, on both sides, and a shifted set:
+    # the table only decides where the bracket would decide the same.
+    Z = case(name)
+    rng = np.random.default_rng(43)
+    P = Z.center[:, None] + Z.generators @ rng.standard_normal((Z.n_generators, 20000)) * (0.4 * np.sqrt(Z.n_generators))
+    lookup, bracket = MembershipOracle(Z, method="lookup"), MembershipOracle(Z, method="bracket")
+    got = lookup.contains(P)
+    assert 0.05 < got.mean() < 0.95
+    np.testing.assert_array_equal(got, bracket.contains(P))
+    shift = 0.5 * (Z.interval_hull()[1] - Z.center)
+    np.testing.assert_array_equal(lookup.contains_shifted(P, shift), bracket.contains_shifted(P, shift))
+
+
+@pytest.mark.parametrize("name", LOOKUP_CASES)
+@pytest.mark.parametrize("factor", [1 - 1e-5, 1 + 1e-5])
+def test_a_wrong_lookup_is_caught(name, factor):
+    Z, P, ref = near_boundary(name)
+    wrong = MembershipOracle(Zonotope(Z.center, factor * Z.generators), method="lookup")
+    assert np.count_nonzero(wrong.contains(cols(P)) != ref) > 180     # of the 600 near-boundary points
+
+
+def test_lookup_cells_bound_the_gauge():
+    # The table's per-cell bounds hold at the cell's own directions: sample
+    # directions, compute the exact gauge by the LP norm, and compare.
+    Z = case("3d-elongated")
+    oracle = MembershipOracle(Z, method="lookup")
+    rng = np.random.default_rng(47)
+    D = rng.standard_normal((300, 3))
+    g = Z.norm(Z.center + D)                                   # gauge of R - c at D
+    Q = D @ oracle._whiten.T
+    s = np.abs(Q).sum(axis=1)
+    k = oracle._cells
+    orth = (np.signbit(Q) * (1 << np.arange(3))).sum(axis=1)
+    a = np.minimum(np.floor(np.abs(Q[:, :2]) / s[:, None] * k), k - 1)
+    cell = (orth * k * k + a[:, 0] * k + a[:, 1]).astype(int)
+    # pass_s = (1 - margin) / upper bound, fail_s = (1 + margin) / lower bound
+    upper = (1 - 1e-12) / oracle._pass_s[cell]
+    lower = (1 + 1e-12) / oracle._fail_s[cell]
+    assert np.all(lower * s <= g * (1 + 1e-9)) and np.all(g <= upper * s * (1 + 1e-9))
+    assert np.median(upper / lower) < 1.2                         # and they are tight
 
 
 def test_flat_zonotope_in_3d():
@@ -260,7 +338,11 @@ def test_expected_methods():
     assert MembershipOracle(case("3d-15")).method == "halfspace"          # small H-representation
     assert MembershipOracle(case("6d-12"), method="bracket").method == "bracket"
     big = Zonotope(np.zeros(3), np.random.default_rng(3).standard_normal((3, 120)))
-    assert MembershipOracle(big).method == "bracket"
+    assert MembershipOracle(big).method == "lookup"                      # many facets, n = 3
+    assert MembershipOracle(big, method="bracket").method == "bracket"
+    assert MembershipOracle(case("6d-12")).method == "halfspace"
+    wide = Zonotope(np.zeros(5), np.random.default_rng(4).standard_normal((5, 40)))
+    assert MembershipOracle(wide).method == "bracket"                    # no lookup beyond n = 4
 
 
 @pytest.mark.parametrize("name", ["2d-5", "2d-reach-3000", "4d-12", "6d-12"])

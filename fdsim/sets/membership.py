@@ -97,6 +97,19 @@ _REFINE_MIN_PAIRS = 4096
 #: generators with a condition number below the second bound.
 _MAX_HULL_DIM = 6
 _MAX_INNER_COND = 1e6
+#: ``"lookup"`` (n = 3, 4): cells per axis of the direction table on each
+#: face of the octahedron, and the direction pairs of its bracket.
+_LOOKUP_CELLS = {3: 32, 4: 12}
+_LOOKUP_DIRECTIONS = {3: 512, 4: 384}
+#: Direction pairs of a last, finest bracket behind the lookup: only the
+#: few points between the lookup's bounds reach it, so it may be large.
+_LOOKUP_LAST_DIRECTIONS = {3: 8192, 4: 1024}
+#: Relative margin of the lookup's decisions (far above the round-off of the
+#: gauge bounds, far below any test tolerance); points within it are bracketed.
+_LOOKUP_MARGIN = 1e-12
+#: Widening of each lookup cell (in face coordinates, whose range is [0, 1]);
+#: covers the rounding of a point's face coordinates.
+_LOOKUP_CELL_PAD = 1e-9
 #: Entries of one temporary ``(rows, points)`` product in the chunked tests.
 _CHUNK_ENTRIES = 1 << 18
 #: The angular bucket table has ``2**k`` buckets, about this many per vertex.
@@ -219,6 +232,44 @@ def _largest_with_comb(k: int, budget: int, lo: int, hi: int) -> int:
     return t
 
 
+def _gauge_bound_table(H: np.ndarray, n: int, k: int, upper: bool) -> np.ndarray:
+    """Bounds of the gauge ``g(u) = max_i |H_i u|`` over the cells of the
+    octahedral direction table (see :meth:`MembershipOracle._build_lookup`).
+
+    On the face of orthant ``eps`` a direction is ``u(a) = eps * (a, 1 - sum a)``,
+    so ``H_i u(a) = w0_i + w_i . a`` is affine in ``a`` and its extremes over a
+    box are sums of per-axis extremes.  Returns, for every cell (orthant-major,
+    then row-major over the ``k^(n-1)`` grid, each cell widened by
+    ``_LOOKUP_CELL_PAD``), ``max_i max(max v_i, -min v_i)`` (an upper bound of
+    ``g``) or ``max_i max(min v_i, -max v_i)`` (a lower bound), the extremes
+    over the cell.  Cells outside the face's simplex are never hit and get 0
+    (no decision)."""
+    d = n - 1
+    lo = np.arange(k) / k - _LOOKUP_CELL_PAD
+    hi = (np.arange(k) + 1) / k + _LOOKUP_CELL_PAD
+    grid = np.indices((k,) * d).reshape(d, -1)                  # row-major cell multi-indices
+    used = grid.sum(axis=0) / k <= 1.0 + _LOOKUP_CELL_PAD       # cells that meet the simplex
+    out = np.zeros((1 << n, k ** d))
+    rows_per_chunk = max(1, _CHUNK_ENTRIES // max(int(used.sum()), 1))
+    full = (1 << n) - 1
+    for o in range(1 << (n - 1)):          # g(-u) = g(u): orthant o ^ full has the same table
+        eps = np.where((o >> np.arange(n)) & 1, -1.0, 1.0)
+        w0 = H[:, d] * eps[d]
+        W = H[:, :d] * eps[:d] - w0[:, None]                     # (F, d)
+        best = np.full(int(used.sum()), -np.inf)
+        for r0 in range(0, H.shape[0], rows_per_chunk):
+            Wc, vmin = W[r0:r0 + rows_per_chunk], w0[r0:r0 + rows_per_chunk, None]
+            vmax = vmin.copy()
+            for j in range(d):
+                a, b = Wc[:, j:j + 1] * lo, Wc[:, j:j + 1] * hi    # (F, k)
+                vmin = vmin + np.minimum(a, b)[:, grid[j, used]]
+                vmax = vmax + np.maximum(a, b)[:, grid[j, used]]
+            bound = np.maximum(vmax, -vmin) if upper else np.maximum(vmin, -vmax)
+            np.maximum(best, bound.max(axis=0), out=best)
+        out[o, used] = out[o ^ full, used] = best
+    return out.reshape(-1)
+
+
 class MembershipOracle:
     """Exact, vectorised point membership in a fixed zonotope ``R``.
 
@@ -331,7 +382,7 @@ class MembershipOracle:
             # by the H-representation, or bracket it when that is too large.
             method = "halfspace" if 2 * self._pairs <= self._max_facets else "bracket"
             _BUILDERS[method](self, n_directions)
-        if auto and method == "bracket" and self._pairs <= self._bracket_rows \
+        if auto and method in ("bracket", "lookup") and self._pairs <= self._bracket_rows \
                 and 2 * self._pairs <= self._max_facets:
             method = "halfspace"          # the H-representation is no larger
             self._build_halfspace(n_directions)
@@ -347,6 +398,8 @@ class MembershipOracle:
             return "angular"
         if self._pairs <= min(DIRECT_MAX_PAIRS, self._max_facets // 2):
             return "halfspace"
+        if self._n in _LOOKUP_CELLS and self._rank == self._n:
+            return "lookup"
         return "bracket"
 
     def _require(self, ok: bool, method: str, why: str) -> None:
@@ -454,6 +507,46 @@ class MembershipOracle:
         lp = 2 * self._pairs > self._max_facets
         if self._rank == n and k2 > k and (lp or self._pairs > _REFINE_MIN_PAIRS):
             self._levels.append(self._bracket_level(k2))
+
+    def _build_lookup(self, n_directions) -> None:
+        """The bracket, behind a table of gauge bounds over cells of directions.
+
+        A point ``p`` (relative to the centre, in coordinates ``W p`` in which
+        ``R`` is round) is mapped to the octahedron: orthant ``sign(W p)`` and
+        face coordinates ``a = |W p|_j / |W p|_1``, ``j < n - 1``, in a grid of
+        ``k^(n-1)`` cells.  Over each (slightly widened) cell the table holds
+        an upper bound of the gauge of the bracket's inner hull and a lower
+        bound of the gauge of its outer polytope, both from the affine
+        dependence of every row on ``a`` (a box minimum is a sum of per-axis
+        minima).  A gauge is positively homogeneous, so with
+        ``s = |W p|_1``: ``s * upper <= 1`` puts ``p`` in the inner hull
+        (inside ``R``), ``s * lower > 1`` puts it outside the outer polytope
+        (outside, as the bracket would say), both with a relative margin of
+        ``_LOOKUP_MARGIN``; the few points in between go through the bracket
+        and its exact test.  The answers are therefore the bracket's, for a
+        cost per point that does not depend on the number of generators; it
+        generalises the planar angular search to a direction lookup on the
+        sphere."""
+        n = self._n
+        self._require(n in _LOOKUP_CELLS and self._rank == n and self._G.shape[1] > 0, "lookup",
+                      f"a full-dimensional zonotope in R^{' or R^'.join(map(str, _LOOKUP_CELLS))}")
+        self._build_bracket(n_directions)
+        if _LOOKUP_LAST_DIRECTIONS[n] > self._levels[-1].directions.shape[0]:
+            self._levels.append(self._bracket_level(_LOOKUP_LAST_DIRECTIONS[n]))
+        fine = self._bracket_level(_LOOKUP_DIRECTIONS[n])
+        if fine.inner is None:
+            raise _Declined("membership method 'lookup' needs the inner hull of the support points")
+        U, sv, _ = np.linalg.svd(self._G, full_matrices=False)
+        self._whiten = np.ascontiguousarray((U / sv).T)          # W: R - c becomes round
+        back = U * sv                                            # rows H act on W p as H @ back
+        k = _LOOKUP_CELLS[n]
+        lower = _gauge_bound_table(fine.outer.H @ back, n, k, upper=False)
+        upper = _gauge_bound_table(fine.inner.H @ back, n, k, upper=True)
+        with np.errstate(divide="ignore"):
+            # pass when s <= pass_s, fail when s > fail_s (cells never hit: neither).
+            self._pass_s = np.where(upper > 0, (1.0 - _LOOKUP_MARGIN) / upper, -1.0)
+            self._fail_s = np.where(lower > 0, (1.0 + _LOOKUP_MARGIN) / lower, np.inf)
+        self._cells = k
 
     def _certificate(self) -> _Rows | None:
         """``|T^+ (x - c)|_inf <= 1``, with ``T`` the (at most 16 n) longest
@@ -673,6 +766,54 @@ class MembershipOracle:
             out[start:start + w] = rows.passes(Pc)
         return 0
 
+    def _kernel_lookup(self, P, centre, out) -> int:
+        n, N = P.shape
+        k, d = self._cells, n - 1
+        bufs = getattr(self._local, "lookup", None)
+        if bufs is None or bufs[1].size < N:
+            bufs = (np.empty((n, N)), np.empty(N), np.empty(N), np.empty(N, dtype=np.intp),
+                    np.empty(N, dtype=bool), np.empty(N, dtype=bool))
+            self._local.lookup = bufs
+        Q, s, c, idx, flag, fail = (b[..., :N] for b in bufs)
+        np.matmul(self._whiten, P, out=Q)
+        shift = self._whiten @ centre
+        if np.any(shift != 0.0):
+            Q -= shift[:, None]
+        # Orthant code sum_j 2^j [Q_j < 0]  (signbit: -0.0 may pick either side, both cells hold it).
+        np.signbit(Q[0], out=flag)
+        np.copyto(c, flag)
+        for j in range(1, n):
+            np.signbit(Q[j], out=flag)
+            c += flag * float(1 << j)
+        c *= float(k ** d)
+        np.abs(Q, out=Q)
+        np.add(Q[0], Q[1], out=s)
+        for j in range(2, n):
+            s += Q[j]
+        # Face coordinates a_j = |Q_j| / s -> cell index; fmin maps NaN (centre, non-finite) into range.
+        q = Q[0]
+        for j in range(d):
+            np.divide(Q[j], s, out=q)
+            q *= k
+            np.floor(q, out=q)
+            np.fmin(q, k - 1, out=q)
+            if k ** (d - 1 - j) != 1:
+                q *= float(k ** (d - 1 - j))
+            c += q
+        np.copyto(idx, c, casting="unsafe")
+        np.take(self._pass_s, idx, mode="wrap", out=c)
+        np.less_equal(s, c, out=out)
+        np.take(self._fail_s, idx, mode="wrap", out=c)
+        np.greater(s, c, out=fail)
+        np.logical_or(out, fail, out=flag)
+        amb = np.flatnonzero(~flag)
+        if amb.size == 0:
+            return 0
+        sub = np.empty(amb.size, dtype=bool)
+        n_exact = self._kernel_bracket(np.ascontiguousarray(P[:, amb]), centre, sub)
+        out[amb] = sub
+        return n_exact
+
     def _kernel_bracket(self, P, centre, out) -> int:
         levels = self._levels
         w = max(256, _CHUNK_ENTRIES // max(level.n_rows for level in levels))
@@ -739,6 +880,7 @@ _BUILDERS = {
     "angular": MembershipOracle._build_angular,
     "halfspace": MembershipOracle._build_halfspace,
     "bracket": MembershipOracle._build_bracket,
+    "lookup": MembershipOracle._build_lookup,
 }
 _KERNELS = {
     "point": MembershipOracle._kernel_point,
@@ -746,6 +888,7 @@ _KERNELS = {
     "angular": MembershipOracle._kernel_angular,
     "halfspace": MembershipOracle._kernel_halfspace,
     "bracket": MembershipOracle._kernel_bracket,
+    "lookup": MembershipOracle._kernel_lookup,
 }
 #: Method names accepted by :class:`MembershipOracle` besides ``"auto"``.
 METHODS = tuple(_BUILDERS)
