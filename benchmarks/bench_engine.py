@@ -13,11 +13,17 @@ peak resident memory of a run of 10^7 runs x 100 steps in a child process.
     python benchmarks/bench_engine.py            # full
     python benchmarks/bench_engine.py --quick    # smaller memory run
     python benchmarks/bench_engine.py --json
+
+``OPENBLAS_CORETYPE`` forces an OpenBLAS kernel and can slow every product;
+the benchmark removes it from its own environment (it re-executes itself
+without it, since the library reads it when it loads; ``--keep-coretype``
+keeps it) and reports the kernel that runs.  Nothing else is affected.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -26,7 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_info, threadpool_limits
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -87,8 +93,21 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, dt, c.runs)
     return {"runs": int(out[2]), "steps": steps, "peak_rss_mb": int(out[0]) / 1024, "seconds": float(out[1])}
 
 
+def blas_kernels() -> list[str]:
+    """``"openblas:SkylakeX"``-like names of the BLAS libraries loaded (threadpoolctl)."""
+    return sorted({f"{i.get('internal_api')}:{i.get('architecture', '?')}" for i in threadpool_info()
+                   if i.get("user_api") == "blas"})
+
+
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "OPENBLAS_CORETYPE" in os.environ and "--keep-coretype" not in argv:
+        env = dict(os.environ)
+        env["FDSIM_BENCH_UNSET_CORETYPE"] = env.pop("OPENBLAS_CORETYPE")
+        os.execve(sys.executable, [sys.executable, __file__, *argv], env)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--keep-coretype", action="store_true",
+                    help="keep OPENBLAS_CORETYPE if it is set (default: unset it for this command)")
     ap.add_argument("--runs", type=int, default=65536, help="runs per timing (default 65536)")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=5)
@@ -121,6 +140,9 @@ def main(argv=None):
     ref_rate = n_ref * a.steps / t_ref
     out = {
         "scenario": "manipulator", "R_generators": an.R.n_generators, "membership": det.oracle.method,
+        "blas_kernels": blas_kernels(),
+        "openblas_coretype_unset": os.environ.get("FDSIM_BENCH_UNSET_CORETYPE"),
+        "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE"),
         "analysis_seconds": t_an, "runs": a.runs, "steps": a.steps, "repeat": a.repeat,
         "engine_2_cores": med["engine_2"], "engine_1_core": med["engine_1"],
         "draw_only_2_cores": med["draws_2"], "draw_only_1_core": med["draws_1"],
@@ -136,6 +158,10 @@ def main(argv=None):
         return
     print(f"manipulator: R has {out['R_generators']} generators, membership '{out['membership']}', "
           f"analysis {t_an:.3f} s")
+    unset = out["openblas_coretype_unset"]
+    print(f"BLAS: {', '.join(out['blas_kernels'])}"
+          + (f" (OPENBLAS_CORETYPE={unset} unset for this command)" if unset else "")
+          + (f" (OPENBLAS_CORETYPE={out['openblas_coretype']} kept)" if out["openblas_coretype"] else ""))
     print(f"trajectory-steps per second (median of {a.repeat}, {a.runs} runs x {a.steps} steps):")
     for k, label in [("engine_2_cores", "engine, 2 cores"), ("engine_1_core", "engine, 1 core"),
                      ("draw_only_2_cores", "draw-only loop, 2 cores"), ("draw_only_1_core", "draw-only loop, 1 core"),

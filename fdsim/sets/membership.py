@@ -16,7 +16,7 @@ half-width of the interval hull).  Let ``T = {x : A x <= b + tol}`` be the set
 that ``Zonotope.contains(method="halfspace")`` accepts (``A x <= b`` the
 H-representation of ``R``).  Methods ``"point"``, ``"interval"``,
 ``"angular"`` and ``"halfspace"`` accept exactly ``T`` (up to round-off);
-``"bracket"`` accepts every point within ``tol`` of ``R`` and nothing outside
+``"bracket"`` and ``"lookup"`` accept every point within ``tol`` of ``R`` and nothing outside
 ``T``, or, when its exact fallback is the zonotope norm, every point of ``R``
 and nothing outside ``c + (1 + rtol)(R - c)``.  Non-finite points are outside.
 
@@ -40,6 +40,17 @@ Methods (chosen by :attr:`MembershipOracle.method`):
     pairs, or no more rows than a bracket; e.g. a segment in the plane, or
     ``n >= 3`` with few generators): ``max_i |a_i^T (x - c)| / (d_i + tol) <=
     1`` directly, with ``d_i`` the offsets relative to the centre.
+``"lookup"``
+    ``n = 3`` or ``4``, full-dimensional, too many facets for ``"halfspace"``:
+    a direction lookup on the sphere that generalises the angular search.
+    In coordinates where ``R`` is round, a point's direction falls in one
+    cell of a grid on a face of the octahedron (its orthant, and
+    ``|x_j| / |x|_1``); per cell a table holds an upper bound of the gauge of
+    the bracket's inner hull and a lower bound of the gauge of its outer
+    polytope, so one gather decides a point inside or outside.  The few
+    points in between (well under 1 % of residual-like points) go through
+    ``"bracket"`` below; the answers are exactly the bracket's.  ``O(1)``
+    per point, set-up about a second.
 ``"bracket"``
     ``n >= 3`` (or a flat ``R``): an outer polytope from support halfspaces
     ``|d^T (x - c)| <= h_{R - c}(d) + tol`` for a fixed set of unit directions
@@ -290,12 +301,13 @@ class MembershipOracle:
         normals of ``R`` spanned by its longest generators, facet normals of a
         Girard reduction of ``R``, and unscrambled Sobol' directions, in that
         order of priority; all deterministic.
-    method : {"auto", "point", "interval", "angular", "halfspace", "bracket"}
+    method : {"auto", "point", "interval", "angular", "halfspace", "lookup", "bracket"}
         ``"auto"`` (default) picks ``"point"`` without generators,
         ``"interval"`` for ``n = 1``, ``"angular"`` for a full-dimensional
         planar ``R``, ``"halfspace"`` when the facet enumeration visits at
         most :data:`DIRECT_MAX_PAIRS` generator combinations or no more than
-        the first bracket has rows, else ``"bracket"``.  Forcing a method that
+        the first bracket has rows, else ``"lookup"`` for a
+        full-dimensional ``R`` in R^3 or R^4 and ``"bracket"`` otherwise.  Forcing a method that
         does not apply raises :class:`~fdsim.errors.ScenarioError`.
     max_facets : int
         ``"bracket"``'s exact fallback enumerates the facets when their number
