@@ -493,7 +493,7 @@ class MembershipOracle:
         t_lo = np.searchsorted(self._keys, edges_lo - margin)
         t_hi = np.searchsorted(self._keys, edges_lo + 2.0 / K + margin)
         bucket = np.where(t_lo == t_hi, t_lo, -1).astype(np.intp)   # -1: search the keys
-        self._bucket = np.concatenate([bucket, [m + 1]]).astype(np.intp)
+        self._bucket = np.concatenate([bucket, [m + 1]]).astype(np.int32)   # half the cache of intp
 
     def _build_bracket(self, n_directions) -> None:
         self._require(self._G.shape[1] > 0 and self._n >= 2, "bracket",
@@ -717,7 +717,7 @@ class MembershipOracle:
         """Per-thread scratch: three float buffers, one index and one bool buffer."""
         bufs = getattr(self._local, "bufs", None)
         if bufs is None or bufs[0].size < N:
-            bufs = (np.empty(N), np.empty(N), np.empty(N), np.empty(N, dtype=np.intp),
+            bufs = (np.empty(N), np.empty(N), np.empty(N), np.empty(N, dtype=np.int32),
                     np.empty(N, dtype=bool))
             self._local.bufs = bufs
         return [b[:N] for b in bufs]
