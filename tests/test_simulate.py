@@ -257,3 +257,26 @@ def test_engine_in_other_output_dimensions(n_y, dist):
     direct = np.array([an.R.contains(r[k].T, method="lp") for k in (0, 9, 19)])
     assert np.array_equal(counts["hybrid"].alarms[[0, 9, 19]], (~direct).sum(axis=1))
     assert 0 < counts["hybrid"].alarms[-1] < 400
+
+
+def test_three_outputs_lookup_counts_equal_the_brackets(make_random_model):
+    # In R^3 the detector's membership is the direction lookup; every count of a
+    # faulty run with isolation at every step equals that of the bracket oracle.
+    import dataclasses
+
+    from fdsim.sets.membership import MembershipOracle
+
+    model = make_random_model(np.random.default_rng(3), 4, 3, n_f=2, n_s=1)
+    an = analyse(model, 0.05)
+    det = hybrid_detector(an)
+    assert det.oracle.method == "lookup" and an.R.n_generators > 100
+    slow = dataclasses.replace(det, name="bracket", oracle=MembershipOracle(an.R, method="bracket"))
+    f = an.faults[0]
+    plan = make_plan(model, an, steps=40, fault=FaultInjection(f.kind, f.index, f.mdf))
+    out = run(plan, [det, slow], 3000, [7], jobs=2)
+    a, b = out[det.name], out["bracket"]
+    assert 0 < a.alarms.sum() < a.runs * plan.steps
+    one = run(plan, [det], 3000, [7], jobs=1)[det.name]        # and whatever the number of threads
+    for field in ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+        np.testing.assert_array_equal(getattr(a, field), getattr(one, field))
