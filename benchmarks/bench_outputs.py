@@ -14,10 +14,12 @@ the n_y = 2 one (the target is at least 1/3), the membership method, its set-up
 time and the fraction of points that needed the exact test.
 
     python benchmarks/bench_outputs.py [--runs 20000] [--repeat 5] [--json]
+    python benchmarks/bench_outputs.py --membership bracket   # the n_y = 3 oracle before "lookup"
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -31,15 +33,18 @@ sys.path.insert(0, str(ROOT))
 
 from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.sets.membership import MembershipOracle  # noqa: E402
 from fdsim.simulation.engine import FaultInjection, make_plan, run  # noqa: E402
 from fdsim.study import hybrid_detector  # noqa: E402
 
 
-def setup(n_y: int, steps: int) -> dict:
+def setup(n_y: int, steps: int, membership: str = "auto") -> dict:
     sc = load_scenario(ROOT / f"benchmarks/scenarios/four_states_{n_y}_outputs.toml")
     an = analyse(sc.model, sc.alpha)
     t = time.perf_counter()
     det = hybrid_detector(an)
+    if membership != "auto":
+        det = dataclasses.replace(det, oracle=MembershipOracle(an.R, method=membership))
     build = time.perf_counter() - t
     f = an.faults[0]
     plans = {
@@ -54,9 +59,10 @@ def main(argv=None):
     ap.add_argument("--runs", type=int, default=20000)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--membership", default="auto", help="membership method of the n_y = 3 case (default auto)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    cases = {n_y: setup(n_y, a.steps) for n_y in (2, 3)}
+    cases = {2: setup(2, a.steps), 3: setup(3, a.steps, a.membership)}
     work = a.runs * a.steps
     rates = {(n_y, kind): [] for n_y in cases for kind in ("healthy", "faulty")}
     with threadpool_limits(limits=1, user_api="blas"):
