@@ -280,3 +280,25 @@ def test_three_outputs_lookup_counts_equal_the_brackets(make_random_model):
     for field in ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision"):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
         np.testing.assert_array_equal(getattr(a, field), getattr(one, field))
+
+
+@pytest.mark.parametrize("dist", ["uniform", "vertex"])
+def test_fused_burn_in_equals_the_step_by_step_recursion(veh, dist):
+    # The burn-in's one product per step against (4) written out step by step on
+    # the same draws: e <- A_cl e + H_W (2 u - 1) + c_W, then the Gaussian part.
+    from fdsim.simulation.engine import _draw_bounded, _initial_error
+
+    sc, an = veh
+    plan = make_plan(sc.model, an, steps=20, disturbance=dist)
+    n = 257
+    got = _initial_error(plan, np.random.Generator(np.random.SFC64(SEED)), n, None)
+    rng = np.random.Generator(np.random.SFC64(SEED))
+    e = np.zeros((plan.n_x, n))
+    u = np.empty((plan.p_b, n))
+    for _ in range(plan.burn_in):
+        _draw_bounded(plan, rng, u, 0, None)
+        e = sc.model.A_cl @ e + plan.H_W @ (2.0 * u - 1.0) + plan.c_W[:, None]
+    z = rng.standard_normal((plan.e_g_factor.shape[1], n))
+    e = e + plan.e_g_mean[:, None] + plan.e_g_factor @ z
+    assert plan.burn_in >= 5
+    np.testing.assert_allclose(got, e, rtol=0, atol=1e-12 * max(1.0, np.abs(e).max()))
