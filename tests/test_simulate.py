@@ -257,3 +257,48 @@ def test_engine_in_other_output_dimensions(n_y, dist):
     direct = np.array([an.R.contains(r[k].T, method="lp") for k in (0, 9, 19)])
     assert np.array_equal(counts["hybrid"].alarms[[0, 9, 19]], (~direct).sum(axis=1))
     assert 0 < counts["hybrid"].alarms[-1] < 400
+
+
+def test_three_outputs_lookup_counts_equal_the_brackets(make_random_model):
+    # In R^3 the detector's membership is the direction lookup; every count of a
+    # faulty run with isolation at every step equals that of the bracket oracle.
+    import dataclasses
+
+    from fdsim.sets.membership import MembershipOracle
+
+    model = make_random_model(np.random.default_rng(3), 4, 3, n_f=2, n_s=1)
+    an = analyse(model, 0.05)
+    det = hybrid_detector(an)
+    assert det.oracle.method == "lookup" and an.R.n_generators > 100
+    slow = dataclasses.replace(det, name="bracket", oracle=MembershipOracle(an.R, method="bracket"))
+    f = an.faults[0]
+    plan = make_plan(model, an, steps=40, fault=FaultInjection(f.kind, f.index, f.mdf))
+    out = run(plan, [det, slow], 3000, [7], jobs=2)
+    a, b = out[det.name], out["bracket"]
+    assert 0 < a.alarms.sum() < a.runs * plan.steps
+    one = run(plan, [det], 3000, [7], jobs=1)[det.name]        # and whatever the number of threads
+    for field in ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+        np.testing.assert_array_equal(getattr(a, field), getattr(one, field))
+
+
+@pytest.mark.parametrize("dist", ["uniform", "vertex"])
+def test_fused_burn_in_equals_the_step_by_step_recursion(veh, dist):
+    # The burn-in's one product per step against (4) written out step by step on
+    # the same draws: e <- A_cl e + H_W (2 u - 1) + c_W, then the Gaussian part.
+    from fdsim.simulation.engine import _draw_bounded, _initial_error
+
+    sc, an = veh
+    plan = make_plan(sc.model, an, steps=20, disturbance=dist)
+    n = 257
+    got = _initial_error(plan, np.random.Generator(np.random.SFC64(SEED)), n, None)
+    rng = np.random.Generator(np.random.SFC64(SEED))
+    e = np.zeros((plan.n_x, n))
+    u = np.empty((plan.p_b, n))
+    for _ in range(plan.burn_in):
+        _draw_bounded(plan, rng, u, 0, None)
+        e = sc.model.A_cl @ e + plan.H_W @ (2.0 * u - 1.0) + plan.c_W[:, None]
+    z = rng.standard_normal((plan.e_g_factor.shape[1], n))
+    e = e + plan.e_g_mean[:, None] + plan.e_g_factor @ z
+    assert plan.burn_in >= 5
+    np.testing.assert_allclose(got, e, rtol=0, atol=1e-12 * max(1.0, np.abs(e).max()))
