@@ -517,12 +517,13 @@ def block_seeds(seed, runs: int) -> list[tuple[np.random.SeedSequence, int, int]
 
 
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
-        isolate: bool = True, first_run: int = 0) -> dict[str, Counts]:
-    """Simulate ``runs`` runs in blocks on ``jobs`` threads and evaluate every
-    detector.  The result does not depend on ``jobs`` or on completion order.
-    ``progress(done_runs)`` is called as blocks complete.  ``first_run`` numbers
-    the runs from there on (the worst-case targets cycle on from it), so that a
-    later round of a sequential study continues the cycle of the earlier ones."""
+        isolate: bool = True, first_run: int = 0, client=None) -> dict[str, Counts]:
+    """Simulate ``runs`` runs in blocks on ``jobs`` threads (or on the Dask
+    ``client``) and evaluate every detector.  The result does not depend on
+    ``jobs``, the cluster or the completion order.  ``progress(done_runs)`` is
+    called as blocks complete.  ``first_run`` numbers the runs from there on (the
+    worst-case targets cycle on from it), so that a later round of a sequential
+    study continues the cycle of the earlier ones."""
     if runs < 1:
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
@@ -536,14 +537,20 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
             progress(next(iter(totals.values())).runs)
 
     map_blocks(lambda ss, first, n: simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate),
-               block_seeds(seed, runs), jobs, merge)
+               block_seeds(seed, runs), jobs, merge, client=client)
     return totals
 
 
-def map_blocks(fn, blocks, jobs: int, on_result) -> None:
+def map_blocks(fn, blocks, jobs: int, on_result, client=None) -> None:
     """Apply ``fn(seed, first_run, n)`` to every block on ``jobs`` threads (BLAS
-    limited to one thread each); ``on_result`` is called in the calling thread as
-    blocks complete, so it needs no lock.  Ctrl-C cancels the blocks not started."""
+    limited to one thread each), or on the workers of a Dask ``client``
+    (:func:`fdsim.cluster.map_blocks_dask`); ``on_result`` is called in the
+    calling thread as blocks complete, so it needs no lock.  Ctrl-C cancels the
+    blocks not started."""
+    if client is not None:
+        from .cluster import map_blocks_dask
+
+        return map_blocks_dask(fn, blocks, client, on_result)
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):

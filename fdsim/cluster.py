@@ -1,0 +1,87 @@
+"""Simulation blocks on a Dask cluster (the optional extra ``fdsim[dask]``).
+
+The unit of work is the engine's block: ``BLOCK_RUNS`` runs with their own
+:class:`numpy.random.SeedSequence` child.  :func:`map_blocks_dask` sends the
+block function to every worker once (``Client.scatter``), submits one task per
+block and hands the results, which are only counts and sums, to the caller as
+they complete.  Counts add exactly and the importance-sampling sums are added in
+block order, so a cluster run gives the same numbers, and byte-identical result
+files, as a local run with the same seed.
+
+A worker that dies is replaced by the scheduler and its blocks are run again
+(the blocks are pure functions of their seed); a block that keeps killing
+workers ends the run with :class:`~fdsim.errors.SimulationError`.  Ctrl-C
+cancels every block still queued or running.
+"""
+from __future__ import annotations
+
+import contextlib
+
+from .errors import SimulationError
+
+#: How long to wait for a scheduler to answer, in seconds.
+CONNECT_TIMEOUT = 10.0
+
+
+def _require_distributed():
+    try:
+        import distributed
+    except ModuleNotFoundError:
+        raise SimulationError("the Dask backend needs the optional extra: pip install 'fdsim[dask]'") from None
+    return distributed
+
+
+def _run_block(fn, *args):
+    """One block on a worker, its BLAS on one thread (the worker's threads are the parallelism)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return fn(*args)
+
+
+def map_blocks_dask(fn, blocks, client, on_result) -> None:
+    """Apply ``fn(seed, first_run, n)`` to every block on the Dask ``client``;
+    ``on_result`` is called in the calling thread as blocks complete."""
+    distributed = _require_distributed()
+    remote_fn = client.scatter(fn, broadcast=True, hash=False)
+    futs = [client.submit(_run_block, remote_fn, *b, pure=False, key=f"fdsim-block-{b[1]}-{id(fn):x}")
+            for b in blocks]
+    try:
+        for fut in distributed.as_completed(futs):
+            try:
+                res = fut.result()
+            except distributed.KilledWorker as exc:
+                raise SimulationError(f"Dask workers kept dying while running a simulation block ({exc}); "
+                                      "no result was kept") from None
+            on_result(res)
+    except BaseException:
+        client.cancel(futs, force=True)
+        raise
+    finally:
+        client.cancel([remote_fn], force=True)
+
+
+@contextlib.contextmanager
+def dask_client(*, local: bool = False, scheduler: str | None = None, workers: int = 2):
+    """A Dask client for the command line: ``scheduler`` (``tcp://host:port``) for a
+    running cluster, ``local`` for a LocalCluster of ``workers`` single-threaded
+    processes on the loopback interface, neither for no client (``None``)."""
+    if local and scheduler:
+        raise SimulationError("--dask and --scheduler exclude each other: --dask starts a local cluster, "
+                              "--scheduler uses a running one")
+    if not local and not scheduler:
+        yield None
+        return
+    distributed = _require_distributed()
+    if scheduler:
+        try:
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SimulationError(f"--scheduler: cannot connect to {scheduler!r} ({exc})") from None
+        with client:
+            yield client
+        return
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None, silence_logs=50) as cluster, \
+            distributed.Client(cluster) as client:
+        yield client

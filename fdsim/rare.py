@@ -1,0 +1,575 @@
+"""Rare-event estimation of the steady false-alarm rate by importance sampling.
+
+At small ``alpha`` the false-alarm probability ``p = P(r_K not in R)`` of
+Theorem 5.2 is so small that plain Monte Carlo needs about ``5.3 / alpha`` runs
+to say ``holds``.  This module estimates ``p`` with far fewer runs by tilting the
+Gaussian noise of every step towards the boundary of ``R`` and weighting each
+run by its exact likelihood ratio.  The bounded part keeps its disturbance model
+(``uniform``, ``vertex`` or ``worst``) and is not reweighted.
+
+The Gaussian part of the residual is linear in the noises
+----------------------------------------------------------
+With the stacked standard normals ``zeta = (z_0, z_1, ..., z_K)`` (``z_0`` draws
+the stationary initial error ``e_g ~ N(beta, Phi)``, ``z_k`` the noises of step
+``k``), the error equations (6b) and the residual (5) give
+
+    r_K = r_z,K + mu + G zeta,    G zeta = C A_cl^{K-1} S_0 z_0
+                                           + sum_{k<K} C A_cl^{K-1-k} M_e z_k + M_r z_K,
+
+with ``G G^T = Q`` (10) under the stationary start.  For a facet ``a^T r <= b``
+of ``R`` and the worst-case bounded residual ``x*`` (the support point of ``R_z``
+in ``a``), the Gaussian part must reach ``a^T G zeta >= t sigma`` with
+``sigma^2 = a^T Q a`` and ``t = (b - h_Rz(a) - a^T mu) / sigma`` (whitened
+distance).  The smallest shift of ``zeta`` that puts its mean on that facet is
+
+    m = (t / sigma) G^T a,    |m| = t,
+
+so step ``k`` is tilted by ``(t / sigma) G_k^T a``: most for the recent steps,
+least for the old ones whose effect on ``r_K`` has decayed.
+
+The proposal is a defensive mixture
+-----------------------------------
+Each run picks component ``j`` with probability ``pi_j``: ``j = 0`` untilted,
+the others a shift ``m_j`` aimed at one facet.  The facets are the ``2 n_y``
+facets of the box ``R_g`` (always) and the facets of ``R`` nearest to the
+worst-case bounded residual (smallest ``t``; components closer than
+:data:`MIN_SHIFT_GAP` to one already chosen are skipped).  The likelihood
+ratio of the whole noise sequence is exact and depends on ``zeta`` only through
+``g = G zeta``:
+
+    w = phi(zeta) / sum_j pi_j phi(zeta - m_j)
+      = 1 / (pi_0 + sum_j pi_j exp(t_j a_j^T g / sigma_j - t_j^2 / 2)).
+
+Each run contributes ``Y = w 1{r_K not in R}``; ``E_q[Y] = p`` exactly.
+
+The interval
+------------
+``Y`` is bounded: ``w <= 1 / pi_0`` always, and on the alarm set much less.
+An alarm needs ``g`` outside the box ``R_g - mu`` (since ``r_z,K`` lies in
+``R_z`` and ``R = R_z ⊕ R_g``), i.e. beyond a box facet ``i``, where the
+component aimed at that facet alone gives ``w < 1 / (pi_0 + pi_i exp(t_i^2/2))``.
+With the paper's box in the plane ``exp(-t_i^2/2) = alpha``, so ``Y <= b`` with
+``b`` a small multiple of ``alpha``.  The verdict uses the empirical-Bernstein
+interval of Maurer and Pontil (2009, Theorem 4) for i.i.d. variables in
+``[0, b]``:
+
+    p <= mean(Y) + sqrt(2 V ln(2/delta) / n) + 7 b ln(2/delta) / (3 (n - 1))
+
+(``V`` the unbiased sample variance, ``delta = (1 - level) / 2`` per side, and
+the same bound on ``b - Y`` for the lower end).  It is a finite-sample bound:
+when a few weights dominate it stays valid and simply gets wider, and with no
+alarm at all it still bounds ``p`` by the ``b`` term.  A CLT interval
+``mean +- z sqrt(V / n)`` is reported beside it; it is only trusted (with
+``interval="clt"``) when the effective number of alarm runs
+``(sum Y)^2 / sum Y^2`` is at least :data:`MIN_ESS`, else the verdict is
+``inconclusive``.  If any alarm run carries a weight above ``b`` (which only a
+membership test inconsistent with ``R ⊇ R_z ⊕ R_g`` could cause), the bound
+falls back to ``1 / pi_0`` and the result says so.
+
+Scope
+-----
+The steady false-alarm rate at the evaluation step ``K`` of the hybrid set
+detector, healthy runs, ``init = "stationary"``, ``mode = "error"``.  Not
+covered: the per-step rates before ``K``, the any-alarm-over-the-horizon
+fraction, the miss rate of faulty runs, the comparison detectors (their
+healthy sets are not ``R_z ⊕ R_g``, so the weight bound does not apply), plant
+mode and the zero start (whose Gaussian part at ``K`` is not ``N(mu, Q)``).
+
+References
+----------
+A. Maurer and M. Pontil, "Empirical Bernstein bounds and sample variance
+penalization", COLT 2009.  A. B. Owen and Y. Zhou, "Safe and effective
+importance sampling", JASA 95(449), 2000 (defensive mixtures).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats as _st
+from scipy.special import logsumexp
+
+from .errors import SimulationError, TooManyFacetsError
+from .simulate import SimulationPlan, _draw_bounded, block_seeds, map_blocks
+
+try:                                   # the three-way verdict of fdsim.stats
+    from .stats import Verdict, verdict_of
+except ImportError:                    # pragma: no cover - older layout
+    from enum import Enum
+
+    class Verdict(str, Enum):
+        HOLDS = "holds"
+        VIOLATED = "violated"
+        INCONCLUSIVE = "inconclusive"
+
+        def __str__(self) -> str:
+            return self.value
+
+    def verdict_of(ci_low, ci_high, bound):
+        if ci_high <= bound:
+            return Verdict.HOLDS
+        if ci_low > bound:
+            return Verdict.VIOLATED
+        return Verdict.INCONCLUSIVE
+
+#: Probability of the untilted component of the mixture (bounds every weight by 1/pi_0).
+DEFENSIVE = 0.1
+#: Share of the mixture given to the 2 n_y facets of the box R_g (they bound the alarm weights).
+BOX_SHARE = 0.5
+#: Largest number of tilted components.
+MAX_COMPONENTS = 64
+#: Facets whose whitened distance t has exp(-(t^2 - t_min^2)/2) below this are not aimed at.
+FACET_RELATIVE_MASS = 1e-4
+#: A facet component is skipped when its shift is closer than this (in noise units)
+#: to one already in the mixture: the two proposals would overlap almost entirely.
+MIN_SHIFT_GAP = 0.5
+#: Effective number of alarm runs below which the CLT interval is not trusted.
+MIN_ESS = 100
+INTERVALS = ("bernstein", "clt")
+#: Runs per group of worst-case target vertices (as in fdsim.stats.worst_vertex).
+GROUP_MIN_RUNS = 1000
+
+
+@dataclass(frozen=True, eq=False)
+class TiltMixture:
+    """The proposal: ``J`` mean shifts of the stacked noise and the untilted law.
+
+    ``normals`` (J, n_y) unit facet normals, ``t`` their whitened distances from
+    the worst-case bounded residual, ``sigma`` the standard deviations of
+    ``a^T G zeta``, ``probs`` (J,) the component probabilities (``defensive``
+    is the untilted one), ``box`` which components aim at a facet of ``R_g``.
+    ``step_shift[k]`` (p_g, J + 1) is the shift of the step-``k`` noises for
+    each component (last column: untilted), ``init_shift`` the same for ``z_0``;
+    ``G_steps[k]`` (n_y, p_g) and ``G_init`` map the noises to ``r_K``.
+    ``weight_bound`` bounds ``w`` on the alarm set (``1 / defensive`` when no
+    sharper bound is available).
+    """
+
+    normals: np.ndarray
+    t: np.ndarray
+    sigma: np.ndarray
+    probs: np.ndarray
+    defensive: float
+    box: np.ndarray
+    step_shift: np.ndarray
+    init_shift: np.ndarray
+    G_steps: np.ndarray
+    G_init: np.ndarray
+    covariance: np.ndarray
+    weight_bound: float
+    weight_bound_source: str
+
+    @property
+    def n_components(self) -> int:
+        return int(self.normals.shape[0])
+
+    def log_weights(self, g: np.ndarray) -> np.ndarray:
+        """``log w`` for centred Gaussian parts ``g = G zeta`` (n_y, n)."""
+        expo = (self.t / self.sigma)[:, None] * (self.normals @ g) - 0.5 * (self.t ** 2)[:, None]
+        terms = np.vstack([np.full((1, g.shape[1]), math.log(self.defensive)),
+                           np.log(self.probs)[:, None] + expo])
+        return -logsumexp(terms, axis=0)
+
+
+def noise_map(plan: SimulationPlan) -> tuple[np.ndarray, np.ndarray]:
+    """``G_k`` (K, n_y, p_g) and ``G_init`` (n_y, q_0): the Gaussian part of ``r_K``
+    as a linear map of the step noises and of ``z_0``, from (4)-(5) (6b)."""
+    n_x, K = plan.n_x, plan.steps
+    T = plan.T_healthy
+    b1 = n_x + 1 + plan.p_b
+    A, C = T[:n_x, :n_x], T[n_x:, :n_x]
+    Me, Mr = T[:n_x, b1:], T[n_x:, b1:]
+    G = np.empty((K, plan.n_y, plan.p_g))
+    G[K - 1] = Mr                                   # z_K enters r_K directly (5)
+    M = C.copy()                                    # C A_cl^{K-1-k}
+    for k in range(K - 2, -1, -1):
+        G[k] = M @ Me                               # z_k enters e_{k+1} (4)
+        M = M @ A
+    return G, M @ plan.e_g_factor                   # M = C A_cl^{K-1}
+
+
+def _box_facets(analysis):
+    """Unit normals and half-widths of the facets of the parallelotope ``R_g - mu``
+    (both signs), or ``None`` when ``R_g`` is not full-dimensional."""
+    Gam = analysis.R_g.generators
+    n = Gam.shape[0]
+    if Gam.shape[1] != n or np.linalg.matrix_rank(Gam) < n:
+        return None
+    N = np.linalg.inv(Gam)                          # rows: the dual basis, N Gam = I
+    N /= np.linalg.norm(N, axis=1, keepdims=True)
+    h = np.abs(N @ Gam).sum(axis=1)
+    return np.vstack([N, -N]), np.concatenate([h, h])
+
+
+def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIVE, box_share: float = BOX_SHARE,
+                  max_components: int = MAX_COMPONENTS) -> TiltMixture:
+    """The defensive mixture of mean shifts for one healthy configuration."""
+    if not 0.0 < defensive < 1.0:
+        raise SimulationError(f"defensive must be in (0, 1), got {defensive}")
+    if not 0.0 < box_share < 1.0 - defensive:
+        raise SimulationError(f"box_share must be in (0, {1.0 - defensive:g}), got {box_share}")
+    G, G0 = noise_map(plan)
+    cov = np.einsum("kij,klj->il", G, G) + G0 @ G0.T
+    mu = analysis.gaussian.mu
+    box = _box_facets(analysis)
+    cand_N, cand_b = [], []
+    try:
+        A_h, b_h = analysis.R.halfspaces()
+        cand_N.append(A_h)
+        cand_b.append(b_h)
+    except TooManyFacetsError:
+        pass                                        # aim at the box facets only
+    normals, t, is_box = [], [], []
+
+    def sigma_of(Nm):
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", Nm, cov, Nm), 0.0))
+
+    if box is not None:
+        Nb, hb = box
+        normals.append(Nb)
+        t.append(hb / sigma_of(Nb))
+        is_box.append(np.ones(len(hb), bool))
+    if cand_N:
+        Nf, bf = np.vstack(cand_N), np.concatenate(cand_b)
+        sf = sigma_of(Nf)
+        ok = sf > 0
+        Nf, bf, sf = Nf[ok], bf[ok], sf[ok]
+        tf = (bf - analysis.R_z.support(Nf) - Nf @ mu) / sf   # distance from the worst-case r_z
+        order = np.argsort(tf, kind="stable")
+        # Shifts m = (t / sigma) G^T a; in noise space <m_1, m_2> = (t_1 t_2 / s_1 s_2) a_1^T cov a_2.
+        U = [a * (tt / s) for a, tt, s in zip(normals[0], t[0], sigma_of(normals[0]))] if box is not None else []
+        extra_N, extra_t = [], []
+        for i in order:
+            if len(U) >= max_components or tf[i] ** 2 - tf[order[0]] ** 2 > -2.0 * math.log(FACET_RELATIVE_MASS):
+                break
+            u = Nf[i] * (tf[i] / sf[i])
+            if U and min(float((u - x) @ cov @ (u - x)) for x in U) < MIN_SHIFT_GAP ** 2:
+                continue
+            U.append(u)
+            extra_N.append(Nf[i])
+            extra_t.append(tf[i])
+        if extra_N:
+            normals.append(np.array(extra_N))
+            t.append(np.array(extra_t))
+            is_box.append(np.zeros(len(extra_N), bool))
+    if not normals:
+        raise SimulationError("importance sampling needs facets to aim at: R_g is flat and R has too many facets")
+    Nm = np.vstack(normals)
+    tt = np.concatenate(t)
+    bx = np.concatenate(is_box)
+    sg = sigma_of(Nm)
+    n_box, n_other = int(bx.sum()), int((~bx).sum())
+    tilted = 1.0 - defensive
+    probs = np.empty(len(tt))
+    if n_box and n_other:
+        probs[bx] = box_share / n_box
+        rel = np.exp(-0.5 * (tt[~bx] ** 2 - tt[~bx].min() ** 2))
+        probs[~bx] = (tilted - box_share) * rel / rel.sum()
+    else:
+        probs[:] = tilted / len(tt)
+    # Shifts of every step (closed form: m_k = (t / sigma) G_k^T a) and of z_0; last column untilted.
+    coef = (tt / sg)[None, :] * Nm.T                                  # (n_y, J)
+    step_shift = np.concatenate([np.einsum("kij,ic->kjc", G, coef), np.zeros((G.shape[0], G.shape[2], 1))], axis=2)
+    init_shift = np.concatenate([G0.T @ coef, np.zeros((G0.shape[1], 1))], axis=1)
+    if box is not None:
+        # Beyond box facet i the component aimed at it alone gives w < 1/(pi_0 + pi_i e^{t_i^2/2}).
+        bound = float(np.max(1.0 / (defensive + probs[bx] * np.exp(0.5 * tt[bx] ** 2))))
+        source = "box facets of R_g"
+    else:
+        bound, source = 1.0 / defensive, "defensive component"
+    return TiltMixture(Nm, tt, sg, probs, float(defensive), bx, step_shift, init_shift, G, G0, cov,
+                       bound, source)
+
+
+@dataclass(frozen=True, eq=False)
+class ISBlock:
+    """Sums of one block of importance-sampled runs (floats added in block order)."""
+
+    first_run: int
+    runs: int
+    alarms: int
+    sum_y: float
+    sum_y2: float
+    sum_w: float
+    sum_w2: float
+    max_alarm_weight: float
+    vertex_runs: np.ndarray
+    vertex_sum_y: np.ndarray
+    vertex_sum_y2: np.ndarray
+
+
+def check_plan(plan: SimulationPlan) -> None:
+    if plan.fault is not None:
+        raise SimulationError("importance sampling estimates the healthy false-alarm rate; the plan has a fault")
+    if plan.mode != "error":
+        raise SimulationError(f"importance sampling needs mode = \"error\", got {plan.mode!r}")
+    if plan.init != "stationary":
+        raise SimulationError(f"importance sampling needs init = \"stationary\", got {plan.init!r}")
+
+
+def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np.random.SeedSequence, n: int,
+                      first_run: int = 0, record: bool = False):
+    """``n`` healthy runs under the tilted law; the alarm at step ``K`` and the
+    likelihood ratio of each.  With ``record`` also returns the per-run arrays
+    (component, log weight, alarm, r_K and the centred Gaussian part ``g``)."""
+    rng = np.random.Generator(np.random.SFC64(seed))
+    K, n_x, n_y = plan.steps, plan.n_x, plan.n_y
+    J = mix.n_components
+    comp = np.searchsorted(np.cumsum(np.concatenate([mix.probs, [mix.defensive]]))[:-1], rng.random(n),
+                           side="right")          # J: untilted
+    vert = None
+    if plan.disturbance == "worst":
+        vert = (first_run + np.arange(n)) % plan.n_vertices
+    # Stationary initial error: e_z by the bounded burn-in (or the adversary's start), e_g tilted.
+    e = np.zeros((n_x, n))
+    if plan.disturbance == "worst":
+        e += plan.worst_init[:, vert]
+    else:
+        xi = np.empty((plan.p_b, n))
+        for _ in range(plan.burn_in):
+            _draw_bounded(plan, rng, xi, 0, None)
+            e = plan.model.A_cl @ e + plan.H_W @ (2.0 * xi - 1.0) + plan.c_W[:, None]
+    z0 = rng.standard_normal((plan.e_g_factor.shape[1], n))
+    z0 += mix.init_shift[:, comp]
+    e += plan.e_g_mean[:, None] + plan.e_g_factor @ z0
+    g = mix.G_init @ z0
+    rows = n_x + 1 + plan.p_b + plan.p_g
+    X = np.empty((rows, n))
+    Xn = np.empty((rows, n))
+    X[n_x] = Xn[n_x] = 1.0
+    X[:n_x] = e
+    b0, b1 = n_x + 1, n_x + 1 + plan.p_b
+    T = plan.T_healthy
+    Tr, Te = T[n_x:], T[:n_x]
+    r = np.empty((n_y, n))
+    for k in range(K):
+        _draw_bounded(plan, rng, X[b0:b1], k, vert)
+        z = X[b1:]
+        rng.standard_normal(out=z)
+        z += mix.step_shift[k][:, comp]
+        g += mix.G_steps[k] @ z
+        if k == K - 1:
+            np.matmul(Tr, X, out=r)                 # r_K (5)
+        else:
+            np.matmul(Te, X, out=Xn[:n_x])          # e_{k+1} (4)
+            X, Xn = Xn, X
+    alarm = ~detector.inside(r)
+    logw = mix.log_weights(g)
+    w = np.exp(logw)
+    y = np.where(alarm, w, 0.0)
+    nv = plan.n_vertices
+    if vert is not None:
+        vr = np.bincount(vert, minlength=nv)
+        vy = np.bincount(vert, weights=y, minlength=nv)
+        vy2 = np.bincount(vert, weights=y * y, minlength=nv)
+    else:
+        vr = np.zeros(0, np.int64)
+        vy = vy2 = np.zeros(0)
+    blk = ISBlock(first_run, n, int(alarm.sum()), float(y.sum()), float((y * y).sum()), float(w.sum()),
+                  float((w * w).sum()), float(w[alarm].max()) if alarm.any() else 0.0, vr, vy, vy2)
+    if record:
+        return blk, {"component": comp, "log_weight": logw, "alarm": alarm, "r": r, "g": g, "J": J}
+    return blk
+
+
+def bernstein_interval(mean: float, var: float, n: int, b: float, level: float) -> tuple[float, float]:
+    """Two-sided empirical-Bernstein interval for the mean of i.i.d. variables in
+    ``[0, b]`` (Maurer and Pontil 2009, Theorem 4, each side at ``(1 - level)/2``)."""
+    if n < 2:
+        return 0.0, b
+    L = math.log(2.0 / ((1.0 - level) / 2.0))
+    half = math.sqrt(2.0 * max(var, 0.0) * L / n) + 7.0 * b * L / (3.0 * (n - 1))
+    return max(0.0, mean - half), min(b, mean + half)
+
+
+def clt_interval(mean: float, var: float, n: int, level: float) -> tuple[float, float]:
+    z = float(_st.norm.ppf(0.5 + level / 2.0))
+    half = z * math.sqrt(max(var, 0.0) / max(n, 1))
+    return max(0.0, mean - half), mean + half
+
+
+def _runs_to_decide(mean: float, var: float, n: int, b: float, level: float, bound: float,
+                    cap: int = 10 ** 12) -> int | None:
+    """Runs for the Bernstein interval to decide if mean and variance per run stay the same."""
+    if mean == bound:
+        return None
+    decided = lambda m: verdict_of(*bernstein_interval(mean, var, m, b, level), bound) is not Verdict.INCONCLUSIVE  # noqa: E731
+    lo, hi = max(n, 2), max(n, 2)
+    while not decided(hi):
+        lo, hi = hi, hi * 2
+        if hi > cap:
+            return None
+    while hi - lo > max(1, lo // 100):
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if decided(mid) else (mid, hi)
+    return int(hi)
+
+
+@dataclass(frozen=True)
+class RareEstimate:
+    """The importance-sampling estimate of one healthy configuration.
+
+    ``rate`` is unbiased; ``ci_low``/``ci_high`` the interval the verdict uses
+    (``interval``), ``clt_low``/``clt_high`` the CLT interval for comparison.
+    ``ess`` is the Kish effective sample size of all weights, ``ess_alarm``
+    that of the alarm runs' weights (how many runs effectively carry the
+    estimate).  ``weight_bound`` is the a-priori bound ``b`` of ``Y``.
+    ``worst_group`` (adversary only): the group of target vertices with the
+    highest estimate, its interval Bonferroni-adjusted over the groups.
+    """
+
+    disturbance: str
+    runs: int
+    alarm_runs: int
+    rate: float
+    ci_low: float
+    ci_high: float
+    clt_low: float
+    clt_high: float
+    level: float
+    bound: float
+    verdict: Verdict
+    interval: str
+    ess: float
+    ess_alarm: float
+    weight_bound: float
+    weight_bound_source: str
+    max_alarm_weight: float
+    components: int
+    min_distance: float
+    runs_to_decide: int | None
+    worst_group: dict | None = None
+    notes: tuple[str, ...] = ()
+    seconds: float = 0.0
+    trajectory_steps: int = 0
+
+    def as_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("worst_group", "notes")}
+        d["verdict"] = self.verdict.value
+        wg = self.worst_group or {}
+        for key in ("rate", "ci_low", "ci_high", "runs", "groups", "verdict"):
+            d[f"worst_group_{key}"] = wg.get(key)
+        d["notes"] = "; ".join(self.notes)
+        return d
+
+
+def _combine(blocks: list[ISBlock]):
+    blocks = sorted(blocks, key=lambda b: b.first_run)
+    tot = {k: np.sum([getattr(b, k) for b in blocks]) for k in ("runs", "alarms", "sum_y", "sum_y2", "sum_w", "sum_w2")}
+    tot["max_alarm_weight"] = max(b.max_alarm_weight for b in blocks)
+    if blocks[0].vertex_runs.size:
+        for k in ("vertex_runs", "vertex_sum_y", "vertex_sum_y2"):
+            tot[k] = np.sum([getattr(b, k) for b in blocks], axis=0)
+    return tot
+
+
+def _mean_var(sy: float, sy2: float, n: int) -> tuple[float, float]:
+    mean = sy / n
+    var = max(sy2 - n * mean * mean, 0.0) / (n - 1) if n > 1 else 0.0
+    return mean, var
+
+
+def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bound: float, level: float,
+              interval: str = "bernstein", group_min_runs: int = GROUP_MIN_RUNS) -> RareEstimate:
+    """The estimate, its intervals, the effective sample sizes and the verdict."""
+    if interval not in INTERVALS:
+        raise SimulationError(f"interval must be one of {', '.join(INTERVALS)}, got {interval!r}")
+    tot = _combine(blocks)
+    n = int(tot["runs"])
+    mean, var = _mean_var(tot["sum_y"], tot["sum_y2"], n)
+    notes = []
+    b, source = mix.weight_bound, mix.weight_bound_source
+    if tot["max_alarm_weight"] > b * (1.0 + 1e-9):
+        notes.append(f"an alarm run has weight {tot['max_alarm_weight']:.3g} above the box bound {b:.3g}; "
+                     f"using the defensive bound {1.0 / mix.defensive:g}")
+        b, source = 1.0 / mix.defensive, "defensive component"
+    eb = bernstein_interval(mean, var, n, b, level)
+    clt = clt_interval(mean, var, n, level)
+    ess = tot["sum_w"] ** 2 / tot["sum_w2"] if tot["sum_w2"] > 0 else 0.0
+    ess_alarm = tot["sum_y"] ** 2 / tot["sum_y2"] if tot["sum_y2"] > 0 else 0.0
+    if ess_alarm < MIN_ESS:
+        notes.append(f"effective number of alarm runs {ess_alarm:.1f} < {MIN_ESS}: the CLT interval is not "
+                     "trusted" + (" (verdict inconclusive)" if interval == "clt" else
+                                  "; the empirical-Bernstein interval stays valid"))
+    lo, hi = eb if interval == "bernstein" else clt
+    verdict = verdict_of(lo, hi, bound)
+    if interval == "clt" and ess_alarm < MIN_ESS:
+        verdict = Verdict.INCONCLUSIVE
+    worst = None
+    if "vertex_runs" in tot:
+        worst = _worst_group(tot, b, level, bound, group_min_runs)
+        if worst is not None:
+            # The guarantee is for every target vertex: the worst group decides too.
+            v = Verdict(worst["verdict"])
+            if v is Verdict.VIOLATED or verdict is Verdict.VIOLATED:
+                verdict = Verdict.VIOLATED
+            elif v is Verdict.INCONCLUSIVE:
+                verdict = Verdict.INCONCLUSIVE
+    need = None
+    if verdict is Verdict.INCONCLUSIVE and interval == "bernstein":
+        need = _runs_to_decide(mean, var, n, b, level, bound)
+    return RareEstimate(plan.disturbance, n, int(tot["alarms"]), mean, lo, hi, clt[0], clt[1], level, bound,
+                        verdict, interval, float(ess), float(ess_alarm), float(b), source,
+                        float(tot["max_alarm_weight"]), mix.n_components, float(mix.t.min()), need, worst,
+                        tuple(notes), 0.0, n * (plan.steps + plan.burn_in))
+
+
+def _worst_group(tot, b, level, bound, min_runs):
+    """Contiguous groups of target vertices with >= min_runs runs; the group with the
+    highest estimate, its Bernstein interval at level 1 - (1 - level) / groups."""
+    vr, vy, vy2 = tot["vertex_runs"], tot["vertex_sum_y"], tot["vertex_sum_y2"]
+    n_v = vr.size
+    n_groups = int(max(1, min(n_v, int(tot["runs"]) // min_runs)))
+    edges = np.linspace(0, n_v, n_groups + 1).astype(int)
+    runs = np.add.reduceat(vr, edges[:-1])
+    sy = np.add.reduceat(vy, edges[:-1])
+    sy2 = np.add.reduceat(vy2, edges[:-1])
+    lev = 1.0 - (1.0 - level) / n_groups
+    best = None
+    for g in range(n_groups):
+        if runs[g] < 2:
+            continue
+        m, v = _mean_var(sy[g], sy2[g], int(runs[g]))
+        lo, hi = bernstein_interval(m, v, int(runs[g]), b, lev)
+        if best is None or hi > best["ci_high"]:
+            best = {"group": g, "vertices_from": int(edges[g]), "vertices_to": int(edges[g + 1] - 1),
+                    "rate": m, "ci_low": lo, "ci_high": hi, "runs": int(runs[g]), "groups": n_groups,
+                    "verdict": verdict_of(lo, hi, bound).value}
+    return best
+
+
+def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
+                         level: float = 0.99, jobs: int = 2, client=None, interval: str = "bernstein",
+                         mixture: TiltMixture | None = None, progress=None) -> RareEstimate:
+    """Importance-sampling estimate of ``P(r_K not in R)`` for a healthy plan.
+
+    ``detector`` is the hybrid set detector of ``analysis``; ``alpha`` the bound
+    of the verdict.  Blocks are those of the plain engine (one SeedSequence
+    child each), run on ``jobs`` threads or on the Dask ``client``; the result
+    does not depend on either.
+    """
+    import time
+
+    check_plan(plan)
+    if runs < 2:
+        raise SimulationError(f"runs must be >= 2, got {runs}")
+    mix = mixture if mixture is not None else build_mixture(plan, analysis)
+    parts: list[ISBlock] = []
+
+    def done(blk):
+        parts.append(blk)
+        if progress:
+            progress(sum(p.runs for p in parts))
+
+    t0 = time.perf_counter()
+    map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
+               block_seeds(seed, runs), jobs, done, client=client)
+    est = summarise(parts, mix, plan, alpha, level, interval)
+    return _replace(est, seconds=time.perf_counter() - t0)
+
+
+def _replace(obj, **kw):
+    from dataclasses import replace
+
+    return replace(obj, **kw)
