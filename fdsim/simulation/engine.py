@@ -544,11 +544,11 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
 def map_blocks(fn, blocks, jobs: int, on_result, client=None) -> None:
     """Apply ``fn(seed, first_run, n)`` to every block on ``jobs`` threads (BLAS
     limited to one thread each), or on the workers of a Dask ``client``
-    (:func:`fdsim.cluster.map_blocks_dask`); ``on_result`` is called in the
+    (:func:`fdsim.simulation.cluster.map_blocks_dask`); ``on_result`` is called in the
     calling thread as blocks complete, so it needs no lock.  Ctrl-C cancels the
     blocks not started."""
     if client is not None:
-        from .cluster import map_blocks_dask
+        from fdsim.simulation.cluster import map_blocks_dask
 
         return map_blocks_dask(fn, blocks, client, on_result)
     from threadpoolctl import threadpool_limits

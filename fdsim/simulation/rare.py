@@ -90,28 +90,9 @@ import numpy as np
 from scipy import stats as _st
 from scipy.special import logsumexp
 
-from .errors import SimulationError, TooManyFacetsError
-from .simulate import SimulationPlan, _draw_bounded, block_seeds, map_blocks
-
-try:                                   # the three-way verdict of fdsim.stats
-    from .stats import Verdict, verdict_of
-except ImportError:                    # pragma: no cover - older layout
-    from enum import Enum
-
-    class Verdict(str, Enum):
-        HOLDS = "holds"
-        VIOLATED = "violated"
-        INCONCLUSIVE = "inconclusive"
-
-        def __str__(self) -> str:
-            return self.value
-
-    def verdict_of(ci_low, ci_high, bound):
-        if ci_high <= bound:
-            return Verdict.HOLDS
-        if ci_low > bound:
-            return Verdict.VIOLATED
-        return Verdict.INCONCLUSIVE
+from fdsim.errors import SimulationError, TooManyFacetsError
+from fdsim.simulation.engine import SimulationPlan, _draw_bounded, block_seeds, map_blocks
+from fdsim.stats import Verdict, verdict_of
 
 #: Probability of the untilted component of the mixture (bounds every weight by 1/pi_0).
 DEFENSIVE = 0.1

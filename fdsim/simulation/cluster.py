@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import contextlib
 
-from .errors import SimulationError
+from fdsim.errors import SimulationError
 
 #: How long to wait for a scheduler to answer, in seconds.
 CONNECT_TIMEOUT = 10.0
