@@ -234,8 +234,9 @@ def false_alarm_check(c, plan, alpha: float, level: float) -> dict:
     return {"pooled": pooled, "worst": wv, "verdict": verdict, "runs_to_decide": need}
 
 
-def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -> StudyResult:
-    """Run every configuration of a study.  ``progress(label, done, total)``."""
+def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, client=None) -> StudyResult:
+    """Run every configuration of a study.  ``progress(label, done, total)``; ``client``:
+    a Dask client that runs the simulation blocks (same results as a local run)."""
     model = sc.model
     dets = detectors if detectors is not None else build_detectors(sc, analysis, opts)
     alpha = sc.alpha
@@ -271,7 +272,8 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
         for j, target in enumerate(totals):
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
             cb = (lambda n, d0=done, t=target: progress(label, d0 + n, t)) if progress else None
-            part = run(plan, dets_for(plan.disturbance), target - done, seed, opts.jobs, cb, isolate, first_run=done)
+            part = run(plan, dets_for(plan.disturbance), target - done, seed, opts.jobs, cb, isolate, first_run=done,
+                       client=client)
             if counts is None:
                 counts = part
             else:

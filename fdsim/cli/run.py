@@ -93,6 +93,13 @@ def add_run_options(p) -> None:
                         "Q_w, Q_v, w_mean, v_mean, W_z, V_z (replacement, TOML value) or KEY_scale (factor), e.g. "
                         "--truth Q_v_scale=4 --truth 'V_z={radius = 0.02}' (default: the scenario's [truth])")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
+    p.add_argument("--estimator", default="mc",
+                   help="mc (plain Monte Carlo, default) | is (importance sampling of the steady false-alarm "
+                        "rate, for small alpha; healthy runs of the hybrid detector only)")
+    p.add_argument("--alpha", help="significance level for the analysis and the verdicts (default: scenario)")
+    p.add_argument("--dask", action="store_true", help="run the simulation blocks on a local Dask cluster "
+                                                        "of --jobs single-threaded workers (needs fdsim[dask])")
+    p.add_argument("--scheduler", help="run the simulation blocks on a running Dask cluster, tcp://host:port")
 
 
 def options_from_args(sc, args):
@@ -215,15 +222,20 @@ def cmd_run(args) -> int:
     from fdsim.scenario import load_scenario
     from fdsim.study import run_study
 
-    sc = load_scenario(args.scenario)
+    from fdsim.cli.rare import cluster_from_args, cmd_run_is, scenario_with_alpha
+
+    estimator = as_choice(args.estimator, "--estimator", ("mc", "is"))
+    sc = scenario_with_alpha(load_scenario(args.scenario), args)
     opts = options_from_args(sc, args)
+    if estimator == "is":
+        return cmd_run_is(sc, opts, args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc)) as out:
+    with output_dir(_out_dir(args, sc)) as out, cluster_from_args(args, opts) as client:
         prog = Progress()
         t0 = time.perf_counter()
         comparison = None
         try:
-            res = run_study(sc, an, opts, progress=prog)
+            res = run_study(sc, an, opts, progress=prog, client=client)
             if any(m != "hybrid" for m in opts.methods) and opts.truth is None:
                 from fdsim.methods.paired import run_comparison
 

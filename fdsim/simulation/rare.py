@@ -554,3 +554,83 @@ def _replace(obj, **kw):
     from dataclasses import replace
 
     return replace(obj, **kw)
+
+
+#: Columns of ``false_alarm_is.csv`` (see docs/outputs.md).
+TABLE_COLUMNS = ("method", "disturbance", "estimator", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
+                 "interval", "clt_low", "clt_high", "runs", "alarm_runs", "ess", "ess_alarm", "weight_bound",
+                 "weight_bound_source", "max_alarm_weight", "components", "min_distance", "runs_to_decide",
+                 "worst_group_rate", "worst_group_ci_low", "worst_group_ci_high", "worst_group_runs",
+                 "worst_group_groups", "worst_group_verdict", "trajectory_steps", "notes")
+
+
+@dataclass
+class RareStudyResult:
+    """Importance-sampling estimates of the steady false-alarm rate of one scenario,
+    one per disturbance model (hybrid detector)."""
+
+    scenario: str
+    alpha: float
+    options: object
+    estimates: list[RareEstimate]
+    timing: dict = field(default_factory=dict)
+
+    @property
+    def table(self):
+        import pandas as pd
+
+        rows = []
+        for e in self.estimates:
+            d = e.as_dict()
+            d.update(method="hybrid", estimator="is", alpha=self.alpha)
+            rows.append({c: d.get(c) for c in TABLE_COLUMNS})
+        return pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
+
+    def summary(self) -> dict:
+        from fdsim._format import json_value
+
+        o = self.options
+        recs = [{k: json_value(v) for k, v in r.items()} for r in self.table.to_dict("records")]
+        return {"scenario": self.scenario, "alpha": self.alpha, "estimator": "is", "runs": o.runs,
+                "steps": o.steps, "seed": o.seed, "init": o.init, "mode": o.mode, "level": o.level,
+                "evaluation_step": o.steps, "false_alarm": recs, "scope": SCOPE}
+
+    def write(self, out_dir) -> list:
+        """``false_alarm_is.csv`` and ``summary.json`` (each atomically; no timings, so
+        that the same seed gives the same bytes on any backend)."""
+        from pathlib import Path
+
+        from fdsim.io import write_csv, write_json
+
+        out_dir = Path(out_dir)
+        write_csv(out_dir / "false_alarm_is.csv", self.table)
+        write_json(out_dir / "summary.json", self.summary())
+        return [out_dir / "false_alarm_is.csv", out_dir / "summary.json"]
+
+
+SCOPE = ("steady false-alarm rate at the evaluation step K of the hybrid detector (healthy runs, stationary "
+         "start, error mode); not the per-step rates before K, the any-alarm fraction, the miss rate or the "
+         "comparison detectors")
+
+
+def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str = "bernstein") -> RareStudyResult:
+    """The importance-sampling false-alarm study of a scenario: one estimate per
+    disturbance model of ``opts`` (a :class:`fdsim.study.StudyOptions`), each with
+    its own seed ``config_seed(seed, "is", "healthy", model)``.  ``progress(label,
+    done, total)``.  The verdict bound is ``analysis.alpha``."""
+    from fdsim.simulation.detectors import SetDetector
+    from fdsim.simulation.engine import config_seed, make_plan
+
+    if opts.init != "stationary" or opts.mode != "error":
+        raise SimulationError(f"--estimator is needs init = stationary and mode = error, got init {opts.init!r}, "
+                              f"mode {opts.mode!r}")
+    det = SetDetector.from_sets("hybrid", analysis.R, analysis.faults)
+    out = []
+    for dist in opts.disturbances:
+        plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist)
+        cb = (lambda done, d=dist: progress(f"healthy/{d} (is)", done, opts.runs)) if progress else None
+        out.append(estimate_false_alarm(plan, det, opts.runs, config_seed(opts.seed, "is", "healthy", dist),
+                                        analysis=analysis, alpha=analysis.alpha, level=opts.level, jobs=opts.jobs,
+                                        client=client, interval=interval, progress=cb))
+    return RareStudyResult(sc.name, float(analysis.alpha), opts, out,
+                           {"seconds": sum(e.seconds for e in out)})

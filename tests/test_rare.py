@@ -1,0 +1,248 @@
+"""Importance sampling of the steady false-alarm rate (fdsim.simulation.rare).
+
+Layers: the closed forms (noise map covariance = Q, the tilted mean on the
+facet, E_q[w] = 1, the weight bound on the alarm set), an exact probability
+(a model whose bounded part is negligible, so P(alarm) = 1 - P(box)), agreement
+with plain Monte Carlo where it is feasible, the verdict at alpha = 1e-6 and
+negative controls with a shrunk R_g.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fdsim.analysis import analyse
+from fdsim.errors import SimulationError
+from fdsim.sets.zonotope import Zonotope
+from fdsim.simulation.detectors import SetDetector
+from fdsim.simulation.engine import FaultInjection, make_plan, run
+from fdsim.simulation.rare import (MIN_ESS, bernstein_interval, build_mixture, estimate_false_alarm,
+                                   simulate_is_block, summarise)
+from fdsim.stats import Verdict, clopper_pearson
+
+DISTS = ("uniform", "vertex", "worst")
+
+
+_CACHE: dict = {}
+
+
+def _setup(sc, alpha, steps, dist, scale=1.0):
+    key = (sc.name, alpha, scale)
+    if key not in _CACHE:
+        an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method, gaussian_scale=scale)
+        _CACHE[key] = an, SetDetector.from_sets("hybrid", an.R, an.faults)
+    an, det = _CACHE[key]
+    return an, det, make_plan(sc.model, an, steps=steps, disturbance=dist)
+
+
+@pytest.fixture(scope="module", params=["vehicle", "manipulator"])
+def scenario(request, vehicle, manipulator):
+    return {"vehicle": vehicle, "manipulator": manipulator}[request.param]
+
+
+def test_noise_map_covariance_is_the_stationary_Q(scenario):
+    """G G^T of the stacked noises (initial error and every step) equals Q of (10)."""
+    an, _, plan = _setup(scenario, 1e-6, 40, "worst")
+    mix = build_mixture(plan, an)
+    Q = an.gaussian.Q
+    assert np.allclose(mix.covariance, Q, rtol=1e-9, atol=1e-12 * np.abs(Q).max())
+
+
+def test_shift_is_minimum_norm_and_puts_the_mean_on_the_facet(scenario):
+    """For every component: |m| = t, and a^T G m = t sigma (the mean of a^T g sits on the facet)."""
+    an, _, plan = _setup(scenario, 1e-6, 30, "uniform")
+    mix = build_mixture(plan, an)
+    J = mix.n_components
+    m_steps = mix.step_shift[:, :, :J]                       # (K, p_g, J)
+    norm2 = (m_steps ** 2).sum(axis=(0, 1)) + (mix.init_shift[:, :J] ** 2).sum(axis=0)
+    assert np.allclose(np.sqrt(norm2), mix.t, rtol=1e-9)
+    Gm = np.einsum("kij,kjc->ic", mix.G_steps, m_steps) + mix.G_init @ mix.init_shift[:, :J]
+    assert np.allclose(np.einsum("ci,ic->c", mix.normals, Gm), mix.t * mix.sigma, rtol=1e-9)
+    assert np.all(mix.step_shift[:, :, J] == 0) and np.all(mix.init_shift[:, J] == 0)
+
+
+def test_recorded_runs_have_the_tilted_means_and_weights_average_to_one(vehicle):
+    """Simulated, not computed: under component j the Gaussian part g has mean
+    (t_j / sigma_j) Q a_j, untilted mean 0, and E_q[w] = 1 (exact likelihood ratio)."""
+    an, det, plan = _setup(vehicle, 1e-6, 25, "vertex")
+    mix = build_mixture(plan, an)
+    _, rec = simulate_is_block(plan, det, mix, np.random.SeedSequence(7), 60000, record=True)
+    g, comp, w = rec["g"], rec["component"], np.exp(rec["log_weight"])
+    Q = an.gaussian.Q
+    sd = np.sqrt(np.diag(Q))
+    for j in range(mix.n_components + 1):
+        sel = comp == j
+        assert sel.sum() > 300
+        want = np.zeros(2) if j == mix.n_components else (mix.t[j] / mix.sigma[j]) * Q @ mix.normals[j]
+        se = sd / math.sqrt(sel.sum())
+        assert np.all(np.abs(g[:, sel].mean(axis=1) - want) <= 5 * se), j
+    # w is bounded by 1/pi_0 = 10 and E_q[w] = 1; its standard error here is about 0.01.
+    assert w.max() <= 1 / mix.defensive + 1e-12
+    assert abs(w.mean() - 1.0) <= 5 * w.std() / math.sqrt(w.size)
+
+
+def test_alarm_weights_respect_the_bound(scenario):
+    """Every alarm run's weight is below the a-priori bound b (about 8 alpha)."""
+    alpha = 1e-6
+    for dist in DISTS:
+        an, det, plan = _setup(scenario, alpha, 20, dist)
+        mix = build_mixture(plan, an)
+        assert mix.weight_bound_source == "box facets of R_g"
+        assert mix.weight_bound < 10 * alpha
+        _, rec = simulate_is_block(plan, det, mix, np.random.SeedSequence(3), 4000, record=True)
+        assert rec["alarm"].sum() > 500          # the tilt does reach the boundary
+        assert np.exp(rec["log_weight"][rec["alarm"]]).max() <= mix.weight_bound
+
+
+def test_exact_probability_of_a_model_with_negligible_bounded_part(vehicle, rebuild_model):
+    """With W_z, V_z of radius 1e-12, R = R_g up to 1e-12 and P(alarm) = 1 - P(box),
+    known in closed form (Theorem 5.1).  The estimate must find it within its intervals
+    and within 6% (the CLT half-width is about 2%)."""
+    m = rebuild_model(vehicle.model, W_z=Zonotope.box([1e-12, 1e-12]), V_z=Zonotope.box([1e-12, 1e-12]))
+    for alpha in (1e-4, 1e-6):
+        an = analyse(m, alpha)
+        exact = 1.0 - an.confidence.probability
+        det = SetDetector.from_sets("hybrid", an.R, an.faults)
+        plan = make_plan(m, an, steps=15, disturbance="uniform")
+        est = estimate_false_alarm(plan, det, 40000, 11, analysis=an, alpha=alpha)
+        assert est.ci_low <= exact <= est.ci_high
+        assert est.clt_low <= exact <= est.clt_high
+        assert abs(est.rate / exact - 1) < 0.06
+        assert est.verdict is Verdict.HOLDS
+
+
+def _plain(plan, det, runs, seed, level=0.99):
+    c = run(plan, [det], runs, seed)["hybrid"]
+    k = int(c.alarms[-1])
+    return k, clopper_pearson(k, c.runs, level)
+
+
+def _agree(sc, alpha, dist, steps, runs_mc, runs_is, seed):
+    an, det, plan = _setup(sc, alpha, steps, dist)
+    est = estimate_false_alarm(plan, det, runs_is, seed, analysis=an, alpha=alpha)
+    k, (lo, hi) = _plain(plan, det, runs_mc, seed + 1)
+    # Both intervals are at 99%: they must overlap.
+    assert est.ci_low <= hi and lo <= est.ci_high, (sc.name, alpha, dist, est, k, lo, hi)
+    return est, k, lo, hi
+
+
+@pytest.mark.parametrize("alpha", [1e-2, 1e-3])
+def test_agrees_with_plain_monte_carlo_vehicle(vehicle, alpha):
+    for dist in DISTS:
+        est, k, lo, hi = _agree(vehicle, alpha, dist, 20, 200_000, 20_000, 5)
+        assert est.verdict is Verdict.HOLDS
+
+
+def test_agrees_with_plain_monte_carlo_manipulator(manipulator):
+    """Sized down: worst case at both levels (no burn-in), the random models at 1e-2."""
+    _agree(manipulator, 1e-2, "worst", 15, 200_000, 20_000, 6)
+    _agree(manipulator, 1e-3, "worst", 15, 300_000, 20_000, 7)
+    _agree(manipulator, 1e-2, "uniform", 12, 20_000, 4_000, 8)
+
+
+def test_disagreement_is_detected():
+    """Negative control of the agreement check: a weight off by a factor 3 (a
+    plausible bug) is caught on the worst case, where plain MC sees hundreds of alarms."""
+    from fdsim.scenario import load_scenario
+
+    sc = load_scenario("scenarios/vehicle.toml")
+    an, det, plan = _setup(sc, 1e-2, 20, "worst")
+    mix = build_mixture(plan, an)
+    blk = estimate_false_alarm(plan, det, 20000, 5, analysis=an, alpha=1e-2, mixture=mix)
+    k, (lo, hi) = _plain(plan, det, 200_000, 6)
+    assert blk.ci_low <= hi and lo <= blk.ci_high
+    wrong = dataclasses.replace(blk, rate=3 * blk.rate, ci_low=3 * blk.ci_low, ci_high=3 * blk.ci_high)
+    assert not (wrong.ci_low <= hi and lo <= wrong.ci_high)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [1e-2, 1e-3])
+def test_agrees_with_plain_monte_carlo_full(vehicle, manipulator, alpha):
+    for sc, steps in ((vehicle, 60), (manipulator, 40)):
+        for dist in DISTS:
+            _agree(sc, alpha, dist, steps, 1_000_000, 50_000, 21)
+
+
+def test_holds_at_one_in_a_million(scenario):
+    """Sized down (the benchmark runs the scenario horizon): decided `holds` for every model."""
+    for dist in DISTS:
+        an, det, plan = _setup(scenario, 1e-6, 20, dist)
+        est = estimate_false_alarm(plan, det, 8000, 2, analysis=an, alpha=1e-6)
+        assert est.verdict is Verdict.HOLDS, (dist, est)
+        assert est.ci_high < 0.5e-6
+
+
+@pytest.mark.parametrize("scale,dists", [(0.5, DISTS), (0.85, ("worst",))])
+def test_shrunk_healthy_set_is_violated(vehicle, scale, dists):
+    """Negative control: R_g scaled by 0.5 (rate ~1e-3) and by 0.85 (worst case ~3e-6,
+    three times alpha) are `violated` at alpha = 1e-6."""
+    for dist in dists:
+        an, det, plan = _setup(vehicle, 1e-6, 20, dist, scale=scale)
+        est = estimate_false_alarm(plan, det, 20000, 4, analysis=an, alpha=1e-6)
+        assert est.verdict is Verdict.VIOLATED, (scale, dist, est)
+
+
+def test_shrunk_healthy_set_is_violated_manipulator(manipulator):
+    an, det, plan = _setup(manipulator, 1e-6, 15, "worst", scale=0.5)
+    est = estimate_false_alarm(plan, det, 4000, 4, analysis=an, alpha=1e-6)
+    assert est.verdict is Verdict.VIOLATED
+
+
+def test_same_numbers_whatever_the_threads(vehicle):
+    an, det, plan = _setup(vehicle, 1e-5, 20, "worst")
+    a = estimate_false_alarm(plan, det, 40000, 9, analysis=an, alpha=1e-5, jobs=1)
+    b = estimate_false_alarm(plan, det, 40000, 9, analysis=an, alpha=1e-5, jobs=2)
+    assert dataclasses.replace(a, seconds=0) == dataclasses.replace(b, seconds=0)
+    c = estimate_false_alarm(plan, det, 40000, 10, analysis=an, alpha=1e-5, jobs=2)
+    assert c.rate != a.rate
+
+
+def test_bernstein_interval_closed_form_and_coverage():
+    L = math.log(2 / 0.005)
+    assert bernstein_interval(0.0, 0.0, 101, 2.0, 0.99) == (0.0, pytest.approx(7 * 2.0 * L / 300, rel=1e-12))
+    # Coverage on a skewed bounded law (Bernoulli(1e-3) times b): the mean is inside in >= 99% of 400 repeats.
+    rng = np.random.default_rng(1)
+    n, p, b = 5000, 1e-3, 3.0
+    miss = 0
+    for _ in range(400):
+        y = b * (rng.random(n) < p)
+        lo, hi = bernstein_interval(y.mean(), y.var(ddof=1), n, b, 0.99)
+        miss += not (lo <= b * p <= hi)
+    assert miss <= 4
+
+
+def test_few_alarm_runs_make_the_clt_verdict_inconclusive(vehicle):
+    """ESS guard: with interval="clt" and fewer than MIN_ESS effective alarm runs the
+    verdict is inconclusive and says why; the Bernstein verdict stays decided."""
+    an, det, plan = _setup(vehicle, 1e-6, 20, "worst")
+    mix = build_mixture(plan, an)
+    blk = simulate_is_block(plan, det, mix, np.random.SeedSequence(1), 300)
+    est = summarise([blk], mix, plan, 1e-6, 0.99, interval="clt")
+    assert est.ess_alarm < MIN_ESS
+    assert est.verdict is Verdict.INCONCLUSIVE and "not trusted" in est.notes[0]
+    eb = summarise([blk], mix, plan, 1e-6, 0.99)
+    assert eb.verdict is Verdict.HOLDS
+
+
+def test_weight_above_the_bound_falls_back_to_the_defensive_bound(vehicle):
+    an, det, plan = _setup(vehicle, 1e-6, 20, "worst")
+    mix = build_mixture(plan, an)
+    blk = simulate_is_block(plan, det, mix, np.random.SeedSequence(1), 2000)
+    bad = dataclasses.replace(mix, weight_bound=blk.max_alarm_weight / 2)
+    est = summarise([blk], bad, plan, 1e-6, 0.99)
+    assert est.weight_bound == 1 / mix.defensive and "above the box bound" in est.notes[0]
+    assert est.verdict is Verdict.INCONCLUSIVE and est.runs_to_decide > 2000
+
+
+@pytest.mark.parametrize("kw,match", [
+    (dict(fault=FaultInjection("actuator", 1, 1.0)), "healthy false-alarm rate"),
+    (dict(init="zero"), "init = \"stationary\""),
+])
+def test_refuses_plans_it_does_not_cover(vehicle, vehicle_analysis, kw, match):
+    plan = make_plan(vehicle.model, vehicle_analysis, steps=20, **kw)
+    det = SetDetector.from_sets("hybrid", vehicle_analysis.R, vehicle_analysis.faults)
+    with pytest.raises(SimulationError, match=match):
+        estimate_false_alarm(plan, det, 100, 1, analysis=vehicle_analysis, alpha=0.05)
