@@ -21,6 +21,11 @@ from fdsim.errors import SimulationError
 
 #: How long to wait for a scheduler to answer, in seconds.
 CONNECT_TIMEOUT = 10.0
+#: ``--dask`` starts its workers as threads of this process: they start in well under a
+#: second, need no pickling and scale like processes because the engine's numpy
+#: kernels release the GIL.  A cluster of worker processes or machines is reached
+#: with ``--scheduler``.
+LOCAL_PROCESSES = False
 
 
 def _require_distributed():
@@ -51,8 +56,9 @@ def map_blocks_dask(fn, blocks, client, on_result) -> None:
             try:
                 res = fut.result()
             except distributed.KilledWorker as exc:
-                raise SimulationError(f"Dask workers kept dying while running a simulation block ({exc}); "
-                                      "no result was kept") from None
+                task = exc.args[0] if exc.args else "?"
+                raise SimulationError(f"Dask workers kept dying while running simulation block {task}; "
+                                      "the run was stopped and no result was kept") from None
             on_result(res)
     except BaseException:
         client.cancel(futs, force=True)
@@ -65,7 +71,7 @@ def map_blocks_dask(fn, blocks, client, on_result) -> None:
 def dask_client(*, local: bool = False, scheduler: str | None = None, workers: int = 2):
     """A Dask client for the command line: ``scheduler`` (``tcp://host:port``) for a
     running cluster, ``local`` for a LocalCluster of ``workers`` single-threaded
-    processes on the loopback interface, neither for no client (``None``)."""
+    workers on the loopback interface, neither for no client (``None``)."""
     if local and scheduler:
         raise SimulationError("--dask and --scheduler exclude each other: --dask starts a local cluster, "
                               "--scheduler uses a running one")
@@ -81,7 +87,8 @@ def dask_client(*, local: bool = False, scheduler: str | None = None, workers: i
         with client:
             yield client
         return
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None, silence_logs=50) as cluster, \
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=LOCAL_PROCESSES,
+                                  host="127.0.0.1", protocol="tcp://", dashboard_address=None,
+                                  silence_logs=50) as cluster, \
             distributed.Client(cluster) as client:
         yield client
