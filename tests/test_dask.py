@@ -144,26 +144,34 @@ def test_workers_that_keep_dying_give_a_clear_error_and_no_files(threads_client,
     assert not out.exists()
 
 
-def test_ctrl_c_cancels_the_blocks(threads_client, vplan):
-    """KeyboardInterrupt while waiting: it propagates and no block stays queued or running."""
+def test_ctrl_c_cancels_the_blocks(threads_client, vplan, tmp_path):
+    """KeyboardInterrupt while waiting: it propagates, the queued blocks are cancelled
+    (only the few already running finish) and none stays on the scheduler."""
     plan, det = vplan
+    log = tmp_path / "blocks"
+    log.write_text("")
     seen = []
+
+    def block(ss, first, n):                  # the block function travels serialised: count in a file
+        with open(log, "a") as f:
+            f.write("x")
+        return simulate_block(plan, [det], ss, n, first)
 
     def on_result(part):
         seen.append(part)
         raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
-        map_blocks(lambda ss, first, n: simulate_block(plan, [det], ss, n, first), block_seeds(1, 40 * 16384), 2,
-                   on_result, client=threads_client)
+    with pytest.raises(KeyboardInterrupt) as info:     # info keeps the futures referenced
+        map_blocks(block, block_seeds(1, 40 * 16384), 2, on_result, client=threads_client)
+    time.sleep(2.0)
     assert len(seen) == 1
-    deadline = time.time() + 20
-    while time.time() < deadline and any(threads_client.processing().values()):
-        time.sleep(0.1)
+    ran = len(log.read_text())
+    assert 1 <= ran <= 8, ran                  # of 40
     assert not any(threads_client.processing().values())
     tasks = threads_client.run_on_scheduler(lambda dask_scheduler: [k for k in dask_scheduler.tasks
                                                                     if str(k).startswith("fdsim-block")])
     assert tasks == []
+    del info
 
 
 def test_ctrl_c_in_the_cli_leaves_no_files(threads_client, tmp_path, capsys, monkeypatch):

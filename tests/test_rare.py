@@ -200,9 +200,26 @@ def test_same_numbers_whatever_the_threads(vehicle):
     assert c.rate != a.rate
 
 
+def test_blocks_are_summed_in_block_order(vehicle):
+    """Float sums do not commute bit for bit: the summary must not depend on the
+    order in which blocks complete (a cluster returns them in any order)."""
+    an, det, plan = _setup(vehicle, 1e-5, 15, "worst")
+    mix = build_mixture(plan, an)
+    blocks = [simulate_is_block(plan, det, mix, np.random.SeedSequence([5, i]), 1000 + 37 * i, 5000 * i)
+              for i in range(12)]
+    ref = summarise(blocks, mix, plan, 1e-5, 0.99)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        assert summarise([blocks[i] for i in rng.permutation(12)], mix, plan, 1e-5, 0.99) == ref
+
+
 def test_bernstein_interval_closed_form_and_coverage():
     L = math.log(2 / 0.005)
     assert bernstein_interval(0.0, 0.0, 101, 2.0, 0.99) == (0.0, pytest.approx(7 * 2.0 * L / 300, rel=1e-12))
+    # Maurer and Pontil (2009), Theorem 4, scaled to [0, b]: mean +- (sqrt(2 V L / n) + 7 b L / (3 (n - 1))).
+    half = math.sqrt(2 * 0.04 * L / 401) + 7 * 2.0 * L / 1200
+    assert bernstein_interval(0.5, 0.04, 401, 2.0, 0.99) == (pytest.approx(0.5 - half, rel=1e-12),
+                                                             pytest.approx(0.5 + half, rel=1e-12))
     # Coverage on a skewed bounded law (Bernoulli(1e-3) times b): the mean is inside in >= 99% of 400 repeats.
     rng = np.random.default_rng(1)
     n, p, b = 5000, 1e-3, 3.0

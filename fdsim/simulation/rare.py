@@ -493,7 +493,8 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
     return RareEstimate(plan.disturbance, n, int(tot["alarms"]), mean, lo, hi, clt[0], clt[1], level, bound,
                         verdict, interval, float(ess), float(ess_alarm), float(b), source,
                         float(tot["max_alarm_weight"]), mix.n_components, float(mix.t.min()), need, worst,
-                        tuple(notes), 0.0, n * (plan.steps + plan.burn_in))
+                        tuple(notes), 0.0,
+                        n * (plan.steps + (plan.burn_in if plan.disturbance != "worst" else 0)))
 
 
 def _worst_group(tot, b, level, bound, min_runs):

@@ -1,0 +1,97 @@
+"""Scaling of the Dask backend from 1 to 2 workers (a benchmark, not a test).
+
+The same healthy configuration (manipulator, uniform bounded disturbance,
+stationary start) is simulated on a LocalCluster of 1 and of 2 single-threaded
+worker processes on the loopback interface, and, for reference, locally on 1
+and 2 threads.  Each cluster is warmed up first (worker imports, the block
+function sent once); the repetitions are interleaved and the medians reported,
+in trajectory-steps per second.  The last lines extrapolate a study of 1e9
+trajectory-steps to N workers from the measured one-worker rate and the
+measured 1 -> 2 efficiency (an estimate: it assumes the efficiency stays the
+same and every worker is as fast as one here).
+
+    python benchmarks/bench_dask.py
+    python benchmarks/bench_dask.py --json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fdsim.analysis.core import analyse  # noqa: E402
+from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.simulation.engine import BLOCK_RUNS, make_plan, run  # noqa: E402
+from fdsim.study import hybrid_detector  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--blocks", type=int, default=8, help=f"blocks of {BLOCK_RUNS} runs per timing (default 8)")
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    import distributed
+
+    sc = load_scenario(ROOT / "scenarios" / "manipulator.toml")
+    an = analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
+    det = hybrid_detector(an)
+    plan = make_plan(sc.model, an, steps=a.steps, disturbance="uniform")
+    runs = a.blocks * BLOCK_RUNS
+    work = runs * (a.steps + plan.burn_in)
+    clusters, clients = {}, {}
+    for w in (1, 2):
+        clusters[w] = distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", dashboard_address=None, silence_logs=50)
+        clients[w] = distributed.Client(clusters[w])
+        run(plan, [det], BLOCK_RUNS * w, 0, client=clients[w])          # warm-up
+    times = {k: [] for k in ("dask1", "dask2", "local1", "local2")}
+    ref = None
+    try:
+        for r in range(a.repeat):
+            for key in times:
+                t0 = time.perf_counter()
+                if key.startswith("dask"):
+                    res = run(plan, [det], runs, r, client=clients[int(key[-1])])
+                else:
+                    res = run(plan, [det], runs, r, jobs=int(key[-1]))
+                times[key].append(time.perf_counter() - t0)
+                if key == "dask1":
+                    ref = res["hybrid"].alarms.copy()
+                elif not (res["hybrid"].alarms == ref).all():
+                    raise SystemExit(f"{key}: counts differ from the one-worker run")
+    finally:
+        for w in (1, 2):
+            clients[w].close()
+            clusters[w].close()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    rate = {k: work / v for k, v in med.items()}
+    eff = rate["dask2"] / (2 * rate["dask1"])
+    out = {"scenario": "manipulator", "runs": runs, "steps": a.steps, "burn_in": plan.burn_in,
+           "trajectory_steps": work, "repeat": a.repeat, "median_seconds": med,
+           "trajectory_steps_per_s": rate, "speedup_1_to_2_workers": rate["dask2"] / rate["dask1"],
+           "efficiency_2_workers": eff,
+           "hours_for_1e9": {n: 1e9 / (rate["dask1"] * n * (eff if n > 1 else 1.0)) / 3600
+                             for n in (1, 2, 8, 32, 128)}}
+    if a.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    print(f"manipulator, {runs} runs x ({a.steps} steps + {plan.burn_in} burn-in) = {work:.3g} trajectory-steps, "
+          f"medians of {a.repeat}")
+    for k in times:
+        print(f"  {k:7s} {med[k]:7.2f} s  {rate[k]:.3g} trajectory-steps/s")
+    print(f"  speed-up 1 -> 2 workers: {out['speedup_1_to_2_workers']:.2f} (efficiency {eff:.2f})")
+    for n, h in out["hours_for_1e9"].items():
+        print(f"  1e9 trajectory-steps on {n:3d} workers: {h * 3600:9.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

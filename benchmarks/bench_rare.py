@@ -1,0 +1,136 @@
+"""Importance sampling of the steady false-alarm rate (a benchmark, not a test).
+
+Default: alpha = 1e-6 on both shipped scenarios at their own horizon (K = 300
+and 60), every disturbance model, and the negative control (R_g scaled by 0.5).
+Prints the estimate, the 99% empirical-Bernstein interval, the verdict, the
+effective number of alarm runs, the run and trajectory-step counts and the wall
+time per scenario (analysis included).
+
+``--agreement`` instead compares the estimator with plain Monte Carlo at
+alpha = 1e-2 and 1e-3 (both 99% intervals, which must overlap).
+
+    python benchmarks/bench_rare.py                   # alpha = 1e-6
+    python benchmarks/bench_rare.py --agreement       # against plain Monte Carlo
+    python benchmarks/bench_rare.py --json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fdsim.analysis.core import analyse  # noqa: E402
+from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.simulation.detectors import SetDetector  # noqa: E402
+from fdsim.simulation.engine import config_seed, make_plan, run  # noqa: E402
+from fdsim.simulation.rare import estimate_false_alarm  # noqa: E402
+from fdsim.stats import clopper_pearson  # noqa: E402
+
+DISTS = ("uniform", "vertex", "worst")
+
+
+def _scenario(name):
+    return load_scenario(ROOT / "scenarios" / f"{name}.toml")
+
+
+def small_alpha(name, alpha, runs, scale=1.0, steps=None, jobs=2):
+    sc = _scenario(name)
+    t0 = time.perf_counter()
+    an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method, gaussian_scale=scale)
+    det = SetDetector.from_sets("hybrid", an.R, an.faults)
+    rows = []
+    for dist in DISTS:
+        plan = make_plan(sc.model, an, steps=steps or sc.simulation.steps, disturbance=dist)
+        e = estimate_false_alarm(plan, det, runs, config_seed(sc.simulation.seed, "is", "healthy", dist),
+                                 analysis=an, alpha=alpha, jobs=jobs)
+        rows.append({"scenario": name, "scale": scale, "alpha": alpha, "disturbance": dist, "steps": plan.steps,
+                     "burn_in": plan.burn_in, "runs": e.runs, "trajectory_steps": e.trajectory_steps,
+                     "rate": e.rate, "ci_low": e.ci_low, "ci_high": e.ci_high, "verdict": e.verdict.value,
+                     "alarm_runs": e.alarm_runs, "ess_alarm": round(e.ess_alarm, 1), "components": e.components,
+                     "weight_bound_over_alpha": e.weight_bound / alpha,
+                     "worst_group_ci_high": (e.worst_group or {}).get("ci_high"), "seconds": round(e.seconds, 2)})
+    return rows, time.perf_counter() - t0
+
+
+def agreement(name, alpha, runs_mc, runs_is, steps, jobs=2):
+    sc = _scenario(name)
+    an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
+    det = SetDetector.from_sets("hybrid", an.R, an.faults)
+    rows = []
+    for dist in DISTS:
+        plan = make_plan(sc.model, an, steps=steps, disturbance=dist)
+        t0 = time.perf_counter()
+        e = estimate_false_alarm(plan, det, runs_is, [1, 2], analysis=an, alpha=alpha, jobs=jobs)
+        t1 = time.perf_counter()
+        c = run(plan, [det], runs_mc, [3, 4], jobs=jobs)["hybrid"]
+        t2 = time.perf_counter()
+        k = int(c.alarms[-1])
+        lo, hi = clopper_pearson(k, c.runs, 0.99)
+        rows.append({"scenario": name, "alpha": alpha, "disturbance": dist, "steps": steps,
+                     "is_runs": runs_is, "is_rate": e.rate, "is_low": e.ci_low, "is_high": e.ci_high,
+                     "is_seconds": round(t1 - t0, 2), "mc_runs": runs_mc, "mc_alarms": k, "mc_rate": k / c.runs,
+                     "mc_low": lo, "mc_high": hi, "mc_seconds": round(t2 - t1, 2),
+                     "overlap": bool(e.ci_low <= hi and lo <= e.ci_high)})
+    return rows
+
+
+def _print(rows, cols):
+    w = {c: max(len(c), *(len(_fmt(r[c])) for r in rows)) for c in cols}
+    print("  ".join(c.rjust(w[c]) for c in cols))
+    for r in rows:
+        print("  ".join(_fmt(r[c]).rjust(w[c]) for c in cols))
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    return "-" if v is None else str(v)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=100_000, help="importance-sampled runs per model (default 1e5)")
+    ap.add_argument("--alpha", type=float, default=1e-6)
+    ap.add_argument("--agreement", action="store_true", help="compare with plain Monte Carlo at 1e-2 and 1e-3")
+    ap.add_argument("--mc-runs", type=int, default=1_000_000, help="plain Monte Carlo runs (--agreement)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    if a.agreement:
+        rows = []
+        for alpha in (1e-2, 1e-3):
+            for name, steps in (("vehicle", 60), ("manipulator", 40)):
+                rows += agreement(name, alpha, a.mc_runs, min(a.runs, 50_000), steps, a.jobs)
+        if a.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            _print(rows, ["scenario", "alpha", "disturbance", "is_rate", "is_low", "is_high", "is_seconds",
+                          "mc_alarms", "mc_runs", "mc_rate", "mc_low", "mc_high", "mc_seconds", "overlap"])
+        return 0
+    out, totals = [], []
+    for name in ("vehicle", "manipulator"):
+        for scale in (1.0, 0.5):
+            rows, secs = small_alpha(name, a.alpha, a.runs, scale, jobs=a.jobs)
+            out += rows
+            totals.append({"scenario": name, "scale": scale, "seconds": round(secs, 1),
+                           "runs": sum(r["runs"] for r in rows),
+                           "trajectory_steps": sum(r["trajectory_steps"] for r in rows)})
+    if a.json:
+        print(json.dumps({"rows": out, "per_scenario": totals}, indent=2))
+    else:
+        _print(out, ["scenario", "scale", "disturbance", "steps", "runs", "rate", "ci_low", "ci_high", "verdict",
+                     "alarm_runs", "ess_alarm", "worst_group_ci_high", "seconds"])
+        print()
+        for t in totals:
+            print(f"{t['scenario']} (R_g x {t['scale']:g}): {t['runs']} runs, {t['trajectory_steps']:.3g} "
+                  f"trajectory-steps, {t['seconds']} s including the analysis")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
