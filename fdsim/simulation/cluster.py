@@ -16,6 +16,7 @@ cancels every block still queued or running.
 from __future__ import annotations
 
 import contextlib
+import warnings
 
 from fdsim.errors import SimulationError
 
@@ -87,8 +88,11 @@ def dask_client(*, local: bool = False, scheduler: str | None = None, workers: i
         with client:
             yield client
         return
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=LOCAL_PROCESSES,
-                                  host="127.0.0.1", protocol="tcp://", dashboard_address=None,
-                                  silence_logs=50) as cluster, \
-            distributed.Client(cluster) as client:
+    with warnings.catch_warnings():
+        # The scheduler's health endpoint falls back to a free port when 8787 is taken.
+        warnings.filterwarnings("ignore", message="Port 8787 is already in use")
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=LOCAL_PROCESSES,
+                                           host="127.0.0.1", protocol="tcp://", dashboard_address=None,
+                                           silence_logs=50)
+    with cluster, distributed.Client(cluster) as client:
         yield client
