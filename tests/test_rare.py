@@ -263,3 +263,17 @@ def test_refuses_plans_it_does_not_cover(vehicle, vehicle_analysis, kw, match):
     det = SetDetector.from_sets("hybrid", vehicle_analysis.R, vehicle_analysis.faults)
     with pytest.raises(SimulationError, match=match):
         estimate_false_alarm(plan, det, 100, 1, analysis=vehicle_analysis, alpha=0.05)
+
+
+@pytest.mark.parametrize("n_y", [1, 3])
+def test_exact_probability_in_other_output_dimensions(make_random_model, n_y):
+    """The same closed form for n_y = 1 and 3 (random stable models, negligible bounded part)."""
+    m = make_random_model(np.random.default_rng(40 + n_y), 3, n_y, w_radius=1e-12, v_radius=1e-12)
+    an = analyse(m, 1e-5)
+    exact = 1.0 - an.confidence.probability
+    det = SetDetector.from_sets("hybrid", an.R, an.faults)
+    plan = make_plan(m, an, steps=15, disturbance="vertex")
+    est = estimate_false_alarm(plan, det, 30000, 12, analysis=an, alpha=1e-5)
+    assert est.weight_bound < 20 * 1e-5
+    assert est.ci_low <= exact <= est.ci_high
+    assert abs(est.rate / exact - 1) < 0.08
