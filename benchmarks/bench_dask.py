@@ -2,8 +2,8 @@
 
 The same healthy configuration (manipulator, uniform bounded disturbance,
 stationary start) is simulated on a LocalCluster of 1 and of 2 single-threaded
-worker processes on the loopback interface, and, for reference, locally on 1
-and 2 threads.  Each cluster is warmed up first (worker imports, the block
+worker processes on the loopback interface, on 1 and 2 worker threads (the
+cluster ``--dask`` starts), and, for reference, locally on 1 and 2 threads.  Each cluster is warmed up first (worker imports, the block
 function sent once); the repetitions are interleaved and the medians reported,
 in trajectory-steps per second.  The last lines extrapolate a study of 1e9
 trajectory-steps to N workers from the measured one-worker rate and the
@@ -33,7 +33,7 @@ from fdsim.study import hybrid_detector  # noqa: E402
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--blocks", type=int, default=8, help=f"blocks of {BLOCK_RUNS} runs per timing (default 8)")
+    ap.add_argument("--blocks", type=int, default=4, help=f"blocks of {BLOCK_RUNS} runs per timing (default 8)")
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--json", action="store_true")
@@ -47,37 +47,44 @@ def main(argv=None):
     runs = a.blocks * BLOCK_RUNS
     work = runs * (a.steps + plan.burn_in)
     clusters, clients = {}, {}
-    for w in (1, 2):
-        clusters[w] = distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=True,
-                                               host="127.0.0.1", dashboard_address=None, silence_logs=50)
-        clients[w] = distributed.Client(clusters[w])
-        run(plan, [det], BLOCK_RUNS * w, 0, client=clients[w])          # warm-up
-    times = {k: [] for k in ("dask1", "dask2", "local1", "local2")}
+    kinds = {"dask": True, "dask_threads": False}          # worker processes / worker threads
+    for kind, processes in kinds.items():
+        for w in (1, 2):
+            cl = distributed.LocalCluster(n_workers=w, threads_per_worker=1, processes=processes,
+                                          host="127.0.0.1", protocol="tcp://", dashboard_address=None,
+                                          silence_logs=50)
+            clusters[kind + str(w)] = cl
+            clients[kind + str(w)] = distributed.Client(cl)
+            run(plan, [det], BLOCK_RUNS * w, 0, client=clients[kind + str(w)])          # warm-up
+    times = {k: [] for k in (*clients, "local1", "local2")}
     ref = None
     try:
         for r in range(a.repeat):
+            ref = None
             for key in times:
                 t0 = time.perf_counter()
-                if key.startswith("dask"):
-                    res = run(plan, [det], runs, r, client=clients[int(key[-1])])
+                if key in clients:
+                    res = run(plan, [det], runs, r, client=clients[key])
                 else:
                     res = run(plan, [det], runs, r, jobs=int(key[-1]))
                 times[key].append(time.perf_counter() - t0)
-                if key == "dask1":
+                if ref is None:
                     ref = res["hybrid"].alarms.copy()
                 elif not (res["hybrid"].alarms == ref).all():
-                    raise SystemExit(f"{key}: counts differ from the one-worker run")
+                    raise SystemExit(f"{key}: counts differ from the first run")
     finally:
-        for w in (1, 2):
-            clients[w].close()
-            clusters[w].close()
+        for k in clients:
+            clients[k].close()
+            clusters[k].close()
     med = {k: statistics.median(v) for k, v in times.items()}
     rate = {k: work / v for k, v in med.items()}
     eff = rate["dask2"] / (2 * rate["dask1"])
+    eff_threads = rate["dask_threads2"] / (2 * rate["dask_threads1"])
     out = {"scenario": "manipulator", "runs": runs, "steps": a.steps, "burn_in": plan.burn_in,
            "trajectory_steps": work, "repeat": a.repeat, "median_seconds": med,
            "trajectory_steps_per_s": rate, "speedup_1_to_2_workers": rate["dask2"] / rate["dask1"],
            "efficiency_2_workers": eff,
+           "speedup_1_to_2_thread_workers": rate["dask_threads2"] / rate["dask_threads1"],
            "hours_for_1e9": {n: 1e9 / (rate["dask1"] * n * (eff if n > 1 else 1.0)) / 3600
                              for n in (1, 2, 8, 32, 128)}}
     if a.json:
@@ -87,7 +94,8 @@ def main(argv=None):
           f"medians of {a.repeat}")
     for k in times:
         print(f"  {k:7s} {med[k]:7.2f} s  {rate[k]:.3g} trajectory-steps/s")
-    print(f"  speed-up 1 -> 2 workers: {out['speedup_1_to_2_workers']:.2f} (efficiency {eff:.2f})")
+    print(f"  speed-up 1 -> 2 worker processes: {out['speedup_1_to_2_workers']:.2f} (efficiency {eff:.2f})")
+    print(f"  speed-up 1 -> 2 worker threads:   {2 * eff_threads:.2f} (efficiency {eff_threads:.2f})")
     for n, h in out["hours_for_1e9"].items():
         print(f"  1e9 trajectory-steps on {n:3d} workers: {h * 3600:9.0f} s")
     return 0

@@ -47,18 +47,17 @@ def format_rare(res) -> str:
     return "\n".join(lines)
 
 
-def cmd_run_is(sc, opts, args) -> int:
-    """The importance-sampling false-alarm study; writes false_alarm_is.csv and summary.json."""
+def cmd_run_is(sc, opts, args, prog) -> int:
+    """The importance-sampling false-alarm study; writes false_alarm_is.csv and summary.json.
+    ``prog`` is the progress display of ``fdsim run``."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.main import _out_dir
-    from fdsim.cli.run import Progress
     from fdsim.io import output_dir
     from fdsim.simulation.rare import rare_study
 
     sc = scenario_with_alpha(sc, args)
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc)) as out, cluster_from_args(args, opts) as client:
-        prog = Progress()
         t0 = time.perf_counter()
         try:
             res = rare_study(sc, an, opts, client=client, progress=prog)

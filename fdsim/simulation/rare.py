@@ -84,7 +84,8 @@ importance sampling", JASA 95(449), 2000 (defensive mixtures).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import stats as _st
@@ -531,8 +532,6 @@ def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, ana
     child each), run on ``jobs`` threads or on the Dask ``client``; the result
     does not depend on either.
     """
-    import time
-
     check_plan(plan)
     if runs < 2:
         raise SimulationError(f"runs must be >= 2, got {runs}")
@@ -548,13 +547,7 @@ def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, ana
     map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
                block_seeds(seed, runs), jobs, done, client=client)
     est = summarise(parts, mix, plan, alpha, level, interval)
-    return _replace(est, seconds=time.perf_counter() - t0)
-
-
-def _replace(obj, **kw):
-    from dataclasses import replace
-
-    return replace(obj, **kw)
+    return replace(est, seconds=time.perf_counter() - t0)
 
 
 #: Columns of ``false_alarm_is.csv`` (see docs/outputs.md).
