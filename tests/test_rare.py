@@ -277,3 +277,36 @@ def test_exact_probability_in_other_output_dimensions(make_random_model, n_y):
     assert est.weight_bound < 20 * 1e-5
     assert est.ci_low <= exact <= est.ci_high
     assert abs(est.rate / exact - 1) < 0.08
+
+
+def test_cli_estimator_is(tmp_path, capsys):
+    import pandas as pd
+
+    from fdsim.cli.main import main
+    from fdsim.simulation.rare import TABLE_COLUMNS
+
+    code = main(["run", "scenarios/vehicle.toml", "--estimator", "is", "--alpha", "1e-6", "--runs", "5000",
+                 "--steps", "20", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0 and "importance sampling" in out
+    t = pd.read_csv(tmp_path / "vehicle" / "false_alarm_is.csv")
+    assert tuple(t.columns) == TABLE_COLUMNS
+    assert list(t["disturbance"]) == list(DISTS)
+    assert (t["verdict"] == "holds").all() and (t["alpha"] == 1e-6).all() and (t["runs"] == 5000).all()
+    assert (t["ci_high"] <= 1e-6).all() and (t["max_alarm_weight"] <= t["weight_bound"]).all()
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--init", "zero"], "needs init = stationary"),
+    (["--mode", "plant"], "mode = error"),
+    (["--alpha", "x"], "--alpha"),
+])
+def test_cli_estimator_is_refuses(tmp_path, capsys, argv, match):
+    from fdsim.cli.main import main
+
+    out = tmp_path / "res"
+    code = main(["run", "scenarios/vehicle.toml", "--estimator", "is", "--runs", "100", "--steps", "20",
+                 "--out", str(out), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and match in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
