@@ -40,7 +40,7 @@ def _scenario(name):
 
 def small_alpha(name, alpha, runs, scale=1.0, steps=None, jobs=2):
     sc = _scenario(name)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method, gaussian_scale=scale)
     det = SetDetector.from_sets("hybrid", an.R, an.faults)
     rows = []
@@ -54,7 +54,7 @@ def small_alpha(name, alpha, runs, scale=1.0, steps=None, jobs=2):
                      "alarm_runs": e.alarm_runs, "ess_alarm": round(e.ess_alarm, 1), "components": e.components,
                      "weight_bound_over_alpha": e.weight_bound / alpha,
                      "worst_group_ci_high": (e.worst_group or {}).get("ci_high"), "seconds": round(e.seconds, 2)})
-    return rows, time.perf_counter() - t0
+    return rows, time.perf_counter() - t0, time.process_time() - c0
 
 
 def agreement(name, alpha, runs_mc, runs_is, steps, jobs=2):
@@ -99,6 +99,7 @@ def main(argv=None):
     ap.add_argument("--agreement", action="store_true", help="compare with plain Monte Carlo at 1e-2 and 1e-3")
     ap.add_argument("--mc-runs", type=int, default=1_000_000, help="plain Monte Carlo runs (--agreement)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--scenarios", default="vehicle,manipulator")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     if a.agreement:
@@ -113,11 +114,11 @@ def main(argv=None):
                           "mc_alarms", "mc_runs", "mc_rate", "mc_low", "mc_high", "mc_seconds", "overlap"])
         return 0
     out, totals = [], []
-    for name in ("vehicle", "manipulator"):
+    for name in a.scenarios.split(","):
         for scale in (1.0, 0.5):
-            rows, secs = small_alpha(name, a.alpha, a.runs, scale, jobs=a.jobs)
+            rows, secs, cpu = small_alpha(name, a.alpha, a.runs, scale, jobs=a.jobs)
             out += rows
-            totals.append({"scenario": name, "scale": scale, "seconds": round(secs, 1),
+            totals.append({"scenario": name, "scale": scale, "seconds": round(secs, 1), "cpu_seconds": round(cpu, 1),
                            "runs": sum(r["runs"] for r in rows),
                            "trajectory_steps": sum(r["trajectory_steps"] for r in rows)})
     if a.json:
@@ -128,7 +129,7 @@ def main(argv=None):
         print()
         for t in totals:
             print(f"{t['scenario']} (R_g x {t['scale']:g}): {t['runs']} runs, {t['trajectory_steps']:.3g} "
-                  f"trajectory-steps, {t['seconds']} s including the analysis")
+                  f"trajectory-steps, {t['seconds']} s including the analysis ({t['cpu_seconds']} CPU-s)")
     return 0
 
 
