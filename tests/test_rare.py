@@ -310,3 +310,15 @@ def test_cli_estimator_is_refuses(tmp_path, capsys, argv, match):
     err = capsys.readouterr().err
     assert code == 2 and match in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_cli_estimator_is_exit_status(tmp_path, capsys):
+    """Too few runs to decide at alpha = 1e-6: inconclusive, exit 0, and 3 with --strict."""
+    from fdsim.cli.main import main
+
+    args = ["run", "scenarios/vehicle.toml", "--estimator", "is", "--alpha", "1e-6", "--runs", "3",
+            "--steps", "20", "--disturbance", "worst"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert "inconclusive" in capsys.readouterr().out
+    assert main([*args, "--out", str(tmp_path / "b"), "--strict"]) == 3
+    capsys.readouterr()

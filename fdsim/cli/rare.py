@@ -47,9 +47,10 @@ def format_rare(res) -> str:
     return "\n".join(lines)
 
 
-def cmd_run_is(sc, opts, args, prog) -> int:
+def cmd_run_is(sc, opts, args, prog) -> dict:
     """The importance-sampling false-alarm study; writes false_alarm_is.csv and summary.json.
-    ``prog`` is the progress display of ``fdsim run``."""
+    ``prog`` is the progress display of ``fdsim run``.  Returns the verdict counts
+    (for the exit status of ``fdsim run``)."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.main import _out_dir
     from fdsim.io import output_dir
@@ -75,4 +76,4 @@ def cmd_run_is(sc, opts, args, prog) -> int:
                   f"seed {opts.seed} ({seconds:.1f} s)")
             print(format_rare(res))
             print(f"wrote {out}/")
-    return 0
+    return res.verdict_counts()

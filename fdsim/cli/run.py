@@ -228,7 +228,7 @@ def cmd_run(args) -> int:
     sc = scenario_with_alpha(load_scenario(args.scenario), args)
     opts = options_from_args(sc, args)
     if estimator == "is":
-        return cmd_run_is(sc, opts, args, Progress())
+        return exit_status(cmd_run_is(sc, opts, args, Progress()), getattr(args, "strict", False))
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc)) as out, cluster_from_args(args, opts) as client:
         prog = Progress()

@@ -580,6 +580,13 @@ class RareStudyResult:
             rows.append({c: d.get(c) for c in TABLE_COLUMNS})
         return pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
 
+    def verdict_counts(self) -> dict:
+        """How many estimates hold, are violated, are inconclusive."""
+        counts = {v.value: 0 for v in Verdict}
+        for e in self.estimates:
+            counts[e.verdict.value] += 1
+        return counts
+
     def summary(self) -> dict:
         from fdsim._format import json_value
 
@@ -587,7 +594,8 @@ class RareStudyResult:
         recs = [{k: json_value(v) for k, v in r.items()} for r in self.table.to_dict("records")]
         return {"scenario": self.scenario, "alpha": self.alpha, "estimator": "is", "runs": o.runs,
                 "steps": o.steps, "seed": o.seed, "init": o.init, "mode": o.mode, "level": o.level,
-                "evaluation_step": o.steps, "false_alarm": recs, "scope": SCOPE}
+                "evaluation_step": o.steps, "false_alarm": recs, "verdict_counts": self.verdict_counts(),
+                "scope": SCOPE}
 
     def write(self, out_dir) -> list:
         """``false_alarm_is.csv`` and ``summary.json`` (each atomically; no timings, so
@@ -618,6 +626,12 @@ def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str 
     if opts.init != "stationary" or opts.mode != "error":
         raise SimulationError(f"--estimator is needs init = stationary and mode = error, got init {opts.init!r}, "
                               f"mode {opts.mode!r}")
+    if getattr(opts, "max_runs", None) is not None:
+        raise SimulationError("--estimator is needs a fixed number of runs (its interval is not sequential): "
+                              "give --runs N")
+    if getattr(opts, "truth", None) is not None:
+        raise SimulationError("--estimator is simulates the nominal model; a model mismatch ([truth] / --truth) "
+                              "is not supported")
     det = SetDetector.from_sets("hybrid", analysis.R, analysis.faults)
     out = []
     for dist in opts.disturbances:
