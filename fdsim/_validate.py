@@ -18,12 +18,74 @@ def _shape_str(shape) -> str:
     return "x".join(str(s) for s in shape) if len(shape) else "a scalar"
 
 
+#: Largest magnitude of an input number.  Products of a few such numbers (a
+#: covariance E Q E^T, a Riccati or Lyapunov solution) must stay far from the
+#: double-precision overflow at 1.8e308; past 1e15 a sum with an O(1) entry also
+#: has no significant digit of the O(1) entry left.
+MAX_MAGNITUDE = 1e15
+#: Smallest magnitude of a non-zero input number: the square of anything smaller
+#: is below the normal double-precision range (2.2e-308) and silently becomes 0.
+MIN_MAGNITUDE = 1e-150
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _kind(v) -> str:
+    if isinstance(v, (bool, np.bool_)):
+        return "a boolean"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, Mapping):
+        return "a table"
+    if isinstance(v, (list, tuple)):
+        return "a list"
+    if v is None:
+        return "nothing"
+    return f"a {type(v).__name__}"
+
+
+def _position(pos: tuple[int, ...]) -> str:
+    return "(" + ", ".join(str(i + 1) for i in pos) + ")" if len(pos) > 1 else f"{pos[0] + 1}"
+
+
+def _check_entries(value, name: str, pos: tuple[int, ...] = ()) -> None:
+    """Every leaf of a nested list is a real number (not a string, boolean, table)."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "iuf":
+            return
+        if value.dtype.kind != "O":
+            raise ScenarioError(f"{name} must contain only numbers, got an array of {value.dtype}")
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_entries(v, name, pos + (i,))
+        return
+    if not _is_number(value):
+        where = f" at entry {_position(pos)}" if pos else ""
+        raise ScenarioError(f"{name} must contain only numbers, got {_kind(value)} {value!r}{where}"[:300])
+
+
+def check_magnitude(arr: np.ndarray, name: str) -> None:
+    """Finite entries of magnitude 0 or in [MIN_MAGNITUDE, MAX_MAGNITUDE]."""
+    a = np.abs(arr)
+    bad = (a > MAX_MAGNITUDE) | ((a > 0) & (a < MIN_MAGNITUDE))
+    if np.any(bad):
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f" at entry {_position(idx)}" if idx else ""
+        raise ScenarioError(
+            f"{name} must have entries of magnitude 0 or between {MIN_MAGNITUDE:g} and {MAX_MAGNITUDE:g} "
+            f"(rescale the units), got {arr[idx]:g}{where}")
+
+
 def _to_float_array(value, name: str) -> np.ndarray:
-    if isinstance(value, (str, bytes, Mapping)):
-        raise ScenarioError(f"{name} must be a number or a list of numbers, got {type(value).__name__}")
+    if isinstance(value, (str, bytes, Mapping)) or value is None or isinstance(value, (bool, np.bool_)):
+        raise ScenarioError(f"{name} must be a number or a list of numbers, got {_kind(value)} {value!r}"[:300])
+    _check_entries(value, name)
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ScenarioError(f"{name} must be a rectangular array of numbers, got {value!r}"[:300]) from None
     if arr.dtype == object:
         raise ScenarioError(f"{name} must be a rectangular array of numbers (rows of equal length)")
@@ -56,6 +118,7 @@ def as_matrix(value, name: str, shape: tuple[int | None, int | None], meaning: s
     if arr.size and not np.all(np.isfinite(arr)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ScenarioError(f"{name} must be finite, got {arr[bad]} at entry ({bad[0] + 1}, {bad[1] + 1})")
+    check_magnitude(arr, name)
     return arr
 
 
@@ -69,14 +132,19 @@ def as_vector(value, name: str, size: int | None, meaning: str = "") -> np.ndarr
         raise ShapeError(f"{name} must be a vector of length {size}{extra}, got shape {_shape_str(arr.shape)}")
     if not np.all(np.isfinite(arr)):
         raise ScenarioError(f"{name} must be finite, got {arr[~np.isfinite(arr)][0]}")
+    check_magnitude(arr, name)
     return arr
 
 
 def as_float(value, name: str, *, low=None, high=None, low_open=False, high_open=False) -> float:
-    """A finite real number, optionally inside an interval."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ScenarioError(f"{name} must be a number, got {value!r}")
-    x = float(value)
+    """A finite real number, optionally inside an interval, of magnitude 0 or
+    between :data:`MIN_MAGNITUDE` and :data:`MAX_MAGNITUDE`."""
+    if not _is_number(value):
+        raise ScenarioError(f"{name} must be a number, got {value!r}"[:300])
+    try:
+        x = float(value)
+    except OverflowError:
+        raise ScenarioError(f"{name} must be a number of magnitude at most {MAX_MAGNITUDE:g}, got {value}"[:300]) from None
     lo_s = "(" if low_open else "["
     hi_s = ")" if high_open else "]"
     interval = f"{lo_s}{'-inf' if low is None else low}, {'inf' if high is None else high}{hi_s}"
@@ -86,14 +154,17 @@ def as_float(value, name: str, *, low=None, high=None, low_open=False, high_open
         raise ScenarioError(f"{name} must be in {interval}, got {x:g}")
     if high is not None and (x > high or (high_open and x == high)):
         raise ScenarioError(f"{name} must be in {interval}, got {x:g}")
+    check_magnitude(np.array(x), name)
     return x
 
 
-def as_int(value, name: str, *, low: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ScenarioError(f"{name} must be an integer, got {value!r}")
+def as_int(value, name: str, *, low: int | None = None, high: int | None = None) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ScenarioError(f"{name} must be an integer, got {value!r}"[:300])
     if low is not None and value < low:
         raise ScenarioError(f"{name} must be an integer >= {low}, got {value}")
+    if high is not None and value > high:
+        raise ScenarioError(f"{name} must be an integer <= {high}, got {value}")
     return int(value)
 
 

@@ -6,6 +6,7 @@ Past this point the numerics assume a valid model.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,10 @@ class Model:
     Attributes follow the paper's notation: ``x+ = A x + B u + G f + E_z w_z + E_g w_g``,
     ``y = C x + P s + F_z v_z + F_g v_g``, ``w_z in W_z``, ``v_z in V_z``,
     ``w_g ~ N(w_mean, Q_w)``, ``v_g ~ N(v_mean, Q_v)``.  ``K`` is an optional
-    state-feedback gain used only to stabilise the plant in plant-mode simulation.
+    state-feedback gain ``u = u_ref - K x_hat`` used only to stabilise the plant in
+    plant-mode simulation; it is given as a matrix, or as ``"lqr"``, in which case
+    it is computed on first use only (the analysis never needs it).  Either way
+    ``A - B K`` is Schur stable, or using ``K`` raises :class:`StabilityError`.
     """
 
     A: np.ndarray
@@ -42,7 +46,19 @@ class Model:
     Q_w: np.ndarray
     v_mean: np.ndarray
     Q_v: np.ndarray
-    K: np.ndarray | None = None
+    feedback_spec: np.ndarray | str | None = None
+    feedback_name: str = "K"
+
+    @functools.cached_property
+    def K(self) -> np.ndarray | None:
+        """The state-feedback gain (``None`` when not set); ``"lqr"`` is solved here."""
+        spec = self.feedback_spec
+        if not isinstance(spec, str):
+            return spec
+        K = lqr_gain(self.A, self.B, self.feedback_name)
+        check_feedback(self.A, self.B, K, self.feedback_name, "\"lqr\"")
+        K.setflags(write=False)
+        return K
 
     @property
     def n_x(self) -> int:
@@ -70,12 +86,34 @@ class Model:
         return {"actuator": self.G.shape[1], "sensor": self.P.shape[1]}
 
 
-def lqr_gain(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Infinite-horizon discrete LQR gain with unit weights, ``u = -K x`` (scipy's DARE)."""
+def lqr_gain(A: np.ndarray, B: np.ndarray, name: str = "K") -> np.ndarray:
+    """Infinite-horizon discrete LQR gain with unit weights, ``u = -K x`` (scipy's DARE).
+
+    Raises :class:`StabilityError` naming ``name`` when the Riccati equation has
+    no stabilising solution (an unstable mode that ``B`` cannot reach)."""
     from scipy import linalg
 
-    P = linalg.solve_discrete_are(A, B, np.eye(A.shape[0]), np.eye(B.shape[1]))
-    return np.linalg.solve(np.eye(B.shape[1]) + B.T @ P @ B, B.T @ P @ A)
+    try:
+        with np.errstate(all="ignore"):
+            P = linalg.solve_discrete_are(A, B, np.eye(A.shape[0]), np.eye(B.shape[1]))
+            K = np.linalg.solve(np.eye(B.shape[1]) + B.T @ P @ B, B.T @ P @ A)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise StabilityError(f'{name} = "lqr": the discrete Riccati equation of the plant has no stabilising '
+                             f'solution ({reason}); give {name} as a matrix or use mode = "error"') from None
+    if not np.all(np.isfinite(K)):
+        raise StabilityError(f'{name} = "lqr": the discrete Riccati equation of the plant has no finite '
+                             f'solution; give {name} as a matrix or use mode = "error"')
+    return K
+
+
+def check_feedback(A: np.ndarray, B: np.ndarray, K: np.ndarray, name: str = "K", shown: str = "") -> None:
+    """Refuse a feedback gain unless ``A - B K`` is Schur stable (spectral radius < 1)."""
+    rho = float(np.max(np.abs(np.linalg.eigvals(A - B @ K)))) if A.size else 0.0
+    if not rho < 1.0:
+        what = f"{name} = {shown}" if shown else name
+        raise StabilityError(f"{what} does not stabilise the plant: A - B K must be Schur (spectral radius < 1), "
+                             f"got spectral radius {rho:.4f}")
 
 
 def _freeze(*arrays):
@@ -141,14 +179,15 @@ def make_model(
             raise ScenarioError(f"{nm('K')} must be a matrix or \"lqr\", got {K!r}")
         if B.shape[1] == 0:
             raise ScenarioError(f"{nm('K')} = \"lqr\" needs {nm('B')} with at least one column")
-        K = lqr_gain(A, B)
     elif K is not None:
         K = as_matrix(K, nm("K"), (B.shape[1], n_x), "n_u x n_x")
+        check_feedback(A, B, K, nm("K"))
     rho = float(np.max(np.abs(np.linalg.eigvals(A - L @ C))))
     if not rho < 1.0:
         raise StabilityError(
             f"{nm('L')}: observer not stable: A - L C must be Schur (spectral radius < 1), got spectral radius {rho:.4f}"
         )
-    _freeze(A, B, C, G, P, L, E_z, F_z, E_g, F_g, w_mean, Q_w, v_mean, Q_v, K)
+    _freeze(A, B, C, G, P, L, E_z, F_z, E_g, F_g, w_mean, Q_w, v_mean, Q_v,
+            None if isinstance(K, str) else K)
     return Model(A=A, B=B, C=C, G=G, P=P, L=L, E_z=E_z, F_z=F_z, W_z=W_z, V_z=V_z, E_g=E_g, F_g=F_g,
-                 w_mean=w_mean, Q_w=Q_w, v_mean=v_mean, Q_v=Q_v, K=K)
+                 w_mean=w_mean, Q_w=Q_w, v_mean=v_mean, Q_v=Q_v, feedback_spec=K, feedback_name=nm("K"))

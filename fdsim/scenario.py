@@ -27,13 +27,15 @@ from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
 from fdsim.truth import Truth, truth_from_table
 
 FAULT_UNITS = ("mdf", "absolute")
+#: Default of ``analysis.mrpi_max_terms``: the most powers of ``A - L C`` the mRPI sum may take.
+MRPI_MAX_TERMS = 20_000
 
 _TABLES = {
     "plant": ("A", "B", "C", "G", "P", "K"),
     "observer": ("L",),
     "bounded": ("E_z", "F_z", "W_z", "V_z"),
     "gaussian": ("E_g", "F_g", "w_mean", "Q_w", "v_mean", "Q_v"),
-    "analysis": ("alpha", "confidence_set", "mrpi_rtol", "mdf_method"),
+    "analysis": ("alpha", "confidence_set", "mrpi_rtol", "mrpi_max_terms", "mdf_method"),
     "simulation": ("runs", "steps", "seed", "onset", "disturbance", "init", "mode", "magnitudes",
                    "u_ref", "jobs", "level", "max_runs"),
     "comparison": ("methods", "kappa"),
@@ -91,6 +93,7 @@ class Scenario:
     confidence_set: str = "paper"
     mrpi_rtol: float = tol.MRPI_RTOL
     mdf_method: str = "auto"
+    mrpi_max_terms: int = MRPI_MAX_TERMS
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     comparison: ComparisonSettings = field(default_factory=ComparisonSettings)
     faults: tuple[FaultSpec, ...] = ()
@@ -149,11 +152,43 @@ def _str_list(value, name: str, choices) -> tuple[str, ...]:
     return tuple(as_choice(v, f"{name}", choices) for v in items)
 
 
-def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = None) -> Scenario:
-    """Validate a parsed scenario document."""
-    check_keys(doc, _TOP, "")
+#: Limits of the settings that size a run (and its memory), and of the name.
+MAX_RUNS = 2**53            # counts stay exact integers in a float64 as well
+MAX_STEPS = 10**7
+MAX_JOBS = 1024
+MAX_SEED = 2**128 - 1
+MAX_NAME = 100
+#: Below this, ``1 - alpha`` is not resolved in double precision (relative error > 1e-6).
+MIN_ALPHA = 1e-10
+#: A scenario file larger than this is not a scenario file.
+MAX_FILE_BYTES = 64 * 2**20
+_UNSAFE_NAME_CHARS = set('/\\:*?"<>|')
+
+
+def check_name(nm) -> str:
+    """A scenario name is a folder name inside the results folder: 1 to
+    :data:`MAX_NAME` printable characters, no path separator or character that
+    some file systems reserve, not ``.``, ``..`` or hidden (leading ``.``), and no
+    space at either end."""
+    rule = (f"name must be a safe folder name (1-{MAX_NAME} printable characters, no / \\ : * ? \" < > |, "
+            f"not starting with '.', no space at either end)")
+    if not isinstance(nm, str):
+        raise ScenarioError(f"{rule}, got {nm!r}"[:300])
+    if (not nm or len(nm) > MAX_NAME or nm.startswith(".") or nm != nm.strip() or not nm.isprintable()
+            or _UNSAFE_NAME_CHARS & set(nm)):
+        shown = nm if len(nm) <= 40 else nm[:40] + "..."
+        raise ScenarioError(f"{rule}, got {shown!r} ({len(nm)} characters)")
+    return nm
+
+
+def _text(value, name: str) -> str:
+    if not isinstance(value, str):
+        raise ScenarioError(f"{name} must be a string, got {value!r}"[:300])
+    return value
+
+
+def _model(doc: dict) -> Model:
     plant, obs, bnd, gau = (_table(doc, k) for k in ("plant", "observer", "bounded", "gaussian"))
-    ana, sim, cmp_ = (_table(doc, k) for k in ("analysis", "simulation", "comparison"))
     A = as_matrix(_need(plant, "A", "plant"), "plant.A", (None, None))
     E_z = _need(bnd, "E_z", "bounded")
     F_z = _need(bnd, "F_z", "bounded")
@@ -165,64 +200,85 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     prefix = {k: f"plant.{k}" for k in _TABLES["plant"]}
     prefix |= {"L": "observer.L"} | {k: f"bounded.{k}" for k in _TABLES["bounded"]}
     prefix |= {k: f"gaussian.{k}" for k in _TABLES["gaussian"]}
-    model = make_model(
+    return make_model(
         A=A, B=plant.get("B"), C=C_arr, G=plant.get("G"), P=plant.get("P"), K=plant.get("K"),
         L=_need(obs, "L", "observer"), E_z=E_z_arr, F_z=F_z_arr, W_z=W_z, V_z=V_z,
         E_g=_need(gau, "E_g", "gaussian"), F_g=_need(gau, "F_g", "gaussian"),
         Q_w=_need(gau, "Q_w", "gaussian"), Q_v=_need(gau, "Q_v", "gaussian"),
         w_mean=gau.get("w_mean"), v_mean=gau.get("v_mean"), prefix=prefix,
     )
-    alpha = as_float(_need(ana, "alpha", "analysis"), "analysis.alpha", low=0, high=1, low_open=True, high_open=True)
-    conf = as_choice(ana.get("confidence_set", "paper"), "analysis.confidence_set", CONFIDENCE_SETS)
-    rtol = as_float(ana.get("mrpi_rtol", tol.MRPI_RTOL), "analysis.mrpi_rtol", low=0, high=1, low_open=True, high_open=True)
-    mdf_method = as_choice(ana.get("mdf_method", "auto"), "analysis.mdf_method", ("auto", "facets", "lp"))
 
+
+def _analysis(ana: dict) -> dict:
+    """The keyword arguments of :class:`Scenario` from ``[analysis]``."""
+    alpha = as_float(_need(ana, "alpha", "analysis"), "analysis.alpha", low=0, high=1, low_open=True, high_open=True)
+    if alpha < MIN_ALPHA:
+        raise ScenarioError(f"analysis.alpha must be at least {MIN_ALPHA:g} (1 - alpha is not resolved in double "
+                            f"precision below that), got {alpha:g}")
+    return dict(
+        alpha=alpha,
+        confidence_set=as_choice(ana.get("confidence_set", "paper"), "analysis.confidence_set", CONFIDENCE_SETS),
+        mrpi_rtol=as_float(ana.get("mrpi_rtol", tol.MRPI_RTOL), "analysis.mrpi_rtol", low=0, high=1,
+                           low_open=True, high_open=True),
+        mrpi_max_terms=as_int(ana.get("mrpi_max_terms", MRPI_MAX_TERMS), "analysis.mrpi_max_terms", low=1,
+                              high=10**7),
+        mdf_method=as_choice(ana.get("mdf_method", "auto"), "analysis.mdf_method", ("auto", "facets", "lp")),
+    )
+
+
+def _simulation(sim: dict, model: Model) -> SimulationSettings:
     d = SimulationSettings()
-    steps = as_int(sim.get("steps", d.steps), "simulation.steps", low=1)
+    steps = as_int(sim.get("steps", d.steps), "simulation.steps", low=1, high=MAX_STEPS)
     onset = as_int(sim.get("onset", d.onset), "simulation.onset", low=0)
     if steps <= onset:
         raise ScenarioError(f"simulation.steps must be after the fault onset ({onset}), got {steps}")
     mags = sim.get("magnitudes", list(d.magnitudes))
     if not isinstance(mags, list) or not mags:
-        raise ScenarioError(f"simulation.magnitudes must be a non-empty list of numbers, got {mags!r}")
+        raise ScenarioError(f"simulation.magnitudes must be a non-empty list of numbers, got {mags!r}"[:300])
     runs, max_runs = sim.get("runs", d.runs), None
     if "max_runs" in sim:
-        max_runs = as_int(sim["max_runs"], "simulation.max_runs", low=1)
+        max_runs = as_int(sim["max_runs"], "simulation.max_runs", low=1, high=MAX_RUNS)
     if runs == "auto":
         max_runs = max_runs or AUTO_MAX_RUNS
         runs = min(AUTO_FIRST_RUNS, max_runs)
     elif max_runs is not None:
-        raise ScenarioError(f"simulation.max_runs needs runs = \"auto\", got runs = {runs!r}")
+        raise ScenarioError(f"simulation.max_runs needs runs = \"auto\", got runs = {runs!r}"[:300])
     elif isinstance(runs, str):
-        raise ScenarioError(f"simulation.runs must be an integer or \"auto\", got {runs!r}")
+        raise ScenarioError(f"simulation.runs must be an integer or \"auto\", got {runs!r}"[:300])
     else:
-        runs = as_int(runs, "simulation.runs", low=1)
-    settings = SimulationSettings(max_runs=max_runs,
+        runs = as_int(runs, "simulation.runs", low=1, high=MAX_RUNS)
+    return SimulationSettings(
+        max_runs=max_runs,
         runs=runs,
         steps=steps,
-        seed=as_int(sim.get("seed", d.seed), "simulation.seed", low=0),
+        seed=as_int(sim.get("seed", d.seed), "simulation.seed", low=0, high=MAX_SEED),
         onset=onset,
         disturbance=_str_list(sim.get("disturbance", list(d.disturbance)), "simulation.disturbance", DISTURBANCES),
         init=as_choice(sim.get("init", d.init), "simulation.init", INITS),
         mode=as_choice(sim.get("mode", d.mode), "simulation.mode", MODES),
-        magnitudes=tuple(as_float(m, "simulation.magnitudes", low=0) for m in mags),
+        magnitudes=tuple(as_float(m, f"simulation.magnitudes[{i}]", low=0) for i, m in enumerate(mags, start=1)),
         u_ref=None if "u_ref" not in sim else tuple(as_vector(sim["u_ref"], "simulation.u_ref", model.B.shape[1])),
-        jobs=as_int(sim.get("jobs", d.jobs), "simulation.jobs", low=1),
+        jobs=as_int(sim.get("jobs", d.jobs), "simulation.jobs", low=1, high=MAX_JOBS),
         level=as_float(sim.get("level", d.level), "simulation.level", low=0, high=1, low_open=True, high_open=True),
     )
+
+
+def _comparison(cmp_: dict) -> ComparisonSettings:
     dc = ComparisonSettings()
-    comparison = ComparisonSettings(
+    return ComparisonSettings(
         methods=_str_list(cmp_.get("methods", list(dc.methods)), "comparison.methods", METHODS),
         kappa=as_float(cmp_.get("kappa", dc.kappa), "comparison.kappa", low=0, low_open=True),
     )
+
+
+def _faults(raw, model: Model) -> tuple[FaultSpec, ...]:
     faults = []
-    raw = doc.get("faults", [])
     if not isinstance(raw, list):
         raise ScenarioError("faults must be an array of tables [[faults]]")
     for j, f in enumerate(raw, start=1):
         where = f"faults[{j}]"
         if not isinstance(f, dict):
-            raise ScenarioError(f"{where} must be a table, got {f!r}")
+            raise ScenarioError(f"{where} must be a table, got {f!r}"[:300])
         check_keys(f, _FAULT_KEYS, where)
         kind = as_choice(_need(f, "kind", where), f"{where}.kind", FAULT_KINDS)
         n = model.n_faults[kind]
@@ -233,33 +289,59 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
         faults.append(FaultSpec(kind, idx,
                                 as_float(f.get("magnitude", 1.0), f"{where}.magnitude", low=0),
                                 as_choice(f.get("unit", "mdf"), f"{where}.unit", FAULT_UNITS)))
-    ref = _table(doc, "reference")
+    return tuple(faults)
+
+
+def _reference(ref: dict, model: Model) -> dict:
     ref_mdf = ref.get("mdf", {})
     if not isinstance(ref_mdf, dict):
-        raise ScenarioError(f"reference.mdf must be a table {{f1 = ..., s1 = ...}}, got {ref_mdf!r}")
+        raise ScenarioError(f"reference.mdf must be a table {{f1 = ..., s1 = ...}}, got {ref_mdf!r}"[:300])
     labels = [f"f{i}" for i in range(1, model.n_faults["actuator"] + 1)]
     labels += [f"s{i}" for i in range(1, model.n_faults["sensor"] + 1)]
     check_keys(ref_mdf, labels, "reference.mdf")
-    ref_mdf = {k: as_float(v, f"reference.mdf.{k}", low=0) for k, v in ref_mdf.items()}
-    nm = doc.get("name", name)
-    if not isinstance(nm, str) or not nm or any(ch in nm for ch in "/\\"):
-        raise ScenarioError(f"name must be a non-empty string without path separators, got {nm!r}")
-    return Scenario(name=nm, description=str(doc.get("description", "")), model=model, alpha=alpha,
-                    confidence_set=conf, mrpi_rtol=rtol, mdf_method=mdf_method, simulation=settings,
-                    comparison=comparison, faults=tuple(faults),
-                    reference_source=str(ref.get("source", "")), reference_mdf=ref_mdf, path=path,
-                    truth=truth_from_table(doc.get("truth"), model))
+    return dict(reference_source=_text(ref.get("source", ""), "reference.source"),
+                reference_mdf={k: as_float(v, f"reference.mdf.{k}", low=0) for k, v in ref_mdf.items()})
+
+
+def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = None) -> Scenario:
+    """Validate a parsed scenario document.
+
+    One helper per table (``_model``, ``_analysis``, ``_simulation``, ...): a new
+    table is a new entry of ``_TABLES`` and one more helper.
+    """
+    if not isinstance(doc, dict):
+        raise ScenarioError(f"a scenario must be a table of tables, got {type(doc).__name__}")
+    check_keys(doc, _TOP, "")
+    nm = check_name(doc.get("name", name))
+    ana, sim, cmp_ = (_table(doc, k) for k in ("analysis", "simulation", "comparison"))
+    model = _model(doc)
+    return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
+                    **_analysis(ana), simulation=_simulation(sim, model), comparison=_comparison(cmp_),
+                    faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
+                    path=path, truth=truth_from_table(doc.get("truth"), model))
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (UTF-8 TOML)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
-        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror}") from None
+        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ScenarioError(f"cannot read scenario {path}: larger than {MAX_FILE_BYTES // 2**20} MB, "
+                            f"not a scenario file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ScenarioError(f"cannot read scenario {path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at "
+                            f"line {line}, offset {exc.start}); a scenario is a UTF-8 TOML file") from None
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path.name}: malformed TOML: {exc}") from None
+        raise ScenarioError(f"{path.name}: malformed TOML: {str(exc).splitlines()[0] if str(exc) else exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{path.name}: malformed TOML: arrays or tables nested too deeply") from None
     return scenario_from_dict(doc, name=path.stem, path=path)

@@ -253,7 +253,7 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None) -
         if disturbance not in per_model:
             per_model[disturbance] = build_detectors(sc, analysis, opts, disturbance=disturbance)
         return per_model[disturbance]
-    feedback = model.K
+    feedback = model.K if opts.mode == "plant" else None     # "lqr" is solved only when used
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     steps_frames, fa_rows, det_rows, conf_rows, pow_rows, worst, skipped = [], [], [], [], [], [], []
     guaranteed = [d.name for d in dets if d.name == "hybrid"]

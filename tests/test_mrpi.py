@@ -196,7 +196,7 @@ def test_converged_to_requested_rtol(model, rtol):
 
 def test_max_terms_reached_warns(manipulator):
     # the slow poles (|z| = 0.969) need about 530 terms for rtol = 1e-6
-    with pytest.warns(RuntimeWarning, match="max_terms=200"):
+    with pytest.warns(RuntimeWarning, match=r"200 terms .*raise analysis\.mrpi_max_terms \(now 200\)"):
         res = _mrpi(manipulator.model, max_terms=200)
     assert not res.converged
     assert res.achieved_rtol > res.rtol
@@ -206,7 +206,7 @@ def test_max_terms_reached_warns(manipulator):
 
 def test_max_terms_without_contraction_is_an_error(manipulator):
     # after 5 terms A^5 W is not yet inside W: there is no finite outer bound
-    with pytest.raises(FdsimError, match="no contraction within max_terms=5"):
+    with pytest.raises(FdsimError, match=r"no contraction within 5 terms .*raise analysis\.mrpi_max_terms \(now 5\)$"):
         _mrpi(manipulator.model, max_terms=5)
 
 

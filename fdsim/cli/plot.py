@@ -67,7 +67,7 @@ def fault_trajectory(sc, analysis, fault, *, scale: float = 1.0, seed: int | Non
     seed = s.seed if seed is None else seed
     mag = scale * fault.mdf if math.isfinite(fault.mdf) else 0.0
     plan = make_plan(sc.model, analysis, steps=steps, onset=onset, disturbance=disturbance, init=s.init,
-                     mode=s.mode, fault=FaultInjection(fault.kind, fault.index, mag), feedback=sc.model.K,
+                     mode=s.mode, fault=FaultInjection(fault.kind, fault.index, mag), feedback=None,
                      u_ref=None if s.u_ref is None else np.array(s.u_ref))
     _, rec = simulate_block(plan, [], trajectory_seed(seed, fault.label, scale, disturbance), 1, record=True)
     return rec["r"][:, :, 0].copy()

@@ -193,7 +193,7 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
 
     def simulate(label, fault, key):
         plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
-                         mode=opts.mode, fault=fault, feedback=model.K, u_ref=u_ref)
+                         mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref)
         cb = (lambda done: progress(label, done, opts.runs)) if progress else None
         return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), opts.jobs, cb)
 

@@ -55,6 +55,11 @@ class MRPIResult:
         ``"rakovic"`` (W full-dimensional) or ``"tail-box"``.
     A_cl, H_W, c_W : ndarray
         The dynamics and the disturbance set the approximation was built from.
+    contraction : str
+        How ``a`` was found for ``rakovic``: ``facets`` (exact, from the facets
+        of ``W``), ``inverse`` (exact, ``W`` a parallelotope) or
+        ``pseudo-inverse`` (an upper bound of the exact factor, for ``W`` with
+        too many facets); ``""`` for ``tail-box``.
     """
 
     set: Zonotope
@@ -69,6 +74,7 @@ class MRPIResult:
     A_cl: np.ndarray
     H_W: np.ndarray
     c_W: np.ndarray
+    contraction: str = ""
 
     @property
     def n_lag_generators(self) -> int:
@@ -79,6 +85,31 @@ class MRPIResult:
 def _contraction_full_dim(AsH: np.ndarray, A_h: np.ndarray, b_h: np.ndarray) -> float:
     """Smallest ``a`` with ``<0, AsH> ⊆ a <0, H_W>``: max_t h(A_t) / b_t (exact for polytopes)."""
     return float(np.max(np.abs(A_h @ AsH).sum(axis=1) / b_h))
+
+
+#: The exact contraction factor of a full-dimensional W with more generators
+#: than dimensions needs its facets (Lemma 2.1); past this many generator
+#: combinations an upper bound from the pseudo-inverse is used instead.
+EXACT_CONTRACTION_MAX_COMBINATIONS = 2_000
+
+
+def _contraction_rule(W0: Zonotope):
+    """``(name, a(A^s H))``: the smallest (or a valid upper bound of the smallest)
+    ``a`` with ``<0, A^s H> ⊆ a <0, H>``.
+
+    With ``H Gamma = A^s H`` the inclusion holds for ``a = ||Gamma||_inf`` (row
+    sums), since ``<0, H Gamma> = H <0, Gamma>`` and ``<0, Gamma>`` lies in the
+    box of half-width ``||Gamma||_inf``.  For a square ``H`` this ``Gamma`` is
+    unique and the factor exact; otherwise ``Gamma = H^+ A^s H`` (``H`` has full
+    row rank) gives a valid, possibly larger, factor.
+    """
+    H = W0.generators
+    n, m = H.shape
+    if W0._combination_count() <= EXACT_CONTRACTION_MAX_COMBINATIONS:
+        A_h, b_h = W0.halfspaces()
+        return "facets", lambda AsH: _contraction_full_dim(AsH, A_h, b_h)
+    M = np.linalg.inv(H) if m == n else np.linalg.pinv(H)
+    return ("inverse" if m == n else "pseudo-inverse"), lambda AsH: float(np.abs(M @ AsH).sum(axis=1).max())
 
 
 def mrpi_outer(
@@ -97,7 +128,8 @@ def mrpi_outer(
     A_cl : (n, n) Schur matrix.
     W : Zonotope in R^n, the disturbance set ``E_z W_z ⊕ (-L F_z) V_z`` of (6a).
     rtol : requested relative precision.
-    max_terms : give up (with a warning and ``converged=False``) after this many terms.
+    max_terms : give up (with a warning and ``converged=False``) after this many terms
+        (the scenario setting ``analysis.mrpi_max_terms``).
     """
     n = A_cl.shape[0]
     c_W = W.center
@@ -108,8 +140,9 @@ def mrpi_outer(
     if H_W.shape[1] == 0:
         return MRPIResult(Zonotope.point(c_e), 0, 0.0, 1.0, 0.0, rtol, 0.0, True, "rakovic", A_cl, H_W, c_W)
     full_dim = np.linalg.matrix_rank(H_W) == n
+    rule = ""
     if full_dim:
-        A_h, b_h = W0.halfspaces()
+        rule, contraction = _contraction_rule(W0)
     blocks = []
     radius = np.zeros(n)          # support of F_s in the directions +-e_j
     Ai_H = H_W.copy()
@@ -123,7 +156,7 @@ def mrpi_outer(
         s += 1
         Ai_H = A_cl @ Ai_H              # now A^s H_W
         if full_dim:
-            a = _contraction_full_dim(Ai_H, A_h, b_h)
+            a = contraction(Ai_H)
         else:
             As = A_cl @ As                  # A^s, so that a always belongs to the final s
             a = float(np.abs(As).sum(axis=1).max())
@@ -134,12 +167,13 @@ def mrpi_outer(
     if not a < 1.0:
         # No contraction yet: (1 - a)^{-1} F_s (or the tail box) would be unbounded.
         raise FdsimError(
-            f"mRPI approximation found no contraction within max_terms={max_terms} "
-            f"(contraction factor {a:.3g} >= 1); increase max_terms"
+            f"mRPI approximation found no contraction within {max_terms} terms "
+            f"(contraction factor {a:.3g} >= 1); raise analysis.mrpi_max_terms (now {max_terms})"
         )
     if not converged:
         warnings.warn(
-            f"mRPI approximation reached max_terms={max_terms} with relative precision {achieved:.3g} > {rtol:.3g}",
+            f"mRPI approximation reached {max_terms} terms with relative precision {achieved:.3g} > {rtol:.3g}; "
+            f"raise analysis.mrpi_max_terms (now {max_terms}) or analysis.mrpi_rtol",
             RuntimeWarning,
             stacklevel=2,
         )
@@ -158,4 +192,5 @@ def mrpi_outer(
     return MRPIResult(
         set=Z, terms=s, a=a, scale=scale, hausdorff_bound=achieved * M, rtol=rtol,
         achieved_rtol=achieved, converged=converged, method=method, A_cl=A_cl, H_W=H_W, c_W=c_W,
+        contraction=rule,
     )

@@ -342,15 +342,24 @@ def _facets_nd(G):
     index = np.fromiter(
         itertools.chain.from_iterable(itertools.combinations(range(m), k)),
         dtype=np.intp, count=count * k).reshape(count, k)
+    # Each generator scaled by a power of two close to 1 / its length: exact in
+    # floating point (the normals are bit-for-bit those of G), and the minors stay
+    # far from overflow and underflow in any dimension.
     lengths = np.linalg.norm(G, axis=0)
+    Gs = G * np.exp2(-np.round(np.log2(lengths)))
     step = max(1, _CHUNK_ENTRIES // (d * d))
     pieces = []
     for start in range(0, count, step):
         chosen = index[start:start + step]
-        X = nx_cross(np.moveaxis(G[:, chosen], 0, 1))
+        M = np.moveaxis(Gs[:, chosen], 0, 1)
+        X = nx_cross(M)
         size = np.linalg.norm(X, axis=1)
-        ok = size > tolerances.DEGENERATE_NORMAL_RTOL * np.prod(
-            lengths[chosen], axis=1)
+        # Scale-free degeneracy test: the chosen (nearly unit) generators are
+        # independent when their singular values are not too spread.  (Their
+        # volume |X| shrinks geometrically with d even for independent random
+        # generators, so a test on |X| rejects every choice near d = 50.)
+        sv = np.linalg.svd(M, compute_uv=False)
+        ok = (sv[:, -1] > tolerances.DEGENERATE_NORMAL_RTOL * sv[:, 0]) & (size > 0) & np.isfinite(size)
         pieces.append(X[ok] / size[ok, None])
     N = np.concatenate(pieces, axis=0)
     N, _ = _dedup_normals(N)
@@ -901,9 +910,10 @@ class Zonotope:
         ``+-n_j^T x <= +-n_j^T c + sum_k |n_j^T h_k|`` for every choice of
         ``n - 1`` linearly independent generators, with ``n_j`` their
         n-dimensional cross product (:func:`nx_cross`) normalised to unit
-        length [1]_.  Choices whose cross product vanishes (relative to the
-        product of the generator lengths) are skipped and duplicate normals
-        are removed, so every row describes a distinct facet.  In R^1 the
+        length [1]_.  Choices of dependent generators (smallest singular value
+        of the length-normalised choice below ``DEGENERATE_NORMAL_RTOL`` times
+        the largest, a test free of scale and dimension) are skipped and
+        duplicate normals are removed, so every row describes a distinct facet.  In R^1 the
         normals are ``+-1``; in R^2 they are the rotated generators and the
         offsets follow from a sort by angle in O(m log m).
 
