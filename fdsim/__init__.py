@@ -9,11 +9,29 @@ scenario file -> :mod:`fdsim.scenario` -> :class:`fdsim.model.Model`
 -> statistics (:mod:`fdsim.stats`, :mod:`fdsim.study`)
 -> report and figures (:mod:`fdsim.report.figures`, :mod:`fdsim.report.markdown`).
 """
-from fdsim.analysis.core import Analysis, analyse
-from fdsim.errors import FdsimError, ScenarioError, SimulationError, StabilityError
-from fdsim.scenario import Scenario, load_scenario
-from fdsim.sets.zonotope import Zonotope
+import importlib
 
 __version__ = "0.1.0"
-__all__ = ["Analysis", "analyse", "FdsimError", "ScenarioError", "SimulationError", "StabilityError",
-           "Scenario", "load_scenario", "Zonotope", "__version__"]
+
+#: Public names and the modules that define them, imported on first use so that
+#: ``import fdsim`` (and the command line's start) loads no numerical module.
+_LAZY = {
+    "Analysis": "fdsim.analysis.core", "analyse": "fdsim.analysis.core",
+    "FdsimError": "fdsim.errors", "ScenarioError": "fdsim.errors", "SimulationError": "fdsim.errors",
+    "StabilityError": "fdsim.errors",
+    "Scenario": "fdsim.scenario", "load_scenario": "fdsim.scenario",
+    "Zonotope": "fdsim.sets.zonotope",
+}
+__all__ = [*_LAZY, "__version__"]
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'fdsim' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

@@ -1,11 +1,26 @@
-"""Atomic result files: write to a temporary file in the same folder, then rename."""
+"""Result files and result sets.
+
+Each file is written atomically (a temporary file in the same folder, then a
+rename), and each command's set of files is staged in a folder beside the
+target and swapped in whole (:func:`result_sets`), under a lock.
+"""
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
+import fnmatch
 import json
 import os
+import re
+import shutil
+import signal
+import sys
 import tempfile
 from pathlib import Path
+
+from fdsim.errors import FdsimError
 
 
 def _umask() -> int:
@@ -35,31 +50,258 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         raise
 
 
+#: The files of each result set a command writes into ``<out>/<scenario>/``.
+#: A command replaces its own set whole (no stale file from an earlier run
+#: survives) and carries the other sets over unchanged.
+MDF_FILES = ("mdf.csv",)
+STUDY_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv",
+               "summary.json", "comparison.csv", "comparison_per_step.csv")
+FIGURE_FILES = ("figures",)
+
+
+#: Staging folders are named with this prefix, beside the results they replace.
+STAGE_PREFIX = ".fdsim-stage-"
+
+
+def shown(path) -> Path:
+    """The path a staged result file will have once its set is swapped in: the
+    one to name in messages."""
+    parts = [p for p in Path(path).parts if not p.startswith(STAGE_PREFIX)]
+    return Path(*parts) if parts else Path(".")
+
+
+def shown_text(text: str) -> str:
+    """``text`` with every staging folder left out of the paths it names."""
+    return re.sub(re.escape(os.sep + STAGE_PREFIX) + r"[^" + re.escape(os.sep) + r"\s]*", "", text)
+
+
+class OutputLocked(FdsimError):
+    """Another command is writing the same result folder."""
+
+
+def _lock_path(base: Path, name: str) -> Path:
+    return base / f".{name}.lock"
+
+
+def _lock(base: Path, name: str) -> int:
+    """An exclusive ``flock`` on ``base/.name.lock`` (created, removed on release);
+    :class:`OutputLocked` when another process, or another command of this one,
+    holds it."""
+    path = _lock_path(base, name)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise OutputLocked(f"{base / name} is being written by another fdsim command (lock file {path.name}); "
+                               f"wait until it has finished, or use another --out") from None
+        except BaseException:
+            os.close(fd)
+            raise
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)            # the previous holder removed the file meanwhile: lock the new one
+
+
+def _unlock(base: Path, name: str, fd: int) -> None:
+    try:
+        os.unlink(_lock_path(base, name))
+    except FileNotFoundError:
+        pass
+    os.close(fd)
+
+
+def _matches(rel: str, patterns) -> bool:
+    top = rel.split("/", 1)[0]
+    return any(fnmatch.fnmatchcase(rel, p) or fnmatch.fnmatchcase(top, p) for p in patterns)
+
+
+def _carry_over(old: Path, new: Path, replaces) -> None:
+    """Hard-link (or copy) the files of ``old`` into ``new``, except those the
+    new set replaces and temporary files of an interrupted write."""
+    for root, dirs, files in os.walk(old):
+        rel_root = Path(root).relative_to(old)
+        dirs[:] = [d for d in dirs if not d.startswith(".") and not _matches((rel_root / d).as_posix(), replaces)]
+        (new / rel_root).mkdir(parents=True, exist_ok=True)
+        for f in files:
+            rel = (rel_root / f).as_posix()
+            if f.startswith(".") or _matches(rel, replaces):
+                continue
+            try:
+                os.link(Path(root) / f, new / rel)
+            except OSError:
+                shutil.copy2(Path(root) / f, new / rel)
+
+
+def _libc_renameat2():
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_RENAMEAT2 = _libc_renameat2() if sys.platform.startswith("linux") else None
+_AT_FDCWD = -100
+_RENAME_EXCHANGE = 2
+
+
+def exchange(a: Path, b: Path) -> None:
+    """Swap two existing paths in one atomic step (Linux ``renameat2``); elsewhere,
+    or where the file system refuses, by three renames."""
+    if _RENAMEAT2 is not None:
+        if _RENAMEAT2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+            return
+        err = ctypes.get_errno()
+        if err not in (errno.EINVAL, errno.ENOSYS, errno.EPERM, errno.ENOTSUP):
+            raise OSError(err, os.strerror(err), str(b))
+    tmp = a.with_name(a.name + ".swap")
+    os.rename(b, tmp)
+    try:
+        os.rename(a, b)
+    except BaseException:
+        os.rename(tmp, b)
+        raise
+    os.rename(tmp, a)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def _commit(stage: Path, base: Path, names) -> None:
+    """Move every ``stage/name`` to ``base/name`` (exchanging with an existing
+    one), signals held back.  If anything fails, or a signal has arrived at any
+    point of the command, every step is undone: the old sets stay."""
+    from fdsim import _signals
+
+    with _signals.deferred() as pending:
+        if pending():
+            raise _signals.Interruption(_signals.received() or signal.SIGINT)
+        done = []
+        try:
+            for name in names:
+                new, target = stage / name, base / name
+                if not (new.exists() or new.is_symlink()):
+                    if target.exists():          # the set no longer has this entry: retire it
+                        os.rename(target, new)
+                        done.append((name, "retired"))
+                    continue
+                if target.exists() or target.is_symlink():
+                    exchange(new, target)
+                    done.append((name, "exchanged"))
+                else:
+                    os.rename(new, target)
+                    done.append((name, "moved"))
+            if pending():
+                raise _signals.Interruption(_signals.received() or signal.SIGINT)
+        except BaseException:
+            for name, how in reversed(done):
+                new, target = stage / name, base / name
+                if how == "exchanged":
+                    exchange(new, target)
+                else:
+                    os.rename(target, new) if how == "moved" else os.rename(new, target)
+            raise
+        _remove(stage)                           # now holds the old sets
+
+
 @contextlib.contextmanager
-def output_dir(path: Path):
-    """Create the output folder and check that it is writable before any work is
-    done (``OSError`` otherwise, which the CLI turns into a one-line error).  If the
-    work then fails, the folders this created are removed again while empty, so a
-    failed command leaves nothing behind."""
-    path = Path(path)
+def result_sets(base: Path, names, carry: dict | None = None):
+    """Stage result folders (or files) ``base/name`` and swap them in whole.
+
+    Yields a staging folder beside them (``base/.fdsim-stage-*``); write
+    ``stage/name`` for each name.  On success every entry replaces its old self
+    in one step each, with SIGINT and SIGTERM held back, so that ``base`` holds
+    either the old sets or the new ones, never a mix.  ``carry[name]`` (for a
+    folder) lists the file names or patterns the new set replaces: the other
+    files of the old folder are carried over; without an entry, nothing is.
+    A lock file ``base/.name.lock`` per entry keeps a second command off the
+    same results (:class:`OutputLocked`).  On failure, or Ctrl-C, the staging
+    folder is removed, the old sets stay, and folders this created are removed
+    again while empty.  ``OSError`` (unwritable folder) is raised before any
+    work is done.
+    """
+    base = Path(base)
+    names = list(dict.fromkeys(names))
+    for name in names:
+        if not name or name in (".", "..") or "/" in name or os.sep in name:
+            raise FdsimError(f"a result name must be a plain folder or file name, got {name!r}")
     created = []
-    p = path
+    p = base
     while not p.exists():
         created.append(p)
         p = p.parent
-    path.mkdir(parents=True, exist_ok=True)
+    locks: list[tuple[str, int]] = []
+    stage = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".fdsim-probe.", dir=path)
-        os.close(fd)
-        os.unlink(tmp)
-        yield path
+        base.mkdir(parents=True, exist_ok=True)
+        for name in sorted(names):
+            locks.append((name, _lock(base, name)))
+        for leftover in base.glob(STAGE_PREFIX + "*"):
+            # a staging folder of a killed command; harmless, and ours while locked
+            if any((leftover / n).exists() for n in names):
+                _remove(leftover)
+        stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=base))
+        for name, replaces in (carry or {}).items():
+            old = base / name
+            if old.is_dir():
+                _carry_over(old, stage / name, tuple(replaces))
+        yield stage
+        _commit(stage, base, names)
+        stage = None
     except BaseException:
+        if stage is not None:
+            _remove(stage)
+        for name, fd in reversed(locks):
+            _unlock(base, name, fd)
+        locks = []
         for d in created:
             try:
                 d.rmdir()
             except OSError:
                 break
         raise
+    finally:
+        for name, fd in reversed(locks):
+            _unlock(base, name, fd)
+
+
+@contextlib.contextmanager
+def output_dir(path: Path, replaces=None):
+    """One result folder ``path``, staged and swapped in whole (see
+    :func:`result_sets`).  Yields the staging folder to write into.
+    ``replaces``: the file names or patterns of the set being written; the other
+    files already in ``path`` are carried over.  ``None``: the folder is
+    replaced entirely."""
+    path = Path(path)
+    carry = None if replaces is None else {path.name: tuple(replaces)}
+    with result_sets(path.parent, [path.name], carry) as stage:
+        (stage / path.name).mkdir(exist_ok=True)
+        yield stage / path.name
+
+
+def inside(base: Path, name: str) -> Path:
+    """``base/name``, refusing a name that would leave ``base``."""
+    base = Path(base)
+    target = base / name
+    if name in ("", ".", "..") or Path(name).name != name or target.resolve().parent != base.resolve():
+        raise FdsimError(f"the result folder {target} would not be a folder inside {base}")
+    return target
 
 
 def atomic_write_text(path: Path, text: str) -> None:

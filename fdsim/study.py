@@ -186,11 +186,14 @@ class StudyResult:
                 "skipped_faults": self.skipped_faults}
 
     def write(self, out_dir) -> list:
-        """Write every table (each atomically); returns the paths written."""
+        """Write every table (each atomically); returns the paths written.  Without
+        a power curve (``--no-power``) there is no ``power.csv``."""
         files = {"per_step.csv": self.per_step, "false_alarm.csv": self.false_alarm,
                  "detection.csv": self.detection, "confusion.csv": self.confusion, "power.csv": self.power}
         paths = []
         for name, frame in files.items():
+            if name == "power.csv" and frame.empty:
+                continue
             write_csv(out_dir / name, frame)
             paths.append(out_dir / name)
         write_json(out_dir / "summary.json", self.summary())

@@ -13,17 +13,20 @@ import math
 import sys
 from pathlib import Path
 
+from fdsim import _signals
 from fdsim._format import format_table
 from fdsim.errors import FdsimError, Interrupted
-from fdsim.io import output_dir
+from fdsim.io import MDF_FILES, inside, output_dir, shown_text
+from fdsim.io import shown as shown_path
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
 
 def _out_dir(args, scenario) -> Path:
+    """``<--out>/<scenario name>``, never a folder outside ``--out``."""
     base = Path(args.out) if getattr(args, "out", None) else Path("results")
-    return base / scenario.name
+    return inside(base, scenario.name)
 
 
 # --------------------------------------------------------------------- mdf
@@ -66,7 +69,7 @@ def cmd_mdf(args) -> int:
 
     sc = load_scenario(args.scenario)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc)) as out:
+    with output_dir(_out_dir(args, sc), replaces=MDF_FILES) as out:
         rows = write_mdf(sc, an, out)
         m = an.mrpi
         if args.json:
@@ -102,7 +105,7 @@ def cmd_mdf(args) -> int:
               "the facet hit and the faulty set's centre are in mdf.csv)")
         if sc.reference_mdf:
             print(f"reference: {sc.reference_source} of the paper (not reproducible from the printed data; see README)")
-        print(f"wrote {out / 'mdf.csv'}")
+        print(f"wrote {shown_path(out / 'mdf.csv')}")
         return 0
 
 
@@ -139,32 +142,81 @@ def _extend_parser(sub) -> None:
         mod.register(sub)
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line on stderr, without the source location."""
+    print(f"fdsim: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None) -> int:
+    """The command line.  Exit status 0 on success, 2 for bad input (one line on
+    stderr), 130 after SIGINT and 143 after SIGTERM (nothing written); ``--debug``
+    shows tracebacks instead."""
+    import warnings
+
+    previous = _signals.install()
+    show = warnings.showwarning
+    warnings.showwarning = _warning_line
+    try:
+        return _main(argv)
+    except KeyboardInterrupt as exc:
+        print(f"fdsim: interrupted ({_signal_name(exc)}); existing results are unchanged", file=sys.stderr)
+        return _signals.exit_code(exc)
+    finally:
+        warnings.showwarning = show
+        _signals.restore(previous)
+
+
+def _signal_name(exc=None) -> str:
+    import signal
+
+    signum = getattr(exc, "signum", None) or _signals.received() or signal.SIGINT
+    return signal.Signals(signum).name
+
+
+def _main(argv) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     debug = args.debug
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
     except Interrupted as exc:
-        print(f"fdsim: {exc}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"fdsim: {_one_line(exc)}", file=sys.stderr)
+        return _signals.exit_code()
     except FdsimError as exc:
         if debug:
             raise
-        print(f"fdsim: error: {exc}", file=sys.stderr)
+        print(f"fdsim: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except MemoryError:
+        if debug:
+            raise
+        print("fdsim: error: out of memory; use fewer --runs, --steps or --jobs", file=sys.stderr)
         return EXIT_USAGE
     except OSError as exc:
         if debug:
             raise
-        where = f" {exc.filename}" if exc.filename else ""
+        where = f" {shown_path(exc.filename)}" if exc.filename else ""
         print(f"fdsim: error: cannot write{where}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_USAGE
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if debug:
             raise
-        print("fdsim: interrupted; no partial result file was written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"fdsim: interrupted ({_signal_name(exc)}); no result file was written or changed", file=sys.stderr)
+        return _signals.exit_code(exc)
+    if _signals.received():
+        # The interruption was swallowed somewhere ("Exception ignored ..."); any
+        # result set was refused at its commit, so nothing changed.
+        print(f"fdsim: interrupted ({_signal_name()}); no result file was written or changed", file=sys.stderr)
+        return _signals.exit_code()
+    return code
+
+
+def _one_line(exc: BaseException) -> str:
+    text = shown_text(" ".join(str(exc).split("\n")))
+    return text if len(text) <= 1000 else text[:997] + "..."
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    from fdsim.cli import console
+
+    console()

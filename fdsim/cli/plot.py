@@ -19,12 +19,13 @@ import numpy as np
 import pandas as pd
 
 from fdsim.cli.main import _out_dir, write_mdf
-from fdsim.io import output_dir
+from fdsim.io import FIGURE_FILES, MDF_FILES, output_dir, shown
+from fdsim.io import STUDY_FILES as IO_STUDY_FILES
 from fdsim.errors import FdsimError, SimulationError
 from fdsim.simulation.engine import DISTURBANCES, FaultInjection, make_plan, simulate_block
 
-#: Result files of ``fdsim run`` that the figures read.
-STUDY_FILES = ("per_step.csv", "power.csv", "summary.json")
+#: Result files of ``fdsim run`` that the figures read (``power.csv`` as well when present).
+STUDY_FILES = ("per_step.csv", "summary.json")
 #: Relative tolerance between the MDFs in ``mdf.csv`` and the recomputed ones.
 MDF_RTOL = 1e-6
 
@@ -103,10 +104,10 @@ def read_study_tables(out: Path) -> dict | None:
     try:
         per_step = pd.read_csv(out / "per_step.csv", keep_default_na=False, na_values=[""])
         power = pd.read_csv(out / "power.csv", keep_default_na=False, na_values=[""]) \
-            if (out / "power.csv").stat().st_size > 1 else pd.DataFrame()
+            if (out / "power.csv").is_file() and (out / "power.csv").stat().st_size > 1 else pd.DataFrame()
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError, pd.errors.ParserError) as exc:
-        raise FdsimError(f"cannot read the results in {out}: {exc}") from None
+        raise FdsimError(f"cannot read the results in {out}: {' '.join(str(exc).split())}") from None
     needed = {"method", "disturbance", "fault", "k", "rate", "ci_low", "ci_high"}
     if not needed <= set(per_step.columns):
         raise FdsimError(f"{out / 'per_step.csv'} lacks the columns {', '.join(sorted(needed - set(per_step.columns)))}")
@@ -211,16 +212,20 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
 
     mdf_path = out / "mdf.csv"
     if recompute or not mdf_path.is_file():
-        log(f"{sc.name}: writing {mdf_path}")
+        log(f"{sc.name}: writing {shown(mdf_path)}")
         write_mdf(sc, analysis, out)
     else:
         check_mdf_file(mdf_path, analysis)
     tables = None if recompute else read_study_tables(out)
+    if tables is not None:
+        from fdsim.results import check_study_tables
+
+        check_study_tables(sc, out, tables)
     if tables is None:
         methods = available_methods(sc.comparison.methods)
         opts = options_from_scenario(sc, runs=runs, jobs=jobs, power_runs=power_runs, methods=methods)
         log(f"{sc.name}: running the Monte Carlo study ({opts.runs} runs x {opts.steps} steps, "
-            f"{', '.join(methods)}; results missing in {out})")
+            f"{', '.join(methods)}; results missing in {shown(out)})")
         res = run_study(sc, analysis, opts)
         res.write(out)
         tables = read_study_tables(out)
@@ -240,11 +245,12 @@ def cmd_plot(args) -> int:
     if args.disturbance not in DISTURBANCES:
         raise SimulationError(f"--disturbance must be one of {', '.join(DISTURBANCES)}, got {args.disturbance!r}")
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc)) as out:
+    replaces = (*MDF_FILES, *IO_STUDY_FILES, *FIGURE_FILES) if args.recompute else FIGURE_FILES
+    with output_dir(_out_dir(args, sc), replaces=replaces) as out:
         tables = ensure_results(sc, an, out, recompute=args.recompute, runs=runs, jobs=jobs)
         files = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, disturbance=args.disturbance, seed=seed)
         for f in files:
-            print(f"wrote {f.png} and {f.pdf.name}")
+            print(f"wrote {shown(f.png)} and {f.pdf.name}")
         return 0
 
 

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from fdsim.cli.main import format_table, write_mdf
-from fdsim.io import output_dir
+from fdsim.io import result_sets, shown
 from fdsim.errors import FdsimError, Interrupted, ScenarioError
 
 #: The shipped scenarios, looked up in ./scenarios and then beside the package.
@@ -74,7 +74,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None, power_runs: int 
     an = analyse_scenario(sc)
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
-    log(f"{sc.name}: MDF of {len(rows)} faults -> {out / 'mdf.csv'}", t0)
+    log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
 
     notes = []
     own = sc.simulation.runs
@@ -169,7 +169,9 @@ def cmd_reproduce(args) -> int:
     if len(set(names)) < len(names):
         raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "
                             f"their results would overwrite each other")
-    with output_dir(Path(args.out) if args.out else Path("results")) as out_base:
+    # Every scenario folder and REPORT.md are staged and swapped in together at the end.
+    base = Path(args.out) if args.out else Path("results")
+    with result_sets(base, [*names, "REPORT.md"]) as out_base:
         results = []
         try:
             for sc in scenarios:
@@ -186,7 +188,7 @@ def cmd_reproduce(args) -> int:
             raise FdsimError(f"{report} links to missing files: {', '.join(bad)}")
         print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                    "paper_claim", "figures", "seconds"]))
-        print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
+        print(f"wrote {shown(report)} ({time.perf_counter() - t0:.0f} s)")
         counts = {k: sum(r.study.verdict_counts()[k] for r in results) for k in ("holds", "violated", "inconclusive")}
         return exit_status(counts, getattr(args, "strict", False))
 

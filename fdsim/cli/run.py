@@ -8,7 +8,7 @@ import time
 from fdsim._validate import as_choice
 from fdsim.cli.main import _out_dir, format_table
 from fdsim.errors import Interrupted, SimulationError
-from fdsim.io import output_dir
+from fdsim.io import STUDY_FILES, output_dir, shown
 from fdsim.simulation.engine import DISTURBANCES, INITS, MODES
 
 #: Exit status of ``fdsim run`` and ``fdsim reproduce`` (2: bad input, 130: interrupted).
@@ -99,10 +99,10 @@ def options_from_args(sc, args):
     from fdsim.study import options_from_scenario
 
     dist = None
-    if args.disturbance:
+    if args.disturbance is not None:           # "" is refused, not ignored
         dist = tuple(as_choice(d.strip(), "--disturbance", DISTURBANCES) for d in args.disturbance.split(","))
     methods = None
-    if getattr(args, "methods", None):
+    if getattr(args, "methods", None) is not None:
         from fdsim.scenario import METHODS
 
         methods = tuple(as_choice(m.strip(), "--methods", METHODS) for m in args.methods.split(","))
@@ -218,7 +218,7 @@ def cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
     opts = options_from_args(sc, args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc)) as out:
+    with output_dir(_out_dir(args, sc), replaces=STUDY_FILES) as out:
         prog = Progress()
         t0 = time.perf_counter()
         comparison = None
@@ -261,7 +261,7 @@ def cmd_run(args) -> int:
 
                 print()
                 print(format_comparison(comparison))
-            print(f"wrote {out}/")
+            print(f"wrote {shown(out)}/")
         return exit_status(res.verdict_counts(), getattr(args, "strict", False))
 
 

@@ -1,0 +1,5 @@
+"""``python -m fdsim``: the command line."""
+from fdsim.cli import console
+
+if __name__ == "__main__":
+    console()
