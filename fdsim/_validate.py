@@ -74,8 +74,9 @@ def check_magnitude(arr: np.ndarray, name: str) -> None:
     if np.any(bad):
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
         where = f" at entry {_position(idx)}" if idx else ""
+        what = "have entries of magnitude" if arr.ndim else "be of magnitude"
         raise ScenarioError(
-            f"{name} must have entries of magnitude 0 or between {MIN_MAGNITUDE:g} and {MAX_MAGNITUDE:g} "
+            f"{name} must {what} 0 or between {MIN_MAGNITUDE:g} and {MAX_MAGNITUDE:g} "
             f"(rescale the units), got {arr[idx]:g}{where}")
 
 

@@ -211,7 +211,11 @@ def _model(doc: dict) -> Model:
 
 def _analysis(ana: dict) -> dict:
     """The keyword arguments of :class:`Scenario` from ``[analysis]``."""
-    alpha = as_float(_need(ana, "alpha", "analysis"), "analysis.alpha", low=0, high=1, low_open=True, high_open=True)
+    raw = _need(ana, "alpha", "analysis")
+    if isinstance(raw, float) and 0 < raw < MIN_ALPHA:
+        alpha = raw
+    else:
+        alpha = as_float(raw, "analysis.alpha", low=0, high=1, low_open=True, high_open=True)
     if alpha < MIN_ALPHA:
         raise ScenarioError(f"analysis.alpha must be at least {MIN_ALPHA:g} (1 - alpha is not resolved in double "
                             f"precision below that), got {alpha:g}")

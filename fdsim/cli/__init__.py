@@ -1,8 +1,9 @@
 """The command line: a thin layer over the library.
 
-Importing this package loads nothing else: :func:`console` handles SIGINT and
-SIGTERM before the numerical modules load.
+Importing this package loads no numerical module: :func:`console` handles
+SIGINT and SIGTERM before those load.
 """
+from fdsim.cli.main import main
 
 
 def console() -> None:
@@ -15,21 +16,12 @@ def console() -> None:
 
     _signals.install()
     try:
-        from fdsim.cli.main import main as _main
-
-        code = _main()
+        code = main()
     except KeyboardInterrupt as exc:
         print(f"fdsim: interrupted ({type(exc).__name__ if not hasattr(exc, 'signum') else exc}); "
               f"existing results are unchanged", file=sys.stderr)
         code = _signals.exit_code(exc)
     sys.exit(code)
-
-
-def main(argv=None) -> int:
-    """:func:`fdsim.cli.main.main`, imported on first use."""
-    from fdsim.cli.main import main as _main
-
-    return _main(argv)
 
 
 __all__ = ["console", "main"]

@@ -14,13 +14,19 @@ import sys
 from pathlib import Path
 
 from fdsim import _signals
-from fdsim._format import format_table
 from fdsim.errors import FdsimError, Interrupted
 from fdsim.io import MDF_FILES, inside, output_dir, shown_text
 from fdsim.io import shown as shown_path
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
+
+
+def format_table(rows: list[dict], columns: list[str]) -> str:
+    """:func:`fdsim._format.format_table` (imported on use: this module loads no numerical module)."""
+    from fdsim._format import format_table as _format_table
+
+    return _format_table(rows, columns)
 
 
 def _out_dir(args, scenario) -> Path:
@@ -175,7 +181,10 @@ def _signal_name(exc=None) -> str:
 
 def _main(argv) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:              # usage error (one line, status 2), or --help (status 0)
+        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
     debug = args.debug
     try:
         code = int(args.func(args) or 0)

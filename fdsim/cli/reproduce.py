@@ -39,7 +39,7 @@ def log(msg: str, t0: float | None = None) -> None:
 def scenario_paths(arg: str | None) -> list[Path]:
     """The scenario files named on the command line, or the shipped ones."""
     roots = [Path("scenarios"), Path(__file__).resolve().parent.parent / "scenarios"]
-    if arg:
+    if arg is not None:                        # "" is refused, not read as "the shipped ones"
         paths = []
         for p in (Path(q.strip()) for q in arg.split(",") if q.strip()):
             if not p.exists() and p.suffix == "" and len(p.parts) == 1:

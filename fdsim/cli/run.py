@@ -60,13 +60,15 @@ class Progress:
             self.stream.flush()
 
 
-def _int(value: str, name: str, low: int) -> int:
+def _int(value: str, name: str, low: int, high: int | None = None) -> int:
     try:
         v = int(value)
     except ValueError:
-        raise SimulationError(f"{name} must be an integer, got {value!r}") from None
+        raise SimulationError(f"{name} must be an integer, got {value!r}"[:300]) from None
     if v < low:
         raise SimulationError(f"{name} must be >= {low}, got {v}")
+    if high is not None and v > high:
+        raise SimulationError(f"{name} must be <= {high}, got {v}")
     return v
 
 
@@ -96,6 +98,7 @@ def add_run_options(p) -> None:
 
 
 def options_from_args(sc, args):
+    from fdsim.scenario import MAX_JOBS, MAX_RUNS, MAX_SEED, MAX_STEPS
     from fdsim.study import options_from_scenario
 
     dist = None
@@ -125,12 +128,12 @@ def options_from_args(sc, args):
     opts = options_from_scenario(
         sc,
         runs=runs,
-        steps=None if args.steps is None else _int(args.steps, "--steps", 1),
-        seed=None if args.seed is None else _int(args.seed, "--seed", 0),
+        steps=None if args.steps is None else _int(args.steps, "--steps", 1, MAX_STEPS),
+        seed=None if args.seed is None else _int(args.seed, "--seed", 0, MAX_SEED),
         disturbances=dist,
         init=None if args.init is None else as_choice(args.init, "--init", INITS),
         mode=None if args.mode is None else as_choice(args.mode, "--mode", MODES),
-        jobs=None if args.jobs is None else _int(args.jobs, "--jobs", 1),
+        jobs=None if args.jobs is None else _int(args.jobs, "--jobs", 1, MAX_JOBS),
         methods=methods, magnitude_scale=mag, power=not args.no_power, kappa=kappa,
     )
     truth = merge_truth(getattr(sc, "truth", None), getattr(args, "truth", None), sc.model)
@@ -140,9 +143,10 @@ def options_from_args(sc, args):
 def _runs(sc, args) -> tuple[int, int | None]:
     """(runs of the first round, cap) from ``--runs``/``--max-runs`` and the
     scenario: a cap means sequential sampling (``--runs auto``)."""
+    from fdsim.scenario import MAX_RUNS
     from fdsim.study import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
 
-    cap = None if getattr(args, "max_runs", None) is None else _int(args.max_runs, "--max-runs", 1)
+    cap = None if getattr(args, "max_runs", None) is None else _int(args.max_runs, "--max-runs", 1, MAX_RUNS)
     scenario_cap = getattr(sc.simulation, "max_runs", None)
     if args.runs is not None and str(args.runs).strip().lower() == "auto":
         cap = cap or scenario_cap or AUTO_MAX_RUNS
@@ -154,7 +158,7 @@ def _runs(sc, args) -> tuple[int, int | None]:
             int(args.runs)
         except ValueError:
             raise SimulationError(f"--runs must be an integer or 'auto', got {args.runs!r}") from None
-        return _int(args.runs, "--runs", 1), None
+        return _int(args.runs, "--runs", 1, MAX_RUNS), None
     if scenario_cap is None:
         if cap is not None:
             raise SimulationError("--max-runs needs --runs auto (or runs = \"auto\" in [simulation]), got neither")

@@ -37,8 +37,10 @@ Bounded disturbance models (``xi`` are the generator coefficients of ``W_z`` and
 """
 from __future__ import annotations
 
+import itertools
 import zlib
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
 
 import numpy as np
@@ -509,11 +511,42 @@ class _PlantState:
         return r
 
 
-def block_seeds(seed, runs: int) -> list[tuple[np.random.SeedSequence, int, int]]:
-    """(seed sequence, first run, number of runs) of every block."""
-    n_blocks = -(-runs // BLOCK_RUNS)
-    children = np.random.SeedSequence(seed).spawn(n_blocks)
-    return [(children[b], b * BLOCK_RUNS, min(BLOCK_RUNS, runs - b * BLOCK_RUNS)) for b in range(n_blocks)]
+class BlockSeeds(Sequence):
+    """(seed sequence, first run, number of runs) of every block, made on demand.
+
+    Block ``b`` gets ``SeedSequence(entropy, spawn_key=(b,))``, exactly the
+    ``b``-th child that ``SeedSequence(seed).spawn(n_blocks)`` returns, so the
+    numbers are those of a spawned list; but memory does not grow with the
+    number of runs (no list of seed objects is built).
+    """
+
+    def __init__(self, seed, runs: int):
+        self.root = np.random.SeedSequence(seed)
+        self.runs = int(runs)
+        self.n_blocks = -(-self.runs // BLOCK_RUNS)
+
+    def __len__(self) -> int:
+        return self.n_blocks
+
+    def __getitem__(self, b):
+        if isinstance(b, slice):
+            return [self[i] for i in range(*b.indices(self.n_blocks))]
+        b = int(b)
+        if b < 0:
+            b += self.n_blocks
+        if not 0 <= b < self.n_blocks:
+            raise IndexError(f"block {b} of {self.n_blocks}")
+        r = self.root
+        child = np.random.SeedSequence(r.entropy, spawn_key=(*r.spawn_key, b), pool_size=r.pool_size)
+        return child, b * BLOCK_RUNS, min(BLOCK_RUNS, self.runs - b * BLOCK_RUNS)
+
+    def __iter__(self):
+        return (self[b] for b in range(self.n_blocks))
+
+
+def block_seeds(seed, runs: int) -> BlockSeeds:
+    """(seed sequence, first run, number of runs) of every block, lazily."""
+    return BlockSeeds(seed, runs)
 
 
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
@@ -527,6 +560,12 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
         raise SimulationError(f"jobs must be >= 1, got {jobs}")
+    from fdsim.simulation.budget import check_run_memory, run_memory
+
+    need = run_memory(steps=plan.steps, onset=plan.onset, n_x=plan.n_x, n_y=plan.n_y, p_draws=plan.p_b + plan.p_g,
+                      n_labels=max((len(d.labels) for d in detectors), default=0), n_vertices=plan.n_vertices,
+                      n_detectors=len(detectors), runs=runs, jobs=jobs, block_runs=BLOCK_RUNS)
+    check_run_memory(need, steps=plan.steps, runs=runs, jobs=jobs)
     totals = {d.name: Counts.zeros(plan.steps, plan.onset, len(d.labels), plan.n_vertices) for d in detectors}
 
     def merge(part):
@@ -552,10 +591,18 @@ def map_blocks(fn, blocks, jobs: int, on_result) -> None:
                 on_result(fn(*b))
             return
         with ThreadPoolExecutor(max_workers=jobs) as ex:
-            futs = [ex.submit(fn, *b) for b in blocks]
+            # A bounded window of blocks in flight: memory does not grow with the
+            # number of blocks (the merge is exact and order-free).
+            todo = iter(blocks)
+            futs = {ex.submit(fn, *b) for b in itertools.islice(todo, 2 * jobs)}
             try:
-                for fut in as_completed(futs):
-                    on_result(fut.result())
+                while futs:
+                    done, futs = wait(futs, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        on_result(fut.result())
+                        nxt = next(todo, None)
+                        if nxt is not None:
+                            futs.add(ex.submit(fn, *nxt))
             except BaseException:
                 for f in futs:
                     f.cancel()
