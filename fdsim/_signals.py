@@ -20,6 +20,7 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 _received: list[int] = []
+_state = {"defer": 0, "committed": False}
 
 
 class Interruption(KeyboardInterrupt):
@@ -32,6 +33,10 @@ class Interruption(KeyboardInterrupt):
 
 def _handler(signum, frame):
     _received.append(signum)
+    if _state["defer"] or _state["committed"]:
+        # Inside the swap of a result set the signal only counts (the swap checks
+        # and undoes itself); after it, the work is done.
+        return
     # The first signal unwinds the stack.  A second one while the clean-up runs
     # is only recorded, so that the clean-up (removing a staged result set)
     # completes; a third insists.
@@ -45,6 +50,7 @@ def install() -> dict | None:
     if threading.current_thread() is not threading.main_thread():
         return None
     _received.clear()
+    _state.update(defer=0, committed=False)
     previous = {s: signal.getsignal(s) for s in SIGNALS}
     for s in SIGNALS:
         signal.signal(s, _handler)
@@ -63,6 +69,11 @@ def received() -> int | None:
     return _received[0] if _received else None
 
 
+def interrupted() -> bool:
+    """Whether a signal arrived before the result set was swapped in."""
+    return bool(_received) and not _state["committed"]
+
+
 def exit_code(exc: BaseException | None = None) -> int:
     """130 for SIGINT (and a plain ``KeyboardInterrupt``), 143 for SIGTERM."""
     signum = getattr(exc, "signum", None) or received() or signal.SIGINT
@@ -71,14 +82,19 @@ def exit_code(exc: BaseException | None = None) -> int:
 
 @contextlib.contextmanager
 def deferred():
-    """Hold SIGINT and SIGTERM back for the duration (the few renames that swap a
-    result set in).  Yields a function telling whether one arrived meanwhile; it
-    is delivered when the block ends."""
-    main = threading.current_thread() is threading.main_thread()
-    if main:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+    """Hold SIGINT and SIGTERM back for the duration (the few renames that swap
+    a result set in): they are recorded, not raised, whichever thread receives
+    them.  Yields a function telling whether one has arrived (at any point since
+    :func:`install`), so that the caller can undo its step and raise
+    :class:`Interruption` itself."""
+    _state["defer"] += 1
     try:
-        yield (lambda: bool(_received) or bool(main and set(signal.sigpending()) & set(SIGNALS)))
+        yield lambda: bool(_received)
     finally:
-        if main:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        _state["defer"] -= 1
+
+
+def mark_committed() -> None:
+    """The command's results are in place: a signal from now on changes nothing
+    and no longer interrupts."""
+    _state["committed"] = True

@@ -186,7 +186,8 @@ def _remove(path: Path) -> None:
 def _commit(stage: Path, base: Path, names) -> None:
     """Move every ``stage/name`` to ``base/name`` (exchanging with an existing
     one), signals held back.  If anything fails, or a signal has arrived at any
-    point of the command, every step is undone: the old sets stay."""
+    point of the command, every step is undone: the old sets stay.  Once done, a
+    signal no longer interrupts (the results are complete)."""
     from fdsim import _signals
 
     with _signals.deferred() as pending:
@@ -217,6 +218,7 @@ def _commit(stage: Path, base: Path, names) -> None:
                 else:
                     os.rename(target, new) if how == "moved" else os.rename(new, target)
             raise
+        _signals.mark_committed()
         _remove(stage)                           # now holds the old sets
 
 

@@ -189,7 +189,10 @@ def _main(argv) -> int:
     try:
         code = int(args.func(args) or 0)
     except Interrupted as exc:
-        print(f"fdsim: {_one_line(exc)}", file=sys.stderr)
+        msg = _one_line(exc)
+        if msg.startswith("interrupted"):
+            msg = f"interrupted ({_signal_name()})" + msg[len("interrupted"):]
+        print(f"fdsim: {msg}", file=sys.stderr)
         return _signals.exit_code()
     except FdsimError as exc:
         if debug:
@@ -212,7 +215,7 @@ def _main(argv) -> int:
             raise
         print(f"fdsim: interrupted ({_signal_name(exc)}); no result file was written or changed", file=sys.stderr)
         return _signals.exit_code(exc)
-    if _signals.received():
+    if _signals.interrupted():
         # The interruption was swallowed somewhere ("Exception ignored ..."); any
         # result set was refused at its commit, so nothing changed.
         print(f"fdsim: interrupted ({_signal_name()}); no result file was written or changed", file=sys.stderr)
