@@ -126,7 +126,7 @@ def check_outcome(doc):
     assert np.all(np.isfinite(an.R.generators)) and np.all(np.isfinite(an.R.center))
     for f in an.faults:
         assert f.mdf == math.inf or (math.isfinite(f.mdf) and f.mdf >= 0), f
-    if sc.model.feedback_spec is not None:
+    if getattr(sc.model, "feedback_spec", None) is not None:
         try:
             K = sc.model.K
         except FdsimError:
