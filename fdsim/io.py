@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import errno
-import fcntl
 import fnmatch
 import json
 import os
@@ -21,6 +20,11 @@ import tempfile
 from pathlib import Path
 
 from fdsim.errors import FdsimError
+
+try:
+    import fcntl
+except ImportError:                 # not POSIX: result sets are still staged and swapped, without a lock
+    fcntl = None
 
 
 def _umask() -> int:
@@ -90,6 +94,8 @@ def _lock(base: Path, name: str) -> int:
     path = _lock_path(base, name)
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        if fcntl is None:
+            return fd
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
