@@ -11,11 +11,14 @@ from pathlib import Path
 
 from fdsim.errors import FdsimError
 
+#: The rate and interval columns of ``per_step.csv`` and ``power.csv``.
+RATE, LOW, HIGH = "rate", "lo", "hi"
+POWER_RATE = "detection_rate"
 #: Columns each result file must have, the single list the checks use (and the
 #: figures read).  Rename a column here when the writer renames it.
 COLUMNS = {
-    "per_step.csv": ("method", "disturbance", "fault", "magnitude", "k", "alarms", "runs", "rate", "lo", "hi"),
-    "power.csv": ("method", "disturbance", "fault", "magnitude_mdf", "detection_rate", "lo", "hi", "runs"),
+    "per_step.csv": ("method", "disturbance", "fault", "magnitude", "k", "alarms", "runs", RATE, LOW, HIGH),
+    "power.csv": ("method", "disturbance", "fault", "magnitude_mdf", POWER_RATE, LOW, HIGH, "runs"),
     "mdf.csv": ("fault", "kind", "index", "mdf", "method"),
 }
 #: Keys of ``summary.json`` the checks and the figures read.
@@ -78,7 +81,7 @@ def check_per_step(path: Path, frame, summary, sc) -> None:
     if bad_labels:
         raise DamagedResults(f"{path} has faults {', '.join(sorted(bad_labels))} that scenario {sc.name!r} "
                              f"does not have; {_FIX}")
-    for col in ("k", "alarms", "runs", "rate", "lo", "hi"):
+    for col in ("k", "alarms", "runs", RATE, LOW, HIGH):
         v = np.asarray(frame[col], dtype=object)
         try:
             x = v.astype(float)
@@ -86,7 +89,7 @@ def check_per_step(path: Path, frame, summary, sc) -> None:
             raise DamagedResults(f"{path}: column {col} holds non-numbers; {_FIX}") from None
         if not np.all(np.isfinite(x)):
             raise DamagedResults(f"{path}: column {col} holds missing or infinite values; {_FIX}")
-    rates = frame[["rate", "lo", "hi"]].to_numpy(dtype=float)
+    rates = frame[[RATE, LOW, HIGH]].to_numpy(dtype=float)
     if np.any(rates < 0) or np.any(rates > 1):
         raise DamagedResults(f"{path}: rates must lie in [0, 1]; {_FIX}")
     if np.any(frame["runs"].to_numpy(dtype=float) != runs):
@@ -113,7 +116,7 @@ def check_power(path: Path, frame, sc) -> None:
         raise DamagedResults(f"{path} has faults {', '.join(sorted(bad_labels))} that scenario {sc.name!r} "
                              f"does not have; {_FIX}")
     try:
-        x = frame[["magnitude_mdf", "detection_rate", "lo", "hi", "runs"]].to_numpy(dtype=float)
+        x = frame[["magnitude_mdf", POWER_RATE, LOW, HIGH, "runs"]].to_numpy(dtype=float)
     except (TypeError, ValueError):
         raise DamagedResults(f"{path}: non-numbers in numeric columns; {_FIX}") from None
     if not np.all(np.isfinite(x)) or np.any(x[:, 1:4] < 0) or np.any(x[:, 1:4] > 1) or np.any(x[:, 4] < 1):

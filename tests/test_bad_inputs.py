@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from fdsim.cli.main import main
+from fdsim.results import POWER_RATE, RATE
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 VEH_PATH = SCENARIOS / "vehicle.toml"
@@ -521,11 +522,11 @@ PLOT_CASES = [
     ("per-step-header-only", lambda d: _cut(d / "per_step.csv", 1), "per_step.csv has 0 rows"),
     ("per-step-lost-last-row", lambda d: _cut(d / "per_step.csv", len(_lines(d / "per_step.csv")) - 1),
      "per_step.csv has"),
-    ("per-step-no-rate-column", lambda d: _drop_column(d / "per_step.csv", "rate"), "per_step.csv lacks the column"),
+    ("per-step-no-rate-column", lambda d: _drop_column(d / "per_step.csv", RATE), "per_step.csv lacks the column"),
     ("per-step-no-k-column", lambda d: _drop_column(d / "per_step.csv", "k"), "per_step.csv lacks the column"),
-    ("per-step-rate-above-1", lambda d: _set_cell(d / "per_step.csv", 5, "rate", "1.5"), "rates must lie in [0, 1]"),
-    ("per-step-rate-missing", lambda d: _set_cell(d / "per_step.csv", 5, "rate", ""), "per_step.csv: column rate"),
-    ("per-step-rate-word", lambda d: _set_cell(d / "per_step.csv", 5, "rate", "high"), "per_step.csv: column rate"),
+    ("per-step-rate-above-1", lambda d: _set_cell(d / "per_step.csv", 5, RATE, "1.5"), "rates must lie in [0, 1]"),
+    ("per-step-rate-missing", lambda d: _set_cell(d / "per_step.csv", 5, RATE, ""), f"per_step.csv: column {RATE}"),
+    ("per-step-rate-word", lambda d: _set_cell(d / "per_step.csv", 5, RATE, "high"), f"per_step.csv: column {RATE}"),
     ("per-step-foreign-fault", lambda d: _set_cell(d / "per_step.csv", 40, "fault", "f9"), "faults f9"),
     ("per-step-duplicate-step", lambda d: _set_cell(d / "per_step.csv", 2, "k", "1"), "k = 1..30 once each"),
     ("per-step-runs-differ", lambda d: _set_cell(d / "per_step.csv", 3, "runs", "7"), "runs differ"),
@@ -538,7 +539,7 @@ PLOT_CASES = [
     ("summary-not-object", lambda d: (d / "summary.json").write_text("[1, 2]", encoding="utf-8"),
      "summary.json is not a JSON object"),
     ("power-no-runs-column", lambda d: _drop_column(d / "power.csv", "runs"), "power.csv lacks the column"),
-    ("power-rate-negative", lambda d: _set_cell(d / "power.csv", 1, "detection_rate", "-0.1"), "power.csv: rates"),
+    ("power-rate-negative", lambda d: _set_cell(d / "power.csv", 1, POWER_RATE, "-0.1"), "power.csv: rates"),
     ("mdf-other-value", lambda d: _set_cell(d / "mdf.csv", 1, "mdf", "123.0"), "MDF of f1 is 123"),
     ("mdf-no-row", lambda d: _cut(d / "mdf.csv", 2), "has no row for fault f2"),
 ]

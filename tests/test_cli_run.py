@@ -74,9 +74,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, messa
 
 
 def test_unknown_option_is_one_line(capsys):
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["run", VEH, "--bogus"])
-    assert exc.value.code == 2
+    assert cli.main(["run", VEH, "--bogus"]) == 2          # the status the console exits with
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("fdsim: error: unrecognized arguments: --bogus")
 
