@@ -290,11 +290,12 @@ def result_sets(base: Path, names, carry: dict | None = None):
 
 
 @contextlib.contextmanager
-def output_dir(path: Path, replaces=None):
+def output_dir(path: Path, replaces=()):
     """One result folder ``path``, staged and swapped in whole (see
     :func:`result_sets`).  Yields the staging folder to write into.
-    ``replaces``: the file names or patterns of the set being written; the other
-    files already in ``path`` are carried over.  ``None``: the folder is
+    ``replaces``: the file names or patterns of the set being written (those of
+    an earlier run that this one does not write again are gone afterwards); the
+    other files already in ``path`` are carried over.  ``None``: the folder is
     replaced entirely."""
     path = Path(path)
     carry = None if replaces is None else {path.name: tuple(replaces)}
