@@ -12,8 +12,8 @@ from pathlib import Path
 from fdsim.errors import FdsimError
 
 #: The rate and interval columns of ``per_step.csv`` and ``power.csv``.
-RATE, LOW, HIGH = "rate", "lo", "hi"
-POWER_RATE = "detection_rate"
+RATE, LOW, HIGH = "rate", "ci_low", "ci_high"
+POWER_RATE = "rate"
 #: Columns each result file must have, the single list the checks use (and the
 #: figures read).  Rename a column here when the writer renames it.
 COLUMNS = {
@@ -92,13 +92,20 @@ def check_per_step(path: Path, frame, summary, sc) -> None:
     rates = frame[[RATE, LOW, HIGH]].to_numpy(dtype=float)
     if np.any(rates < 0) or np.any(rates > 1):
         raise DamagedResults(f"{path}: rates must lie in [0, 1]; {_FIX}")
-    if np.any(frame["runs"].to_numpy(dtype=float) != runs):
-        raise DamagedResults(f"{path}: runs differ from the {runs} of summary.json; {_FIX}")
+    sampling = summary.get("sampling") if isinstance(summary.get("sampling"), dict) else {}
+    allowed = {runs}
+    if sampling.get("mode") == "auto" and isinstance(sampling.get("looks"), list):
+        allowed = set(sampling["looks"])             # sequential: each configuration stops at one look
+    used = set(frame["runs"].to_numpy(dtype=float).tolist())
+    if not used <= {float(r) for r in allowed}:
+        raise DamagedResults(f"{path}: runs differ from the {sorted(allowed)} of summary.json; {_FIX}")
     keys = ["method", "disturbance", "fault", "magnitude"]
     want = np.arange(1, K + 1)
     groups = frame.groupby(keys, sort=False)["k"]
     if groups.ngroups != configs:
         raise DamagedResults(f"{path} has {groups.ngroups} configurations, summary.json {configs}; {_FIX}")
+    if frame.groupby(keys, sort=False)["runs"].nunique().max() > 1:
+        raise DamagedResults(f"{path}: runs vary within a configuration; {_FIX}")
     for key, ks in groups:
         if not np.array_equal(np.sort(ks.to_numpy(dtype=float)), want):
             raise DamagedResults(f"{path}: configuration {'/'.join(map(str, key))} does not have the steps "
