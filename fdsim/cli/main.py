@@ -183,8 +183,10 @@ def _main(argv) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:              # usage error (one line, status 2), or --help (status 0)
-        return int(exc.code or 0) if not isinstance(exc.code, str) else EXIT_USAGE
+    except SystemExit as exc:              # a usage error: one line, status 2 (--help and --version exit 0)
+        if exc.code in (0, None):
+            raise
+        return EXIT_USAGE
     debug = args.debug
     try:
         code = int(args.func(args) or 0)
