@@ -186,11 +186,14 @@ class StudyResult:
                 "skipped_faults": self.skipped_faults}
 
     def write(self, out_dir) -> list:
-        """Write every table (each atomically); returns the paths written."""
+        """Write every table (each atomically); returns the paths written.  Without
+        a power curve (``--no-power``) there is no ``power.csv``."""
         files = {"per_step.csv": self.per_step, "false_alarm.csv": self.false_alarm,
                  "detection.csv": self.detection, "confusion.csv": self.confusion, "power.csv": self.power}
         paths = []
         for name, frame in files.items():
+            if name == "power.csv" and frame.empty:
+                continue
             write_csv(out_dir / name, frame)
             paths.append(out_dir / name)
         write_json(out_dir / "summary.json", self.summary())
@@ -254,7 +257,7 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, c
         if disturbance not in per_model:
             per_model[disturbance] = build_detectors(sc, analysis, opts, disturbance=disturbance)
         return per_model[disturbance]
-    feedback = model.K
+    feedback = model.K if opts.mode == "plant" else None     # "lqr" is solved only when used
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     steps_frames, fa_rows, det_rows, conf_rows, pow_rows, worst, skipped = [], [], [], [], [], [], []
     guaranteed = [d.name for d in dets if d.name == "hybrid"]

@@ -58,7 +58,7 @@ def cmd_run_is(sc, opts, args, prog) -> dict:
 
     sc = scenario_with_alpha(sc, args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc)) as out, cluster_from_args(args, opts) as client:
+    with output_dir(_out_dir(args, sc), replaces=("false_alarm_is.csv",)) as out, cluster_from_args(args, opts) as client:
         t0 = time.perf_counter()
         try:
             res = rare_study(sc, an, opts, client=client, progress=prog)
