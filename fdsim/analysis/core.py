@@ -6,8 +6,10 @@ from dataclasses import dataclass
 import pandas as pd
 
 from fdsim import tolerances as tol
+from fdsim._validate import as_choice, as_float
 from fdsim.analysis.calibration import calibrated_confidence
-from fdsim.analysis.gaussian import ConfidenceZonotope, GaussianSteadyState, confidence_zonotope, steady_state
+from fdsim.analysis.gaussian import (CONFIDENCE_SETS, ConfidenceZonotope, GaussianSteadyState, confidence_zonotope,
+                                     steady_state)
 from fdsim.sets.invariant import MRPIResult, mrpi_outer
 from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
 from fdsim.sets.zonotope import Zonotope
@@ -18,7 +20,17 @@ class Analysis:
     """Everything the detector needs, with the accuracy of each step.
 
     ``R_z`` (8), ``R_g`` (Theorem 5.1), ``R = R_z ⊕ R_g`` (18a) and the MDF of
-    every actuator and sensor fault (Theorem 5.3).
+    every actuator and sensor fault (Theorem 5.3).  :attr:`mdf` is the table of
+    MDFs, one row per fault.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> an = fdsim.analyse(fdsim.load_scenario("vehicle"))
+    >>> an                                                  # doctest: +ELLIPSIS
+    Analysis(alpha=0.05, confidence_set='paper', n_y=2, R with ... generators, MDF f1=..., s1=..., s2=...)
+    >>> an.mdf[["fault", "kind", "index"]].values.tolist()
+    [['f1', 'actuator', 1], ['s1', 'sensor', 1], ['s2', 'sensor', 2]]
     """
 
     model: object
@@ -40,7 +52,19 @@ class Analysis:
                 return f
         raise KeyError(f"no {kind} fault {index}")
 
+    @property
+    def mdf(self) -> pd.DataFrame:
+        """The MDF of every fault, one row each (the columns of ``mdf.csv``'s
+        first part: see ``docs/outputs.md``)."""
+        return self.to_frame()
+
+    def __repr__(self) -> str:
+        mdfs = ", ".join(f"{f.label}={f.mdf:.4g}" for f in self.faults)
+        return (f"Analysis(alpha={self.alpha:g}, confidence_set={self.confidence_set!r}, n_y={self.R.dim}, "
+                f"R with {self.R.n_generators} generators, MDF {mdfs})")
+
     def to_frame(self) -> pd.DataFrame:
+        """The MDF table as a DataFrame (see :attr:`mdf`)."""
         rows = []
         for f in self.faults:
             rows.append({
@@ -68,18 +92,63 @@ def analyse_scenario(sc, **kw) -> "Analysis":
 
 def analyse(
     model,
-    alpha: float,
-    confidence_set: str = "paper",
-    mrpi_rtol: float = tol.MRPI_RTOL,
-    mdf_method: str = "auto",
+    alpha: float | None = None,
+    confidence_set: str | None = None,
+    mrpi_rtol: float | None = None,
+    mdf_method: str | None = None,
     max_facets: int | None = None,
     gaussian_scale: float = 1.0,
 ) -> Analysis:
-    """Run the whole analysis.
+    """The set-based analysis of a system: ``R_z``, ``R_g``, ``R`` and every MDF.
 
-    ``gaussian_scale`` multiplies the generators of ``R_g``; it exists for
-    negative controls (a deliberately shrunk healthy set), not for use.
+    Parameters
+    ----------
+    model : System, Model or Scenario
+        The system; a scenario supplies the defaults of the other arguments
+        from its ``[analysis]`` table.
+    alpha : float
+        False-alarm bound of the Gaussian confidence set (0.05).
+    confidence_set : str
+        ``"paper"`` (the construction of Theorem 5.1) or another name of
+        :data:`fdsim.analysis.gaussian.CONFIDENCE_SETS`.
+    mrpi_rtol : float
+        Relative Hausdorff accuracy of the mRPI outer approximation (6a).
+    mdf_method : str
+        ``"auto"``, ``"facets"`` or ``"lp"`` (Theorem 5.3 by facet enumeration
+        or by the zonotope-norm LP; ``auto`` computes both when the facet count
+        allows).
+    max_facets : int
+        The facet count above which only the LP is used.
+    gaussian_scale : float
+        Multiplies the generators of ``R_g``; it exists for negative controls
+        (a deliberately shrunk healthy set), not for use.
+
+    Returns
+    -------
+    Analysis
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = fdsim.load_scenario("vehicle")
+    >>> an = fdsim.analyse(sc.system, alpha=0.05, confidence_set="paper")
+    >>> an.mdf.loc[0, "fault"], bool(an.mdf.loc[0, "mdf"] > 0)
+    ('f1', True)
     """
+    sc = model if getattr(model, "simulation", None) is not None and hasattr(model, "model") else None
+    if sc is not None:
+        model = sc.model
+        alpha = sc.alpha if alpha is None else alpha
+        confidence_set = sc.confidence_set if confidence_set is None else confidence_set
+        mrpi_rtol = sc.mrpi_rtol if mrpi_rtol is None else mrpi_rtol
+        mdf_method = sc.mdf_method if mdf_method is None else mdf_method
+    alpha = 0.05 if alpha is None else alpha
+    confidence_set = "paper" if confidence_set is None else confidence_set
+    mrpi_rtol = tol.MRPI_RTOL if mrpi_rtol is None else mrpi_rtol
+    mdf_method = "auto" if mdf_method is None else mdf_method
+    alpha = as_float(alpha, "alpha", low=0, high=1, low_open=True, high_open=True)
+    confidence_set = as_choice(confidence_set, "confidence_set", CONFIDENCE_SETS)
+    mdf_method = as_choice(mdf_method, "mdf_method", ("auto", "facets", "lp"))
     mrpi = mrpi_outer(model.A_cl, bounded_disturbance_set(model), rtol=mrpi_rtol)
     R_z = residual_bounded_set(model, mrpi)
     gss = steady_state(model)
