@@ -38,6 +38,7 @@ _TABLES = {
                    "u_ref", "jobs", "level", "max_runs"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
+    "units": ("outputs", "faults"),
 }
 _TOP = ("name", "description", *_TABLES, "faults", "truth")
 _SET_KEYS = ("radius", "center", "generators")
@@ -99,6 +100,16 @@ class Scenario:
     path: Path | None = None
     #: Model mismatch of the optional ``[truth]`` table (:class:`fdsim.truth.Truth`).
     truth: Truth | None = None
+    output_units: tuple[str, ...] | None = None
+    fault_units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def system(self):
+        """The scenario's :class:`fdsim.System` (its model, name and units)."""
+        from .system import System
+
+        return System.from_model(self.model, name=self.name, output_units=self.output_units,
+                                 fault_units=self.fault_units)
 
     def all_faults(self) -> tuple[FaultSpec, ...]:
         """The faults to simulate: those listed, or every fault at 1 x MDF."""
@@ -241,6 +252,21 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     labels += [f"s{i}" for i in range(1, model.n_faults["sensor"] + 1)]
     check_keys(ref_mdf, labels, "reference.mdf")
     ref_mdf = {k: as_float(v, f"reference.mdf.{k}", low=0) for k, v in ref_mdf.items()}
+    units = _table(doc, "units")
+    out_units = units.get("outputs")
+    if out_units is not None:
+        if not isinstance(out_units, list) or len(out_units) != model.n_y or \
+                not all(isinstance(u, str) for u in out_units):
+            raise ScenarioError(f"units.outputs must be a list of {model.n_y} strings (one per output), "
+                                f"got {out_units!r}")
+        out_units = tuple(out_units)
+    fault_units = units.get("faults", {})
+    if not isinstance(fault_units, dict):
+        raise ScenarioError(f"units.faults must be a table {{f1 = \"...\", s1 = \"...\"}}, got {fault_units!r}")
+    check_keys(fault_units, labels, "units.faults")
+    for k, v in fault_units.items():
+        if not isinstance(v, str):
+            raise ScenarioError(f"units.faults.{k} must be a string, got {v!r}")
     nm = doc.get("name", name)
     if not isinstance(nm, str) or not nm or any(ch in nm for ch in "/\\"):
         raise ScenarioError(f"name must be a non-empty string without path separators, got {nm!r}")
@@ -248,12 +274,34 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
                     confidence_set=conf, mrpi_rtol=rtol, mdf_method=mdf_method, simulation=settings,
                     comparison=comparison, faults=tuple(faults),
                     reference_source=str(ref.get("source", "")), reference_mdf=ref_mdf, path=path,
-                    truth=truth_from_table(doc.get("truth"), model))
+                    truth=truth_from_table(doc.get("truth"), model),
+                    output_units=out_units, fault_units=dict(fault_units))
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
-    path = Path(path)
+    """Read and validate a scenario file, given by path or by shipped name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML file, or the name of a shipped scenario (``"manipulator"``,
+        ``"vehicle"``; see :mod:`fdsim.shipped`).
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; ``.system`` is its :class:`fdsim.System`.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = fdsim.load_scenario("vehicle")
+    >>> sc.name, sc.alpha, sc.system.n_y
+    ('vehicle', 0.05, 2)
+    """
+    from .shipped import resolve_scenario
+
+    path = resolve_scenario(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
