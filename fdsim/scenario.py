@@ -106,7 +106,7 @@ class Scenario:
     @property
     def system(self):
         """The scenario's :class:`fdsim.System` (its model, name and units)."""
-        from .system import System
+        from fdsim.system import System
 
         return System.from_model(self.model, name=self.name, output_units=self.output_units,
                                  fault_units=self.fault_units)
@@ -299,7 +299,7 @@ def load_scenario(path: str | Path) -> Scenario:
     >>> sc.name, sc.alpha, sc.system.n_y
     ('vehicle', 0.05, 2)
     """
-    from .shipped import resolve_scenario
+    from fdsim.shipped import resolve_scenario
 
     path = resolve_scenario(path)
     try:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from fdsim.analysis.core import Analysis, analyse
@@ -24,6 +25,7 @@ from fdsim.io import write_csv, write_json
 from fdsim.provenance import provenance as _provenance
 from fdsim.scenario import ComparisonSettings, Scenario, SimulationSettings
 from fdsim.simulation.engine import DISTURBANCES
+from fdsim.stats import Verdict, check_rate, verdict_of
 from fdsim.system import System
 
 __all__ = ["Validation", "validate", "as_scenario", "write_run_files", "verdict_table"]
@@ -92,12 +94,19 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     level = getattr(getattr(study, "options", None), "level", math.nan)
     fa = study.false_alarm
     if len(fa):
-        verdict = fa["verdict"] if "verdict" in fa else fa["holds"]
         guaranteed = fa["guaranteed"] if "guaranteed" in fa else pd.Series(True, index=fa.index)
         lo, hi = _col(fa, "ci_low", "lo"), _col(fa, "ci_high", "upper", "hi")
+        worst = _col(fa, "worst_group_ci_high", "worst_group_upper")
         for i in fa.index:
             g = bool(guaranteed[i])
-            word = _verdict_word(verdict[i]) if g else f"rate {_vs_alpha(lo[i], hi[i], study.alpha)}"
+            if "verdict" in fa:
+                word = _verdict_word(fa.at[i, "verdict"])
+            else:                  # the rule of fdsim.stats, with the adversary's worst group of targets
+                v = verdict_of(float(lo[i]), float(hi[i]), study.alpha)
+                if v is Verdict.HOLDS and np.isfinite(worst[i]) and worst[i] > study.alpha:
+                    v = Verdict.INCONCLUSIVE
+                word = v.value
+            word = word if g else f"rate {_vs_alpha(lo[i], hi[i], study.alpha)}"
             rows.append({"check": "false alarm <= alpha" if g else "false alarm vs alpha",
                          "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
                          "rate": float(fa.at[i, "rate"]), "ci_low": float(lo[i]), "ci_high": float(hi[i]),
@@ -105,16 +114,21 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
                          "verdict": word})
     det = study.detection
     if len(det):
-        verdict = det["miss_verdict"] if "miss_verdict" in det else det["miss_holds"]
+        judged = det["miss_holds"] if "miss_holds" in det else pd.Series(None, index=det.index, dtype=object)
         for i in det.index:
-            word = _verdict_word(verdict[i])
+            if "miss_verdict" in det:
+                word = _verdict_word(det.at[i, "miss_verdict"])
+            else:
+                word = "not judged" if _verdict_word(judged[i]) == "not judged" else "judged"
+            runs = int(det.at[i, "runs"])
+            chk = check_rate(int(round(float(det.at[i, "miss_rate"]) * runs)), runs, study.alpha, level)
+            if "miss_verdict" not in det and word != "not judged":
+                word = chk.verdict.value
             if word == "not judged":
                 continue
-            miss = _col(det, "miss_rate")[i]
             rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
                          "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
-                         "rate": float(miss), "ci_low": float(_col(det, "miss_ci_low", "miss_lo")[i]),
-                         "ci_high": float(_col(det, "miss_ci_high", "miss_upper")[i]),
+                         "rate": chk.rate, "ci_low": chk.ci_low, "ci_high": chk.ci_high,
                          "level": level, "bound": study.alpha, "verdict": word})
     claim = getattr(comparison, "claim", None) or {}
     parts = claim.get("parts") if isinstance(claim, dict) else None

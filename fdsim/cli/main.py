@@ -16,6 +16,7 @@ from pathlib import Path
 from fdsim._format import format_table
 from fdsim.errors import FdsimError, Interrupted
 from fdsim.io import output_dir
+from fdsim.report.tables import mdf_rows, write_mdf  # noqa: F401  (also imported from here)
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
@@ -26,45 +27,57 @@ def _out_dir(args, scenario) -> Path:
     return base / scenario.name
 
 
-# --------------------------------------------------------------------- mdf
-def mdf_rows(scenario, analysis) -> list[dict]:
-    rows = []
-    for f in analysis.faults:
-        ref = scenario.reference_mdf.get(f.label)
-        rows.append({
-            "fault": f.label, "kind": f.kind, "index": f.index,
-            "mdf": f.mdf, "method": f.method,
-            "mdf_facets": f.mdf_facets, "mdf_lp": f.mdf_lp, "rel_diff": f.agreement,
-            "lambda": [float(v) for v in f.direction],
-            "facet_normal": None if f.facet_normal is None else [float(v) for v in f.facet_normal],
-            "facet_offset": f.facet_offset,
-            "faulty_set_center": None if f.faulty_set is None else [float(v) for v in f.faulty_set.center],
-            "reference": ref,
-            "ratio": (f.mdf / ref) if (ref and math.isfinite(f.mdf)) else None,
-        })
-    return rows
+# --------------------------------------------------------------------- options
+SCENARIO_HELP = "scenario file, or the name of a shipped scenario (manipulator, vehicle)"
 
 
-def write_mdf(scenario, analysis, out: Path) -> list[dict]:
-    """Write ``out/mdf.csv``, the table of ``fdsim mdf``; returns its rows."""
-    import pandas as pd
+def add_scenario_argument(p) -> None:
+    p.add_argument("scenario", help=SCENARIO_HELP)
 
-    from fdsim.io import write_csv
 
-    rows = mdf_rows(scenario, analysis)
-    vectors = ("lambda", "facet_normal", "faulty_set_center")
-    frame = pd.DataFrame([{**{k: v for k, v in r.items() if k not in vectors},
-                           **{f"{name}_{j + 1}": v for name in vectors for j, v in enumerate(r[name] or [])}}
-                          for r in rows])
-    write_csv(Path(out) / "mdf.csv", frame)
-    return rows
+def add_analysis_options(p) -> None:
+    """``--alpha`` and ``--confidence-set``: override the scenario's ``[analysis]``."""
+    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+
+    p.add_argument("--alpha", help="false-alarm bound of the confidence set, in (0, 1) (default: the scenario's "
+                                   "analysis.alpha)")
+    p.add_argument("--confidence-set", choices=list(CONFIDENCE_SETS), metavar="{" + ",".join(CONFIDENCE_SETS) + "}",
+                   help="construction of the Gaussian confidence set (default: the scenario's "
+                        "analysis.confidence_set, else paper)")
+
+
+def apply_analysis_options(sc, args):
+    """The scenario with ``--alpha`` and ``--confidence-set`` applied (validated)."""
+    from dataclasses import replace
+
+    from fdsim._validate import as_choice, as_float
+    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+
+    changes = {}
+    if getattr(args, "alpha", None) is not None:
+        try:
+            value = float(args.alpha)
+        except ValueError:
+            from fdsim.errors import ScenarioError
+
+            raise ScenarioError(f"--alpha must be a number in (0, 1), got {args.alpha!r}") from None
+        changes["alpha"] = as_float(value, "--alpha", low=0, high=1, low_open=True, high_open=True)
+    if getattr(args, "confidence_set", None) is not None:
+        changes["confidence_set"] = as_choice(args.confidence_set, "--confidence-set", CONFIDENCE_SETS)
+    return replace(sc, **changes) if changes else sc
+
+
+def load_scenario_args(args):
+    """Load ``args.scenario`` (a path or a shipped name) with the analysis overrides."""
+    from fdsim.scenario import load_scenario
+
+    return apply_analysis_options(load_scenario(args.scenario), args)
 
 
 def cmd_mdf(args) -> int:
     from fdsim.analysis.core import analyse_scenario
-    from fdsim.scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario_args(args)
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc)) as out:
         rows = write_mdf(sc, an, out)
@@ -115,13 +128,19 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="fdsim", description=__doc__.splitlines()[0])
+    from fdsim import __version__
+
+    p = _Parser(prog="fdsim", description=__doc__.splitlines()[0],
+                epilog="Shipped scenarios: manipulator (Case I), vehicle (Case II); give a name or a TOML file.")
+    p.add_argument("--version", action="version", version=f"fdsim {__version__}")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    m = sub.add_parser("mdf", help="minimal detectable faults of a scenario")
-    m.add_argument("scenario")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    m = sub.add_parser("mdf", help="minimal detectable faults of a scenario",
+                       description="The MDF of every actuator and sensor fault (Theorem 5.3).")
+    add_scenario_argument(m)
+    add_analysis_options(m)
     m.add_argument("--json", action="store_true", help="print one JSON object")
-    m.add_argument("--out", help="results folder (default results/)")
+    m.add_argument("--out", help="results folder (default: results/)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)
     return p

@@ -71,22 +71,31 @@ def _int(value: str, name: str, low: int) -> int:
 
 
 def add_run_options(p) -> None:
-    p.add_argument("scenario")
+    from fdsim.cli.main import add_analysis_options, add_scenario_argument
+
+    add_scenario_argument(p)
     p.add_argument("--runs", help="runs per configuration, or 'auto': rounds of doubling size from 1000 runs "
-                                  "until every verdict is decided or --max-runs is reached (default: scenario)")
+                                  "until every verdict is decided or --max-runs is reached (default: the "
+                                  "scenario's simulation.runs, else 20000)")
     p.add_argument("--max-runs", help="cap on the runs per configuration of --runs auto (default: scenario, "
                                       "else 128000)")
-    p.add_argument("--steps", help="horizon K (evaluation step)")
-    p.add_argument("--seed")
-    p.add_argument("--disturbance", help=f"{'|'.join(DISTURBANCES)}, comma-separated (default: scenario)")
-    p.add_argument("--init", help="|".join(INITS))
-    p.add_argument("--mode", help="|".join(MODES))
-    p.add_argument("--methods", help="hybrid,bounded,chi2 (default: scenario)")
-    p.add_argument("--kappa", help="bounded-only method: Gaussian terms enclosed in +-kappa sigma (default: scenario)")
-    p.add_argument("--magnitude", help="fault magnitude in MDF units for every fault (default: scenario)")
-    p.add_argument("--jobs", help="worker threads (default 2)")
+    p.add_argument("--steps", help="horizon K, also the evaluation step (default: the scenario's, else 100)")
+    p.add_argument("--seed", help="seed of the study (default: the scenario's, else 0)")
+    p.add_argument("--disturbance", help=f"bounded-disturbance models, comma-separated, among "
+                                         f"{','.join(DISTURBANCES)} (default: the scenario's, else all)")
+    p.add_argument("--init", help=f"initial estimation error, one of {','.join(INITS)} (default: the scenario's, "
+                                  f"else stationary)")
+    p.add_argument("--mode", help=f"simulation mode, one of {','.join(MODES)} (default: the scenario's, else error)")
+    p.add_argument("--methods", help="detectors, comma-separated, among hybrid,bounded,chi2 (default: the "
+                                     "scenario's comparison.methods)")
+    p.add_argument("--kappa", help="bounded-only method: Gaussian terms enclosed in +-kappa sigma (default: the "
+                                   "scenario's, else 3)")
+    p.add_argument("--magnitude", help="every fault at this multiple of its MDF (default: the scenario's faults, "
+                                       "else 1)")
+    p.add_argument("--jobs", help="worker threads; results do not depend on it (default: the scenario's, else 2)")
+    add_analysis_options(p)
     p.add_argument("--no-power", action="store_true", help="skip the power curve")
-    p.add_argument("--out", help="results folder (default results/)")
+    p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--truth", action="append", metavar="KEY=VALUE",
                    help="simulate a model mismatch, the detector keeps the nominal model; repeatable; KEY one of "
@@ -94,12 +103,13 @@ def add_run_options(p) -> None:
                         "--truth Q_v_scale=4 --truth 'V_z={radius = 0.02}' (default: the scenario's [truth])")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
     p.add_argument("--estimator", default="mc",
-                   help="mc (plain Monte Carlo, default) | is (importance sampling of the steady false-alarm "
-                        "rate, for small alpha; healthy runs of the hybrid detector only)")
-    p.add_argument("--alpha", help="significance level for the analysis and the verdicts (default: scenario)")
+                   help="mc (plain Monte Carlo) | is (importance sampling of the steady false-alarm "
+                        "rate, for small alpha; healthy runs of the hybrid detector only) (default: mc)")
     p.add_argument("--dask", action="store_true", help="run the simulation blocks on a local Dask cluster "
                                                         "of --jobs single-threaded workers (needs fdsim[dask])")
-    p.add_argument("--scheduler", help="run the simulation blocks on a running Dask cluster, tcp://host:port")
+    p.add_argument("--scheduler", help="run the simulation blocks on a running Dask cluster, tcp://host:port "
+                                       "(default: none, local threads)")
+    p.add_argument("--verbose", action="store_true", help="print the full tables after the verdicts")
 
 
 def options_from_args(sc, args):
@@ -219,24 +229,29 @@ def summary_tables(res) -> str:
 
 def cmd_run(args) -> int:
     from fdsim.analysis.core import analyse_scenario
-    from fdsim.scenario import load_scenario
+    from fdsim.cli.main import load_scenario_args
+    from fdsim.progress import ProgressBar, study_runs
+    from fdsim.provenance import command_line, provenance
+    from fdsim.report.terminal import render_run_summary
     from fdsim.study import run_study
+    from fdsim.validation import verdict_table, write_run_files
 
-    from fdsim.cli.rare import cluster_from_args, cmd_run_is, scenario_with_alpha
+    from fdsim.cli.rare import cluster_from_args, cmd_run_is
 
     estimator = as_choice(args.estimator, "--estimator", ("mc", "is"))
-    sc = scenario_with_alpha(load_scenario(args.scenario), args)
+    sc = load_scenario_args(args)
     opts = options_from_args(sc, args)
     if estimator == "is":
         return exit_status(cmd_run_is(sc, opts, args, Progress()), getattr(args, "strict", False))
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc)) as out, cluster_from_args(args, opts) as client:
-        prog = Progress()
+        compare = any(m != "hybrid" for m in opts.methods) and opts.truth is None
+        prog = ProgressBar(study_runs(sc, an, opts, comparison=compare), desc=sc.name, enabled=None)
         t0 = time.perf_counter()
         comparison = None
         try:
             res = run_study(sc, an, opts, progress=prog, client=client)
-            if any(m != "hybrid" for m in opts.methods) and opts.truth is None:
+            if compare:
                 from fdsim.methods.paired import run_comparison
 
                 comparison = run_comparison(sc, an, opts, progress=prog)
@@ -246,12 +261,8 @@ def cmd_run(args) -> int:
             raise Interrupted(f"interrupted; completed configurations: {done}; no result file was written") from None
         prog.close()
         res.timing["seconds"] = time.perf_counter() - t0
-        res.write(out)
-        if comparison is not None:
-            from fdsim.io import write_csv
-
-            write_csv(out / "comparison.csv", comparison.table)
-            write_csv(out / "comparison_per_step.csv", comparison.per_step)
+        prov = provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed, command=command_line())
+        files = write_run_files(res, comparison, out, prov)
         if args.json:
             doc = res.summary()
             if comparison is not None:
@@ -260,20 +271,27 @@ def cmd_run(args) -> int:
                 doc["kappa"] = opts.kappa
                 doc["comparison"] = comparison_records(comparison.table)
                 doc["paper_claim"] = comparison.claim.as_dict() if comparison.claim is not None else None
+            doc["provenance"] = prov
             print(json.dumps(doc, indent=2))
         else:
-            size = f"{opts.runs} runs" if opts.max_runs is None else f"{opts.runs} to {opts.max_runs} runs (auto)"
-            print(f"scenario {sc.name}: {size} x {opts.steps} steps per configuration, seed {opts.seed}, "
-                  f"init {opts.init}, mode {opts.mode} ({res.timing['seconds']:.1f} s)")
-            print(summary_tables(res))
-            if opts.truth is not None and any(m != "hybrid" for m in opts.methods):
-                print("(the paired comparison is defined for the nominal model: skipped under --truth / [truth])")
-            if comparison is not None:
-                from fdsim.methods.paired import format_comparison
+            tables = ""
+            if args.verbose:
+                tables = summary_tables(res)
+                if comparison is not None:
+                    from fdsim.methods.paired import format_comparison
 
-                print()
-                print(format_comparison(comparison))
-            print(f"wrote {out}/")
+                    tables += "\n\n" + format_comparison(comparison)
+            notes = []
+            if opts.truth is not None:
+                notes.append(f"truth (what the simulator draws): {opts.truth.describe()}; the detector keeps the "
+                             f"nominal model")
+                if any(m != "hybrid" for m in opts.methods):
+                    notes.append("(the paired comparison is defined for the nominal model: skipped under --truth)")
+            size = f"{opts.runs} runs" if opts.max_runs is None else f"{opts.runs} to {opts.max_runs} runs (auto)"
+            print(render_run_summary(scenario=sc.name, opts=opts, alpha=sc.alpha,
+                                     verdicts=verdict_table(res, comparison), out_dir=out,
+                                     seconds=res.timing["seconds"], comparison=comparison, files=files,
+                                     verbose=args.verbose, tables=tables, size=size, notes=notes))
         return exit_status(res.verdict_counts(), getattr(args, "strict", False))
 
 
@@ -281,6 +299,9 @@ def register(sub) -> None:
     import argparse
 
     p = sub.add_parser("run", help="Monte Carlo validation of a scenario", epilog=EXIT_CODES_HELP,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Monte Carlo validation: false alarms against alpha per disturbance model, "
+                                   "detection, delays and isolation at the MDF, the power curve and the "
+                                   "comparison methods.")
     add_run_options(p)
     p.set_defaults(func=cmd_run)

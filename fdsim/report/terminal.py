@@ -1,0 +1,164 @@
+"""The terminal summary of ``fdsim run``: the verdicts first, one line each.
+
+By default the summary fits in :data:`MAX_LINES` lines of at most
+:data:`WIDTH` characters: a header, the verdicts (each one line: verdict,
+what is checked, where, the rate and its interval), the comparison claim's
+parts when there is one, and where the full tables are.  When the verdicts do
+not fit, the miss-rate verdicts that hold are folded into one line per method
+and disturbance model (every other verdict keeps its own line).  ``verbose``
+adds the full tables below.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import pandas as pd
+
+__all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "clip"]
+
+WIDTH = 100
+MAX_LINES = 40
+
+
+def clip(line: str, width: int = WIDTH) -> str:
+    """``line`` cut to ``width`` characters (an ellipsis marks the cut).
+
+    Examples
+    --------
+    >>> clip("x" * 120, 10)
+    'xxxxxxx...'
+    """
+    return line if len(line) <= width else line[: width - 3] + "..."
+
+
+def _num(x: float, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    return f"{x:.{digits}g}"
+
+
+def _where(r) -> str:
+    parts = [str(r["method"]), str(r["disturbance"])]
+    if r["fault"] not in ("", "none"):
+        parts.append(str(r["fault"]))
+    return " ".join(p for p in parts if p)
+
+
+def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str]:
+    """One line per verdict of :func:`fdsim.validation.verdict_table`.
+
+    With ``budget`` (a number of lines) and more verdicts than that, the miss
+    verdicts that hold are folded per method and disturbance model.
+
+    Examples
+    --------
+    >>> v = pd.DataFrame([{"check": "false alarm <= alpha", "method": "hybrid", "disturbance": "uniform",
+    ...                    "fault": "none", "rate": 0.031, "ci_low": 0.025, "ci_high": 0.038, "level": 0.99,
+    ...                    "bound": 0.05, "verdict": "holds"}])
+    >>> verdict_lines(v)
+    ['holds         false alarm <= alpha      hybrid uniform        0.031 [0.025, 0.038] vs 0.05']
+    """
+    def line(r) -> str:
+        rate = "" if isinstance(r["rate"], float) and math.isnan(r["rate"]) else (
+            f"{_num(r['rate'], 3)} [{_num(r['ci_low'], 3)}, {_num(r['ci_high'], 3)}]"
+            + ("" if isinstance(r["bound"], float) and math.isnan(r["bound"]) else f" vs {_num(r['bound'])}"))
+        return f"{str(r['verdict']):<13} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
+
+    rows = [r for _, r in verdicts.iterrows()]
+    if budget is None or len(rows) <= budget:
+        return [line(r) for r in rows]
+    out, folded = [], {}
+    for r in rows:
+        if str(r["check"]).startswith("miss") and str(r["verdict"]) == "holds":
+            key = (r["method"], r["disturbance"])
+            folded.setdefault(key, []).append(r)
+            if len(folded[key]) == 1:
+                out.append(key)
+        else:
+            out.append(r)
+    lines = []
+    for item in out:
+        if isinstance(item, tuple):
+            g = folded[item]
+            worst = max(g, key=lambda x: x["ci_high"])
+            lines.append(f"{'holds':<13} {'miss <= alpha at the MDF':<25} {item[0]} {item[1]:<14} "
+                         f"{len(g)} faults, highest ci_high {_num(worst['ci_high'])} ({worst['fault']})")
+        else:
+            lines.append(line(item))
+    return lines
+
+
+def _claim_lines(comparison: Any) -> list[str]:
+    claim = getattr(comparison, "claim", None) or {}
+    if not isinstance(claim, dict):
+        return []
+    parts = claim.get("parts")
+    out = []
+    if isinstance(parts, list) and parts and isinstance(parts[0], dict):
+        for p in parts:
+            out.append(f"{str(p.get('verdict', '-')):<13} comparison: {p.get('part', p.get('name', ''))}")
+        return out
+    if "holds" in claim:
+        out.append(f"{'holds' if claim['holds'] else 'not shown':<13} the paper's comparison claim "
+                   f"(comparison.csv; --verbose)")
+    return out
+
+
+def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.DataFrame, out_dir: Any,
+                       seconds: float, comparison: Any = None, files: Iterable[Any] = (), verbose: bool = False,
+                       tables: str = "", width: int = WIDTH, max_lines: int = MAX_LINES, size: str | None = None,
+                       notes: Iterable[str] = ()) -> str:
+    """The summary printed by ``fdsim run``.
+
+    Parameters
+    ----------
+    scenario, opts, alpha
+        The scenario's name, the study options and ``alpha``.
+    verdicts : DataFrame
+        :func:`fdsim.validation.verdict_table` of the study.
+    out_dir, files
+        Where the files went, and their paths.
+    seconds : float
+        Wall time.
+    comparison
+        The comparison result, if any.
+    verbose : bool
+        Also print ``tables`` (the full text tables) after the summary.
+    size : str, optional
+        How many runs (default ``"<opts.runs> runs"``).
+    notes : iterable of str
+        Lines printed under the header (a model mismatch, a skipped stage).
+    width, max_lines : int
+        The limits of the default summary.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace as NS
+    >>> o = NS(runs=100, steps=50, seed=1, init="zero", mode="error", level=0.99)
+    >>> txt = render_run_summary(scenario="s", opts=o, alpha=0.05, verdicts=pd.DataFrame(
+    ...     columns=["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound",
+    ...              "verdict"]), out_dir="out", seconds=1.0)
+    >>> print(txt)
+    s: 100 runs x 50 steps, seed 1, init zero, mode error, alpha 0.05 (1.0 s)
+    Verdicts (rate [ci_low, ci_high] vs bound, 99% Clopper-Pearson):
+      (none)
+    wrote the files to out/ (columns: docs/outputs.md); --verbose prints the tables
+    """
+    size = size or f"{opts.runs} runs"
+    head = [f"{scenario}: {size} x {opts.steps} steps, seed {opts.seed}, init {opts.init}, "
+            f"mode {opts.mode}, alpha {alpha:g} ({seconds:.1f} s)", *notes,
+            f"Verdicts (rate [ci_low, ci_high] vs bound, {opts.level:.0%} Clopper-Pearson):"]
+    claim = _claim_lines(comparison)
+    n = len(list(files))
+    tail = [f"wrote {n or 'the'} files to {out_dir}/ (columns: docs/outputs.md); --verbose prints the tables"]
+    budget = max_lines - len(head) - len(claim) - len(tail) - (1 if claim else 0)
+    body = ["  " + x for x in verdict_lines(verdicts, None if verbose else budget)] or ["  (none)"]
+    if len(body) > budget and not verbose:
+        body = body[: budget - 1] + [f"  ... {len(body) - budget + 1} more verdicts: --verbose"]
+    lines = head + body + ([""] + ["  " + c for c in claim] if claim else []) + tail
+    text = "\n".join(clip(x, width) for x in lines)
+    if verbose and tables:
+        text += "\n\n" + tables
+    return text
