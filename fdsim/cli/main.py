@@ -46,24 +46,30 @@ def add_analysis_options(p) -> None:
                         "analysis.confidence_set, else paper)")
 
 
-def apply_analysis_options(sc, args):
-    """The scenario with ``--alpha`` and ``--confidence-set`` applied (validated)."""
-    from dataclasses import replace
-
+def analysis_overrides(args) -> dict:
+    """``{"alpha": ..., "confidence_set": ...}`` from ``--alpha`` and
+    ``--confidence-set`` (only those given), validated."""
     from fdsim._validate import as_choice, as_float
     from fdsim.analysis.gaussian import CONFIDENCE_SETS
+    from fdsim.errors import ScenarioError
 
     changes = {}
     if getattr(args, "alpha", None) is not None:
         try:
             value = float(args.alpha)
         except ValueError:
-            from fdsim.errors import ScenarioError
-
             raise ScenarioError(f"--alpha must be a number in (0, 1), got {args.alpha!r}") from None
         changes["alpha"] = as_float(value, "--alpha", low=0, high=1, low_open=True, high_open=True)
     if getattr(args, "confidence_set", None) is not None:
         changes["confidence_set"] = as_choice(args.confidence_set, "--confidence-set", CONFIDENCE_SETS)
+    return changes
+
+
+def apply_analysis_options(sc, args):
+    """The scenario with ``--alpha`` and ``--confidence-set`` applied (validated)."""
+    from dataclasses import replace
+
+    changes = analysis_overrides(args)
     return replace(sc, **changes) if changes else sc
 
 

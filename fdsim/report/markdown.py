@@ -404,7 +404,31 @@ def render_report(results: list[ScenarioResults], report_dir: Path, *, command: 
             "residual to the vertices of R_z. The bounded-only and chi-square detectors carry no such "
             "guarantee; their rates are reported for comparison.", ""]
     body = [scenario_section(r, report_dir) for r in results]
-    return "\n".join(head + body).rstrip() + "\n"
+    return "\n".join(head + body + [provenance_section(results, command)]).rstrip() + "\n"
+
+
+def provenance_section(results: list[ScenarioResults], command: str) -> str:
+    """Versions, the command line, and each scenario's SHA-256 and seed."""
+    from fdsim.provenance import provenance, system_sha256
+
+    p = provenance(command=command)
+    lines = ["## Provenance", "",
+             f"fdsim {p['fdsim']}, Python {p['python']}, numpy {p['numpy']}, scipy {p['scipy']} "
+             f"({p['platform']}); command `{command}`.", ""]
+    rows = []
+    for r in results:
+        sc = r.scenario
+        sha = ""
+        if getattr(sc, "path", None) is not None:
+            from fdsim.provenance import file_sha256
+
+            sha = file_sha256(sc.path)
+        rows.append({"scenario": sc.name, "file": sc.path.name if sc.path is not None else "(in code)",
+                     "sha": f"`{sha}`" if sha else "-", "system": f"`{system_sha256(sc.model)[:16]}`",
+                     "seed": str(r.study.options.seed)})
+    lines.append(md_table(rows, [("scenario", "scenario"), ("file", "file"), ("sha", "SHA-256 of the file"),
+                                 ("system", "SHA-256 of the matrices (first 16)"), ("seed", "seed")]))
+    return "\n".join(lines) + "\n"
 
 
 def write_report(path: Path, text: str) -> list[str]:

@@ -1,0 +1,205 @@
+"""Reproduction: every result of the shipped scenarios, and ``REPORT.md``.
+
+For each scenario: the MDF table (``mdf.csv``, the code path of ``fdsim mdf``),
+the Monte Carlo study under every bounded-disturbance model with every
+available method (the files of ``fdsim run``), the paired comparison with the
+bounded-only and chi-square detectors (``comparison.csv``), and the figures
+(``figures/``, as ``fdsim plot``).  Then ``REPORT.md`` with the tables, the
+verdicts and links to every figure.
+
+The default size is chosen so that the whole command finishes within about
+three minutes on two cores; ``--runs`` scales it up (the power curve follows
+with a quarter of the runs unless ``--power-runs`` is given).
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from fdsim.errors import ScenarioError
+from fdsim.report.tables import write_mdf
+
+#: The shipped scenarios (see :mod:`fdsim.shipped`).
+DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
+#: Runs per configuration by default: the scenario's own ``runs``, at most this.
+#: Both shipped scenarios ask for 20000; the whole command then takes about
+#: 100 s on two cores.
+DEFAULT_RUNS = 20_000
+#: Runs per point of the power curve: this fraction of the runs.
+POWER_FRACTION = 4
+
+
+def log(msg: str, t0: float | None = None) -> None:
+    stamp = f"[{time.perf_counter() - t0:6.1f} s] " if t0 is not None else ""
+    print(f"{stamp}{msg}", file=sys.stderr, flush=True)
+
+
+def scenario_paths(arg: str | None) -> list[Path]:
+    """The scenario files named (comma-separated paths or shipped names), or
+    every shipped scenario."""
+    from fdsim.shipped import resolve_scenario, shipped_scenarios
+
+    if arg:
+        paths = []
+        for q in (q.strip() for q in arg.split(",")):
+            if q and (p := resolve_scenario(q)) not in paths:
+                paths.append(p)
+        if not paths:
+            raise ScenarioError("--scenarios must name at least one scenario file")
+        return paths
+    return list(shipped_scenarios().values())
+
+
+def _bar(progress, sc, an, opts, compare):
+    from fdsim.progress import ProgressBar, study_runs
+
+    if progress is None or isinstance(progress, bool):
+        return ProgressBar(study_runs(sc, an, opts, comparison=compare), desc=sc.name, enabled=progress)
+    return progress
+
+
+def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
+                       jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
+                       progress=None, command: str | None = None):
+    """Everything for one scenario: ``mdf.csv``, the study and the comparison
+    (the files of ``fdsim run``) and the figures.
+
+    ``progress``: ``True``/``False``/``None`` (on a terminal only) for a bar,
+    or a callback ``progress(label, done, total)``.  Returns a
+    :class:`fdsim.report.markdown.ScenarioResults`.
+    """
+    t0 = time.perf_counter() if t0 is None else t0
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.provenance import provenance
+    from fdsim.report.markdown import ScenarioResults
+    from fdsim.report.pipeline import available_methods, draw_figures
+    from fdsim.validation import write_run_files
+    from fdsim.simulation.engine import DISTURBANCES
+    from fdsim.study import options_from_scenario, run_study
+
+    start = time.perf_counter()
+    an = analyse_scenario(sc)
+    out = out_base / sc.name
+    rows = write_mdf(sc, an, out)
+    log(f"{sc.name}: MDF of {len(rows)} faults -> {out / 'mdf.csv'}", t0)
+
+    notes = []
+    own = sc.simulation.runs
+    if runs is None:
+        n = min(DEFAULT_RUNS, own)
+        if n < own:
+            notes.append(f"The scenario file asks for {own} runs per configuration; reproduce used its default "
+                         f"of {n} so that the whole command stays within about three minutes on two cores "
+                         f"(`fdsim reproduce --runs {own}` uses the scenario's size).")
+    else:
+        n = runs
+        if n != own:
+            notes.append(f"Runs per configuration set by --runs ({n}; the scenario file asks for {own}).")
+    pr = power_runs if power_runs is not None else max(1, n // POWER_FRACTION)
+    methods = available_methods(sc.comparison.methods)
+    if len(methods) < len(sc.comparison.methods):
+        notes.append("The comparison methods are not available in this installation: hybrid only.")
+    opts = options_from_scenario(sc, runs=n, power_runs=pr, jobs=jobs, methods=methods, disturbances=DISTURBANCES)
+    log(f"{sc.name}: Monte Carlo study, {opts.runs} runs x {opts.steps} steps per configuration, "
+        f"disturbances {', '.join(opts.disturbances)}, methods {', '.join(methods)}, power {pr} runs per point", t0)
+    compare = any(m != "hybrid" for m in methods)
+    bar = _bar(progress, sc, an, opts, compare)
+    with bar:
+        res = run_study(sc, an, opts, progress=bar)
+        comp = None
+        if compare:
+            from fdsim.methods.paired import run_comparison
+
+            log(f"{sc.name}: paired comparison of {', '.join(methods)} ({opts.runs} runs per configuration)", t0)
+            comp = run_comparison(sc, an, opts, progress=bar)
+    prov = provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed, command=command)
+    write_run_files(res, comp, out, prov)
+    log(f"{sc.name}: figures", t0)
+    tables = {"per_step": res.per_step, "power": res.power, "summary": res.summary()}
+    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale)
+    seconds = time.perf_counter() - start
+    log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
+    return ScenarioResults(sc, an, rows, res, comp, figures, out, seconds, notes)
+
+
+def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
+              power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
+              progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
+              confidence_set: str | None = None) -> tuple[Path, list]:
+    """Reproduce every result of the scenarios (default: the shipped ones) and
+    write ``REPORT.md`` into ``out``.
+
+    Every scenario is loaded and validated, and the output folder checked,
+    before any work.  ``alpha`` and ``confidence_set`` override every
+    scenario's ``[analysis]``.  Returns the report's path and the per-scenario
+    results.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path, results = reproduce("vehicle", tempfile.mkdtemp(), runs=64, power_runs=16,
+    ...                           progress=False)    # doctest: +SKIP
+    >>> path.name                                     # doctest: +SKIP
+    'REPORT.md'
+    """
+    from fdsim.errors import FdsimError, Interrupted
+    from fdsim.io import output_dir
+    from fdsim.report.markdown import render_report, write_report
+    from fdsim.scenario import load_scenario
+
+    t0 = time.perf_counter()
+    from dataclasses import replace
+
+    from fdsim._validate import as_choice, as_float
+    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+
+    changes = {}
+    if alpha is not None:
+        changes["alpha"] = as_float(alpha, "alpha", low=0, high=1, low_open=True, high_open=True)
+    if confidence_set is not None:
+        changes["confidence_set"] = as_choice(confidence_set, "confidence_set", CONFIDENCE_SETS)
+    loaded = [replace(load_scenario(p), **changes) for p in scenario_paths(scenarios)]
+    names = [sc.name for sc in loaded]
+    if len(set(names)) < len(names):
+        raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "
+                            f"their results would overwrite each other")
+    with output_dir(Path(out)) as out_base:
+        results = []
+        try:
+            for sc in loaded:
+                results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
+                                                  scale=scale, t0=t0, progress=progress, command=command))
+        except KeyboardInterrupt:
+            done = ", ".join(r.scenario.name for r in results) or "none"
+            raise Interrupted(f"interrupted; completed scenarios: {done}; REPORT.md was not written") from None
+        report = out_base / "REPORT.md"
+        text = render_report(results, report.parent, command=command, seconds=time.perf_counter() - t0,
+                             version=_version())
+        bad = write_report(report, text)
+        if bad:
+            raise FdsimError(f"{report} links to missing files: {', '.join(bad)}")
+    return report, results
+
+
+def _version() -> str:
+    from fdsim import __version__
+
+    return __version__
+
+
+def summary_rows(results) -> list[dict]:
+    from fdsim.report.markdown import verdicts
+
+    rows = []
+    for r in results:
+        v = verdicts(r)
+        rows.append({"scenario": r.scenario.name, "runs": r.study.options.runs,
+                     "false_alarm": "-" if v["fa_verdict"] is None else
+                     ("VIOLATED" if v["fa_verdict"] == "violated" else v["fa_verdict"]),
+                     "max_upper": v["max_ci_high"],
+                     "miss_at_mdf": "-" if v["miss_held"] is None else f"{v['miss_held']}/{v['miss_total']} hold",
+                     "paper_claim": v["claim"], "figures": len(r.figures), "seconds": round(r.seconds, 1)})
+    return rows
+
+
