@@ -37,8 +37,12 @@ def test_json_summary(tmp_path, capsys):
 def test_table_output_and_no_progress_bar_off_terminal(tmp_path, capsys):
     rc, out, err = _run(capsys, "run", VEH, *SMALL, "--out", str(tmp_path))
     assert rc == 0
-    assert "False alarms at the evaluation step k = 30" in out and "holds" in out
-    assert "[#" not in err                       # no progress bar when not on a terminal
+    lines = out.splitlines()
+    assert lines[1].startswith("Verdicts") and lines[2].split()[0] == "holds" and "false alarm" in lines[2]
+    assert "False alarms at the evaluation step" not in out      # the full tables need --verbose
+    assert "run/s" not in err and "%|" not in err                # no progress bar when not on a terminal
+    rc, out, err = _run(capsys, "run", VEH, *SMALL, "--verbose", "--out", str(tmp_path))
+    assert rc == 0 and "False alarms at the evaluation step k = 30" in out
 
 
 def test_result_files_are_byte_identical_whatever_the_jobs(tmp_path, capsys):

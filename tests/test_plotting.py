@@ -87,8 +87,10 @@ def test_separation_draws_both_sets_and_arrow_between_centres(case):
     # Healthy circles k = 1..10, faulty triangles after, coloured by k.
     np.testing.assert_allclose(art.healthy_points.get_offsets(), r[:10])
     np.testing.assert_allclose(art.faulty_points.get_offsets(), r[10:])
-    np.testing.assert_array_equal(art.healthy_points.get_array(), np.arange(1, 11))
+    # One colour scale, over the faulty steps only: the healthy points carry no colour value.
+    assert art.healthy_points.get_array() is None
     np.testing.assert_array_equal(art.faulty_points.get_array(), np.arange(11, 41))
+    assert art.faulty_points.norm.vmin == 11 and art.faulty_points.norm.vmax == 40
 
 
 def test_palette_is_okabe_ito(case):
@@ -182,6 +184,11 @@ def test_decision_trace_times_by_hand():
     label = np.array([0, 3, 0, 0, 3, 1, 1, 0])
     tr = pl.DecisionTrace.from_decisions("hybrid", detected, label, ("healthy", "f1", "f2", "unknown"), "f1", 3)
     assert tr.detection_time == 5 and tr.isolation_time == 6 and tr.steps == 8
+    assert tr.sustained_isolation_time is None                         # f1 at k = 6, 7 but not at k = 8
+    settled = pl.DecisionTrace.from_decisions("hybrid", detected, np.array([0, 3, 0, 0, 1, 3, 1, 1]),
+                                              ("healthy", "f1", "f2", "unknown"), "f1", 3)
+    assert settled.isolation_time == 5 and settled.sustained_isolation_time == 7
+    assert pl.diagnosis_summary([settled, tr], "isolation") == "hybrid $k \\geq 7$, hybrid none"
     never = pl.DecisionTrace.from_decisions("bounded", np.zeros(8, bool), np.zeros(8, int),
                                             ("healthy", "f1", "unknown"), "f1", 3)
     assert never.detection_time is None and never.isolation_time is None

@@ -55,8 +55,9 @@ def register(sub) -> None:
     add_scenario_argument(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--scale", help="fault magnitude of the trajectories in MDF units (default: 1)")
-    p.add_argument("--disturbance", default="uniform", choices=list(DISTURBANCES),
-                   help="bounded disturbances of the trajectories (default: uniform)")
+    p.add_argument("--disturbance", default="uniform",
+                   help=f"bounded disturbances of the trajectories, one of {','.join(DISTURBANCES)} "
+                        f"(default: uniform)")
     p.add_argument("--seed", help="seed of the trajectories (default: the scenario's simulation.seed)")
     p.add_argument("--runs", help="runs per configuration; existing results of another size are recomputed "
                                   "(default: reuse the existing results, else the scenario's simulation.runs)")

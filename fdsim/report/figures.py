@@ -78,6 +78,9 @@ DISTURBANCE_STYLES = {"uniform": "-", "vertex": "--", "worst": ":"}
 #: Fault colours in order; yellow is last because it is faint on white.
 FAULT_COLORS = tuple(OKABE_ITO[c] for c in ("blue", "orange", "green", "vermillion", "purple",
                                             "sky_blue", "black", "yellow"))
+#: The sets, named as in the paper's text.
+SET_NAMES = {"healthy": r"healthy set $\mathbf{R}$", "difference": r"$\mathbf{R} \oplus (-\mathbf{R})$",
+             "faulty": r"faulty set $\mathbf{R} \oplus \lambda f^*$"}
 METHOD_NAMES = {"hybrid": "hybrid (this method)", "bounded": "bounded-only", "chi2": r"$\chi^2$ test"}
 SHORT_METHOD_NAMES = {"hybrid": "hybrid", "bounded": "bounded", "chi2": r"$\chi^2$"}
 TRAJECTORY_CMAP = "viridis"
@@ -114,6 +117,12 @@ def _fault_symbol(label: str) -> str:
 
 def _faulty_set_symbol(fault) -> str:
     return rf"$\mathbf{{R}}^{{{'a' if fault.kind == 'actuator' else 's'},{fault.index}}}$"
+
+
+def _unit_suffix(units, fault) -> str:
+    """`` [N]``: the fault's unit when declared (``units`` may map fault labels)."""
+    u = units.get(fault.label, "") if isinstance(units, dict) else ""
+    return f" [{u}]" if u else ""
 
 
 def fault_title(fault) -> str:
@@ -161,9 +170,14 @@ def _pair_note(n_y, pair) -> str:
     return f"\nprojection onto ({_sym(pair[0])}, {_sym(pair[1])})" if _is_projection(n_y) else ""
 
 
-def _label_axes(ax, pair) -> None:
-    ax.set_xlabel(_sym(pair[0]))
-    ax.set_ylabel(_sym(pair[1]))
+def _with_unit(text: str, units, j: int) -> str:
+    u = units[j] if units is not None and j < len(units) else ""
+    return f"{text} [{u}]" if u else text
+
+
+def _label_axes(ax, pair, units=None) -> None:
+    ax.set_xlabel(_with_unit(_sym(pair[0]), units, pair[0]))
+    ax.set_ylabel(_with_unit(_sym(pair[1]), units, pair[1]))
 
 
 def _fit_limits(ax, points: np.ndarray, pad: float = 0.08) -> None:
@@ -242,6 +256,9 @@ class DecisionTrace:
     into ``labels`` (0 healthy, then the faults, then unknown and ambiguous).
     ``detection_time``/``isolation_time``: first ``k > onset`` at which the fault
     is detected/isolated (``None``: never within the horizon).
+    ``sustained_isolation_time``: first ``k > onset`` from which the decision
+    names the true fault at every step up to the horizon (``None``: it does
+    not settle); this is what the isolation panels mark.
     """
 
     method: str
@@ -252,6 +269,7 @@ class DecisionTrace:
     onset: int
     detection_time: int | None
     isolation_time: int | None
+    sustained_isolation_time: int | None = None
 
     @property
     def steps(self) -> int:
@@ -265,9 +283,14 @@ class DecisionTrace:
         after = k > onset
         det = np.flatnonzero(after & detected)
         true_idx = labels.index(true_label) if true_label in labels else -1
-        iso = np.flatnonzero(after & (label == true_idx))
+        right = after & (label == true_idx)
+        iso = np.flatnonzero(right)
+        # The last wrong step after the onset; the decision is sustained from the step after it.
+        wrong = np.flatnonzero(after & ~right)
+        start = (int(k[wrong[-1]]) + 1 if wrong.size else onset + 1)
+        sustained = start if start <= detected.size and right[start - 1] else None
         return cls(method, detected, label, tuple(labels), true_label, onset,
-                   int(k[det[0]]) if det.size else None, int(k[iso[0]]) if iso.size else None)
+                   int(k[det[0]]) if det.size else None, int(k[iso[0]]) if iso.size else None, sustained)
 
 
 # ------------------------------------------------------------ axes-level
@@ -287,16 +310,20 @@ def plot_zonotope(Z: Zonotope, ax=None, *, pair=(0, 1), color=COLORS["healthy"],
     return poly
 
 
-def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True) -> MDFArtists:
-    """Figs. 1, 2 and 5: the zonotope ``<0, H~> = R ⊕ (-R)`` and the direction
-    ``lambda`` of ``fault``; the boundary point ``lambda f*`` is marked and
-    ``f*`` written beside it (proof of Theorem 5.3, (A.17), Fig. A.1)."""
+def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True, units=None,
+                      fault_units=None) -> MDFArtists:
+    """Figs. 1, 2 and 5: the zonotope ``R ⊕ (-R)`` (``<0, H~>`` of (A.17)
+    before the scaling by ``1/|lambda|``) and the direction ``lambda`` of
+    ``fault``; the boundary point ``lambda f*`` is marked, and ``f*`` is written
+    in the upper-left corner, away from the set's boundary (proof of
+    Theorem 5.3, (A.17), Fig. A.1).  ``units``: one unit per output, for the
+    axis labels; ``fault_units``: label -> unit of the fault's magnitude."""
     ax = _axes(ax)
     n_y = analysis.R.dim
     pair = default_pair(analysis, fault) if pair is None else tuple(pair)
     D = Zonotope(np.zeros(n_y), 2.0 * analysis.R.generators)            # <0, H~>
     poly = plot_zonotope(D, ax, pair=pair, color=COLORS["healthy"],
-                         label=r"$\langle 0, \tilde{H} \rangle$" + (" (projected)" if _is_projection(n_y) else ""))
+                         label=SET_NAMES["difference"] + (" (projected)" if _is_projection(n_y) else ""))
     lam = np.asarray(fault.direction, dtype=float)
     f_star = float(fault.mdf)
     sym = _fault_symbol(fault.label)
@@ -323,14 +350,12 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True) -
                       label=rf"boundary point $\lambda {sym}^*$")
         _fit_limits(ax, np.vstack([verts, reach[None, :], -0.15 * point2[None, :]]))
         ax.set_aspect("equal", adjustable="datalim")
-        # The value sits beside the point, in a quadrant free of the ray and the
-        # arrow, on the side facing the middle of the axes (so it stays inside).
-        sx, sy = _label_quadrant(ax, point2)
-        text = ax.annotate(rf"${sym}^* = {f_star:.4g}$", xy=tuple(point2), xytext=(7 * sx, 5 * sy),
-                           textcoords="offset points", ha="left" if sx > 0 else "right",
-                           va="bottom" if sy > 0 else "top", fontsize=8, zorder=7,
-                           bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.6))
-    _label_axes(ax, pair)
+        # The value goes in a corner of the axes, on a white box, so that it
+        # never sits on the set's boundary or on the ray.
+        text = ax.text(0.03, 0.97, rf"${sym}^* = {f_star:.4g}$" + _unit_suffix(fault_units, fault), transform=ax.transAxes,
+                       ha="left", va="top", fontsize=8, zorder=7,
+                       bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.7", lw=0.5, alpha=0.9))
+    _label_axes(ax, pair, units)
     ax.grid(True)
     if show_title:
         ax.set_title(fault_title(fault) + _pair_note(n_y, pair))
@@ -338,17 +363,19 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True) -
 
 
 def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int = 10, pair=None,
-                        cmap=TRAJECTORY_CMAP, steps: int | None = None, show_title=True) -> SeparationArtists:
+                        cmap=TRAJECTORY_CMAP, steps: int | None = None, show_title=True,
+                        units=None) -> SeparationArtists:
     """Figs. 3, 4 and 6: the healthy set ``R`` (vermillion), the faulty set
     ``R + lambda f*`` at the MDF (blue, (18b)) and the arrow ``lambda f*``
     between their centres; over them, a residual trajectory ``r_k`` (rows of
-    ``trajectory``, ``k = 1..K``) coloured by ``k``, with circles for the healthy
-    steps ``k <= onset`` and triangles after the fault."""
+    ``trajectory``, ``k = 1..K``): white circles for the healthy steps
+    ``k <= onset``, and triangles coloured by ``k`` after the fault (the colour
+    scale covers the faulty steps only)."""
     ax = _axes(ax)
     n_y = analysis.R.dim
     pair = default_pair(analysis, fault) if pair is None else tuple(pair)
     R = analysis.R
-    hp = plot_zonotope(R, ax, pair=pair, color=COLORS["healthy"], label=r"healthy set $\mathbf{R}$", zorder=1)
+    hp = plot_zonotope(R, ax, pair=pair, color=COLORS["healthy"], label=SET_NAMES["healthy"], zorder=1)
     pts = [hp.get_xy()]
     if math.isfinite(fault.mdf):
         F = fault.faulty_set if fault.faulty_set is not None else R + np.asarray(fault.direction) * fault.mdf
@@ -372,18 +399,18 @@ def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int
             r = r[:steps]
         xy = r[:, list(pair)]
         k = np.arange(1, r.shape[0] + 1)
-        norm = mcolors.Normalize(vmin=1, vmax=max(int(k[-1]), 2))
+        norm = mcolors.Normalize(vmin=onset + 1, vmax=max(int(k[-1]), onset + 2))
         path, = ax.plot(xy[:, 0], xy[:, 1], color=COLORS["path"], lw=0.45, alpha=0.8, zorder=2)
         h = k <= onset
-        hs = ax.scatter(xy[h, 0], xy[h, 1], c=k[h], cmap=cmap, norm=norm, marker="o", s=16,
-                        edgecolors="black", linewidths=0.5, zorder=6, label=rf"$r_k$, healthy ($k \leq {onset}$)")
+        hs = ax.scatter(xy[h, 0], xy[h, 1], color="white", marker="o", s=16,
+                        edgecolors="black", linewidths=0.6, zorder=6, label=rf"$r_k$, healthy ($k \leq {onset}$)")
         fs = ax.scatter(xy[~h, 0], xy[~h, 1], c=k[~h], cmap=cmap, norm=norm, marker="^", s=9,
                         edgecolors="none", zorder=5, label=rf"$r_k$, faulty ($k > {onset}$)")
         out.path, out.healthy_points, out.faulty_points, out.mappable = path, hs, fs, fs
         pts.append(xy)
     _fit_limits(ax, np.vstack(pts), pad=0.05)
     ax.set_aspect("equal", adjustable="datalim")
-    _label_axes(ax, pair)
+    _label_axes(ax, pair, units)
     ax.grid(True)
     if show_title:
         ax.set_title(fault_title(fault) + _pair_note(n_y, pair))
@@ -408,7 +435,8 @@ def plot_fdi(traces, ax=None, *, what: str = "detection", offsets=None) -> FDIAr
 
     ``what="detection"``: 1 when ``r_k`` is outside the healthy set.
     ``what="isolation"``: the isolation label (healthy, a fault, unknown,
-    ambiguous).  Traces of different methods are drawn with small vertical
+    ambiguous); the mark is the sustained isolation time (the decision names
+    the true fault from there to the horizon), shaded to the end.  Traces of different methods are drawn with small vertical
     offsets so that equal decisions stay visible.  The injection instant
     (``k = onset``, the last healthy step) is a dashed vertical line, and each
     method's diagnosis time a dotted line in its colour.
@@ -431,8 +459,10 @@ def plot_fdi(traces, ax=None, *, what: str = "detection", offsets=None) -> FDIAr
         color = METHOD_COLORS.get(tr.method, OKABE_ITO["black"])
         line, = ax.step(k, y + off, where="post", color=color, ls=ls, lw=1.2, label=_method_label(tr.method))
         out.traces[tr.method] = line
-        t = tr.detection_time if what == "detection" else tr.isolation_time
+        t = tr.detection_time if what == "detection" else tr.sustained_isolation_time
         if t is not None:
+            if what == "isolation":          # the sustained decision: shaded from t to the horizon
+                ax.axvspan(t, tr.steps + 0.5, color=color, alpha=0.08, lw=0, zorder=0)
             vl = ax.axvline(t, color=color, ls=":", lw=1.0, zorder=1)
             ax.plot([t], [y[t - 1] + off], marker="o", ms=3.5, color=color, zorder=5)
             out.diagnosis[tr.method] = vl
@@ -456,13 +486,18 @@ def plot_fdi(traces, ax=None, *, what: str = "detection", offsets=None) -> FDIAr
 
 
 def diagnosis_summary(traces, what: str) -> str:
-    """``"hybrid k = 13, bounded never"``: the diagnosis time of each trace
-    (``never``: not within the horizon), for titles."""
+    """``"hybrid k = 13, bounded never"``: the detection time of each trace
+    (``never``: not within the horizon), or for isolation the step from which
+    the decision is sustained (``"hybrid k >= 14"``, ``none``), for titles."""
     parts = []
     for tr in traces:
-        t = tr.detection_time if what == "detection" else tr.isolation_time
         name = SHORT_METHOD_NAMES.get(tr.method, tr.method)
-        parts.append(f"{name} $k = {t}$" if t is not None else f"{name} never")
+        if what == "detection":
+            t = tr.detection_time
+            parts.append(f"{name} $k = {t}$" if t is not None else f"{name} never")
+        else:
+            t = tr.sustained_isolation_time
+            parts.append(f"{name} $k \\geq {t}$" if t is not None else f"{name} none")
     return ", ".join(parts)
 
 
@@ -499,23 +534,29 @@ def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, meth
 
 
 def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method: str = "hybrid",
-                        onset: int = 10, disturbances=None) -> dict:
+                        onset: int = 10, disturbances=None, faults=None) -> dict:
     """Per-step detection rate ``P(r_k not in R)`` of faulty runs (each fault at
-    its simulated magnitude), one colour per fault and one line style per
-    disturbance model, with the injection instant and ``1 - alpha`` marked."""
+    its simulated magnitude): one line per fault and disturbance model (with
+    several faults, one colour per fault; with one, the colours of the
+    disturbance models), with the injection instant and ``1 - alpha`` marked."""
     ax = _axes(ax)
     d = per_step[(per_step["method"] == method) & (per_step["fault"] != "none")]
     if disturbances is not None:
         d = d[d["disturbance"].isin(disturbances)]
+    if faults is not None:
+        d = d[d["fault"].isin(faults)]
     out = {}
-    faults = list(dict.fromkeys(d["fault"]))
+    names = list(dict.fromkeys(d["fault"]))
+    single = len(names) == 1
     for (fault, dist), g in d.groupby(["fault", "disturbance"], sort=False):
         g = g.sort_values("k")
-        color = FAULT_COLORS[faults.index(fault) % len(FAULT_COLORS)]
+        color = DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]) if single else \
+            FAULT_COLORS[names.index(fault) % len(FAULT_COLORS)]
         out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["ci_low"].to_numpy(),
-                                   g["ci_high"].to_numpy(), color, DISTURBANCE_STYLES.get(dist, "-"), None)
+                                   g["ci_high"].to_numpy(), color, DISTURBANCE_STYLES.get(dist, "-"),
+                                   dist if single else None)
     out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9)
-    out["onset"] = ax.axvline(onset, color=COLORS["onset"], ls="--", lw=0.9)
+    out["onset"] = ax.axvline(onset, color=COLORS["onset"], ls="-.", lw=0.8)
     ax.set_xlabel("$k$")
     ax.set_ylabel(r"detection rate " + _alarm_symbol(method, "k"))
     ax.set_ylim(-0.02, 1.05)
@@ -523,9 +564,8 @@ def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method
         ax.set_xlim(0, int(d["k"].max()) + 1)
     ax.grid(True)
     ax.set_title("faulty runs, fault after $k = %d$" % onset)
-    # Legend: faults by colour, disturbances by line style, and the reference lines.
     handles = [Line2D([], [], color=FAULT_COLORS[i % len(FAULT_COLORS)], label=f"${_fault_symbol(f)}$")
-               for i, f in enumerate(faults)]
+               for i, f in enumerate(names)] if not single else []
     dists = list(dict.fromkeys(d["disturbance"]))
     handles += [Line2D([], [], color="0.3", ls=DISTURBANCE_STYLES.get(x, "-"), label=x) for x in dists]
     handles += [Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9, label=r"$1 - \alpha$; onset")]
@@ -573,7 +613,8 @@ def _ncols(n: int) -> int:
     return 1 if n == 1 else (2 if n in (2, 4) else 3)
 
 
-def figure_mdf(scenario: str, analysis, kind: str | None = None, *, pairs=None) -> tuple[Figure, list[MDFArtists]]:
+def figure_mdf(scenario: str, analysis, kind: str | None = None, *, pairs=None, units=None,
+               fault_units=None) -> tuple[Figure, list[MDFArtists]]:
     """Figs. 1, 2 and 5: one panel per fault (of ``kind``, or all)."""
     faults = _faults_of(analysis, kind)
     if not faults:
@@ -583,7 +624,8 @@ def figure_mdf(scenario: str, analysis, kind: str | None = None, *, pairs=None) 
         fig = _figure(WIDTH, 2.6 * math.ceil(len(faults) / ncols) + 0.6)
         arts = []
         for ax, f in zip(_panel_grid(fig, len(faults), ncols), faults):
-            arts.append(plot_mdf_geometry(analysis, f, ax, pair=None if pairs is None else pairs.get(f.label)))
+            arts.append(plot_mdf_geometry(analysis, f, ax, pair=None if pairs is None else pairs.get(f.label),
+                                          units=units, fault_units=fault_units))
         what = "actuator and sensor faults" if kind is None else f"{kind} faults"
         proj = ("\n2-D projections of sets in $\\mathbb{R}^{%d}$: a projected boundary point may lie inside the projected set"
                 % analysis.R.dim) if _is_projection(analysis.R.dim) else ""
@@ -596,7 +638,7 @@ def figure_mdf(scenario: str, analysis, kind: str | None = None, *, pairs=None) 
 
 
 def figure_separation(scenario: str, analysis, kind: str | None, trajectories: dict, *, onset: int = 10,
-                      pairs=None, magnitude_note: str = "") -> tuple[Figure, list[SeparationArtists]]:
+                      pairs=None, magnitude_note: str = "", units=None) -> tuple[Figure, list[SeparationArtists]]:
     """Figs. 3, 4 and 6: one panel per fault, each with its own trajectory
     (``trajectories[label]``, shape (K, n_y))."""
     faults = _faults_of(analysis, kind)
@@ -608,7 +650,7 @@ def figure_separation(scenario: str, analysis, kind: str | None, trajectories: d
         arts = []
         for ax, f in zip(_panel_grid(fig, len(faults), ncols), faults):
             arts.append(plot_set_separation(analysis, f, ax, trajectory=trajectories.get(f.label), onset=onset,
-                                            pair=None if pairs is None else pairs.get(f.label)))
+                                            pair=None if pairs is None else pairs.get(f.label), units=units))
         what = "actuator and sensor faults" if kind is None else f"{kind} faults"
         proj = ("\n2-D projections of sets in $\\mathbb{R}^{%d}$: projected sets may overlap although the sets do not"
                 % analysis.R.dim) if _is_projection(analysis.R.dim) else ""
@@ -616,16 +658,17 @@ def figure_separation(scenario: str, analysis, kind: str | None, trajectories: d
                      + (f"\n{magnitude_note}" if magnitude_note else ""))
         mappable = next((a.mappable for a in arts if a.mappable is not None), None)
         if mappable is not None:
-            fig.colorbar(mappable, ax=fig.axes, label="$k$", shrink=0.8, aspect=30, pad=0.01)
+            fig.colorbar(mappable, ax=fig.axes, label=f"$k$ after the fault ($k > {onset}$)", shrink=0.8, aspect=30,
+                         pad=0.01)
         a = arts[0]
         handles = [a.healthy_set,
                    Patch(facecolor=mcolors.to_rgba(COLORS["faulty"], 0.35), edgecolor=COLORS["faulty"],
-                         label=r"faulty set $\mathbf{R} \oplus \lambda f^*$ at the MDF"),
+                         label=SET_NAMES["faulty"] + " at the MDF"),
                    Line2D([], [], color=COLORS["direction"], lw=1.4, label=r"$\lambda f^*$ (between centres)")]
         if a.healthy_points is not None:
             handles += [a.healthy_points, a.faulty_points]
         labels = [h.get_label() for h in handles]
-        labels[0] = r"healthy set $\mathbf{R}$"
+        labels[0] = SET_NAMES["healthy"]
         fig.legend(handles, labels, loc="outside lower center", ncols=3)
     return fig, arts
 
@@ -645,7 +688,7 @@ def figure_fdi(scenario: str, traces: dict, *, note: str = "") -> tuple[Figure, 
             b = plot_fdi(traces[lab], row[1], what="isolation")
             sym = f"${_fault_symbol(lab)}$"
             row[0].set_title(f"{sym} detection: " + diagnosis_summary(traces[lab], "detection"), loc="left")
-            row[1].set_title(f"{sym} isolation: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
+            row[1].set_title(f"{sym} sustained isolation: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
             arts.append([a, b])
         for ax in axes[:-1].ravel():
             ax.set_xlabel("")
@@ -657,25 +700,57 @@ def figure_fdi(scenario: str, traces: dict, *, note: str = "") -> tuple[Figure, 
         handles += [Line2D([], [], color=COLORS["onset"], ls="--", lw=0.9, label="fault injected after $k = %d$"
                            % traces[labels[0]][0].onset),
                     Line2D([], [], color="0.4", ls=":", lw=1.0, marker="o", ms=3,
-                           label="diagnosis time (never: not within the horizon)")]
+                           label="detection; isolation sustained from there on (shaded)")]
         fig.legend(handles, [h.get_label() for h in handles], loc="outside lower center", ncols=3)
     return fig, arts
 
 
 def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, method: str = "hybrid",
                     onset: int = 10, level: float | None = None, runs: int | None = None) -> tuple[Figure, dict]:
-    """Healthy per-step alarm rate against ``alpha`` (left) and the detection
-    rate after the fault (right), for one method."""
+    """Small multiples for one method: the healthy per-step alarm rate against
+    ``alpha`` (first panel, one line per disturbance model, the adversary's
+    target step ``k = K`` marked), then one panel per fault with its detection
+    rate per disturbance model after the onset (same colours and styles)."""
+    d = per_step[per_step["method"] == method]
+    faults = [f for f in dict.fromkeys(d["fault"]) if f != "none"]
+    n = 1 + len(faults)
+    ncols = min(n, 3)
+    nrows = math.ceil(n / ncols)
     with rc_context(STYLE):
-        fig = _figure(WIDTH, 3.4)
-        left, right = fig.subplots(1, 2)
+        fig = _figure(WIDTH, 2.1 * nrows + 0.9)
+        axes = _panel_grid(fig, n, ncols)
+        left = axes[0]
         a = plot_healthy_coverage(per_step, alpha, left, method=method, level=level)
-        b = plot_detection_rate(per_step, alpha, right, method=method, onset=onset)
-        left.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=2)
-        right.legend(handles=b["legend_handles"], loc="upper center", bbox_to_anchor=(0.5, -0.2), ncols=4)
+        dets = {}
+        for ax, f in zip(axes[1:], faults):
+            dets[f] = plot_detection_rate(per_step, alpha, ax, method=method, onset=onset, faults=(f,))
+            ax.set_title(f"fault ${_fault_symbol(f)}$" + _magnitude_note(d, f))
+            ax.set_ylabel("detection rate" if ax is axes[min(ncols, n - 1)] else "")
+        K = int(d["k"].max()) if len(d) else None
+        target = None
+        if K is not None and "worst" in set(d["disturbance"]):
+            target = left.axvline(K, color=DISTURBANCE_COLORS["worst"], ls=(0, (1, 1.5)), lw=0.9)
+            left.annotate(f"adversary's\ntarget $k = K = {K}$", xy=(K, left.get_ylim()[1] * 0.93),
+                          xytext=(-4, 0), textcoords="offset points", ha="right", va="top", fontsize=6.5,
+                          color=DISTURBANCE_COLORS["worst"])
+        dists = list(dict.fromkeys(d["disturbance"]))
+        handles = [Line2D([], [], color=DISTURBANCE_COLORS.get(x, "0.3"), ls=DISTURBANCE_STYLES.get(x, "-"),
+                          label=x) for x in dists]
+        handles += [Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9, label=r"$\alpha$ (healthy), "
+                           r"$1 - \alpha$ (faulty)"),
+                    Line2D([], [], color=COLORS["onset"], ls="-.", lw=0.8, label=f"fault after $k = {onset}$")]
+        fig.legend(handles=handles, loc="outside lower center", ncols=len(handles))
         runs_note = f", {runs} runs per configuration" if runs else ""
         fig.suptitle(f"{scenario}: coverage and detection, {_method_label(method)}{runs_note}")
-    return fig, {"healthy": a, "detection": b, "axes": (left, right)}
+    return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target}
+
+
+def _magnitude_note(d: pd.DataFrame, fault: str) -> str:
+    g = d[d["fault"] == fault]
+    if "magnitude" not in g or not len(g):
+        return ""
+    m = float(g["magnitude"].iloc[0])
+    return f", magnitude {m:.3g}"
 
 
 def figure_power(scenario: str, power: pd.DataFrame, alpha: float, *, runs: int | None = None,

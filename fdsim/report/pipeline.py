@@ -153,11 +153,12 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
         png, pdf = pl.save_figure(fig, fig_dir, name)
         written.append(FigureFile(name, caption, png, pdf))
 
+    units, fault_units = getattr(sc, "output_units", None), getattr(sc, "fault_units", None) or {}
     kinds = [k for k in ("actuator", "sensor") if any(f.kind == k for f in analysis.faults)]
     proj = " (2-D projections)" if analysis.R.dim > 2 else ""
     for kind in kinds:
-        fig, _ = pl.figure_mdf(sc.name, analysis, kind)
-        save(fig, f"mdf_{kind}", f"MDF geometry of the {kind} faults: <0, H~>, the direction lambda and the "
+        fig, _ = pl.figure_mdf(sc.name, analysis, kind, units=units, fault_units=fault_units)
+        save(fig, f"mdf_{kind}", f"MDF geometry of the {kind} faults: R ⊕ (−R), the direction lambda and the "
                                  f"boundary point lambda f*{proj} (Figs. 1, 2, 5 style).")
 
     detectors, methods = fdi_detectors(sc, analysis)
@@ -172,7 +173,8 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     note = (f"One seeded run per fault, {disturbance} bounded disturbances, fault {fdi_scale:g} x its MDF "
             f"after k = {onset}.")
     for kind in kinds:
-        fig, _ = pl.figure_separation(sc.name, analysis, kind, trajectories, onset=onset, magnitude_note=note)
+        fig, _ = pl.figure_separation(sc.name, analysis, kind, trajectories, onset=onset, magnitude_note=note,
+                                      units=units)
         save(fig, f"separation_{kind}", f"Healthy set R, faulty set at the MDF and a residual trajectory, {kind} "
                                         f"faults{proj} (Figs. 3, 4, 6 style). {note}")
     if traces:
@@ -186,7 +188,8 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     for m in dict.fromkeys(per_step["method"]):
         fig, _ = pl.figure_coverage(sc.name, per_step, sc.alpha, method=m, onset=onset, level=level, runs=runs)
         save(fig, f"coverage_{m}", f"Per-step false-alarm rate of healthy runs against alpha, per disturbance "
-                                   f"model, and the detection rate after the fault, {m} detector.")
+                                   f"model (the adversary targets k = K), and one panel per fault with the "
+                                   f"detection rate after the fault, {m} detector.")
     if len(power):
         pdist = str(power["disturbance"].iloc[0])
         fig, _ = pl.figure_power(sc.name, power, sc.alpha, runs=int(power["runs"].iloc[0]), disturbance=pdist)
