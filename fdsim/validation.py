@@ -103,7 +103,9 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
                 word = _verdict_word(fa.at[i, "verdict"])
             else:                  # the rule of fdsim.stats, with the adversary's worst group of targets
                 v = verdict_of(float(lo[i]), float(hi[i]), study.alpha)
-                if v is Verdict.HOLDS and np.isfinite(worst[i]) and worst[i] > study.alpha:
+                w = worst[i]
+                w = math.nan if w is None or pd.isna(w) else float(w)
+                if v is Verdict.HOLDS and w > study.alpha:
                     v = Verdict.INCONCLUSIVE
                 word = v.value
             word = word if g else f"rate {_vs_alpha(lo[i], hi[i], study.alpha)}"
