@@ -29,7 +29,7 @@ def study_runs(scenario: Any, analysis: Any, opts: Any, comparison: bool = False
     >>> sc = fdsim.load_scenario("vehicle")
     >>> an = fdsim.analyse(sc)
     >>> study_runs(sc, an, options_from_scenario(sc, runs=100, power=False, disturbances=("uniform",)))
-    400
+    500
     """
     mdf = {(f.kind, f.index): f.mdf for f in analysis.faults}
     faults = [s for s in scenario.all_faults() if math.isfinite(mdf.get((s.kind, s.index), math.inf))]

@@ -85,6 +85,17 @@ class ComparisonSettings:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
+    """A validated scenario file: the model, the analysis, simulation and
+    comparison settings, the faults and the published reference values.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = fdsim.load_scenario("manipulator")
+    >>> sc.name, sc.system.n_y, [f.label for f in sc.all_faults()][:2]
+    ('manipulator', 2, ['f1', 'f2'])
+    """
+
     name: str
     description: str
     model: Model

@@ -231,7 +231,7 @@ class System(Model):
         --------
         >>> import fdsim
         >>> fdsim.load_scenario("vehicle").system.fault_labels()
-        ('f1', 's1', 's2')
+        ('f1', 'f2', 's1', 's2')
         """
         return tuple([f"f{i}" for i in range(1, self.n_faults["actuator"] + 1)]
                      + [f"s{i}" for i in range(1, self.n_faults["sensor"] + 1)])

@@ -42,7 +42,7 @@ def as_scenario(system: Any, *, alpha: float = 0.05, confidence_set: str = "pape
     >>> import fdsim
     >>> sc = as_scenario(fdsim.load_scenario("vehicle").system, alpha=0.01)
     >>> sc.name, sc.alpha, len(sc.all_faults())
-    ('vehicle', 0.01, 3)
+    ('vehicle', 0.01, 4)
     """
     if isinstance(system, Scenario):
         return system

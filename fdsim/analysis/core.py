@@ -28,9 +28,9 @@ class Analysis:
     >>> import fdsim
     >>> an = fdsim.analyse(fdsim.load_scenario("vehicle"))
     >>> an                                                  # doctest: +ELLIPSIS
-    Analysis(alpha=0.05, confidence_set='paper', n_y=2, R with ... generators, MDF f1=..., s1=..., s2=...)
+    Analysis(alpha=0.05, confidence_set='paper', n_y=2, R with ... generators, MDF f1=..., f2=..., s1=..., s2=...)
     >>> an.mdf[["fault", "kind", "index"]].values.tolist()
-    [['f1', 'actuator', 1], ['s1', 'sensor', 1], ['s2', 'sensor', 2]]
+    [['f1', 'actuator', 1], ['f2', 'actuator', 2], ['s1', 'sensor', 1], ['s2', 'sensor', 2]]
     """
 
     model: object

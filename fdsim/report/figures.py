@@ -205,7 +205,7 @@ def _panel_grid(fig: Figure, n: int, ncols: int):
     axes = fig.subplots(nrows, ncols, squeeze=False)
     flat = list(axes.ravel())
     for ax in flat[n:]:
-        ax.set_visible(False)
+        fig.delaxes(ax)                  # unused cells of the grid: no empty axes left in the figure
     return flat[:n]
 
 

@@ -407,6 +407,15 @@ class Zonotope:
        safety assessment of autonomous cars", PhD thesis, TU Muenchen, 2010.
     .. [2] A. Girard, "Reachability of uncertain linear systems using
        zonotopes", HSCC 2005, LNCS 3414, pp. 291-305.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> Z = Zonotope([0.0, 0.0], [[1.0, 0.5], [0.0, 0.5]])
+    >>> [v.tolist() for v in Z.interval_hull()]
+    [[-1.5, -0.5], [1.5, 0.5]]
+    >>> (np.eye(2) @ Z + [1.0, 0.0]).center.tolist()
+    [1.0, 0.0]
     """
 
     __slots__ = ("_c", "_H", "_cache")
