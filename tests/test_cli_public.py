@@ -1,0 +1,107 @@
+"""The command line as people expect it: --version, python -m fdsim, shipped
+names, --alpha/--confidence-set, --help with every default, plot --runs."""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+import fdsim
+from fdsim.cli import main
+from fdsim.cli.main import build_parser
+
+
+def _run(capsys, *args):
+    rc = main(list(args))
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def test_version_and_python_dash_m(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"fdsim {fdsim.__version__}"
+    proc = subprocess.run([sys.executable, "-m", "fdsim", "--version"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"fdsim {fdsim.__version__}"
+
+
+def test_mdf_by_shipped_name_with_alpha_and_confidence_set(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "mdf", "vehicle", "--out", str(tmp_path))
+    assert rc == 0 and out.startswith("scenario vehicle: alpha = 0.05, confidence set = paper")
+    base = pd.read_csv(tmp_path / "vehicle" / "mdf.csv")
+    rc, out, _ = _run(capsys, "mdf", "vehicle", "--alpha", "0.01", "--confidence-set", "exact-box", "--json",
+                      "--out", str(tmp_path / "b"))
+    doc = json.loads(out)
+    assert rc == 0 and doc["alpha"] == 0.01 and doc["confidence_set"] == "exact-box"
+    an = fdsim.analyse(fdsim.load_scenario("vehicle").system, alpha=0.01, confidence_set="exact-box")
+    assert [f["mdf"] for f in doc["faults"]] == pytest.approx(list(an.mdf["mdf"]), rel=1e-12)
+    assert all(a != b for a, b in zip(base["mdf"], an.mdf["mdf"]))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["mdf", "vehicle", "--alpha", "1.5"], "--alpha must be in (0, 1), got 1.5"),
+    (["mdf", "vehicle", "--alpha", "x"], "--alpha must be a number in (0, 1), got 'x'"),
+    (["mdf", "lorry"], "cannot read scenario lorry: neither a file nor a shipped scenario (manipulator, vehicle)"),
+])
+def test_bad_overrides_are_one_line_errors(capsys, tmp_path, args, message):
+    rc, out, err = _run(capsys, *args, "--out", str(tmp_path))
+    assert rc == 2 and err == f"fdsim: error: {message}\n"
+
+
+def test_confidence_set_choices_come_from_the_dispatch_dict(capsys):
+    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+
+    with pytest.raises(SystemExit) as exc:
+        main(["mdf", "vehicle", "--confidence-set", "nope"])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and all(c in err for c in CONFIDENCE_SETS)
+
+
+def _subparsers(parser):
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices
+    return {}
+
+
+def test_help_shows_every_default_and_every_choice():
+    top = build_parser()
+    subs = _subparsers(top)
+    assert {"mdf", "run", "plot", "reproduce"} <= set(subs)
+    bad = []
+    for name, p in subs.items():
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._StoreTrueAction)) or not a.option_strings:
+                if not a.option_strings and a.dest == "scenario" and "shipped" not in (a.help or ""):
+                    bad.append(f"{name} {a.dest}: no mention of the shipped names")
+                continue
+            text = a.help or ""
+            if "default" not in text:
+                bad.append(f"{name} {a.option_strings[0]}: no default")
+            if a.choices and not all(str(c) in (a.metavar or "") + text for c in a.choices):
+                bad.append(f"{name} {a.option_strings[0]}: choices not shown")
+    assert not bad, "; ".join(bad)
+
+
+def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
+    rc, _, _ = _run(capsys, "run", "vehicle", "--runs", "64", "--steps", "30", "--no-power", "--methods", "hybrid",
+                    "--out", str(tmp_path))
+    assert rc == 0
+    from fdsim.report.pipeline import ensure_results
+
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc)
+    out = tmp_path / "vehicle"
+    assert main(["mdf", "vehicle", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    tables = ensure_results(sc, an, out, runs=64, progress=False)        # the same size: reused
+    err = capsys.readouterr().err
+    assert tables["summary"]["runs"] == 64 and "using the results" in err and "64 runs" in err
+    tables = ensure_results(sc, an, out, runs=96, progress=False)        # another size: recomputed, and said so
+    err = capsys.readouterr().err
+    assert tables["summary"]["runs"] == 96 and "have 64 runs per configuration, --runs asks for 96" in err
+    assert json.loads((out / "summary.json").read_text())["runs"] == 96
