@@ -105,3 +105,23 @@ def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
     err = capsys.readouterr().err
     assert tables["summary"]["runs"] == 96 and "have 64 runs per configuration, --runs asks for 96" in err
     assert json.loads((out / "summary.json").read_text())["runs"] == 96
+
+
+def test_bounded_power_is_on_its_own_mdf_scale():
+    from fdsim.methods.compare import cached_bounded_analysis
+    from fdsim.report.pipeline import own_mdf_power
+
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc)
+    power = pd.DataFrame([{"method": m, "disturbance": "uniform", "fault": f, "magnitude_mdf": x, "runs": 400}
+                          for m in ("hybrid", "bounded") for f in ("f1", "s2") for x in (0.25, 2.0)])
+    own = own_mdf_power(sc, an, power, jobs=1)
+    assert set(own["method"]) == {"bounded"} and len(own) == 4
+    bnd = {f.label: f.mdf for f in cached_bounded_analysis(sc, sc.comparison.kappa).faults}
+    hyb = {f.label: f.mdf for f in an.faults}
+    for _, r in own.iterrows():
+        assert r["mdf"] == pytest.approx(bnd[r["fault"]]) and r["mdf"] > 2 * hyb[r["fault"]]
+        assert r["magnitude"] == pytest.approx(r["magnitude_mdf"] * r["mdf"])
+    at2 = own[own["magnitude_mdf"] == 2.0]["detection_rate"]
+    at025 = own[own["magnitude_mdf"] == 0.25]["detection_rate"]
+    assert (at2 >= 0.95).all() and (at025 < 0.5).all()       # not flat: it rises on its own scale

@@ -754,20 +754,29 @@ def _magnitude_note(d: pd.DataFrame, fault: str) -> str:
 
 
 def figure_power(scenario: str, power: pd.DataFrame, alpha: float, *, runs: int | None = None,
-                 disturbance: str | None = None) -> tuple[Figure, dict]:
-    """Power curves, one panel per method."""
+                 disturbance: str | None = None, own_mdf: pd.DataFrame | None = None) -> tuple[Figure, dict]:
+    """Power curves, one panel per method.  The hybrid and chi-square panels are
+    in units of the hybrid MDF; a method with rows in ``own_mdf`` (the
+    bounded-only one) is drawn on its own MDF scale instead, where its curve is
+    not flat at zero."""
     methods = list(dict.fromkeys(power["method"]))
     if not methods:
         raise ValueError("the power table is empty")
+    own_methods = set(own_mdf["method"]) if own_mdf is not None and len(own_mdf) else set()
     with rc_context(STYLE):
-        fig = _figure(WIDTH if len(methods) > 1 else 3.6, 2.9)
+        fig = _figure(WIDTH if len(methods) > 1 else 3.6, 3.1)
         axes = fig.subplots(1, len(methods), squeeze=False, sharey=True)[0]
-        arts = {m: plot_power(power, alpha, ax, method=m) for ax, m in zip(axes, methods)}
-        for ax in axes:
-            ax.set_xlabel("")
+        arts = {}
+        for ax, m in zip(axes, methods):
+            if m in own_methods:
+                arts[m] = plot_power(own_mdf, alpha, ax, method=m)
+                arts[m]["mdf"].set_label(f"own MDF $f^*$ ({SHORT_METHOD_NAMES.get(m, m)})")
+                ax.set_xlabel(rf"$f\,/\,f^*_{{\mathrm{{{m}}}}}$ (its own MDF)")
+            else:
+                arts[m] = plot_power(power, alpha, ax, method=m)
+                ax.set_xlabel(r"$f\,/\,f^*_{\mathrm{hybrid}}$")
         for ax in axes[1:]:
             ax.set_ylabel("")
-        fig.supxlabel(r"fault magnitude $f / f^*$ (units of the hybrid MDF)", fontsize=STYLE["axes.labelsize"])
         if len(methods) > 1:
             axes[0].set_ylabel("steady detection rate at $k = K$")
         h, lab = axes[0].get_legend_handles_labels()

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fdsim.io import write_csv
 from fdsim.report.tables import write_mdf
 from fdsim.errors import FdsimError
 from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
@@ -97,6 +98,61 @@ def fdi_detectors(sc, analysis, methods=("hybrid", "bounded")):
     return build_detectors(sc, analysis, opts), use
 
 
+# ------------------------------------------------------------ power at each method's own MDF
+#: The comparison methods with an MDF of their own (a set-based detector).
+OWN_MDF_METHODS = ("bounded",)
+
+
+def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None, seed: int | None = None,
+                  progress=None) -> pd.DataFrame:
+    """The power curve of each set-based comparison method at multiples of its
+    own MDF (``power.csv`` is in units of the hybrid MDF, where the bounded-only
+    method, whose MDF is several times larger, never alarms).
+
+    Same magnitudes (in MDF units), runs per point and disturbance model as
+    ``power``; the seeds are keyed apart from the study's.  Columns as
+    ``power.csv`` plus ``mdf`` (the method's own MDF); ``magnitude_mdf`` is in
+    units of that MDF.  Empty when ``power`` has no such method.
+    """
+    from fdsim.methods.compare import cached_bounded_analysis
+    from fdsim.methods.registry import build_detectors
+    from fdsim.simulation.engine import run
+    from fdsim.stats import steady_rate
+    from fdsim.study import config_seed, options_from_scenario
+
+    cols = ["method", "disturbance", "fault", "magnitude_mdf", "magnitude", "mdf", "detection_rate", "lo", "hi",
+            "runs"]
+    methods = [m for m in OWN_MDF_METHODS if len(power) and m in set(power["method"])]
+    if not methods:
+        return pd.DataFrame(columns=cols)
+    opts = options_from_scenario(sc, methods=tuple(methods), jobs=jobs, seed=seed)
+    dets = build_detectors(sc, analysis, opts)
+    own = {f.label: f for f in cached_bounded_analysis(sc, opts.kappa).faults}
+    dist = str(power["disturbance"].iloc[0])
+    runs = int(power["runs"].iloc[0])
+    mags = sorted(set(float(m) for m in power["magnitude_mdf"]))
+    s = sc.simulation
+    rows = []
+    for label in dict.fromkeys(power["fault"]):
+        f = own.get(label)
+        if f is None or not (math.isfinite(f.mdf) and f.mdf > 0):
+            continue
+        for mm in mags:
+            plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
+                             init=opts.init, mode=opts.mode, fault=FaultInjection(f.kind, f.index, mm * f.mdf),
+                             feedback=sc.model.K, u_ref=None if s.u_ref is None else np.array(s.u_ref))
+            key = f"power own {label} x{mm:g}"
+            cb = (lambda done, key=key: progress(key, done, runs)) if progress else None
+            res = run(plan, dets, runs, config_seed(opts.seed, "power-own-mdf", label, mm, dist), opts.jobs, cb,
+                      False)
+            for d in dets:
+                st = steady_rate(res[d.name], opts.level)
+                rows.append({"method": d.name, "disturbance": dist, "fault": label, "magnitude_mdf": mm,
+                             "magnitude": mm * f.mdf, "mdf": f.mdf, "detection_rate": st["rate"], "lo": st["lo"],
+                             "hi": st["upper"], "runs": runs})
+    return pd.DataFrame(rows, columns=cols)
+
+
 # ------------------------------------------------------------ result files
 def read_study_tables(out: Path) -> dict | None:
     """The frames the figures need, or ``None`` when a file is missing."""
@@ -112,7 +168,10 @@ def read_study_tables(out: Path) -> dict | None:
     needed = {"method", "disturbance", "fault", "k", "rate", "lo", "hi"}
     if not needed <= set(per_step.columns):
         raise FdsimError(f"{out / 'per_step.csv'} lacks the columns {', '.join(sorted(needed - set(per_step.columns)))}")
-    return {"per_step": per_step, "power": power, "summary": summary}
+    own = out / "power_own_mdf.csv"
+    power_own = pd.read_csv(own, keep_default_na=False, na_values=[""]) \
+        if own.is_file() and own.stat().st_size > 1 else None
+    return {"per_step": per_step, "power": power, "summary": summary, "power_own_mdf": power_own}
 
 
 def check_mdf_file(path: Path, analysis) -> None:
@@ -192,9 +251,12 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
                                    f"detection rate after the fault, {m} detector.")
     if len(power):
         pdist = str(power["disturbance"].iloc[0])
-        fig, _ = pl.figure_power(sc.name, power, sc.alpha, runs=int(power["runs"].iloc[0]), disturbance=pdist)
-        save(fig, "power", f"Steady detection rate at k = K against the fault magnitude in units of the hybrid "
-                           f"MDF ({pdist} disturbances), one panel per method.")
+        own = tables.get("power_own_mdf")
+        fig, _ = pl.figure_power(sc.name, power, sc.alpha, runs=int(power["runs"].iloc[0]), disturbance=pdist,
+                                 own_mdf=own)
+        save(fig, "power", f"Steady detection rate at k = K against the fault magnitude, one panel per method: "
+                           f"in units of the hybrid MDF, and for the bounded-only method of its own MDF "
+                           f"({pdist} disturbances).")
     return written
 
 
@@ -244,5 +306,12 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
             res = run_study(sc, analysis, opts, progress=bar)
         write_run_files(res, None, out, provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed,
                                                     command=command_line()))
+        (out / "power_own_mdf.csv").unlink(missing_ok=True)
         tables = read_study_tables(out)
+    if tables.get("power_own_mdf") is None and len(tables["power"]):
+        own = own_mdf_power(sc, analysis, tables["power"], jobs=jobs)
+        if len(own):
+            log(f"{sc.name}: power curves at each method's own MDF -> {out / 'power_own_mdf.csv'}")
+            write_csv(out / "power_own_mdf.csv", own)
+            tables["power_own_mdf"] = own
     return tables

@@ -115,8 +115,17 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             comp = run_comparison(sc, an, opts, progress=bar)
     prov = provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed, command=command)
     write_run_files(res, comp, out, prov)
+    tables = {"per_step": res.per_step, "power": res.power, "summary": res.summary(), "power_own_mdf": None}
+    if len(res.power):
+        from fdsim.io import write_csv
+        from fdsim.report.pipeline import own_mdf_power
+
+        log(f"{sc.name}: power curves at each method's own MDF", t0)
+        own = own_mdf_power(sc, an, res.power, jobs=jobs)
+        if len(own):
+            write_csv(out / "power_own_mdf.csv", own)
+            tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
-    tables = {"per_step": res.per_step, "power": res.power, "summary": res.summary()}
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
