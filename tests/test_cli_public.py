@@ -125,3 +125,33 @@ def test_bounded_power_is_on_its_own_mdf_scale():
     at2 = own[own["magnitude_mdf"] == 2.0]["detection_rate"]
     at025 = own[own["magnitude_mdf"] == 0.25]["detection_rate"]
     assert (at2 >= 0.95).all() and (at025 < 0.5).all()       # not flat: it rises on its own scale
+
+
+def test_run_summary_is_verdicts_first_within_40_lines_of_100_columns(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "run", "vehicle", "--runs", "200", "--steps", "30", "--methods", "hybrid,bounded,chi2",
+                      "--out", str(tmp_path))
+    lines = out.rstrip("\n").split("\n")
+    assert rc == 0 and len(lines) <= 40 and max(map(len, lines)) <= 100
+    assert lines[1].startswith("Verdicts")
+    words = {ln.split()[0] for ln in lines[2:] if ln.startswith("  ") and ln.strip()}
+    assert words <= {"holds", "violated", "inconclusive", "rate", "not", "..."}
+    rc, out, _ = _run(capsys, "run", "vehicle", "--runs", "200", "--steps", "30", "--methods", "hybrid,bounded,chi2",
+                      "--verbose", "--out", str(tmp_path))
+    assert len(out.splitlines()) > 40 and "Comparison" in out
+
+
+def test_many_verdicts_are_folded_to_fit():
+    from types import SimpleNamespace as NS
+
+    from fdsim.report.terminal import render_run_summary
+
+    rows = [{"check": "miss <= alpha at the MDF", "method": "hybrid", "disturbance": d, "fault": f"f{i}",
+             "rate": 0.0, "ci_low": 0.0, "ci_high": 0.01 * i, "level": 0.99, "bound": 0.05, "verdict": "holds"}
+            for d in ("uniform", "vertex", "worst") for i in range(1, 21)]
+    rows[5]["verdict"] = "violated"
+    o = NS(runs=100, steps=50, seed=1, init="zero", mode="error", level=0.99)
+    text = render_run_summary(scenario="s", opts=o, alpha=0.05, verdicts=pd.DataFrame(rows), out_dir="o", seconds=1)
+    lines = text.splitlines()
+    assert len(lines) <= 40 and max(map(len, lines)) <= 100
+    assert sum(ln.strip().startswith("violated") for ln in lines) == 1          # kept on its own line
+    assert any("20 faults, highest ci_high 0.2 (f20)" in ln for ln in lines)     # the others folded

@@ -137,7 +137,7 @@ def analyse(
     """
     sc = model if getattr(model, "simulation", None) is not None and hasattr(model, "model") else None
     if sc is not None:
-        model = sc.model
+        model = sc.system               # the model with the scenario's name and units
         alpha = sc.alpha if alpha is None else alpha
         confidence_set = sc.confidence_set if confidence_set is None else confidence_set
         mrpi_rtol = sc.mrpi_rtol if mrpi_rtol is None else mrpi_rtol
