@@ -501,6 +501,16 @@ def diagnosis_summary(traces, what: str) -> str:
     return ", ".join(parts)
 
 
+def _lo(g: pd.DataFrame) -> np.ndarray:
+    """Lower ends of the intervals (``ci_low``, or the older ``lo``)."""
+    return (g["ci_low"] if "ci_low" in g else g["lo"]).to_numpy()
+
+
+def _hi(g: pd.DataFrame) -> np.ndarray:
+    """Upper ends of the intervals (``ci_high``, or the older ``hi``/``upper``)."""
+    return (g["ci_high"] if "ci_high" in g else (g["hi"] if "hi" in g else g["upper"])).to_numpy()
+
+
 def _band(ax, k, rate, lo, hi, color, ls, label):
     ax.fill_between(k, lo, hi, color=color, alpha=0.2, lw=0, step=None)
     line, = ax.plot(k, rate, color=color, ls=ls, lw=1.0, label=label)
@@ -517,13 +527,13 @@ def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, meth
     out = {}
     for dist, g in d.groupby("disturbance", sort=False):
         g = g.sort_values("k")
-        out[dist] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["ci_low"].to_numpy(),
-                          g["ci_high"].to_numpy(), DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]), DISTURBANCE_STYLES.get(dist, "-"),
+        out[dist] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), _lo(g), _hi(g),
+                          DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]), DISTURBANCE_STYLES.get(dist, "-"),
                           f"{dist}")
     out["alpha"] = ax.axhline(alpha, color=COLORS["alpha"], ls="--", lw=0.9, label=rf"$\alpha = {alpha:g}$")
     ax.set_xlabel("$k$")
     ax.set_ylabel(r"false-alarm rate " + _alarm_symbol(method, "k"))
-    top = max(2.2 * alpha, float(d["ci_high"].max()) * 1.1 if len(d) else 0.0)
+    top = max(2.2 * alpha, float(_hi(d).max()) * 1.1 if len(d) else 0.0)
     ax.set_ylim(0, top)
     if len(d):
         ax.set_xlim(0, int(d["k"].max()) + 1)
@@ -552,9 +562,8 @@ def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method
         g = g.sort_values("k")
         color = DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]) if single else \
             FAULT_COLORS[names.index(fault) % len(FAULT_COLORS)]
-        out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), g["ci_low"].to_numpy(),
-                                   g["ci_high"].to_numpy(), color, DISTURBANCE_STYLES.get(dist, "-"),
-                                   dist if single else None)
+        out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), _lo(g),
+                                   _hi(g), color, DISTURBANCE_STYLES.get(dist, "-"), dist if single else None)
     out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9)
     out["onset"] = ax.axvline(onset, color=COLORS["onset"], ls="-.", lw=0.8)
     ax.set_xlabel("$k$")
@@ -584,8 +593,9 @@ def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hyb
     for fault, g in d.groupby("fault", sort=False):
         g = g.sort_values("magnitude_mdf")
         color = FAULT_COLORS[faults.index(fault) % len(FAULT_COLORS)]
-        x, y = g["magnitude_mdf"].to_numpy(), g["rate"].to_numpy()
-        err = np.vstack([y - g["ci_low"].to_numpy(), g["ci_high"].to_numpy() - y])
+        x = g["magnitude_mdf"].to_numpy()
+        y = (g["rate"] if "rate" in g else g["detection_rate"]).to_numpy()
+        err = np.vstack([y - _lo(g), _hi(g) - y])
         out[fault] = ax.errorbar(x, y, yerr=np.clip(err, 0, None), color=color, marker="o", ms=3, lw=1.0,
                                  capsize=2, elinewidth=0.7, label=f"${_fault_symbol(fault)}$")
     out["mdf"] = ax.axvline(1.0, color=COLORS["direction"], ls=":", lw=1.1, label="hybrid MDF $f^*$")
@@ -688,7 +698,7 @@ def figure_fdi(scenario: str, traces: dict, *, note: str = "") -> tuple[Figure, 
             b = plot_fdi(traces[lab], row[1], what="isolation")
             sym = f"${_fault_symbol(lab)}$"
             row[0].set_title(f"{sym} detection: " + diagnosis_summary(traces[lab], "detection"), loc="left")
-            row[1].set_title(f"{sym} sustained isolation: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
+            row[1].set_title(f"{sym} isolated: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
             arts.append([a, b])
         for ax in axes[:-1].ravel():
             ax.set_xlabel("")

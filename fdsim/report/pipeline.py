@@ -165,7 +165,9 @@ def read_study_tables(out: Path) -> dict | None:
         summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError, pd.errors.ParserError) as exc:
         raise FdsimError(f"cannot read the results in {out}: {exc}") from None
-    needed = {"method", "disturbance", "fault", "k", "rate", "lo", "hi"}
+    needed = {"method", "disturbance", "fault", "k", "rate"}
+    if not ({"lo", "hi"} <= set(per_step.columns) or {"ci_low", "ci_high"} <= set(per_step.columns)):
+        needed |= {"ci_low", "ci_high"}
     if not needed <= set(per_step.columns):
         raise FdsimError(f"{out / 'per_step.csv'} lacks the columns {', '.join(sorted(needed - set(per_step.columns)))}")
     own = out / "power_own_mdf.csv"
