@@ -80,8 +80,8 @@ def power(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
     >>> import fdsim
     >>> res = fdsim.validate(fdsim.load_scenario("vehicle").system, runs=200, steps=30, seed=1, power=True,
     ...                      disturbances=("uniform",), progress=False)
-    >>> fdsim.plot.power(res).axes[0].get_xlabel()
-    ''
+    >>> "hybrid" in fdsim.plot.power(res).axes[0].get_xlabel()     # in units of the hybrid MDF
+    True
     """
     name, alpha, _, pw, opts = _study(res)
     if pw is None or not len(pw):

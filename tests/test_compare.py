@@ -460,7 +460,7 @@ def test_cli_run_with_comparison(tmp_path, capsys):
 
 def test_cli_text_output_and_kappa(tmp_path, capsys):
     rc, out, err = _run(capsys, "run", VEH, "--runs", "500", "--steps", "25", "--methods", "hybrid,bounded",
-                        "--disturbance", "uniform", "--no-power", "--kappa", "2", "--out", str(tmp_path))
+                        "--disturbance", "uniform", "--no-power", "--kappa", "2", "--verbose", "--out", str(tmp_path))
     assert rc == 0, err
     assert "Comparison (Fig. 8 style; disturbance uniform, kappa = 2" in out
     assert "Paper claim (Section 6.2) on vehicle, part by part" in out
