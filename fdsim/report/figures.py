@@ -738,11 +738,19 @@ def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, meth
             ax.set_ylabel("detection rate" if ax is axes[min(ncols, n - 1)] else "")
         K = int(d["k"].max()) if len(d) else None
         target = None
-        if K is not None and "worst" in set(d["disturbance"]):
+        w = d[(d["disturbance"] == "worst") & (d["fault"] == "none")]
+        if K is not None and len(w):
+            # The adversary drives the bounded residual to a vertex of R_z at k = K: the jump there.
+            rate_K = float(w[w["k"] == K]["rate"].iloc[0]) if (w["k"] == K).any() else math.nan
+            lo_, hi_ = left.get_ylim()
+            if math.isfinite(rate_K) and rate_K > 0.9 * hi_:
+                left.set_ylim(lo_, 1.15 * rate_K)
             target = left.axvline(K, color=DISTURBANCE_COLORS["worst"], ls=(0, (1, 1.5)), lw=0.9)
-            left.annotate(f"adversary's\ntarget $k = K = {K}$", xy=(K, left.get_ylim()[1] * 0.93),
-                          xytext=(-4, 0), textcoords="offset points", ha="right", va="top", fontsize=6.5,
-                          color=DISTURBANCE_COLORS["worst"])
+            if math.isfinite(rate_K):
+                left.plot([K], [rate_K], marker="D", ms=3.5, color=DISTURBANCE_COLORS["worst"], zorder=6)
+            left.annotate(f"adversary's target $k = K$\nrate {rate_K:.3g} at $k = {K}$",
+                          xy=(K, left.get_ylim()[1] * 0.95), xytext=(-4, 0), textcoords="offset points",
+                          ha="right", va="top", fontsize=6.5, color=DISTURBANCE_COLORS["worst"])
         dists = list(dict.fromkeys(d["disturbance"]))
         handles = [Line2D([], [], color=DISTURBANCE_COLORS.get(x, "0.3"), ls=DISTURBANCE_STYLES.get(x, "-"),
                           label=x) for x in dists]
