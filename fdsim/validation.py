@@ -66,7 +66,7 @@ def _col(frame: pd.DataFrame, *names: str):
 
 def _verdict_word(value) -> str:
     """A verdict cell (a Verdict, a str, a bool or None) as holds / violated / inconclusive / not judged."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
+    if value is None or (isinstance(value, float) and math.isnan(value)) or value == "":
         return "not judged"
     if isinstance(value, bool) or hasattr(value, "item") and isinstance(value.item(), bool):
         return "holds" if bool(value) else "violated"
@@ -116,22 +116,25 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
                          "verdict": word})
     det = study.detection
     if len(det):
+        new_schema = "verdict" in det and "ci_high" in det      # rate, ci_low, ci_high of the miss rate
         judged = det["miss_holds"] if "miss_holds" in det else pd.Series(None, index=det.index, dtype=object)
         for i in det.index:
-            if "miss_verdict" in det:
-                word = _verdict_word(det.at[i, "miss_verdict"])
-            else:
-                word = "not judged" if _verdict_word(judged[i]) == "not judged" else "judged"
             runs = int(det.at[i, "runs"])
-            chk = check_rate(int(round(float(det.at[i, "miss_rate"]) * runs)), runs, study.alpha, level)
-            if "miss_verdict" not in det and word != "not judged":
-                word = chk.verdict.value
-            if word == "not judged":
-                continue
+            if new_schema:
+                word = _verdict_word(det.at[i, "verdict"])
+                if word in ("not judged", ""):
+                    continue
+                rate, lo, hi = (float(det.at[i, c]) for c in ("rate", "ci_low", "ci_high"))
+                lvl = float(det.at[i, "level"]) if "level" in det else level
+            else:
+                if _verdict_word(judged[i]) == "not judged":
+                    continue
+                chk = check_rate(int(round(float(det.at[i, "miss_rate"]) * runs)), runs, study.alpha, level)
+                word, rate, lo, hi, lvl = chk.verdict.value, chk.rate, chk.ci_low, chk.ci_high, level
             rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
                          "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
-                         "rate": chk.rate, "ci_low": chk.ci_low, "ci_high": chk.ci_high,
-                         "level": level, "bound": study.alpha, "verdict": word})
+                         "rate": rate, "ci_low": lo, "ci_high": hi, "level": lvl, "bound": study.alpha,
+                         "verdict": word})
     claim = getattr(comparison, "claim", None) or {}
     parts = claim.get("parts") if isinstance(claim, dict) else None
     for p in parts or []:

@@ -14,19 +14,21 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "outputs.md"
 
 
 def documented() -> dict[str, list[str]]:
-    """File name -> the column (or key) patterns of its table in the doc."""
+    """File name -> the column (or key) patterns of its tables in the doc (a
+    file may have several sections, ``## summary.json (study keys)``; a row may
+    name several columns, ``mean_delay, median_delay``)."""
     out: dict[str, list[str]] = {}
     current = None
     for line in DOC.read_text(encoding="utf-8").splitlines():
-        m = re.match(r"^## (\S+\.(?:csv|json))\s*$", line)
+        m = re.match(r"^## (\S+\.(?:csv|json))\b", line)
         if m:
             current = out.setdefault(m.group(1), [])
             continue
         if line.startswith("## "):
             current = None
-        m = re.match(r"^\| `([^`]+)` \|", line)
-        if current is not None and m:
-            current.append(m.group(1))
+        m = re.match(r"^\| ([^|]+?) \|", line)
+        if current is not None and m and not set(m.group(1)) <= set("-") and m.group(1) not in ("column", "key"):
+            current += [c.strip().strip("`") for c in m.group(1).split(",")]
     return out
 
 

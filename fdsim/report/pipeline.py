@@ -111,8 +111,8 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
 
     Same magnitudes (in MDF units), runs per point and disturbance model as
     ``power``; the seeds are keyed apart from the study's.  Columns as
-    ``power.csv`` plus ``mdf`` (the method's own MDF); ``magnitude_mdf`` is in
-    units of that MDF.  Empty when ``power`` has no such method.
+    ``power.csv`` (``rate``, ``ci_low``, ``ci_high``, ``level``) plus ``mdf``
+    (the method's own MDF); ``magnitude_mdf`` is in units of that MDF.  Empty when ``power`` has no such method.
     """
     from fdsim.methods.compare import cached_bounded_analysis
     from fdsim.methods.registry import build_detectors
@@ -120,8 +120,8 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     from fdsim.stats import steady_rate
     from fdsim.study import config_seed, options_from_scenario
 
-    cols = ["method", "disturbance", "fault", "magnitude_mdf", "magnitude", "mdf", "detection_rate", "lo", "hi",
-            "runs"]
+    cols = ["method", "disturbance", "fault", "magnitude_mdf", "magnitude", "mdf", "alarms", "runs", "rate", "ci_low",
+            "ci_high", "level"]
     methods = [m for m in OWN_MDF_METHODS if len(power) and m in set(power["method"])]
     if not methods:
         return pd.DataFrame(columns=cols)
@@ -148,8 +148,8 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
             for d in dets:
                 st = steady_rate(res[d.name], opts.level)
                 rows.append({"method": d.name, "disturbance": dist, "fault": label, "magnitude_mdf": mm,
-                             "magnitude": mm * f.mdf, "mdf": f.mdf, "detection_rate": st["rate"], "lo": st["lo"],
-                             "hi": st["upper"], "runs": runs})
+                             "magnitude": mm * f.mdf, "mdf": f.mdf, "alarms": st["alarms"], "runs": st["runs"],
+                             "rate": st["rate"], "ci_low": st["lo"], "ci_high": st["upper"], "level": opts.level})
     return pd.DataFrame(rows, columns=cols)
 
 
