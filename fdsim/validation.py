@@ -81,14 +81,17 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     (bound ``alpha``, Theorem 5.2; for the comparison methods the rate is only
     set against ``alpha``), then the miss rate of each fault at or above its MDF
     (bound ``alpha``), then the parts of the comparison claim when there is one.
+    ``runs_to_decide``: for an inconclusive verdict, the runs that would decide
+    it if the rate stayed as observed.
 
     Examples
     --------
     >>> import fdsim
     >>> res = fdsim.validate(fdsim.load_scenario("vehicle").system, runs=200, seed=1,
     ...                      disturbances=("uniform",), progress=False)
-    >>> list(res.verdicts.columns)
-    ['check', 'method', 'disturbance', 'fault', 'rate', 'ci_low', 'ci_high', 'level', 'bound', 'verdict']
+    >>> list(res.verdicts.columns)                                # doctest: +NORMALIZE_WHITESPACE
+    ['check', 'method', 'disturbance', 'fault', 'rate', 'ci_low', 'ci_high', 'level', 'bound', 'verdict',
+     'runs_to_decide']
     """
     rows = []
     level = getattr(getattr(study, "options", None), "level", math.nan)
@@ -113,7 +116,7 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
                          "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
                          "rate": float(fa.at[i, "rate"]), "ci_low": float(lo[i]), "ci_high": float(hi[i]),
                          "level": float(_col(fa, "level")[i]) if "level" in fa else level, "bound": study.alpha,
-                         "verdict": word})
+                         "verdict": word, "runs_to_decide": _rtd(fa, i)})
     det = study.detection
     if len(det):
         new_schema = "verdict" in det and "ci_high" in det      # rate, ci_low, ci_high of the miss rate
@@ -134,16 +137,25 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
             rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
                          "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
                          "rate": rate, "ci_low": lo, "ci_high": hi, "level": lvl, "bound": study.alpha,
-                         "verdict": word})
+                         "verdict": word, "runs_to_decide": _rtd(det, i)})
     claim = getattr(comparison, "claim", None) or {}
     parts = claim.get("parts") if isinstance(claim, dict) else None
     for p in parts or []:
         rows.append({"check": f"comparison: {p.get('part', p.get('name', ''))}", "method": "", "disturbance":
                      getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
                      "ci_high": math.nan, "level": level, "bound": math.nan,
-                     "verdict": _verdict_word(p.get("verdict"))})
-    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict"]
+                     "verdict": _verdict_word(p.get("verdict")), "runs_to_decide": None})
+    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
+            "runs_to_decide"]
     return pd.DataFrame(rows, columns=cols)
+
+
+def _rtd(frame: pd.DataFrame, i) -> int | None:
+    """``runs_to_decide`` of a row (``None`` when absent or empty)."""
+    if "runs_to_decide" not in frame:
+        return None
+    v = frame.at[i, "runs_to_decide"]
+    return None if v is None or pd.isna(v) else int(v)
 
 
 def _vs_alpha(lo: float, hi: float, alpha: float) -> str:

@@ -122,8 +122,8 @@ def test_bounded_power_is_on_its_own_mdf_scale():
     for _, r in own.iterrows():
         assert r["mdf"] == pytest.approx(bnd[r["fault"]]) and r["mdf"] > 2 * hyb[r["fault"]]
         assert r["magnitude"] == pytest.approx(r["magnitude_mdf"] * r["mdf"])
-    at2 = own[own["magnitude_mdf"] == 2.0]["detection_rate"]
-    at025 = own[own["magnitude_mdf"] == 0.25]["detection_rate"]
+    at2 = own[own["magnitude_mdf"] == 2.0]["rate"]
+    at025 = own[own["magnitude_mdf"] == 0.25]["rate"]
     assert (at2 >= 0.95).all() and (at025 < 0.5).all()       # not flat: it rises on its own scale
 
 

@@ -287,6 +287,10 @@ def cmd_run(args) -> int:
                              f"nominal model")
                 if any(m != "hybrid" for m in opts.methods):
                     notes.append("(the paired comparison is defined for the nominal model: skipped under --truth)")
+            lk = opts.looks
+            if lk.sequential:
+                notes.append(f"--runs auto: looks at {', '.join(map(str, lk.totals))} runs, each interval at level "
+                             f"{lk.look_level:.5g} (Bonferroni over {lk.count} looks)")
             size = f"{opts.runs} runs" if opts.max_runs is None else f"{opts.runs} to {opts.max_runs} runs (auto)"
             print(render_run_summary(scenario=sc.name, opts=opts, alpha=sc.alpha,
                                      verdicts=verdict_table(res, comparison), out_dir=out,

@@ -64,7 +64,11 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
         rate = "" if isinstance(r["rate"], float) and math.isnan(r["rate"]) else (
             f"{_num(r['rate'], 3)} [{_num(r['ci_low'], 3)}, {_num(r['ci_high'], 3)}]"
             + ("" if isinstance(r["bound"], float) and math.isnan(r["bound"]) else f" vs {_num(r['bound'])}"))
-        return f"{str(r['verdict']):<13} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
+        word = str(r["verdict"])
+        rtd = r.get("runs_to_decide") if hasattr(r, "get") else None
+        if word == "inconclusive" and rtd is not None and not (isinstance(rtd, float) and math.isnan(rtd)):
+            word += f" (~{int(rtd)} runs)"
+        return f"{word:<13} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
 
     rows = [r for _, r in verdicts.iterrows()]
     if budget is None or len(rows) <= budget:
