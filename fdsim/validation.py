@@ -138,13 +138,12 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
                          "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
                          "rate": rate, "ci_low": lo, "ci_high": hi, "level": lvl, "bound": study.alpha,
                          "verdict": word, "runs_to_decide": _rtd(det, i)})
-    claim = getattr(comparison, "claim", None) or {}
-    parts = claim.get("parts") if isinstance(claim, dict) else None
-    for p in parts or []:
-        rows.append({"check": f"comparison: {p.get('part', p.get('name', ''))}", "method": "", "disturbance":
+    claim = getattr(comparison, "claim", None)
+    for p in getattr(claim, "parts", None) or []:
+        rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":
                      getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
                      "ci_high": math.nan, "level": level, "bound": math.nan,
-                     "verdict": _verdict_word(p.get("verdict")), "runs_to_decide": None})
+                     "verdict": _verdict_word(p.verdict), "runs_to_decide": None})
     cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
             "runs_to_decide"]
     return pd.DataFrame(rows, columns=cols)

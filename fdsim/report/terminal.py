@@ -95,19 +95,19 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
 
 
 def _claim_lines(comparison: Any) -> list[str]:
-    claim = getattr(comparison, "claim", None) or {}
-    if not isinstance(claim, dict):
+    """The verdict of the paper's whole comparison claim (its parts are verdict rows)."""
+    claim = getattr(comparison, "claim", None)
+    if claim is None:
         return []
-    parts = claim.get("parts")
-    out = []
-    if isinstance(parts, list) and parts and isinstance(parts[0], dict):
-        for p in parts:
-            out.append(f"{str(p.get('verdict', '-')):<13} comparison: {p.get('part', p.get('name', ''))}")
-        return out
-    if "holds" in claim:
-        out.append(f"{'holds' if claim['holds'] else 'not shown':<13} the paper's comparison claim "
-                   f"(comparison.csv; --verbose)")
-    return out
+    parts = getattr(claim, "parts", None)
+    if parts is not None and not isinstance(claim, dict):
+        # the parts are verdict rows already (fdsim.validation.verdict_table); here the whole claim
+        return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<13} the paper's comparison claim, all parts "
+                f"(comparison.csv; --verbose)"]
+    if isinstance(claim, dict) and "holds" in claim:
+        return [f"{'holds' if claim['holds'] else 'not shown':<13} the paper's comparison claim "
+                f"(comparison.csv; --verbose)"]
+    return []
 
 
 def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.DataFrame, out_dir: Any,
