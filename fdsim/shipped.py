@@ -14,7 +14,8 @@ from fdsim.errors import ScenarioError
 
 __all__ = ["SHIPPED", "shipped_dir", "shipped_scenarios", "resolve_scenario"]
 
-#: The scenarios of the paper, in the order of its Section 6.
+#: The scenarios of the paper, in the order of its Section 6 (``fdsim reproduce``
+#: runs these; any other TOML file shipped beside them is found by name too).
 SHIPPED = ("manipulator", "vehicle")
 
 _PACKAGE = Path(__file__).resolve().parent
@@ -25,8 +26,8 @@ def shipped_dir() -> Path | None:
 
     Examples
     --------
-    >>> sorted(p.name for p in shipped_dir().glob("*.toml"))[:2]
-    ['manipulator.toml', 'vehicle.toml']
+    >>> {"manipulator.toml", "vehicle.toml"} <= {p.name for p in shipped_dir().glob("*.toml")}
+    True
     """
     for d in (_PACKAGE / "scenarios", _PACKAGE.parent / "scenarios"):
         if all((d / f"{n}.toml").is_file() for n in SHIPPED):
@@ -84,6 +85,9 @@ def resolve_scenario(spec: str | Path) -> Path:
     stem = p.stem if p.suffix == ".toml" else p.name
     if stem in SHIPPED:
         return shipped_scenarios()[stem]
+    d = shipped_dir()
+    if d is not None and (d / f"{stem}.toml").is_file():      # another scenario shipped beside them
+        return d / f"{stem}.toml"
     if p.suffix:
         return p            # a missing file: the loader says it cannot read it
     raise ScenarioError(f"cannot read scenario {spec}: neither a file nor a shipped scenario "
