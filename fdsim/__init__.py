@@ -1,13 +1,28 @@
 """fdsim: minimal detectable faults under hybrid Gaussian and bounded uncertainty.
 
-The data flow, one module each:
+The public face (everything a script or a notebook needs)::
 
-scenario file -> :mod:`fdsim.scenario` -> :class:`fdsim.model.Model`
--> sets and MDF (:mod:`fdsim.sets.zonotope`, :mod:`fdsim.sets.invariant`,
-:mod:`fdsim.analysis.gaussian`, :mod:`fdsim.analysis.mdf`, :mod:`fdsim.analysis.core`)
--> simulation (:mod:`fdsim.simulation.engine`, :mod:`fdsim.simulation.detectors`)
--> statistics (:mod:`fdsim.stats`, :mod:`fdsim.study`)
--> report and figures (:mod:`fdsim.report.figures`, :mod:`fdsim.report.markdown`).
+    import fdsim
+    sc = fdsim.load_scenario("vehicle")            # a shipped name or a path
+    system = sc.system                             # or fdsim.System(A=..., ...)
+    an = fdsim.analyse(system, alpha=0.05)         # sets R_z, R_g, R and the MDFs
+    an.mdf                                         # DataFrame, one row per fault
+    res = fdsim.validate(system, runs=20000, seed=1)
+    res.verdicts                                   # DataFrame, one row per verdict
+    fdsim.plot.coverage(res)                       # a matplotlib Figure
+
+The data flow, one folder each: scenario file -> :mod:`fdsim.scenario` ->
+:class:`fdsim.System` -> sets (:mod:`fdsim.sets`) and MDF (:mod:`fdsim.analysis`)
+-> simulation (:mod:`fdsim.simulation`, :mod:`fdsim.methods`) -> statistics
+(:mod:`fdsim.stats`, :mod:`fdsim.study`, :mod:`fdsim.validation`) -> report and
+figures (:mod:`fdsim.report`, :mod:`fdsim.plot`).  The command line
+(:mod:`fdsim.cli`) is a thin layer over the same functions.
+
+Examples
+--------
+>>> import fdsim
+>>> fdsim.load_scenario("vehicle").system.n_y
+2
 """
 import importlib
 
@@ -20,18 +35,26 @@ _LAZY = {
     "FdsimError": "fdsim.errors", "ScenarioError": "fdsim.errors", "SimulationError": "fdsim.errors",
     "StabilityError": "fdsim.errors",
     "Scenario": "fdsim.scenario", "load_scenario": "fdsim.scenario",
+    "SHIPPED": "fdsim.shipped", "shipped_scenarios": "fdsim.shipped",
+    "System": "fdsim.system",
+    "Validation": "fdsim.validation", "validate": "fdsim.validation",
     "Zonotope": "fdsim.sets.zonotope",
 }
-__all__ = [*_LAZY, "__version__"]
+#: Public modules, also loaded on first use (``fdsim.plot`` imports matplotlib).
+_LAZY_MODULES = ("plot",)
+__all__ = [*_LAZY, *_LAZY_MODULES, "__version__"]
 
 
-def __getattr__(name):
+def __getattr__(name: str):
     if name in _LAZY:
         value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'fdsim' has no attribute {name!r}")
+    elif name in _LAZY_MODULES:
+        value = importlib.import_module(f"fdsim.{name}")
+    else:
+        raise AttributeError(f"module 'fdsim' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+    return sorted(set(globals()) | set(_LAZY) | set(_LAZY_MODULES))

@@ -27,8 +27,7 @@ from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
 from fdsim.truth import Truth, truth_from_table
 
 FAULT_UNITS = ("mdf", "absolute")
-#: Default of ``analysis.mrpi_max_terms``: the most powers of ``A - L C`` the mRPI sum may take.
-MRPI_MAX_TERMS = 20_000
+MRPI_MAX_TERMS = tol.MRPI_MAX_TERMS
 
 _TABLES = {
     "plant": ("A", "B", "C", "G", "P", "K"),
@@ -40,6 +39,7 @@ _TABLES = {
                    "u_ref", "jobs", "level", "max_runs"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
+    "units": ("outputs", "faults"),
 }
 _TOP = ("name", "description", *_TABLES, "faults", "truth")
 _SET_KEYS = ("radius", "center", "generators")
@@ -86,6 +86,17 @@ class ComparisonSettings:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
+    """A validated scenario file: the model, the analysis, simulation and
+    comparison settings, the faults and the published reference values.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = fdsim.load_scenario("manipulator")
+    >>> sc.name, sc.system.n_y, [f.label for f in sc.all_faults()][:2]
+    ('manipulator', 2, ['f1', 'f2'])
+    """
+
     name: str
     description: str
     model: Model
@@ -102,6 +113,16 @@ class Scenario:
     path: Path | None = None
     #: Model mismatch of the optional ``[truth]`` table (:class:`fdsim.truth.Truth`).
     truth: Truth | None = None
+    output_units: tuple[str, ...] | None = None
+    fault_units: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def system(self):
+        """The scenario's :class:`fdsim.System` (its model, name and units)."""
+        from fdsim.system import System
+
+        return System.from_model(self.model, name=self.name, output_units=self.output_units,
+                                 fault_units=self.fault_units)
 
     def all_faults(self) -> tuple[FaultSpec, ...]:
         """The faults to simulate: those listed, or every fault at 1 x MDF."""
@@ -307,6 +328,28 @@ def _reference(ref: dict, model: Model) -> dict:
                 reference_mdf={k: as_float(v, f"reference.mdf.{k}", low=0) for k, v in ref_mdf.items()})
 
 
+def _units(doc: dict, model: Model) -> dict:
+    """The optional ``[units]`` table: axis labels for outputs and faults."""
+    labels = [f"f{i}" for i in range(1, model.n_faults["actuator"] + 1)]
+    labels += [f"s{i}" for i in range(1, model.n_faults["sensor"] + 1)]
+    units = _table(doc, "units")
+    out_units = units.get("outputs")
+    if out_units is not None:
+        if not isinstance(out_units, list) or len(out_units) != model.n_y or \
+                not all(isinstance(u, str) for u in out_units):
+            raise ScenarioError(f"units.outputs must be a list of {model.n_y} strings (one per output), "
+                                f"got {out_units!r}")
+        out_units = tuple(out_units)
+    fault_units = units.get("faults", {})
+    if not isinstance(fault_units, dict):
+        raise ScenarioError(f"units.faults must be a table {{f1 = \"...\", s1 = \"...\"}}, got {fault_units!r}")
+    check_keys(fault_units, labels, "units.faults")
+    for k, v in fault_units.items():
+        if not isinstance(v, str):
+            raise ScenarioError(f"units.faults.{k} must be a string, got {v!r}")
+    return dict(output_units=out_units, fault_units=dict(fault_units))
+
+
 def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = None) -> Scenario:
     """Validate a parsed scenario document.
 
@@ -322,12 +365,33 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
                     **_analysis(ana), simulation=_simulation(sim, model), comparison=_comparison(cmp_),
                     faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
-                    path=path, truth=truth_from_table(doc.get("truth"), model))
+                    path=path, truth=truth_from_table(doc.get("truth"), model), **_units(doc, model))
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file (UTF-8 TOML)."""
-    path = Path(path)
+    """Read and validate a scenario file, given by path or by shipped name.
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML file, or the name of a shipped scenario (``"manipulator"``,
+        ``"vehicle"``; see :mod:`fdsim.shipped`).
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; ``.system`` is its :class:`fdsim.System`.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = fdsim.load_scenario("vehicle")
+    >>> sc.name, sc.alpha, sc.system.n_y
+    ('vehicle', 0.05, 2)
+    """
+    from fdsim.shipped import resolve_scenario
+
+    path = resolve_scenario(path)
     try:
         with open(path, "rb") as fh:
             data = fh.read(MAX_FILE_BYTES + 1)
