@@ -40,6 +40,7 @@ _TABLES = {
                    "u_ref", "jobs", "level", "max_runs"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
+    "initial": ("E_0", "mean", "covariance"),
 }
 _TOP = ("name", "description", *_TABLES, "faults", "truth")
 _SET_KEYS = ("radius", "center", "generators")
@@ -102,6 +103,8 @@ class Scenario:
     path: Path | None = None
     #: Model mismatch of the optional ``[truth]`` table (:class:`fdsim.truth.Truth`).
     truth: Truth | None = None
+    #: ``simulation.init = "given"``: the initial law of ``[initial]`` (fdsim.analysis.transient.InitialLaw).
+    initial: object = None
 
     def all_faults(self) -> tuple[FaultSpec, ...]:
         """The faults to simulate: those listed, or every fault at 1 x MDF."""
@@ -319,10 +322,30 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     nm = check_name(doc.get("name", name))
     ana, sim, cmp_ = (_table(doc, k) for k in ("analysis", "simulation", "comparison"))
     model = _model(doc)
+    settings = _simulation(sim, model)
     return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
-                    **_analysis(ana), simulation=_simulation(sim, model), comparison=_comparison(cmp_),
+                    **_analysis(ana), simulation=settings, comparison=_comparison(cmp_),
                     faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
-                    path=path, truth=truth_from_table(doc.get("truth"), model))
+                    path=path, truth=truth_from_table(doc.get("truth"), model),
+                    initial=_initial(doc, model, settings.init))
+
+
+def _initial(doc: dict, model: Model, init: str):
+    """``[initial]`` (for ``simulation.init = "given"``): ``E_0`` a set like ``W_z``
+    (the bounded part of the initial error), ``mean`` and ``covariance`` of its
+    Gaussian part (default 0).  See fdsim.analysis.transient."""
+    if "initial" not in doc:
+        if init == "given":
+            raise ScenarioError('simulation.init = "given" needs a table [initial] with E_0 (and optionally '
+                                'mean, covariance), got none')
+        return None
+    if init != "given":
+        raise ScenarioError(f'[initial] is used only with simulation.init = "given", got init = "{init}"')
+    from fdsim.analysis.transient import make_initial
+
+    t = _table(doc, "initial")
+    E0 = _set(_need(t, "E_0", "initial"), "initial.E_0", model.n_x)
+    return make_initial(model, E0, t.get("mean"), t.get("covariance"))
 
 
 def load_scenario(path: str | Path) -> Scenario:

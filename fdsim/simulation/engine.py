@@ -154,15 +154,17 @@ class SimulationPlan:
     worst_directions: np.ndarray | None
     model: object = None
     plant: dict | None = None
+    initial: object = None          # init = "given": the InitialLaw (E0, mean, cov)
 
     @property
     def n_vertices(self) -> int:
         return 0 if self.worst_signs is None else self.worst_signs.shape[2]
 
 
-def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray):
+def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray, init_set=None):
     """Signs of the impulse response ``d^T C A_cl^j H_W`` and the initial bounded
-    error that maximise ``d^T r_z,K`` for each direction ``d`` (columns)."""
+    error that maximise ``d^T r_z,K`` for each direction ``d`` (columns).  The
+    initial error is taken in ``init_set`` (default: the mRPI set of the analysis)."""
     A_cl, C = model.A_cl, model.C
     H_W = analysis.mrpi.H_W
     n_w = model.W_z.n_generators
@@ -180,7 +182,7 @@ def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray):
     last[n_w:] = np.where((FzHv.T @ directions) >= 0, 1, -1)
     signs[steps - 1] = last
     # Initial bounded error: support point of E_z in direction (C A_cl^{K-1})^T d.
-    E = analysis.mrpi.set
+    E = analysis.mrpi.set if init_set is None else init_set
     g0 = M.T @ directions                          # M = C A_cl^{K-1}
     init = E.center[:, None] + E.generators @ np.where(E.generators.T @ g0 >= 0, 1.0, -1.0)
     return signs, init
@@ -236,8 +238,18 @@ def make_plan(
     fault: FaultInjection | None = None,
     feedback: np.ndarray | None = None,
     u_ref: np.ndarray | None = None,
+    initial=None,
+    worst_directions: np.ndarray | None = None,
 ) -> SimulationPlan:
-    """Precompute the dynamics, the noise model and the fault of one configuration."""
+    """Precompute the dynamics, the noise model and the fault of one configuration.
+
+    ``init = "given"`` draws the initial error from ``initial`` (a
+    :class:`fdsim.analysis.transient.InitialLaw`): its bounded part in ``E0`` by the
+    disturbance model (uniform or random-vertex coefficients, or the support
+    point of the adversary), its Gaussian part from ``N(mean, cov)``; the
+    adversary then targets the vertices of ``R_z,K`` of :mod:`fdsim.analysis.transient`.
+    ``worst_directions`` (columns) overrides the adversary's target directions.
+    """
     if disturbance not in DISTURBANCES:
         raise SimulationError(f"disturbance must be one of {', '.join(DISTURBANCES)}, got {disturbance!r}")
     if init not in INITS:
@@ -246,6 +258,8 @@ def make_plan(
         raise SimulationError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if steps <= onset:
         raise SimulationError(f"steps must be after the fault onset ({onset}), got {steps}")
+    if init == "given" and initial is None:
+        raise SimulationError('init = "given" needs the initial law ([initial]: E_0, mean, covariance)')
     if fault is not None and not (np.isfinite(fault.magnitude) and fault.magnitude >= 0):
         raise SimulationError(f"fault magnitude must be finite and >= 0, got {fault.magnitude}")
     n_x, n_y = model.n_x, model.n_y
@@ -282,14 +296,23 @@ def make_plan(
     T_f[n_x:, n_x] += fr
     signs = w_init = dirs = None
     if disturbance == "worst":
-        if fault is None:
-            dirs = worst_case_directions(analysis.R_z, analysis=analysis)
-            signs, w_init = _worst_case_tables(model, analysis, steps, dirs)
+        init_set = initial.E0 if init == "given" else None
+        if worst_directions is not None:
+            dirs = np.asarray(worst_directions, dtype=float).reshape(n_y, -1)
+            signs, w_init = _worst_case_tables(model, analysis, steps, dirs, init_set)
+        elif fault is None:
+            if init == "given":
+                from fdsim.analysis.transient import bounded_residual_sets
+
+                dirs = worst_case_directions(bounded_residual_sets(model, initial.E0, steps)[-1])
+            else:
+                dirs = worst_case_directions(analysis.R_z, analysis=analysis)
+            signs, w_init = _worst_case_tables(model, analysis, steps, dirs, init_set)
         else:
             fm = analysis.fault(fault.kind, fault.index)
             d = fm.facet_normal if fm.facet_normal is not None else fm.direction
             nrm = np.linalg.norm(d)
-            if n_y <= 2 and nrm > 0 and fm.simulable:
+            if n_y <= 2 and nrm > 0 and fm.simulable and init != "given":
                 # The hardest reachable r_z,K: Frank-Wolfe on log P(x + lambda f + r_g in R),
                 # realised by the same convex combination of sign tables (fdsim.simulation.adversary).
                 tgt = faulty_target(model, analysis, fm, fault.magnitude, steps)
@@ -301,7 +324,7 @@ def make_plan(
                 # Push r_z back across the facet of R ⊕ -R that lambda f* hits (the faulty set
                 # touches R there), or against lambda when no facet is known.
                 dirs = (-d / nrm)[:, None] if nrm > 0 else worst_case_directions(analysis.R_z)[:, :1]
-                signs, w_init = _worst_case_tables(model, analysis, steps, dirs)
+                signs, w_init = _worst_case_tables(model, analysis, steps, dirs, init_set)
     plant = None
     if mode == "plant":
         K = model.K if feedback is None else feedback
@@ -316,15 +339,16 @@ def make_plan(
         u0 = np.zeros(model.B.shape[1]) if u_ref is None else np.asarray(u_ref, float)
         plant = {"K": K, "u_ref": u0}
     gss = analysis.gaussian
+    g_mean, g_cov = (gss.beta, gss.Phi) if init != "given" else (initial.mean, initial.cov)
     return SimulationPlan(
         steps=steps, onset=onset, disturbance=disturbance, init=init, mode=mode, fault=fault,
         n_x=n_x, n_y=n_y, T_healthy=T_h, T_faulty=T_f, p_b=p_b, p_g=p_g,
-        e_g_mean=gss.beta, e_g_factor=_sqrt_factor(gss.Phi),
+        e_g_mean=g_mean, e_g_factor=_sqrt_factor(g_cov),
         H_W=np.hstack([model.E_z @ Hw, -L @ model.F_z @ Hv]),
         c_W=model.E_z @ cw - L @ model.F_z @ cv,
         burn_in=burn_in_steps(model) if init == "stationary" else 0,
         worst_signs=signs, worst_init=w_init, worst_directions=dirs,
-        model=model, plant=plant,
+        model=model, plant=plant, initial=initial if init == "given" else None,
     )
 
 
@@ -350,6 +374,8 @@ def _initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
     e = np.zeros((plan.n_x, n))
     if plan.init == "zero":
         return e
+    if plan.init == "given":
+        return _given_initial_error(plan, rng, n, vert)
     if plan.disturbance == "worst":
         e += plan.worst_init[:, vert]
     elif plan.burn_in:
@@ -367,6 +393,20 @@ def _initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
     z = rng.standard_normal((plan.e_g_factor.shape[1], n))
     e += plan.e_g_mean[:, None] + plan.e_g_factor @ z
     return e
+
+
+def _given_initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
+    """``init = "given"``: ``e_1 = e_z + e_g``, ``e_z`` in ``E0`` (coefficients
+    U[-1, 1], random signs, or the adversary's support point), ``e_g ~ N(mean, cov)``."""
+    E0 = plan.initial.E0
+    if plan.disturbance == "worst":
+        e = plan.worst_init[:, vert].copy()
+    else:
+        xi = np.empty((E0.n_generators, n))
+        _draw_bounded(plan, rng, xi, 0, None)
+        e = E0.center[:, None] + E0.generators @ (2.0 * xi - 1.0)
+    z = rng.standard_normal((plan.e_g_factor.shape[1], n))
+    return e + plan.e_g_mean[:, None] + plan.e_g_factor @ z
 
 
 def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence, n: int,
@@ -445,7 +485,8 @@ class _Tracker:
 
     def update(self, k: int, r: np.ndarray, isolate: bool) -> None:
         plan, c = self.plan, self.c
-        inside = self.d.inside(r)
+        # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
+        inside = self.d.inside_at(k, r) if getattr(self.d, "time_varying", False) else self.d.inside(r)
         c.alarms[k] += self.n - int(np.count_nonzero(inside))
         self._first("alarm", c.first_alarm, k, inside)
         faulty = plan.fault is not None and k >= plan.onset
