@@ -331,7 +331,8 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
 
 
 def _initial(doc: dict, model: Model, init: str):
-    """``[initial]`` (for ``simulation.init = "given"``): ``E_0`` a set like ``W_z``
+    """``[initial]``, the law that ``simulation.init = "given"`` (or ``--init given``)
+    draws the initial error from: ``E_0`` a set like ``W_z``
     (the bounded part of the initial error), ``mean`` and ``covariance`` of its
     Gaussian part (default 0).  See fdsim.analysis.transient."""
     if "initial" not in doc:
@@ -339,8 +340,6 @@ def _initial(doc: dict, model: Model, init: str):
             raise ScenarioError('simulation.init = "given" needs a table [initial] with E_0 (and optionally '
                                 'mean, covariance), got none')
         return None
-    if init != "given":
-        raise ScenarioError(f'[initial] is used only with simulation.init = "given", got init = "{init}"')
     from fdsim.analysis.transient import make_initial
 
     t = _table(doc, "initial")

@@ -242,6 +242,12 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, c
     a Dask client that runs the simulation blocks (same results as a local run)."""
     model = sc.model
     dets = detectors if detectors is not None else build_detectors(sc, analysis, opts)
+    initial = sc.initial if opts.init == "given" else None
+    if detectors is None and initial is not None:
+        # A run from a given initial law: the hybrid detector uses R_k at step k (fdsim.analysis.transient).
+        from fdsim.analysis.transient import per_step_hybrid
+
+        dets = per_step_hybrid(dets, analysis, initial, opts.steps)
     alpha = sc.alpha
     looks = opts.looks
     level = looks.look_level
@@ -264,7 +270,8 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, c
 
     def make(fault, disturbance):
         return make_plan(sim_model, sim_analysis, steps=opts.steps, onset=opts.onset, disturbance=disturbance,
-                         init=opts.init, mode=opts.mode, fault=fault, feedback=feedback, u_ref=u_ref)
+                         init=opts.init, mode=opts.mode, fault=fault, feedback=feedback, u_ref=u_ref,
+                         initial=initial)
 
     def simulate(label, plan, key, decided=None, isolate=True, totals=None):
         """Sample the configuration at the looks until ``decided(counts)`` (one

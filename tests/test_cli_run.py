@@ -58,7 +58,7 @@ def test_result_files_are_byte_identical_whatever_the_jobs(tmp_path, capsys):
     (["--steps", "10"], r"steps must be after the fault onset (10), got 10"),
     (["--disturbance", "gaussian"], "--disturbance must be one of uniform, vertex, worst, got 'gaussian'"),
     (["--mode", "plnt"], "--mode must be one of error, plant, got 'plnt' (did you mean 'plant'?)"),
-    (["--init", "warm"], "--init must be one of stationary, zero, got 'warm'"),
+    (["--init", "warm"], "--init must be one of stationary, zero, given, got 'warm'"),
     (["--jobs", "0"], "--jobs must be >= 1, got 0"),
     (["--magnitude", "-1"], "magnitude must be finite and >= 0, got -1.0"),
     (["--magnitude", "nan"], "magnitude must be finite and >= 0, got nan"),

@@ -198,7 +198,7 @@ def test_bad_settings(veh):
         make_plan(sc.model, an, steps=20, disturbance="gauss")
     with pytest.raises(SimulationError, match=r"mode must be one of error, plant, got 'x'"):
         make_plan(sc.model, an, steps=20, mode="x")
-    with pytest.raises(SimulationError, match=r"init must be one of stationary, zero, got 'hot'"):
+    with pytest.raises(SimulationError, match=r"init must be one of stationary, zero, given, got 'hot'"):
         make_plan(sc.model, an, steps=20, init="hot")
     with pytest.raises(SimulationError, match=r"fault magnitude must be finite and >= 0, got -1"):
         make_plan(sc.model, an, steps=20, fault=FaultInjection("actuator", 1, -1.0))

@@ -57,7 +57,7 @@ from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.zonotope import Zonotope
 
 __all__ = ["InitialLaw", "make_initial", "zero_initial", "delay_directions", "HealthySets", "healthy_sets",
-           "DelayMDFTable", "delay_mdf", "PerStepSetDetector"]
+           "bounded_residual_sets", "DelayMDFTable", "delay_mdf", "PerStepSetDetector", "per_step_hybrid"]
 
 
 # ------------------------------------------------------------------ initial law
@@ -310,3 +310,10 @@ class PerStepSetDetector:
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
         return np.where(inside, 0, 1).astype(np.int64)
+
+
+def per_step_hybrid(detectors, analysis, initial: InitialLaw, steps: int) -> list:
+    """``detectors`` with the one named ``hybrid`` replaced by the per-step detector
+    of the sets ``R_1..R_steps`` from ``initial`` (the other methods unchanged)."""
+    sets = healthy_sets(analysis.model, initial, steps, analysis.alpha, analysis.confidence_set)
+    return [PerStepSetDetector.from_sets("hybrid", sets) if d.name == "hybrid" else d for d in detectors]
