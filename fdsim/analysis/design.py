@@ -136,6 +136,25 @@ class DesignResult:
     evaluations: int
     seconds: float
 
+    def starts_frame(self) -> pd.DataFrame:
+        """One row per start: its objective before and after, rho and evaluations."""
+        return pd.DataFrame([{"start": r.start, "value_start": r.value0, "value": r.value, "rho": r.rho,
+                              "evaluations": r.evaluations,
+                              **{f"L_{i + 1}{j + 1}": r.L[i, j] for i in range(r.L.shape[0])
+                                 for j in range(r.L.shape[1])}} for r in self.starts])
+
+    def summary(self) -> dict:
+        """A JSON-ready summary."""
+        fin = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+        return {"objective": self.options.objective, "rho_max": self.options.rho_max,
+                "L0": self.L0.tolist(), "L": self.L.tolist(), "rho0": self.rho0, "rho": self.rho,
+                "value0": self.value0, "value": self.value, "feasible": self.feasible,
+                "mdf0": {k: fin(v) for k, v in self.mdf0.items()}, "mdf": {k: fin(v) for k, v in self.mdf.items()},
+                "report_delays": list(self.options.report_delays),
+                "mdf_d0": {k: [fin(v) for v in vs] for k, vs in self.mdf_d0.items()},
+                "mdf_d": {k: [fin(v) for v in vs] for k, vs in self.mdf_d.items()},
+                "starts": len(self.starts), "evaluations": self.evaluations, "seconds": self.seconds}
+
     @property
     def feasible(self) -> bool:
         return self.rho <= self.options.rho_max and self.value < BARRIER
@@ -326,14 +345,55 @@ def tradeoff(sc, rho_bounds, options: DesignOptions | None = None, delays=(1, 2,
 
 
 # ------------------------------------------------------------ scenario output
+def settling_steps(model, rtol: float = 1e-3, cap: int = 100_000) -> int:
+    """Smallest ``d`` after which every fault's residual shift stays within
+    ``rtol`` (relative) of its steady value: the steps a run needs after the onset
+    for the steady MDF to apply at its last step."""
+    from fdsim.analysis.mdf import fault_direction
+
+    rho = float(np.max(np.abs(np.linalg.eigvals(model.A_cl))))
+    D = int(min(cap, 50 + 3 * math.ceil(math.log(rtol) / math.log(max(rho, 1e-12)))))
+    need = 1
+    for kind in ("actuator", "sensor"):
+        for i in range(1, model.n_faults[kind] + 1):
+            lam = fault_direction(model, kind, i)
+            nrm = float(np.linalg.norm(lam))
+            if nrm == 0:
+                continue
+            err = np.linalg.norm(delay_directions(model, kind, i, D) - lam, axis=1) / nrm
+            bad = np.nonzero(err > rtol)[0]
+            need = max(need, int(bad[-1]) + 2 if bad.size else 1)
+    return need
+
+
+def designed_scenario(sc, res: DesignResult, name: str) -> str:
+    """The text of ``sc``'s scenario file with the designed gain (see
+    :func:`designed_scenario_text`); the horizon ``simulation.steps`` grows to
+    ``onset + settling_steps`` when the slower observer needs it."""
+    if sc.path is None:
+        raise ScenarioError("the scenario has no file to rewrite (it was not loaded from one)")
+    text = sc.path.read_text(encoding="utf-8")
+    fmt = lambda d: ", ".join(f"{k} {v:.4g}" for k, v in d.items())  # noqa: E731
+    L0 = np.array2string(res.L0, separator=", ", max_line_width=200).replace("\n", "")
+    note = "\n".join([
+        f"DESIGNED by fdsim design (objective {res.options.objective}, rho(A - L C) <= {res.options.rho_max:g}):",
+        f"rho = {res.rho:.4f} (was {res.rho0:.4f}); steady MDFs {fmt(res.mdf)}",
+        f"(with the original gain: {fmt(res.mdf0)}).",
+        f"Original L = {L0}",
+    ])
+    need = sc.simulation.onset + settling_steps(with_gain(sc.model, res.L))
+    return designed_scenario_text(text, res.L, name, note, steps=need if need > sc.simulation.steps else None)
+
+
 def _matrix_toml(M: np.ndarray, indent: str) -> str:
-    rows = [", ".join(f"{v:.10g}" for v in r) for r in np.asarray(M)]
+    rows = [", ".join(repr(float(v)) for v in r) for r in np.asarray(M)]
     return "[[" + ("],\n" + indent + " [").join(rows) + "]]"
 
 
-def designed_scenario_text(text: str, L: np.ndarray, name: str, note: str) -> str:
+def designed_scenario_text(text: str, L: np.ndarray, name: str, note: str, steps: int | None = None) -> str:
     """The scenario file ``text`` with ``[observer] L`` replaced by ``L``, the
-    top-level ``name`` set to ``name`` and ``note`` (one comment block) above ``L``."""
+    top-level ``name`` set to ``name``, ``note`` (one comment block) above ``L``
+    and, when ``steps`` is given, ``[simulation] steps`` set to it."""
     m = re.search(r"(?m)^\[observer\][^\n]*\n", text)
     if m is None:
         raise ScenarioError("scenario file has no [observer] table to rewrite")
@@ -354,6 +414,18 @@ def designed_scenario_text(text: str, L: np.ndarray, name: str, note: str) -> st
     comment = "".join(f"# {line}\n" if line else "#\n" for line in note.splitlines())
     new_sec = sec[:lm.start()] + comment + "L = " + _matrix_toml(L, "    ") + sec[j:]
     out = text[:m.end()] + new_sec + text[sec_end:]
+    if steps is not None:
+        sm = re.search(r"(?m)^\[simulation\][^\n]*\n", out)
+        if sm is None:
+            out += f"\n[simulation]\nsteps = {steps}\n"
+        else:
+            nxt = re.search(r"(?m)^\[", out[sm.end():])
+            end = sm.end() + (nxt.start() if nxt else len(out) - sm.end())
+            body = out[sm.end():end]
+            line = f"steps = {steps}   # long enough for the designed observer's fault transient"
+            body = re.sub(r"(?m)^steps\s*=.*$", line, body, count=1) if re.search(r"(?m)^steps\s*=", body) \
+                else line + "\n" + body
+            out = out[:sm.end()] + body + out[end:]
     if re.search(r"(?m)^name\s*=", out):
         out = re.sub(r'(?m)^name\s*=.*$', f'name = "{name}"', out, count=1)
     else:

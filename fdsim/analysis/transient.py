@@ -57,7 +57,8 @@ from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.zonotope import Zonotope
 
 __all__ = ["InitialLaw", "make_initial", "zero_initial", "delay_directions", "HealthySets", "healthy_sets",
-           "bounded_residual_sets", "DelayMDFTable", "delay_mdf", "PerStepSetDetector", "per_step_hybrid"]
+           "bounded_residual_sets", "DelayMDFTable", "delay_mdf", "scenario_delay_mdf", "PerStepSetDetector",
+           "per_step_hybrid"]
 
 
 # ------------------------------------------------------------------ initial law
@@ -317,3 +318,16 @@ def per_step_hybrid(detectors, analysis, initial: InitialLaw, steps: int) -> lis
     of the sets ``R_1..R_steps`` from ``initial`` (the other methods unchanged)."""
     sets = healthy_sets(analysis.model, initial, steps, analysis.alpha, analysis.confidence_set)
     return [PerStepSetDetector.from_sets("hybrid", sets) if d.name == "hybrid" else d for d in detectors]
+
+
+def scenario_delay_mdf(sc, analysis, delays: int) -> DelayMDFTable:
+    """``MDF_d`` of a scenario, d = 1..``delays``, with the sets its start calls for:
+    the steady ``R`` for ``simulation.init = "stationary"``, the time-varying ``R_k``
+    from ``e_1 = 0`` (``"zero"``) or from ``[initial]`` (``"given"``) otherwise."""
+    onset = sc.simulation.onset
+    init = sc.simulation.init
+    if init == "stationary":
+        return delay_mdf(analysis, delays, onset=onset)
+    initial = sc.initial if init == "given" else zero_initial(analysis.model)
+    sets = healthy_sets(analysis.model, initial, onset + delays, analysis.alpha, analysis.confidence_set)
+    return delay_mdf(analysis, delays, onset=onset, sets=sets)

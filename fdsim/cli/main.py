@@ -77,6 +77,11 @@ def cmd_mdf(args) -> int:
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc), replaces=MDF_FILES) as out:
         rows = write_mdf(sc, an, out)
+        delay_table = None
+        if getattr(args, "delays", None) is not None:
+            from fdsim.cli.delays import parse_delays, write_delay_mdf
+
+            delay_table = write_delay_mdf(sc, an, out, parse_delays(args.delays))
         m = an.mrpi
         if args.json:
             doc = {
@@ -90,6 +95,10 @@ def cmd_mdf(args) -> int:
                 "faults": [{**r, "mdf": r["mdf"] if math.isfinite(r["mdf"]) else None,
                             "detectable": math.isfinite(r["mdf"])} for r in rows],
             }
+            if delay_table is not None:
+                from fdsim.cli.delays import delay_json
+
+                doc["delay_mdf"] = delay_json(delay_table)
             print(json.dumps(doc, indent=2))
             return 0
         print(f"scenario {sc.name}: alpha = {sc.alpha:g}, confidence set = {sc.confidence_set} "
@@ -112,6 +121,12 @@ def cmd_mdf(args) -> int:
         if sc.reference_mdf:
             print(f"reference: {sc.reference_source} of the paper (not reproducible from the printed data; see README)")
         print(f"wrote {shown_path(out / 'mdf.csv')}")
+        if delay_table is not None:
+            from fdsim.cli.delays import delay_rows
+
+            print(f"MDF within d steps of the onset ({delay_table.sets} sets):")
+            print(format_table(*delay_rows(delay_table)))
+            print(f"wrote {shown_path(out / 'mdf_delay.csv')} and mdf_delay.png")
         return 0
 
 
@@ -131,6 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("scenario")
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--out", help="results folder (default results/)")
+    m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset (mdf_delay.csv)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)
     return p
@@ -138,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extend_parser(sub) -> None:
     """Sub-commands defined in other modules register here."""
-    for name in ("run", "plot", "reproduce"):
+    for name in ("run", "plot", "reproduce", "design"):
         try:
             mod = __import__(f"fdsim.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:
