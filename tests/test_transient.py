@@ -139,8 +139,12 @@ def test_given_initial_error_law(vehicle, vehicle_analysis):
     init_b = make_initial(m, Zonotope([0.0, 0.0], [[0.3, 0.1], [0.0, 0.2]]))
     plan = make_plan(m, vehicle_analysis, steps=1, onset=0, init="given", initial=init_b)
     _, rec = simulate_block(plan, [], np.random.SeedSequence(12), 5000, record=True)
-    assert init_b.E0.contains(rec["e0"].T).all()
-    assert np.abs(rec["e0"][0]).max() > 0.35                  # reaches near the vertex |0.3| + |0.1|
+    e0 = rec["e0"]
+    assert init_b.E0.contains(e0.T).all()
+    assert e0[0].max() > 0.35 and e0[0].min() < -0.35          # reaches near both vertices +-(0.3 + 0.1)
+    np.testing.assert_allclose(e0.mean(axis=1), 0.0, atol=0.01)   # symmetric about the centre
+    # uniform coefficients: var(e_0,1) = (0.3^2 + 0.1^2) / 3
+    assert e0[0].var() == pytest.approx((0.09 + 0.01) / 3, rel=0.06)
 
 
 def test_make_plan_needs_the_initial_law(vehicle, vehicle_analysis):
