@@ -19,8 +19,9 @@ def parse_delays(text) -> int:
     return v
 
 
-def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True):
-    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf``); returns the table."""
+def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None):
+    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf`` in ``figure_dir``,
+    default ``out``); returns the table."""
     from fdsim.analysis.transient import scenario_delay_mdf
 
     table = scenario_delay_mdf(sc, analysis, delays)
@@ -30,7 +31,9 @@ def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True):
         from fdsim.report.figures import save_figure
         from fdsim.report.transient_figures import figure_delay_mdf
 
-        save_figure(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), out, "mdf_delay")
+        fdir = Path(out) if figure_dir is None else Path(figure_dir)
+        fdir.mkdir(parents=True, exist_ok=True)
+        save_figure(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), fdir, "mdf_delay")
     return table
 
 
@@ -47,3 +50,14 @@ def delay_json(table) -> dict:
     return {"sets": table.sets, "onset": table.onset, "delays": table.delays,
             "faults": {lab: {"mdf_d": [fin(v) for v in table.mdf(lab)], "steady": fin(table.steady[lab])}
                        for lab in table.records}}
+
+
+def delay_note(table) -> str:
+    """One sentence for the report: where MDF_D stands against the steady MDF."""
+    D = table.delays
+    parts = []
+    for lab in table.records:
+        v, st = float(table.mdf(lab)[D - 1]), table.steady[lab]
+        parts.append(f"{lab} {v:.4g}" + (f" ({v / st:.3f} x steady)" if math.isfinite(v) and st > 0 else ""))
+    return (f"MDF within d = 1..{D} steps of the onset ({table.sets} sets): `mdf_delay.csv` and "
+            f"`figures/mdf_delay.png`; at d = {D}: " + ", ".join(parts) + ".")

@@ -53,6 +53,22 @@ def _float(text, name: str) -> float:
     return v
 
 
+def write_design(sc, out: Path, opts=None):
+    """Design a gain for ``sc`` and write ``<name>_designed.toml``, ``design.csv``
+    and ``design_starts.csv`` in ``out``; returns (result, the designed file's path)."""
+    from fdsim.analysis.design import design_gain, designed_scenario
+
+    res = design_gain(sc, opts)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"{sc.name}_designed"
+    path = out / f"{name}.toml"
+    atomic_write_text(path, designed_scenario(sc, res, name))
+    write_csv(out / "design.csv", res.to_frame())
+    write_csv(out / "design_starts.csv", res.starts_frame())
+    return res, path
+
+
 def options_from_args(args):
     from fdsim._validate import as_choice
     from fdsim.analysis.design import OBJECTIVES, DesignOptions
@@ -81,7 +97,7 @@ def options_from_args(args):
 
 
 def cmd_design(args) -> int:
-    from fdsim.analysis.design import design_gain, designed_scenario, tradeoff
+    from fdsim.analysis.design import tradeoff
     from fdsim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
@@ -91,13 +107,10 @@ def cmd_design(args) -> int:
         if not 0 < rb < 1:
             raise ScenarioError(f"--tradeoff bounds must be in (0, 1), got {rb:g}")
     t0 = time.perf_counter()
-    res = design_gain(sc, opts)
     with output_dir(_out_dir(args, sc) / "design") as out:
+        res, _ = write_design(sc, out, opts)
         name = f"{sc.name}_designed"
-        atomic_write_text(out / f"{name}.toml", designed_scenario(sc, res, name))
         frame = res.to_frame()
-        write_csv(out / "design.csv", frame)
-        write_csv(out / "design_starts.csv", res.starts_frame())
         if rho_bounds:
             from fdsim.report.figures import save_figure
             from fdsim.report.transient_figures import figure_tradeoff

@@ -75,8 +75,13 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None, power_runs: int 
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
+    from fdsim.cli.delays import delay_note, write_delay_mdf
 
-    notes = []
+    delays = write_delay_mdf(sc, an, out, max(1, sc.simulation.steps - sc.simulation.onset),
+                             figure_dir=out / "figures")
+    log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
+
+    notes = [delay_note(delays)]
     own = sc.simulation.runs
     if runs is None:
         n = min(DEFAULT_RUNS, own)
@@ -189,6 +194,15 @@ def cmd_reproduce(args) -> int:
         print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                    "paper_claim", "figures", "seconds"]))
         print(f"wrote {shown(report)} ({time.perf_counter() - t0:.0f} s)")
+        if getattr(args, "design", False):
+            from fdsim.cli.design import write_design
+
+            for sc in scenarios:
+                t1 = time.perf_counter()
+                res, d = write_design(sc, out_base / sc.name / "design")
+                log(f"{sc.name}: gain design ({res.options.objective}), rho {res.rho0:.4f} -> {res.rho:.4f}, "
+                    f"objective {res.value0:.4g} -> {res.value:.4g}; wrote {shown(d)} ({time.perf_counter() - t1:.0f} s)",
+                    t0)
         counts = {k: sum(r.study.verdict_counts()[k] for r in results) for k in ("holds", "violated", "inconclusive")}
         return exit_status(counts, getattr(args, "strict", False))
 
@@ -207,4 +221,6 @@ def register(sub) -> None:
     p.add_argument("--scenarios", help="comma-separated scenario files (default: the shipped ones)")
     p.add_argument("--out", help="results folder (default results/)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
+    p.add_argument("--design", action="store_true",
+                   help="also design an observer gain per scenario (fdsim design; several minutes)")
     p.set_defaults(func=cmd_reproduce)
