@@ -14,7 +14,8 @@ import pytest
 
 from fdsim.analysis.core import analyse
 from fdsim.analysis.design import (BARRIER, DesignOptions, _Objective, design_gain, designed_scenario,
-                                   designed_scenario_text, settling_steps, tradeoff)
+                                   designed_scenario_text, settling_steps, spectral_radius, tradeoff,
+                                   zonotope_norm_2d)
 from fdsim.analysis.transient import delay_mdf
 from fdsim.cli.main import main
 from fdsim.errors import ScenarioError
@@ -66,6 +67,38 @@ def test_objective_barrier_and_baseline(vehicle):
     fast = np.array([[0.7152 - 0.999, 0.0220], [0.2362, 1.3891 + 0.999]])   # A - L C = diag(0.999, -0.999)
     assert obj(fast.ravel()) >= BARRIER
     assert obj.n_eval == 1                                                  # the infeasible one is not analysed
+
+
+def test_planar_zonotope_norm_matches_the_lp():
+    rng = np.random.default_rng(4)
+    for m in (1, 2, 5, 40):
+        G = rng.standard_normal((2, m))
+        if m > 2:
+            G[:, 1] = -3 * G[:, 0]                       # a parallel pair, opposite sign
+        X = rng.standard_normal((6, 2))
+        Z = Zonotope(np.zeros(2), G)
+        want = [Z.norm(x) for x in X]
+        if m == 1:                                       # a segment: finite only along it
+            continue
+        np.testing.assert_allclose(zonotope_norm_2d(G, X), want, rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["vehicle", "manipulator"])
+def test_fast_search_objective_agrees_with_the_analysis(name, request):
+    sc = request.getfixturevalue(name)
+    fast = _Objective(sc, DesignOptions(), 1e-3, fast=True)
+    exact = _Objective(sc, DesignOptions(), 1e-3, fast=False)
+    rng = np.random.default_rng(2)
+    L0 = sc.model.L
+    checked = 0
+    for _ in range(6):
+        L = L0 * (1 + 0.05 * rng.standard_normal(L0.shape)) + 0.01 * rng.standard_normal(L0.shape)
+        if spectral_radius(sc.model, L) > 0.98:
+            continue
+        a, b = fast.mdfs(L)[0], exact.mdfs(L)[0]
+        np.testing.assert_allclose(a, b, rtol=2e-3)       # both outer approximations within rtol 1e-3
+        checked += 1
+    assert checked >= 2
 
 
 @pytest.mark.parametrize("kw,message", [

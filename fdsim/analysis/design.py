@@ -27,7 +27,10 @@ value, without its MDFs being computed.  Each start runs the simplex, then resta
 point up to ``restarts`` times while that still gains.  Several starts (``L_0`` and seeded
 perturbations of it, each shrunk until it satisfies the spectral-radius bound);
 the best feasible end point is kept.  During the search the mRPI set uses the
-looser ``search_rtol``; the reported MDFs use the scenario's ``mrpi_rtol``.
+looser ``search_rtol`` and, for two outputs, a fast evaluation of the same MDFs
+(:func:`fast_residual_generators`, :func:`zonotope_norm_2d`: the polygon's
+facets in ``O(m log m)``); the reported MDFs are those of
+:func:`fdsim.analysis.core.analyse` at the scenario's ``mrpi_rtol``.
 
 Trade-off.  A slower observer (``rho`` near 1) averages the noise over a longer
 window, which shrinks ``R`` relative to the steady fault shift, so the steady MDF
@@ -193,8 +196,8 @@ def spectral_radius(model, L: np.ndarray) -> float:
 class _Objective:
     """The objective with its barrier; counts evaluations."""
 
-    def __init__(self, sc, opts: DesignOptions, rtol: float):
-        self.sc, self.opts, self.rtol = sc, opts, rtol
+    def __init__(self, sc, opts: DesignOptions, rtol: float, fast: bool = False):
+        self.sc, self.opts, self.rtol, self.fast = sc, opts, rtol, fast
         self.model = sc.model
         self.shape = self.model.L.shape
         self.n_eval = 0
@@ -210,6 +213,10 @@ class _Objective:
     def mdfs(self, L):
         """(steady MDFs, MDF_d at the objective delay or None, at the bound delay or None)."""
         m = with_gain(self.model, L)
+        if self.fast and m.n_y == 2:
+            G = fast_residual_generators(m, self.sc.alpha, self.sc.confidence_set, self.rtol)
+            if G is not None:
+                return self._fast_mdfs(m, 2.0 * G)
         an = analyse(m, self.sc.alpha, self.sc.confidence_set, self.rtol,
                      "facets" if self.sc.mdf_method == "auto" else self.sc.mdf_method)
         steady = np.array([f.mdf for f in an.faults])
@@ -217,6 +224,20 @@ class _Objective:
         for slot, d in ((1, self.opts.delay if self.opts.objective == "delay" else None), (2, self.opts.mdf_d_delay)):
             if d is not None:
                 out[slot] = _mdf_at_delay(an, d)
+        return tuple(out)
+
+    def _fast_mdfs(self, m, D: np.ndarray):
+        """The MDFs of :meth:`mdfs` as ``1 / ||lambda||_{R ⊕ -R}`` by :func:`zonotope_norm_2d`."""
+        from fdsim.analysis.mdf import FAULT_KINDS, fault_direction
+
+        faults = [(k, i) for k in FAULT_KINDS for i in range(1, m.n_faults[k] + 1)]
+        with np.errstate(divide="ignore"):
+            out = [1.0 / zonotope_norm_2d(D, np.array([fault_direction(m, k, i) for k, i in faults])), None, None]
+            for slot, d in ((1, self.opts.delay if self.opts.objective == "delay" else None),
+                            (2, self.opts.mdf_d_delay)):
+                if d is not None:
+                    lam = np.array([delay_directions(m, k, i, d)[-1] for k, i in faults])
+                    out[slot] = 1.0 / zonotope_norm_2d(D, lam)
         return tuple(out)
 
     def __call__(self, x) -> float:
@@ -282,7 +303,7 @@ def design_gain(sc, options: DesignOptions | None = None, progress=None) -> Desi
     rho0 = model.spectral_radius
     # A start outside the bound on rho gets barrier values that fall with rho, so the
     # simplex first moves into the feasible set.
-    obj = _Objective(sc, opts, opts.search_rtol)
+    obj = _Objective(sc, opts, opts.search_rtol, fast=True)
     rng = np.random.default_rng(np.random.SeedSequence([int(opts.seed), 0x4C]))
     starts = []
     best_x, best_v = None, math.inf
@@ -431,3 +452,58 @@ def designed_scenario_text(text: str, L: np.ndarray, name: str, note: str, steps
     else:
         out = f'name = "{name}"\n' + out
     return out
+
+
+# ---------------------------------------------------- fast MDF for the search
+#: The search checks the mRPI contraction every this many terms (the analysis
+#: checks every term; the outer approximation is valid either way).
+CONTRACTION_STRIDE = 8
+
+
+def zonotope_norm_2d(G: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``||x||_Z`` for the centred planar zonotope ``Z = <0, G>`` and each row of ``X``.
+
+    The polygon's edges are the generators sorted by angle (folded to the upper
+    half-plane); edge ``j`` starts at ``v_j = -sum_i g_i + 2 sum_{i<j} g_i`` and has
+    outward normal ``n_j = (g_j,y, -g_j,x)``, offset ``h_j = n_j . v_j``, so
+    ``||x||_Z = max_j |n_j . x| / h_j`` (the facets of Lemma 2.1, in O(m log m)).
+    """
+    G = G[:, np.abs(G).sum(axis=0) > 0]
+    flip = (G[1] < 0) | ((G[1] == 0) & (G[0] < 0))
+    G = np.where(flip, -G, G)
+    G = G[:, np.argsort(np.arctan2(G[1], G[0]), kind="stable")]
+    starts = -G.sum(axis=1, keepdims=True) + 2.0 * (np.cumsum(G, axis=1) - G)
+    N = np.stack([G[1], -G[0]])
+    h = np.einsum("ij,ij->j", N, starts)
+    ok = h > 0
+    return np.max(np.abs(np.asarray(X, float) @ N[:, ok]) / h[ok], axis=1)
+
+
+def fast_residual_generators(model, alpha: float, confidence_set: str, rtol: float) -> np.ndarray | None:
+    """Generators of ``R`` (18a) in the residual space for the search: the mRPI
+    outer approximation of Rakovic et al. (``(1 - a)^{-1} F_s``, contraction checked
+    every :data:`CONTRACTION_STRIDE` terms), mapped by ``C``, with ``F_z V_z`` and
+    ``R_g`` (Theorem 5.1).  ``None`` when ``W`` is not full-dimensional."""
+    from fdsim.analysis.gaussian import confidence_zonotope, steady_state
+    from fdsim.sets.zonotope import Zonotope
+
+    A_cl, C = model.A_cl, model.C
+    H_W = np.hstack([model.E_z @ model.W_z.generators, -(model.L @ model.F_z) @ model.V_z.generators])
+    n = A_cl.shape[0]
+    if np.linalg.matrix_rank(H_W) < n:
+        return None
+    A_h, b_h = Zonotope(np.zeros(n), H_W).halfspaces()
+    blocks, Ai = [], H_W
+    a = math.inf
+    for s in range(1, 20_001):
+        blocks.append(C @ Ai)
+        Ai = A_cl @ Ai
+        if s % CONTRACTION_STRIDE == 0:
+            a = float(np.max(np.abs(A_h @ Ai).sum(axis=1) / b_h))          # A^s W ⊆ a W
+            if a < 1 and a / (1 - a) <= rtol:
+                break
+    if not a < 1:
+        return None
+    gss = steady_state(model)
+    conf = confidence_zonotope(gss.mu, gss.Q, alpha, confidence_set)
+    return np.hstack([np.hstack(blocks) / (1 - a), model.F_z @ model.V_z.generators, conf.set.generators])

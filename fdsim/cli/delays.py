@@ -52,12 +52,14 @@ def delay_json(table) -> dict:
                        for lab in table.records}}
 
 
-def delay_note(table) -> str:
-    """One sentence for the report: where MDF_D stands against the steady MDF."""
+def delay_note(table, name: str) -> str:
+    """One sentence for the report (links relative to the report, which sits
+    beside the scenario folder ``name``): where MDF_D stands against the steady MDF."""
     D = table.delays
     parts = []
     for lab in table.records:
         v, st = float(table.mdf(lab)[D - 1]), table.steady[lab]
         parts.append(f"{lab} {v:.4g}" + (f" ({v / st:.3f} x steady)" if math.isfinite(v) and st > 0 else ""))
-    return (f"MDF within d = 1..{D} steps of the onset ({table.sets} sets): `mdf_delay.csv` and "
-            f"`figures/mdf_delay.png`; at d = {D}: " + ", ".join(parts) + ".")
+    return (f"MDF within d = 1..{D} steps of the onset ({table.sets} sets): [mdf_delay.csv]({name}/mdf_delay.csv), "
+            f"figure [png]({name}/figures/mdf_delay.png), [pdf]({name}/figures/mdf_delay.pdf); at d = {D}: "
+            + ", ".join(parts) + ".")

@@ -81,7 +81,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None, power_runs: int 
                              figure_dir=out / "figures")
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
 
-    notes = [delay_note(delays)]
+    notes = [delay_note(delays, sc.name)]
     own = sc.simulation.runs
     if runs is None:
         n = min(DEFAULT_RUNS, own)
