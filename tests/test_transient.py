@@ -319,3 +319,20 @@ def test_per_step_false_alarm_large():
     df = check_per_step_false_alarm(an, hs, CheckSettings(runs=50_000, seed=98),
                                     worst_steps=[1, 2, 3, 4, 5, 8, 12, 20, 30])
     assert (df.verdict == "holds").all(), df[df.verdict != "holds"]
+
+
+def test_cli_run_from_a_given_start_uses_per_step_sets(tmp_path):
+    # fdsim run on a scenario with init = "given": the hybrid detector uses R_k and
+    # holds from k = 1; the bounded-only method keeps its steady set and alarms at first.
+    from fdsim.cli.main import main
+    import pandas as pd
+
+    rc = main(["run", str(GIVEN), "--runs", "1500", "--no-power", "--methods", "hybrid,bounded",
+               "--disturbance", "uniform", "--out", str(tmp_path)])
+    assert rc == 0
+    ps = pd.read_csv(tmp_path / "vehicle_given" / "per_step.csv")
+    healthy = ps[(ps.fault == "none") & (ps.k <= 10)]
+    hyb = healthy[healthy.method == "hybrid"]
+    assert (hyb.hi <= 0.05).all(), hyb
+    first = healthy[(healthy.method == "bounded") & (healthy.k == 1)]
+    assert float(first.rate.iloc[0]) > 0.9

@@ -69,7 +69,8 @@ def fault_trajectory(sc, analysis, fault, *, scale: float = 1.0, seed: int | Non
     mag = scale * fault.mdf if math.isfinite(fault.mdf) else 0.0
     plan = make_plan(sc.model, analysis, steps=steps, onset=onset, disturbance=disturbance, init=s.init,
                      mode=s.mode, fault=FaultInjection(fault.kind, fault.index, mag), feedback=None,
-                     u_ref=None if s.u_ref is None else np.array(s.u_ref))
+                     u_ref=None if s.u_ref is None else np.array(s.u_ref),
+                     initial=sc.initial if s.init == "given" else None)
     _, rec = simulate_block(plan, [], trajectory_seed(seed, fault.label, scale, disturbance), 1, record=True)
     return rec["r"][:, :, 0].copy()
 

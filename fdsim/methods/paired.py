@@ -193,7 +193,8 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
 
     def simulate(label, fault, key):
         plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
-                         mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref)
+                         mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref,
+                         initial=sc.initial if opts.init == "given" else None)
         cb = (lambda done: progress(label, done, opts.runs)) if progress else None
         return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), opts.jobs, cb)
 
