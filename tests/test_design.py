@@ -244,3 +244,17 @@ def test_cli_mdf_delays(tmp_path, capsys):
     assert "MDF within d steps" in capsys.readouterr().out
     rc = main(["mdf", "scenarios/vehicle.toml", "--delays", "0", "--out", str(tmp_path)])
     assert rc == 2 and "--delays must be >= 1, got 0" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_default_design_of_case_ii_beats_the_target(vehicle):
+    # Target: an independent Nelder-Mead search with rho <= 0.98 reached
+    # (0.109, 0.065, 0.102, 0.156) from (0.2298, 0.2601, 0.2263, 0.3133): largest ratio 0.498.
+    res = design_gain(vehicle)
+    assert res.rho <= 0.98
+    assert res.value <= 0.498
+    assert all(res.mdf[k] <= 0.5 * res.mdf0[k] for k in res.mdf0)
+    sc = scenario_from_dict(tomllib.loads(designed_scenario(vehicle, res, "vehicle_designed")))
+    fa, miss, _ = _verdicts(sc, 1.0, 20000)
+    assert fa == ["holds"] * 3
+    assert all(m.verdict.value == "holds" for m in miss.values()), miss
