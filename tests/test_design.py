@@ -189,8 +189,7 @@ def _verdicts(sc, magnitude, runs, disturbances=None):
     fa = [check_rate(r.alarms, r.runs, sc.alpha, opts.level).verdict.value
           for r in res.false_alarm.itertuples()]
     det = res.detection
-    miss = {(r.fault, r.disturbance): check_rate(round(r.miss_rate * r.runs), r.runs, sc.alpha, opts.level)
-            for r in det.itertuples()}
+    miss = {(r.fault, r.disturbance): check_rate(r.misses, r.runs, sc.alpha, opts.level) for r in det.itertuples()}
     return fa, miss, det
 
 

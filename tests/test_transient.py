@@ -333,6 +333,6 @@ def test_cli_run_from_a_given_start_uses_per_step_sets(tmp_path):
     ps = pd.read_csv(tmp_path / "vehicle_given" / "per_step.csv")
     healthy = ps[(ps.fault == "none") & (ps.k <= 10)]
     hyb = healthy[healthy.method == "hybrid"]
-    assert (hyb.hi <= 0.05).all(), hyb
+    assert (hyb.ci_high <= 0.05).all(), hyb
     first = healthy[(healthy.method == "bounded") & (healthy.k == 1)]
     assert float(first.rate.iloc[0]) > 0.9
