@@ -213,7 +213,7 @@ class _Objective:
     def mdfs(self, L):
         """(steady MDFs, MDF_d at the objective delay or None, at the bound delay or None)."""
         m = with_gain(self.model, L)
-        if self.fast and m.n_y == 2:
+        if self.fast and m.n_y == 2 and self.sc.confidence_set != "calibrated":
             G = fast_residual_generators(m, self.sc.alpha, self.sc.confidence_set, self.rtol)
             if G is not None:
                 return self._fast_mdfs(m, 2.0 * G)

@@ -182,7 +182,13 @@ def healthy_sets(model, initial: InitialLaw, steps: int, alpha: float, confidenc
         mu = C @ m + model.F_g @ model.v_mean                       # (10), step by step
         Q = C @ P @ C.T + FQF
         Q = 0.5 * (Q + Q.T)
-        conf = confidence_zonotope(mu, Q, alpha, confidence_set)    # Theorem 5.1
+        if confidence_set == "calibrated":
+            # The smallest box that still covers every vertex of this step's R_z,k (fdsim.analysis.calibration).
+            from fdsim.analysis.calibration import calibrated_confidence
+
+            conf = calibrated_confidence(R_z[k], mu, Q, alpha)
+        else:
+            conf = confidence_zonotope(mu, Q, alpha, confidence_set)    # Theorem 5.1
         Rg = Zonotope(conf.set.center, gaussian_scale * conf.set.generators)
         mus.append(mu)
         Qs.append(Q)
