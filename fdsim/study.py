@@ -261,7 +261,10 @@ def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, c
         if per_model is None:
             return dets
         if disturbance not in per_model:
-            per_model[disturbance] = build_detectors(sc, analysis, opts, disturbance=disturbance)
+            built = build_detectors(sc, analysis, opts, disturbance=disturbance)
+            if initial is not None:         # keep the per-step hybrid detector of a given start
+                built = [next(x for x in dets if x.name == "hybrid") if d.name == "hybrid" else d for d in built]
+            per_model[disturbance] = built
         return per_model[disturbance]
     feedback = model.K if opts.mode == "plant" else None     # "lqr" is solved only when used
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
