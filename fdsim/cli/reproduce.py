@@ -34,7 +34,7 @@ def cmd_reproduce(args) -> int:
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
     report, results = reproduce(args.scenarios, args.out or "results", runs=runs, power_runs=power_runs,
                                 jobs=jobs, scale=scale, progress=None, command=_command(args),
-                                **analysis_overrides(args))
+                                design=args.design, **analysis_overrides(args))
     print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                "paper_claim", "figures", "seconds"]))
     print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
@@ -61,4 +61,6 @@ def register(sub) -> None:
     add_analysis_options(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
+    p.add_argument("--design", action="store_true",
+                   help="also design an observer gain per scenario (fdsim design; several minutes)")
     p.set_defaults(func=cmd_reproduce)

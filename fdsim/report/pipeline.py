@@ -71,7 +71,8 @@ def fault_trajectory(sc, analysis, fault, *, scale: float = 1.0, seed: int | Non
     mag = scale * fault.mdf if math.isfinite(fault.mdf) else 0.0
     plan = make_plan(sc.model, analysis, steps=steps, onset=onset, disturbance=disturbance, init=s.init,
                      mode=s.mode, fault=FaultInjection(fault.kind, fault.index, mag), feedback=None,
-                     u_ref=None if s.u_ref is None else np.array(s.u_ref))
+                     u_ref=None if s.u_ref is None else np.array(s.u_ref),
+                     initial=sc.initial if s.init == "given" else None)
     _, rec = simulate_block(plan, [], trajectory_seed(seed, fault.label, scale, disturbance), 1, record=True)
     return rec["r"][:, :, 0].copy()
 
@@ -140,7 +141,8 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
         for mm in mags:
             plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
                              init=opts.init, mode=opts.mode, fault=FaultInjection(f.kind, f.index, mm * f.mdf),
-                             feedback=None, u_ref=None if s.u_ref is None else np.array(s.u_ref))
+                             feedback=None, u_ref=None if s.u_ref is None else np.array(s.u_ref),
+                             initial=sc.initial if opts.init == "given" else None)
             key = f"power own {label} x{mm:g}"
             cb = (lambda done, key=key: progress(key, done, runs)) if progress else None
             res = run(plan, dets, runs, config_seed(opts.seed, "power-own-mdf", label, mm, dist), opts.jobs, cb,

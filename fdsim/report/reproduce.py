@@ -84,8 +84,13 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
+    from fdsim.report.delays import delay_note, write_delay_mdf
 
-    notes = []
+    delays = write_delay_mdf(sc, an, out, max(1, sc.simulation.steps - sc.simulation.onset),
+                             figure_dir=out / "figures")
+    log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
+
+    notes = [delay_note(delays, sc.name)]
     own = sc.simulation.runs
     if runs is None:
         n = min(DEFAULT_RUNS, own)
@@ -136,14 +141,16 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
               power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
               progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
-              confidence_set: str | None = None) -> tuple[Path, list]:
+              confidence_set: str | None = None, design: bool = False) -> tuple[Path, list]:
     """Reproduce every result of the scenarios (default: the shipped ones) and
     write ``REPORT.md`` into ``out``.
 
     Every scenario is loaded and validated, and the output folder checked,
     before any work.  ``alpha`` and ``confidence_set`` override every
-    scenario's ``[analysis]``.  Returns the report's path and the per-scenario
-    results.
+    scenario's ``[analysis]``.  With ``design``, an observer gain is also
+    designed for each scenario (:func:`fdsim.analysis.design.design_gain`, in
+    ``<out>/<name>/design/``; several minutes).  Returns the report's path and
+    the per-scenario results.
 
     Examples
     --------
@@ -190,6 +197,15 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         bad = write_report(report, text)
         if bad:
             raise FdsimError(f"{shown(report)} links to missing files: {', '.join(bad)}")
+        if design:
+            from fdsim.report.design import write_design
+
+            for sc in loaded:
+                t1 = time.perf_counter()
+                res, d = write_design(sc, out_base / sc.name / "design")
+                log(f"{sc.name}: gain design ({res.options.objective}), rho {res.rho0:.4f} -> {res.rho:.4f}, "
+                    f"objective {res.value0:.4g} -> {res.value:.4g}; wrote {shown(d)} "
+                    f"({time.perf_counter() - t1:.0f} s)", t0)
     return Path(out) / "REPORT.md", results
 
 
