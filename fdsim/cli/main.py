@@ -177,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_analysis_options(m)
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--out", help="results folder (default: results/)")
-    m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset (mdf_delay.csv)")
+    m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset, in mdf_delay.csv (default: none)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)
     return p
