@@ -41,10 +41,8 @@ from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS  # noqa: F401  (re-export
 from fdsim.stats import (Looks, Verdict, check_rate, clopper_pearson, combine, delay_summary, isolation_summary,
                          per_step_table, worst_vertex)
 from fdsim.truth import Truth, simulation_analysis
+from fdsim.tolerances import TRANSIENT_RTOL
 
-#: The miss-rate verdict needs the noise-free residual at step K within this
-#: relative distance of its steady value lambda f.
-TRANSIENT_RTOL = 1e-3
 ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Theorem 5.2 bounds the "
                   "per-step rate, not this")
 

@@ -1,5 +1,11 @@
 """All numerical tolerances in one place.  Functions expose them as keyword
-arguments whose defaults come from here."""
+arguments whose defaults come from here; each comment names the module that
+uses the tolerance where it is not obvious.
+
+Parameters of a method that are not tolerances (block sizes, limits on facet
+counts beyond those below, mixture weights of the importance sampler, exit
+codes, figure sizes) live beside the code that uses them.
+"""
 
 #: Generators with a Euclidean norm below this (relative to the largest) are zero.
 ZERO_GENERATOR_RTOL = 1e-12
@@ -83,3 +89,21 @@ ADVERSARY_GAP_TOL = 1e-6
 #: Largest facet count of R for which healthy worst-case runs with n_y >= 3 search
 #: the vertex of smallest coverage (the spherical-radial rule costs facets x directions).
 ADVERSARY_MAX_FACETS = 20_000
+
+# ------------------------------------------------ simulation, statistics and report
+#: Computed/reference ratios closer than this (relative) count as one common factor.
+RATIO_SPREAD_RTOL = 1e-3      # report/markdown.py
+#: Relative tolerance between the MDFs in ``mdf.csv`` and the recomputed ones.
+MDF_RTOL = 1e-6      # report/pipeline.py
+#: The miss-rate verdict needs the noise-free residual at step K within this
+#: relative distance of its steady value lambda f.
+TRANSIENT_RTOL = 1e-3      # study.py
+#: Eigenvalues of the residual covariance below this, relative to the largest
+#: (or absolutely, if all are zero), make it singular.
+SINGULAR_RTOL = 1e-12      # methods/compare.py
+#: Convergence of the filterpy Riccati iteration: largest change of the gain
+#: between two steps, relative to the gain.
+KALMAN_ITER_RTOL = 1e-14      # methods/compare.py
+#: The stationary bounded error is drawn by a burn-in long enough that the
+#: neglected tail is below this fraction of the residual response.
+BURN_IN_RTOL = 1e-3      # simulation/engine.py

@@ -100,3 +100,16 @@ def test_choices_are_defined_once():
     for name in ("DISTURBANCES", "INITS", "MODES"):
         assert getattr(engine, name) is getattr(choices, name)
     assert scenario.METHODS is choices.METHODS
+
+
+def test_tolerances_are_defined_in_one_module():
+    # Every module-level *_RTOL, *_ATOL or *_TOL constant is assigned in
+    # fdsim/tolerances.py; other modules import it from there.
+    import re
+
+    pattern = re.compile(r"^[A-Z][A-Z0-9_]*_(RTOL|ATOL|TOL)\s*(:[^=]*)?=", re.M)
+    strays = [f"{p.relative_to(PKG.parent)}: {m.group(0).split('=')[0].strip()}"
+              for p in sorted(PKG.rglob("*.py")) if p.name != "tolerances.py"
+              for m in pattern.finditer(p.read_text(encoding="utf-8"))]
+    assert not strays, strays
+    assert pattern.search("FOO_RTOL = 1e-3\n") and not pattern.search("from x import FOO_RTOL\n")

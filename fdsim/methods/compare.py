@@ -80,6 +80,7 @@ from scipy import linalg, stats as _st
 from fdsim.analysis.core import Analysis, analyse
 from fdsim.errors import SimulationError
 from fdsim.sets.zonotope import Zonotope
+from fdsim.tolerances import SINGULAR_RTOL, KALMAN_ITER_RTOL
 
 #: Variance of one bounded generator coefficient under each disturbance model
 #: of :mod:`fdsim.simulation.engine` (``worst`` drives the inputs to vertices: variance 1).
@@ -87,12 +88,6 @@ BOUNDED_VARIANCE = {"uniform": 1.0 / 3.0, "vertex": 1.0, "worst": 1.0}
 #: The bounded model whose moments the chi-square test is matched to, by the
 #: disturbance model it is judged under (see the module docstring for ``worst``).
 CHI2_MATCHED_MODEL = {"uniform": "uniform", "vertex": "vertex", "worst": "uniform"}
-#: Eigenvalues of the residual covariance below this, relative to the largest
-#: (or absolutely, if all are zero), make it singular.
-SINGULAR_RTOL = 1e-12
-#: Convergence of the filterpy Riccati iteration: largest change of the gain
-#: between two steps, relative to the gain.
-KALMAN_ITER_RTOL = 1e-14
 
 
 class ComparisonError(SimulationError):

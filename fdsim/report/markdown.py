@@ -17,13 +17,12 @@ from pathlib import Path
 from fdsim._format import number
 from fdsim.io import atomic_write_text
 from fdsim.methods.claim import claim_summary, render_claim
+from fdsim.tolerances import RATIO_SPREAD_RTOL
 
 #: ``[text](target)`` and ``![alt](target)``, with an optional title.
 _LINK = re.compile(r"!?\[(?P<text>[^\]]*)\]\((?P<target>[^)\s]+)(?:\s+\"[^\"]*\")?\)")
 _EXTERNAL = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*:")      # http:, https:, mailto: ...
 
-#: Computed/reference ratios closer than this (relative) count as one common factor.
-RATIO_SPREAD_RTOL = 1e-3
 METHOD_TITLES = {"hybrid": "hybrid (this method)", "bounded": "bounded-only", "chi2": "chi-square"}
 
 

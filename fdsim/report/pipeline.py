@@ -25,11 +25,10 @@ from fdsim.io import shown, write_csv
 from fdsim.report.tables import write_mdf
 from fdsim.errors import FdsimError
 from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
+from fdsim.tolerances import MDF_RTOL
 
 #: Result files of ``fdsim run`` that the figures read.
 STUDY_FILES = ("per_step.csv", "summary.json")
-#: Relative tolerance between the MDFs in ``mdf.csv`` and the recomputed ones.
-MDF_RTOL = 1e-6
 
 
 @dataclass(frozen=True)

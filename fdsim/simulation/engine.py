@@ -48,12 +48,10 @@ import numpy as np
 from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
 from fdsim.simulation.adversary import faulty_target, healthy_target
+from fdsim.tolerances import BURN_IN_RTOL
 
 #: Runs per block: the unit of randomness.  Changing it changes the numbers.
 BLOCK_RUNS = 16384
-#: The stationary bounded error is drawn by a burn-in long enough that the
-#: neglected tail is below this fraction of the residual response.
-BURN_IN_RTOL = 1e-3
 
 
 @dataclass(frozen=True)
