@@ -208,3 +208,31 @@ def check_covariance(Q: np.ndarray, name: str, atol: float, sym_rtol: float) -> 
         if lam < -atol * scale:
             raise ScenarioError(f"{name} must be symmetric positive semidefinite, got smallest eigenvalue {lam:.3g}")
     return Q
+
+
+#: The keys of a bounded set given as a table.
+SET_KEYS = ("radius", "center", "generators")
+
+
+def as_set(value, name: str, dim: int):
+    """A bounded set in R^dim from a table: ``{radius = r}`` (a box, ``r`` a scalar
+    or a vector, with an optional ``center``) or ``{center, generators}``."""
+    from fdsim.sets.zonotope import Zonotope
+
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{name} must be a table {{radius = ...}} or {{center = ..., generators = ...}}, got {value!r}")
+    check_keys(value, SET_KEYS, name)
+    if "radius" in value:
+        if "generators" in value:
+            raise ScenarioError(f"{name} must give either radius or generators, got both")
+        r = value["radius"]
+        r = np.full(dim, as_float(r, f"{name}.radius")) if np.isscalar(r) else as_vector(r, f"{name}.radius", dim)
+        if np.any(r < 0):
+            raise ScenarioError(f"{name}.radius must be >= 0, got {r[r < 0][0]:g}")
+        c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
+        return Zonotope(c, np.diag(r))
+    if "generators" not in value:
+        raise ScenarioError(f"{name} must give radius or generators, got neither")
+    H = as_matrix(value["generators"], f"{name}.generators", (dim, None), f"{dim} x number of generators")
+    c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
+    return Zonotope(c, H)

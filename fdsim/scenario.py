@@ -13,16 +13,14 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from fdsim import tolerances as tol
 from fdsim.choices import DISTURBANCES, INITS, METHODS, MODES
-from fdsim._validate import as_choice, as_float, as_int, as_matrix, as_vector, check_keys
+from fdsim._validate import as_set, as_choice, as_float, as_int, as_matrix, as_vector, check_keys
 from fdsim.errors import ScenarioError
 from fdsim.analysis.gaussian import CONFIDENCE_SETS
 from fdsim.analysis.mdf import FAULT_KINDS
 from fdsim.model import Model, make_model
-from fdsim.sets.zonotope import Zonotope
 from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
 from fdsim.truth import Truth, truth_from_table
 
@@ -43,7 +41,6 @@ _TABLES = {
     "initial": ("E_0", "mean", "covariance"),
 }
 _TOP = ("name", "description", *_TABLES, "faults", "truth")
-_SET_KEYS = ("radius", "center", "generators")
 _FAULT_KEYS = ("kind", "index", "magnitude", "unit")
 
 
@@ -134,27 +131,6 @@ class Scenario:
         return tuple(FaultSpec(k, i) for k in FAULT_KINDS for i in range(1, self.model.n_faults[k] + 1))
 
 
-def _set(value, name: str, dim: int) -> Zonotope:
-    """A bounded set: ``{radius = r}`` (box, scalar or vector) or ``{center, generators}``."""
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{name} must be a table {{radius = ...}} or {{center = ..., generators = ...}}, got {value!r}")
-    check_keys(value, _SET_KEYS, name)
-    if "radius" in value:
-        if "generators" in value:
-            raise ScenarioError(f"{name} must give either radius or generators, got both")
-        r = value["radius"]
-        r = np.full(dim, as_float(r, f"{name}.radius")) if np.isscalar(r) else as_vector(r, f"{name}.radius", dim)
-        if np.any(r < 0):
-            raise ScenarioError(f"{name}.radius must be >= 0, got {r[r < 0][0]:g}")
-        c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
-        return Zonotope(c, np.diag(r))
-    if "generators" not in value:
-        raise ScenarioError(f"{name} must give radius or generators, got neither")
-    H = as_matrix(value["generators"], f"{name}.generators", (dim, None), f"{dim} x number of generators")
-    c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
-    return Zonotope(c, H)
-
-
 def _need(table: dict, key: str, where: str):
     if key not in table:
         raise ScenarioError(f"missing {where}.{key}")
@@ -219,8 +195,8 @@ def _model(doc: dict) -> Model:
     E_z_arr = as_matrix(E_z, "bounded.E_z", (A.shape[0], None), "n_x x n_wz")
     C_arr = as_matrix(_need(plant, "C", "plant"), "plant.C", (None, A.shape[0]), "n_y x n_x")
     F_z_arr = as_matrix(F_z, "bounded.F_z", (C_arr.shape[0], None), "n_y x n_vz")
-    W_z = _set(_need(bnd, "W_z", "bounded"), "bounded.W_z", E_z_arr.shape[1])
-    V_z = _set(_need(bnd, "V_z", "bounded"), "bounded.V_z", F_z_arr.shape[1])
+    W_z = as_set(_need(bnd, "W_z", "bounded"), "bounded.W_z", E_z_arr.shape[1])
+    V_z = as_set(_need(bnd, "V_z", "bounded"), "bounded.V_z", F_z_arr.shape[1])
     prefix = {k: f"plant.{k}" for k in _TABLES["plant"]}
     prefix |= {"L": "observer.L"} | {k: f"bounded.{k}" for k in _TABLES["bounded"]}
     prefix |= {k: f"gaussian.{k}" for k in _TABLES["gaussian"]}
@@ -386,7 +362,7 @@ def _initial(doc: dict, model: Model, init: str):
     from fdsim.analysis.transient import make_initial
 
     t = _table(doc, "initial")
-    E0 = _set(_need(t, "E_0", "initial"), "initial.E_0", model.n_x)
+    E0 = as_set(_need(t, "E_0", "initial"), "initial.E_0", model.n_x)
     return make_initial(model, E0, t.get("mean"), t.get("covariance"))
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fdsim import tolerances as tol
-from fdsim._validate import as_float, as_matrix, as_vector, check_covariance, check_keys
+from fdsim._validate import as_float, as_matrix, as_set, as_vector, check_covariance, check_keys
 from fdsim.errors import ScenarioError
 from fdsim.sets.zonotope import Zonotope
 
@@ -40,7 +40,6 @@ from fdsim.sets.zonotope import Zonotope
 TRUTH_PARAMETERS = ("Q_w", "Q_v", "w_mean", "v_mean", "W_z", "V_z")
 SCALE = "_scale"
 TRUTH_KEYS = tuple(k for p in TRUTH_PARAMETERS for k in (p, p + SCALE))
-_SET_KEYS = ("radius", "center", "generators")
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,28 +86,6 @@ def _plain(v):
     return v
 
 
-def _set(value, name: str, nominal: Zonotope) -> Zonotope:
-    """A replacement bounded set in the space of ``nominal``."""
-    dim = nominal.dim
-    if not isinstance(value, dict):
-        raise ScenarioError(f"{name} must be a table {{radius = ...}} or {{center = ..., generators = ...}}, "
-                            f"got {value!r}")
-    check_keys(value, _SET_KEYS, name)
-    c = as_vector(value.get("center", np.zeros(dim)), f"{name}.center", dim)
-    if "radius" in value:
-        if "generators" in value:
-            raise ScenarioError(f"{name} must give either radius or generators, got both")
-        r = value["radius"]
-        r = np.full(dim, as_float(r, f"{name}.radius")) if np.isscalar(r) else as_vector(r, f"{name}.radius", dim)
-        if np.any(r < 0):
-            raise ScenarioError(f"{name}.radius must be >= 0, got {r[r < 0][0]:g}")
-        return Zonotope(c, np.diag(r))
-    if "generators" not in value:
-        raise ScenarioError(f"{name} must give radius or generators, got neither")
-    H = as_matrix(value["generators"], f"{name}.generators", (dim, None), f"{dim} x number of generators")
-    return Zonotope(c, H)
-
-
 def truth_from_table(table, nominal, where: str = "truth") -> Truth | None:
     """Validate a ``[truth]`` table against the nominal model; ``None`` when empty.
 
@@ -151,7 +128,7 @@ def truth_from_table(table, nominal, where: str = "truth") -> Truth | None:
             elif p in ("w_mean", "v_mean"):
                 new = as_vector(value, name, cur.size)
             else:
-                new = _set(value, name, cur)
+                new = as_set(value, name, cur.dim)   # in the space of the nominal set
             entries.append((key, _plain(value)))
         if isinstance(new, np.ndarray):
             new = np.array(new, dtype=float)
