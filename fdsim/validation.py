@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from fdsim.analysis.core import Analysis, analyse
@@ -25,8 +24,6 @@ from fdsim.io import write_csv, write_json
 from fdsim.provenance import provenance as _provenance
 from fdsim.scenario import ComparisonSettings, Scenario, SimulationSettings
 from fdsim.simulation.engine import DISTURBANCES
-from fdsim.stats import Verdict, check_rate, verdict_of
-from fdsim.system import System
 
 __all__ = ["Validation", "validate", "as_scenario", "write_run_files", "verdict_table"]
 
@@ -55,13 +52,6 @@ def as_scenario(system: Any, *, alpha: float = 0.05, confidence_set: str = "pape
 
 def _pick(*values):
     return next(v for v in values if v is not None)
-
-
-def _col(frame: pd.DataFrame, *names: str):
-    for n in names:
-        if n in frame.columns:
-            return frame[n]
-    return pd.Series([math.nan] * len(frame), index=frame.index, dtype=float)
 
 
 def _verdict_word(value) -> str:
@@ -96,48 +86,26 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     rows = []
     level = getattr(getattr(study, "options", None), "level", math.nan)
     fa = study.false_alarm
-    if len(fa):
-        guaranteed = fa["guaranteed"] if "guaranteed" in fa else pd.Series(True, index=fa.index)
-        lo, hi = _col(fa, "ci_low", "lo"), _col(fa, "ci_high", "upper", "hi")
-        worst = _col(fa, "worst_group_ci_high", "worst_group_upper")
-        for i in fa.index:
-            g = bool(guaranteed[i])
-            if "verdict" in fa:
-                word = _verdict_word(fa.at[i, "verdict"])
-            else:                  # the rule of fdsim.stats, with the adversary's worst group of targets
-                v = verdict_of(float(lo[i]), float(hi[i]), study.alpha)
-                w = worst[i]
-                w = math.nan if w is None or pd.isna(w) else float(w)
-                if v is Verdict.HOLDS and w > study.alpha:
-                    v = Verdict.INCONCLUSIVE
-                word = v.value
-            word = word if g else f"rate {_vs_alpha(lo[i], hi[i], study.alpha)}"
-            rows.append({"check": "false alarm <= alpha" if g else "false alarm vs alpha",
-                         "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
-                         "rate": float(fa.at[i, "rate"]), "ci_low": float(lo[i]), "ci_high": float(hi[i]),
-                         "level": float(_col(fa, "level")[i]) if "level" in fa else level, "bound": study.alpha,
-                         "verdict": word, "runs_to_decide": _rtd(fa, i)})
+    for i in fa.index:
+        g = bool(fa.at[i, "guaranteed"])
+        word = _verdict_word(fa.at[i, "verdict"])
+        rows.append({"check": "false alarm <= alpha" if g else "false alarm vs alpha",
+                     "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
+                     "rate": float(fa.at[i, "rate"]), "ci_low": float(fa.at[i, "ci_low"]),
+                     "ci_high": float(fa.at[i, "ci_high"]), "level": float(fa.at[i, "level"]),
+                     "bound": study.alpha,
+                     "verdict": word if g else f"rate {_vs_alpha(fa.at[i, 'ci_low'], fa.at[i, 'ci_high'], study.alpha)}",
+                     "runs_to_decide": _rtd(fa, i)})
     det = study.detection
-    if len(det):
-        new_schema = "verdict" in det and "ci_high" in det      # rate, ci_low, ci_high of the miss rate
-        judged = det["miss_holds"] if "miss_holds" in det else pd.Series(None, index=det.index, dtype=object)
-        for i in det.index:
-            runs = int(det.at[i, "runs"])
-            if new_schema:
-                word = _verdict_word(det.at[i, "verdict"])
-                if word in ("not judged", ""):
-                    continue
-                rate, lo, hi = (float(det.at[i, c]) for c in ("rate", "ci_low", "ci_high"))
-                lvl = float(det.at[i, "level"]) if "level" in det else level
-            else:
-                if _verdict_word(judged[i]) == "not judged":
-                    continue
-                chk = check_rate(int(round(float(det.at[i, "miss_rate"]) * runs)), runs, study.alpha, level)
-                word, rate, lo, hi, lvl = chk.verdict.value, chk.rate, chk.ci_low, chk.ci_high, level
-            rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
-                         "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
-                         "rate": rate, "ci_low": lo, "ci_high": hi, "level": lvl, "bound": study.alpha,
-                         "verdict": word, "runs_to_decide": _rtd(det, i)})
+    for i in det.index:            # the miss rate (rate, ci_low, ci_high), judged at >= 1 x MDF only
+        word = _verdict_word(det.at[i, "verdict"])
+        if word in ("not judged", ""):
+            continue
+        rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
+                     "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
+                     "rate": float(det.at[i, "rate"]), "ci_low": float(det.at[i, "ci_low"]),
+                     "ci_high": float(det.at[i, "ci_high"]), "level": float(det.at[i, "level"]),
+                     "bound": study.alpha, "verdict": word, "runs_to_decide": _rtd(det, i)})
     claim = getattr(comparison, "claim", None)
     for p in getattr(claim, "parts", None) or []:
         rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":

@@ -45,7 +45,7 @@ def test_readme_detection_and_comparison_figures(reproduced):
     for name, n in (("manipulator", 18), ("vehicle", 12)):
         d = pd.read_csv(reproduced / name / "detection.csv")
         h = d[d["method"] == "hybrid"]
-        assert len(h) == n and h["miss_holds"].all()
+        assert len(h) == n and (h["verdict"] == "holds").all()
         c = pd.read_csv(reproduced / name / "comparison.csv")
         hyb = c[(c["method"] == "hybrid") & (c["magnitude_basis"] == "hybrid_mdf")].set_index("fault")["mdf"]
         bnd = c[(c["method"] == "bounded") & (c["magnitude_basis"] == "hybrid_mdf")].set_index("fault")["mdf"]
