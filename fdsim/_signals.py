@@ -58,6 +58,7 @@ def install() -> dict | None:
 
 
 def restore(previous: dict | None) -> None:
+    """Reinstate the handlers returned by :func:`install` (nothing when ``previous`` is ``None``)."""
     if previous is None:
         return
     for s, h in previous.items():

@@ -160,6 +160,7 @@ def as_float(value, name: str, *, low=None, high=None, low_open=False, high_open
 
 
 def as_int(value, name: str, *, low: int | None = None, high: int | None = None) -> int:
+    """An integer (not a bool), optionally within ``[low, high]``; raises :class:`ScenarioError` naming ``name``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise ScenarioError(f"{name} must be an integer, got {value!r}"[:300])
     if low is not None and value < low:
@@ -170,6 +171,7 @@ def as_int(value, name: str, *, low: int | None = None, high: int | None = None)
 
 
 def as_choice(value, name: str, choices: Iterable[str]) -> str:
+    """``value`` if it is one of ``choices``; otherwise raise :class:`ScenarioError` with a did-you-mean hint."""
     choices = list(choices)
     if not isinstance(value, str) or value not in choices:
         hint = suggest(value, choices) if isinstance(value, str) else ""
@@ -178,6 +180,7 @@ def as_choice(value, name: str, choices: Iterable[str]) -> str:
 
 
 def suggest(word: str, choices: Iterable[str]) -> str:
+    """A "did you mean" hint naming the closest of ``choices`` to ``word``, or ``""`` if none is close."""
     close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
     return f" (did you mean {close[0]!r}?)" if close else ""
 

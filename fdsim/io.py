@@ -38,6 +38,10 @@ _FILE_MODE = 0o666 & ~_umask()
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file then rename), creating parent folders.
+
+    The file gets the usual permissions (0666 less the umask); on any error the
+    temporary file is removed and ``path`` is left unchanged."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -314,6 +318,7 @@ def inside(base: Path, name: str) -> Path:
 
 
 def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically, encoded as UTF-8."""
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
@@ -323,6 +328,7 @@ def write_csv(path: Path, frame) -> None:
 
 
 def write_json(path: Path, obj) -> None:
+    """Write ``obj`` to ``path`` atomically as indented JSON (numpy scalars and arrays converted)."""
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_default) + "\n")
 
 

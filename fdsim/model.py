@@ -62,10 +62,12 @@ class Model:
 
     @property
     def n_x(self) -> int:
+        """State dimension (rows of ``A``)."""
         return self.A.shape[0]
 
     @property
     def n_y(self) -> int:
+        """Output dimension (rows of ``C``)."""
         return self.C.shape[0]
 
     @property
@@ -75,6 +77,7 @@ class Model:
 
     @property
     def spectral_radius(self) -> float:
+        """Spectral radius of the error dynamics ``A - L C`` (below 1 for a valid model)."""
         return float(np.max(np.abs(np.linalg.eigvals(self.A_cl))))
 
     def fault_column(self, kind: str, index: int) -> np.ndarray:
@@ -83,6 +86,7 @@ class Model:
 
     @property
     def n_faults(self) -> dict[str, int]:
+        """Number of actuator faults (columns of ``G``) and sensor faults (columns of ``P``)."""
         return {"actuator": self.G.shape[1], "sensor": self.P.shape[1]}
 
 

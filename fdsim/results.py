@@ -46,6 +46,11 @@ def _labels(sc) -> set[str]:
 
 
 def check_summary(path: Path, summary, sc) -> None:
+    """``summary.json`` is an object with the keys of :data:`SUMMARY_KEYS`, from this scenario and ``alpha``.
+
+    Also checks that ``runs``, ``steps`` and ``onset`` are non-negative integers
+    of a study and that ``false_alarm`` and ``faults`` are lists; raises
+    :class:`DamagedResults` otherwise."""
     if not isinstance(summary, dict):
         raise DamagedResults(f"{path} is not a JSON object; {_FIX}")
     missing = [k for k in SUMMARY_KEYS if k not in summary]
@@ -113,6 +118,8 @@ def check_per_step(path: Path, frame, summary, sc) -> None:
 
 
 def check_power(path: Path, frame, sc) -> None:
+    """``power.csv`` (if present and non-empty) has the expected columns, the scenario's faults,
+    finite numbers, rates in [0, 1] and runs >= 1; raises :class:`DamagedResults` otherwise."""
     import numpy as np
 
     if frame is None or len(frame) == 0:

@@ -56,11 +56,16 @@ class FaultSpec:
 
     @property
     def label(self) -> str:
+        """Short name of the fault: ``f<index>`` (actuator) or ``s<index>`` (sensor)."""
         return f"{'f' if self.kind == 'actuator' else 's'}{self.index}"
 
 
 @dataclass(frozen=True)
 class SimulationSettings:
+    """The ``[simulation]`` table: Monte Carlo runs, horizon, seed, fault onset step,
+    disturbance models, initial state, simulation mode, power-curve magnitudes (in
+    MDF units), reference input, worker count and confidence level."""
+
     runs: int = 20_000
     steps: int = 100
     seed: int = 0
@@ -78,6 +83,8 @@ class SimulationSettings:
 
 @dataclass(frozen=True)
 class ComparisonSettings:
+    """The ``[comparison]`` table: the detectors to compare and their ``kappa``."""
+
     methods: tuple[str, ...] = METHODS
     kappa: float = 3.0
 

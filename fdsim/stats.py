@@ -66,6 +66,7 @@ class RateCheck:
     runs_to_decide: int | None = None
 
     def as_dict(self) -> dict:
+        """The check as a plain dict (the verdict as its string value)."""
         return {"failures": self.failures, "runs": self.runs, "rate": self.rate, "ci_low": self.ci_low,
                 "ci_high": self.ci_high, "level": self.level, "bound": self.bound, "verdict": self.verdict.value,
                 "runs_to_decide": self.runs_to_decide}
@@ -215,10 +216,14 @@ class Looks:
 
     @classmethod
     def fixed(cls, runs: int, level: float) -> "Looks":
+        """A single look at ``runs`` runs, at ``level``."""
         return cls((int(runs),), level)
 
     @classmethod
     def doubling(cls, first: int, cap: int, level: float) -> "Looks":
+        """Looks at ``first``, doubling until ``cap`` (the last look is at ``cap``).
+
+        Raises :class:`ValueError` unless ``1 <= first <= cap``."""
         first, cap = int(first), int(cap)
         if first < 1 or cap < first:
             raise ValueError(f"doubling looks need 1 <= first <= cap, got first {first}, cap {cap}")
@@ -229,14 +234,17 @@ class Looks:
 
     @property
     def count(self) -> int:
+        """Number of looks."""
         return len(self.totals)
 
     @property
     def look_level(self) -> float:
+        """Confidence level of every look's interval, ``1 - (1 - level) / count`` (Bonferroni)."""
         return 1.0 - (1.0 - self.level) / len(self.totals)
 
     @property
     def sequential(self) -> bool:
+        """Whether there is more than one look."""
         return len(self.totals) > 1
 
 
@@ -276,6 +284,9 @@ def delay_summary(c: Counts, onset: int) -> dict:
 
 
 def isolation_summary(c: Counts) -> dict:
+    """Isolation delay after the onset (in steps, >= 1): runs isolated, mean and median delay.
+
+    The delays are ``NaN`` when no run isolated the fault."""
     hist = c.first_isolation
     det = hist[:-1]
     n = int(det.sum())

@@ -49,6 +49,12 @@ ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Th
 
 @dataclass(frozen=True)
 class StudyOptions:
+    """Settings of a validation study: runs, horizon, seed, onset, disturbance models,
+    detectors, power curve and sequential sampling (see :func:`options_from_scenario`).
+
+    ``magnitude_scale`` overrides every fault's magnitude (in MDF units);
+    ``power_runs`` is the runs per power-curve point (default: a quarter of ``runs``)."""
+
     runs: int
     steps: int
     seed: int
@@ -77,6 +83,8 @@ class StudyOptions:
         return Looks.doubling(self.runs, self.max_runs, self.level)
 
     def validate(self) -> "StudyOptions":
+        """Check the options and return ``self``; raises :class:`SimulationError`, or
+        :class:`ComparisonError` for invalid ``methods`` or ``kappa``."""
         if self.runs < 1:
             raise SimulationError(f"runs must be >= 1, got {self.runs}")
         if self.max_runs is not None and self.max_runs < self.runs:
@@ -136,6 +144,9 @@ def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direct
 
 @dataclass
 class StudyResult:
+    """The tables of a validation study (per step, false alarms, detection, confusion,
+    power), with the worst-vertex checks, skipped faults and timing."""
+
     scenario: str
     alpha: float
     options: StudyOptions
@@ -168,6 +179,8 @@ class StudyResult:
         return {v.value: vs.count(v) for v in Verdict}
 
     def summary(self) -> dict:
+        """The contents of ``summary.json``: settings, sampling looks, verdict counts, and
+        the false-alarm, fault and worst-vertex results as JSON-ready values."""
         fa = [{k: _py(r[k]) for k in FA_SUMMARY if k in r} for _, r in self.false_alarm.iterrows()]
         faults = [{k: _py(r[k]) for k in DET_SUMMARY if k in r} for _, r in self.detection.iterrows()]
         o = self.options

@@ -113,3 +113,29 @@ def test_tolerances_are_defined_in_one_module():
               for m in pattern.finditer(p.read_text(encoding="utf-8"))]
     assert not strays, strays
     assert pattern.search("FOO_RTOL = 1e-3\n") and not pattern.search("from x import FOO_RTOL\n")
+
+
+def _undocumented(root: Path) -> list[str]:
+    """Public module-level functions and classes, and public methods of public
+    classes, that have no docstring."""
+    missing = []
+    for p in sorted(root.rglob("*.py")):
+        tree = ast.parse(p.read_text(encoding="utf-8"))
+        for node in tree.body:
+            if not isinstance(node, (ast.FunctionDef, ast.ClassDef)) or node.name.startswith("_"):
+                continue
+            if ast.get_docstring(node) is None:
+                missing.append(f"{p.relative_to(root.parent)}:{node.name}")
+            if isinstance(node, ast.ClassDef):
+                missing += [f"{p.relative_to(root.parent)}:{node.name}.{m.name}" for m in node.body
+                            if isinstance(m, ast.FunctionDef) and not m.name.startswith("_")
+                            and ast.get_docstring(m) is None]
+    return missing
+
+
+def test_every_public_definition_has_a_docstring(tmp_path):
+    assert _undocumented(PKG) == []
+    # Negative control: a planted undocumented method is found.
+    (tmp_path / "pkg").mkdir()
+    (tmp_path / "pkg" / "m.py").write_text('class A:\n    """A."""\n    def f(self):\n        return 1\n')
+    assert _undocumented(tmp_path / "pkg") == ["pkg/m.py:A.f"]

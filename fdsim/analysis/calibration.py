@@ -53,10 +53,12 @@ class Calibration:
 
     @property
     def min_coverage(self) -> float:
+        """Smallest coverage over the vertices of ``R_z`` (that of :attr:`worst`)."""
         return self.worst.coverage
 
     @property
     def error(self) -> float:
+        """Numerical error bound on the coverage of the worst vertex."""
         return self.worst.error
 
 

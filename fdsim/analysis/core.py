@@ -49,6 +49,7 @@ class Analysis:
     facets_used: bool
 
     def fault(self, kind: str, index: int) -> FaultMDF:
+        """The :class:`FaultMDF` of the ``kind`` fault ``index``; raises ``KeyError`` if absent."""
         for f in self.faults:
             if f.kind == kind and f.index == index:
                 return f

@@ -90,10 +90,12 @@ class Coverage:
 
     @property
     def lower(self) -> np.ndarray:
+        """Lower bound on the coverage, ``value - error``."""
         return self.value - self.error
 
     @property
     def upper(self) -> np.ndarray:
+        """Upper bound on the coverage, ``value + error``."""
         return self.value + self.error
 
 

@@ -80,6 +80,7 @@ class DesignOptions:
     report_delays: tuple[int, ...] = REPORT_DELAYS
 
     def validate(self, n_faults: int) -> "DesignOptions":
+        """Check the options for ``n_faults`` faults; return ``self`` or raise ``ScenarioError``."""
         if self.objective not in OBJECTIVES:
             raise ScenarioError(f"objective must be one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
         if not (0 < self.rho_max < 1):
@@ -160,6 +161,7 @@ class DesignResult:
 
     @property
     def feasible(self) -> bool:
+        """Whether the designed gain meets ``rho <= rho_max`` and the objective is below the barrier."""
         return self.rho <= self.options.rho_max and self.value < BARRIER
 
     def to_frame(self) -> pd.DataFrame:
@@ -190,6 +192,7 @@ def with_gain(model, L: np.ndarray):
 
 
 def spectral_radius(model, L: np.ndarray) -> float:
+    """Spectral radius of ``A - L C``, the observer error dynamics with gain ``L``."""
     return float(np.max(np.abs(np.linalg.eigvals(model.A - L @ model.C))))
 
 

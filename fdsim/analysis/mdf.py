@@ -70,6 +70,7 @@ class FaultMDF:
 
     @property
     def label(self) -> str:
+        """Short label: ``f<index>`` for an actuator fault, ``s<index>`` for a sensor fault."""
         return f"{'f' if self.kind == 'actuator' else 's'}{self.index}"
 
     @property

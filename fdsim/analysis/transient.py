@@ -134,6 +134,7 @@ class HealthySets:
 
     @property
     def steps(self) -> int:
+        """Number of steps covered, the ``k`` of the last set ``R_k``."""
         return len(self.R)
 
     def at(self, k: int) -> Zonotope:
@@ -220,9 +221,12 @@ class DelayMDFTable:
     records: dict
 
     def mdf(self, label: str) -> np.ndarray:
+        """``MDF_d`` of fault ``label`` for d = 1..``delays``, array of shape (delays,)."""
         return np.array([r.mdf for r in self.records[label]])
 
     def to_frame(self) -> pd.DataFrame:
+        """The table as a DataFrame: one row per fault and delay ``d``, with the steady MDF,
+        the ratio to it and the fault direction ``lambda_j``."""
         rows = []
         for label, recs in self.records.items():
             steady = self.steady[label]
@@ -297,25 +301,32 @@ class PerStepSetDetector:
 
     @property
     def labels(self) -> tuple[str, ...]:
+        """Decision labels: ``healthy``, ``unknown`` and ``ambiguous`` (no isolation)."""
         return ("healthy", "unknown", "ambiguous")
 
     @property
     def can_isolate(self) -> bool:
+        """Always ``False``: this detector only detects."""
         return False
 
     @property
     def steps(self) -> int:
+        """Number of steps with a healthy set."""
         return len(self.oracles)
 
     def inside_at(self, k: int, r: np.ndarray) -> np.ndarray:
+        """Membership of the columns of ``r`` (n_y, n) in the healthy set of step ``k``
+        (0-based); bool array (n,)."""
         if k >= len(self.oracles):
             raise SimulationError(f"{self.name}: no healthy set for step {k + 1} (sets reach step {self.steps})")
         return self.oracles[k].contains(r)
 
     def inside(self, r: np.ndarray) -> np.ndarray:  # pragma: no cover - the engine uses inside_at
+        """Not available: the sets depend on the step (use :meth:`inside_at`)."""
         raise SimulationError(f"{self.name} is a per-step detector: its sets depend on the step")
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Label per run: 0 (healthy) inside the set, 1 (unknown) outside; int64 (n,)."""
         return np.where(inside, 0, 1).astype(np.int64)
 
 

@@ -56,6 +56,8 @@ def _float(text, name: str) -> float:
 
 
 def options_from_args(args):
+    """The :class:`~fdsim.analysis.design.DesignOptions` of ``fdsim design``, from the parsed arguments (validated;
+    options not given keep their defaults)."""
     from fdsim._validate import as_choice
     from fdsim.analysis.design import OBJECTIVES, DesignOptions
 
@@ -83,6 +85,8 @@ def options_from_args(args):
 
 
 def cmd_design(args) -> int:
+    """``fdsim design``: optimise the observer gain of a scenario, write the designed scenario and its tables, print
+    a summary; returns the exit status."""
     from fdsim.analysis.design import tradeoff
     from fdsim.scenario import load_scenario
 
@@ -119,6 +123,7 @@ def cmd_design(args) -> int:
 
 
 def register(sub) -> None:
+    """Add the ``design`` sub-command to the sub-parsers ``sub``."""
     from fdsim.analysis.design import OBJECTIVES
 
     p = sub.add_parser("design", help="an observer gain L that minimises the MDFs (Remark 5.4)")

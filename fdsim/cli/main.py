@@ -47,6 +47,7 @@ SCENARIO_HELP = "scenario file, or the name of a shipped scenario (manipulator, 
 
 
 def add_scenario_argument(p) -> None:
+    """Add the positional ``scenario`` argument (a file or a shipped name) to the parser ``p``."""
     p.add_argument("scenario", help=SCENARIO_HELP)
 
 
@@ -96,6 +97,8 @@ def load_scenario_args(args):
 
 
 def cmd_mdf(args) -> int:
+    """``fdsim mdf``: compute the MDF of every fault, write ``mdf.csv`` (and the delay MDFs with ``--delays``),
+    print the table or JSON; returns the exit status."""
     from fdsim.analysis.core import analyse_scenario
 
     sc = load_scenario_args(args)
@@ -160,10 +163,12 @@ class _Parser(argparse.ArgumentParser):
     """Usage errors as one line and exit status 2."""
 
     def error(self, message):
+        """Exit with status 2 after printing ``message`` as one usage-error line."""
         self.exit(EXIT_USAGE, f"fdsim: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``fdsim`` argument parser with every sub-command registered."""
     from fdsim import __version__
 
     p = _Parser(prog="fdsim", description=__doc__.splitlines()[0],

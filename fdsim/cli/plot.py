@@ -27,6 +27,8 @@ def _positive_float(value, name) -> float:
 
 
 def cmd_plot(args) -> int:
+    """``fdsim plot``: draw the figures of a scenario, computing the missing result files first; returns the exit
+    status."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.run import _int
     from fdsim.cli.main import load_scenario_args
@@ -50,6 +52,7 @@ def cmd_plot(args) -> int:
 
 
 def register(sub) -> None:
+    """Add the ``plot`` sub-command to the sub-parsers ``sub``."""
     from fdsim.cli.main import add_analysis_options, add_scenario_argument
 
     p = sub.add_parser("plot", help="figures of a scenario (Figs. 1-7 style, coverage, power)",

@@ -33,6 +33,8 @@ def cluster_from_args(args, opts):
 
 
 def format_rare(res) -> str:
+    """The importance-sampling false-alarm results ``res`` as terminal text: the table, then the notes per
+    disturbance."""
     t = res.table.to_dict("records")
     lines = [f"False alarms at the evaluation step k = {res.options.steps} by importance sampling "
              f"(alpha = {res.alpha:g}, {res.options.level:.0%} empirical-Bernstein interval):",

@@ -23,6 +23,8 @@ def _command(args) -> str:
 
 
 def cmd_reproduce(args) -> int:
+    """``fdsim reproduce``: every result of the scenarios and ``REPORT.md``; prints a summary table and returns the
+    exit status from the verdicts."""
     from fdsim.cli.main import analysis_overrides
     from fdsim.cli.plot import _positive_float
     from fdsim.cli.run import _int, exit_status
@@ -43,6 +45,7 @@ def cmd_reproduce(args) -> int:
 
 
 def register(sub) -> None:
+    """Add the ``reproduce`` sub-command to the sub-parsers ``sub``."""
     import argparse
 
     from fdsim.cli.main import add_analysis_options

@@ -55,6 +55,7 @@ class Progress:
             self.done_configs.append(label)
 
     def close(self) -> None:
+        """Erase the progress line (on a terminal only)."""
         if self.on:
             self.stream.write("\r" + " " * 79 + "\r")
             self.stream.flush()
@@ -73,6 +74,7 @@ def _int(value: str, name: str, low: int, high: int | None = None) -> int:
 
 
 def add_run_options(p) -> None:
+    """Add the scenario argument and the options of ``fdsim run`` to the parser ``p``."""
     from fdsim.cli.main import add_analysis_options, add_scenario_argument
 
     add_scenario_argument(p)
@@ -115,6 +117,8 @@ def add_run_options(p) -> None:
 
 
 def options_from_args(sc, args):
+    """The study options of ``fdsim run``: the scenario's settings overridden by the parsed arguments ``args``
+    (validated)."""
     from fdsim.scenario import MAX_JOBS, MAX_RUNS, MAX_SEED, MAX_STEPS
     from fdsim.study import options_from_scenario
 
@@ -199,6 +203,7 @@ def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
 
 
 def summary_tables(res) -> str:
+    """The full false-alarm, detection and worst-case tables of the study result ``res``, as terminal text."""
     o = res.options
     lk = o.looks
     how = (f"{o.level:.0%} Clopper-Pearson" if not lk.sequential else
@@ -232,6 +237,8 @@ def summary_tables(res) -> str:
 
 
 def cmd_run(args) -> int:
+    """``fdsim run``: the Monte Carlo (or importance-sampling) validation of a scenario; writes the result files,
+    prints the summary and returns the exit status from the verdicts."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.main import load_scenario_args
     from fdsim.progress import ProgressBar, study_runs
@@ -304,6 +311,7 @@ def cmd_run(args) -> int:
 
 
 def register(sub) -> None:
+    """Add the ``run`` sub-command to the sub-parsers ``sub``."""
     import argparse
 
     p = sub.add_parser("run", help="Monte Carlo validation of a scenario", epilog=EXIT_CODES_HELP,

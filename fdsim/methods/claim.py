@@ -72,10 +72,12 @@ class MdfCheck:
 
     @property
     def ratio(self) -> float:
+        """Hybrid over bounded-only MDF; NaN when either is not finite or the bounded-only MDF is not positive."""
         ok = math.isfinite(self.hybrid) and math.isfinite(self.bounded) and self.bounded > 0
         return self.hybrid / self.bounded if ok else math.nan
 
     def as_dict(self) -> dict:
+        """JSON-ready form of the check (non-finite values as ``None``)."""
         return {"fault": self.fault, "hybrid": json_value(self.hybrid), "bounded": json_value(self.bounded),
                 "ratio": json_value(self.ratio), "rtol": self.rtol, "verdict": self.verdict.value}
 
@@ -125,6 +127,7 @@ class PairedCheck:
 
     @property
     def verdict(self) -> Verdict:
+        """The sign test's verdict; inconclusive without discordant runs."""
         return Verdict.INCONCLUSIVE if self.test is None else self.test.verdict
 
     @property
@@ -142,6 +145,7 @@ class PairedCheck:
         return self.verdict is Verdict.INCONCLUSIVE and not self.no_difference
 
     def as_dict(self) -> dict:
+        """JSON-ready form of the check, with the sign test's share of later runs and its interval."""
         t = self.test
         return {"fault": self.fault, "magnitude_basis": self.magnitude_basis, "magnitude": json_value(self.magnitude),
                 "runs": self.runs, "hybrid_earlier_runs": self.earlier, "hybrid_later_runs": self.later,
@@ -174,13 +178,16 @@ class ClaimPart:
     verdict: Verdict
 
     def count(self, verdict: Verdict) -> int:
+        """Number of checks of this part with the verdict ``verdict``."""
         return sum(c.verdict is verdict for c in self.checks)
 
     @property
     def no_difference(self) -> int:
+        """Number of checks without a discordant run."""
         return sum(bool(getattr(c, "no_difference", False)) for c in self.checks)
 
     def as_dict(self) -> dict:
+        """JSON-ready form: the part's verdict and every check."""
         return {"verdict": self.verdict.value, "checks": [c.as_dict() for c in self.checks]}
 
 
@@ -230,14 +237,17 @@ class Claim:
 
     @property
     def parts(self) -> tuple[ClaimPart, ...]:
+        """The three parts in the paper's order: MDF, detection, isolation."""
         return (self.mdf, self.detection, self.isolation)
 
     @property
     def verdict(self) -> Verdict:
+        """The verdict of the whole claim, combined from its parts."""
         return combine_claim(self.parts)
 
     @property
     def statement(self) -> str:
+        """The claim and its verdicts as rendered text."""
         return render_claim(self)
 
     def as_dict(self) -> dict:

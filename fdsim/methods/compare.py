@@ -157,6 +157,7 @@ class BoundedOnlyAnalysis(Analysis):
 
     @property
     def R_b(self) -> Zonotope:
+        """The bounded-only residual set (alias of ``R``)."""
         return self.R
 
 
@@ -361,6 +362,8 @@ class Chi2Detector:
 
     @classmethod
     def from_moments(cls, name: str, mean, S, alpha: float, moments=None, description: str = "") -> "Chi2Detector":
+        """The test of residual mean ``mean`` and covariance ``S`` (n_y, n_y) at false-alarm rate ``alpha``;
+        the threshold is the ``1 - alpha`` quantile of the chi-square law with n_y degrees of freedom."""
         mean = np.asarray(mean, dtype=float)
         S = np.asarray(S, dtype=float)
         W = _whitening(S, f"chi-square test {name!r}")
@@ -369,20 +372,36 @@ class Chi2Detector:
 
     @property
     def labels(self) -> tuple[str, ...]:
+        """Decision labels: ``healthy`` (0), ``unknown`` (1), ``ambiguous`` (2)."""
         return ("healthy", "unknown", "ambiguous")
 
     @property
     def can_isolate(self) -> bool:
+        """Always ``False``: the test detects but does not isolate."""
         return False
 
     def statistic(self, r: np.ndarray) -> np.ndarray:
+        """The test statistic ``(r - m)^T S^{-1} (r - m)`` of every run.
+
+        Parameters
+        ----------
+        r : ndarray, shape (n_y, n_runs)
+            Residuals, one column per run.
+
+        Returns
+        -------
+        ndarray, shape (n_runs,)
+        """
         z = self.W @ (r - self.mean[:, None])
         return np.einsum("ij,ij->j", z, z)
 
     def inside(self, r: np.ndarray) -> np.ndarray:
+        """Boolean array of shape ``(n_runs,)``: no alarm (statistic at most the threshold) for each column of
+        ``r``."""
         return self.statistic(r) <= self.threshold
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Labels of shape ``(n_runs,)``: 0 (healthy) where ``inside``, else 1 (unknown)."""
         return np.where(inside, 0, 1).astype(np.int64)
 
 
@@ -401,16 +420,20 @@ class KalmanChi2Detector:
 
     @property
     def labels(self) -> tuple[str, ...]:
+        """Decision labels, those of the chi-square test."""
         return self.test.labels
 
     @property
     def can_isolate(self) -> bool:
+        """Always ``False``: the test detects but does not isolate."""
         return False
 
     def fresh(self) -> "_KalmanBlock":
+        """A new per-block evaluator with a zero filter state."""
         return _KalmanBlock(self)
 
     def inside(self, r):
+        """Not available: raises :class:`ComparisonError` (use :meth:`fresh` per block)."""
         raise ComparisonError(f"{self.name} keeps a filter state per run; evaluate it with "
                               f"fdsim.methods.paired.run_paired, which gives every block a fresh state")
 
@@ -427,6 +450,18 @@ class _KalmanBlock:
         self.d = None
 
     def inside(self, r: np.ndarray) -> np.ndarray:
+        """Advance the Kalman predictor one step and test its innovation.
+
+        Parameters
+        ----------
+        r : ndarray, shape (n_y, n_runs)
+            Residuals of the current step, one column per run.
+
+        Returns
+        -------
+        ndarray of bool, shape (n_runs,)
+            ``True`` where the innovation raises no alarm.
+        """
         s = self.spec
         if self.d is None:
             self.d = np.zeros((s.A_K.shape[0], r.shape[1]))
@@ -435,6 +470,7 @@ class _KalmanBlock:
         return s.test.inside(innov)
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Labels of shape ``(n_runs,)``: 0 (healthy) where ``inside``, else 1 (unknown)."""
         return np.where(inside, 0, 1).astype(np.int64)
 
 

@@ -40,6 +40,8 @@ class _Probe:
         self.iso = np.full(n, np.inf)
 
     def inside(self, r):
+        """The wrapped detector's ``inside`` for this step; records the first-detection delay of the runs alarming
+        for the first time after the onset."""
         self.k += 1
         ins = self.d.inside(r)
         if self.k >= self.onset:
@@ -48,6 +50,8 @@ class _Probe:
         return ins
 
     def decide(self, r, inside):
+        """The wrapped detector's labels for this step; records the first-isolation delay of the runs first labelled
+        with the true fault after the onset."""
         lab = self.d.decide(r, inside)
         if self.k >= self.onset and self.true_label > 0:
             new = (lab == self.true_label) & np.isinf(self.iso)

@@ -11,6 +11,7 @@ from fdsim.io import write_csv
 
 
 def parse_delays(text) -> int:
+    """Parse the ``--delays`` option as an integer >= 1, else raise ``ScenarioError``."""
     try:
         v = int(text)
     except (TypeError, ValueError):
@@ -47,6 +48,7 @@ def delay_rows(table) -> tuple[list[dict], list[str]]:
 
 
 def delay_json(table) -> dict:
+    """The delay-MDF table as a JSON-ready dict (non-finite values as ``None``)."""
     fin = lambda v: float(v) if math.isfinite(v) else None  # noqa: E731
     return {"sets": table.sets, "onset": table.onset, "delays": table.delays,
             "faults": {lab: {"mdf_d": [fin(v) for v in table.mdf(lab)], "steady": fin(table.steady[lab])}

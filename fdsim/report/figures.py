@@ -126,6 +126,7 @@ def _unit_suffix(units, fault) -> str:
 
 
 def fault_title(fault) -> str:
+    """Plot title for ``fault``: its kind and its symbol in math text."""
     return f"{fault.kind} fault ${_fault_symbol(fault.label)}$"
 
 
@@ -273,10 +274,14 @@ class DecisionTrace:
 
     @property
     def steps(self) -> int:
+        """Number of steps in the trace."""
         return int(self.detected.size)
 
     @classmethod
     def from_decisions(cls, method, detected, label, labels, true_label, onset) -> "DecisionTrace":
+        """Build the trace from the per-step alarms ``detected`` and label indices
+        ``label`` (step ``k`` at index ``k - 1``), deriving the detection, isolation
+        and sustained-isolation times (first ``k > onset``; ``None`` when absent)."""
         detected = np.asarray(detected, dtype=bool)
         label = np.asarray(label, dtype=np.int64)
         k = np.arange(1, detected.size + 1)

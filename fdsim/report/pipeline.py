@@ -42,6 +42,7 @@ class FigureFile:
 
 
 def log(msg: str) -> None:
+    """Print ``msg`` to standard error."""
     print(msg, file=sys.stderr, flush=True)
 
 
@@ -54,6 +55,8 @@ def available_methods(requested) -> tuple[str, ...]:
 
 # ------------------------------------------------------------ simulation
 def trajectory_seed(seed: int, label: str, scale: float, disturbance: str) -> np.random.SeedSequence:
+    """The seed sequence of the figure trajectory for fault ``label`` at ``scale``
+    times its MDF under ``disturbance``."""
     from fdsim.study import config_seed
 
     return np.random.SeedSequence(config_seed(seed, "figure", label, f"{scale:g}", disturbance))

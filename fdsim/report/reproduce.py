@@ -32,6 +32,7 @@ POWER_FRACTION = 4
 
 
 def log(msg: str, t0: float | None = None) -> None:
+    """Print ``msg`` to standard error."""
     stamp = f"[{time.perf_counter() - t0:6.1f} s] " if t0 is not None else ""
     print(f"{stamp}{msg}", file=sys.stderr, flush=True)
 
@@ -216,6 +217,7 @@ def _version() -> str:
 
 
 def summary_rows(results) -> list[dict]:
+    """One summary dict per scenario result (verdicts, runs, figures, seconds)."""
     from fdsim.report.markdown import verdicts
 
     rows = []

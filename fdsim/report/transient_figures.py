@@ -103,6 +103,8 @@ def plot_tradeoff(frame: pd.DataFrame, ax=None, delay: int | None = None) -> dic
 
 
 def figure_tradeoff(frame: pd.DataFrame, delay: int = 5, title: str = "") -> Figure:
+    """Two panels of the design trade-off: the steady MDF and the MDF within ``delay``
+    steps of the designed gain."""
     with rc_context(STYLE):
         fig = Figure(figsize=(WIDTH, 2.8), layout="constrained")
         a, b = fig.subplots(1, 2)

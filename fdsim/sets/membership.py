@@ -172,6 +172,7 @@ class _Rows:
 
     @property
     def n_rows(self) -> int:
+        """Number of rows (symmetric pairs count once)."""
         return self.H.shape[0]
 
     def passes(self, Pc: np.ndarray) -> np.ndarray:
@@ -193,6 +194,7 @@ class _Bracket:
 
     @property
     def n_rows(self) -> int:
+        """Total number of rows of the inner and outer stages."""
         return sum(rows.n_rows for rows in (self.inner, self.outer) if rows is not None)
 
 
@@ -659,6 +661,7 @@ class MembershipOracle:
             return MembershipStats(self._method, self._points, self._n_exact, self._exact_method)
 
     def reset_stats(self) -> None:
+        """Reset the counts of points tested and of exact tests."""
         with self._lock:
             self._points = 0
             self._n_exact = 0

@@ -70,6 +70,8 @@ def reach_generators(model, analysis, steps: int) -> np.ndarray:
 
 
 def support_point(center: np.ndarray, G: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Support point of the zonotope ``(center, G)`` in direction ``d``: the vertex
+    maximising ``d^T x``."""
     return center + G @ np.where(G.T @ d >= 0, 1.0, -1.0)
 
 

@@ -41,16 +41,21 @@ class SetDetector:
 
     @property
     def labels(self) -> tuple[str, ...]:
+        """Decision labels: ``healthy``, one per fault, ``unknown`` and ``ambiguous``."""
         return ("healthy", *self.fault_labels, "unknown", "ambiguous")
 
     @property
     def can_isolate(self) -> bool:
+        """Whether the detector has fault sets to isolate with."""
         return len(self.fault_labels) > 0
 
     def inside(self, r: np.ndarray) -> np.ndarray:
+        """Membership of the columns of ``r`` (n_y, n) in the healthy set; bool (n,)."""
         return self.oracle.contains(r)
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """Label per run, int64 (n,): 0 inside the healthy set, ``j`` if only fault set
+        ``j`` holds the residual, ``F + 1`` (unknown) if none, ``F + 2`` (ambiguous) if several."""
         n = r.shape[1]
         F = self.shifts.shape[0]
         hits = np.zeros(n, dtype=np.int64)

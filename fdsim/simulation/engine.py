@@ -64,6 +64,7 @@ class FaultInjection:
 
     @property
     def label(self) -> str:
+        """Short label: ``f<index>`` for an actuator fault, ``s<index>`` for a sensor fault."""
         return f"{'f' if self.kind == 'actuator' else 's'}{self.index}"
 
 
@@ -111,11 +112,14 @@ class Counts:
 
     @classmethod
     def zeros(cls, steps: int, onset: int, n_labels: int, n_vertices: int) -> "Counts":
+        """Zero counts sized for ``steps`` steps, fault ``onset``, ``n_labels`` labels and
+        ``n_vertices`` vertices."""
         z = lambda n: np.zeros(n, dtype=np.int64)  # noqa: E731
         return cls(0, z(steps), z(steps + 1), z(steps - onset + 1), z(steps - onset + 1), z(n_labels),
                    z(n_vertices), z(n_vertices))
 
     def add(self, other: "Counts") -> None:
+        """Add the counts of ``other`` in place."""
         self.runs += other.runs
         self.pre_onset_alarm_runs += other.pre_onset_alarm_runs
         for name in ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision",
@@ -156,6 +160,7 @@ class SimulationPlan:
 
     @property
     def n_vertices(self) -> int:
+        """Number of worst-case vertex directions (0 without worst-case signs)."""
         return 0 if self.worst_signs is None else self.worst_signs.shape[2]
 
 
@@ -482,6 +487,8 @@ class _Tracker:
         p[0], p[1], p[2] = p[1], p[0], left
 
     def update(self, k: int, r: np.ndarray, isolate: bool) -> None:
+        """Tally step ``k`` (0-based) for the residuals ``r`` (n_y, n): alarms, first
+        alarm/detection/isolation and, at the last step, the final decision."""
         plan, c = self.plan, self.c
         # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
         inside = self.d.inside_at(k, r) if getattr(self.d, "time_varying", False) else self.d.inside(r)
@@ -501,6 +508,7 @@ class _Tracker:
                     c.vertex_alarms += np.bincount(self.vert[~inside], minlength=plan.n_vertices)
 
     def finish(self) -> Counts:
+        """Add the runs still pending to the last bins and return the counts."""
         c = self.c
         c.first_alarm[-1] += self.pending["alarm"][2]
         c.first_detection[-1] += self.pending["detection"][2]

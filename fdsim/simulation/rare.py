@@ -144,6 +144,7 @@ class TiltMixture:
 
     @property
     def n_components(self) -> int:
+        """Number of tilted components (excluding the defensive one)."""
         return int(self.normals.shape[0])
 
     def log_weights(self, g: np.ndarray) -> np.ndarray:
@@ -282,6 +283,8 @@ class ISBlock:
 
 
 def check_plan(plan: SimulationPlan) -> None:
+    """Raise ``SimulationError`` unless the plan is healthy, in ``error`` mode and
+    started stationary (what importance sampling needs)."""
     if plan.fault is not None:
         raise SimulationError("importance sampling estimates the healthy false-alarm rate; the plan has a fault")
     if plan.mode != "error":
@@ -366,6 +369,7 @@ def bernstein_interval(mean: float, var: float, n: int, b: float, level: float) 
 
 
 def clt_interval(mean: float, var: float, n: int, level: float) -> tuple[float, float]:
+    """Normal-approximation interval ``mean +- z sqrt(var / n)`` at ``level``, clipped at 0."""
     z = float(_st.norm.ppf(0.5 + level / 2.0))
     half = z * math.sqrt(max(var, 0.0) / max(n, 1))
     return max(0.0, mean - half), mean + half
@@ -427,6 +431,8 @@ class RareEstimate:
     trajectory_steps: int = 0
 
     def as_dict(self) -> dict:
+        """The estimate as a flat dict (verdict as its value, worst group spread over
+        ``worst_group_*`` keys, notes joined)."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("worst_group", "notes")}
         d["verdict"] = self.verdict.value
         wg = self.worst_group or {}
@@ -571,6 +577,7 @@ class RareStudyResult:
 
     @property
     def table(self):
+        """The estimates as a DataFrame with the columns ``TABLE_COLUMNS``."""
         import pandas as pd
 
         rows = []
@@ -588,6 +595,7 @@ class RareStudyResult:
         return counts
 
     def summary(self) -> dict:
+        """The JSON-ready summary: options, estimates and verdict counts."""
         from fdsim._format import json_value
 
         o = self.options
