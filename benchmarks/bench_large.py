@@ -29,9 +29,12 @@ def _matrix(X) -> str:
     return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in np.atleast_2d(X)) + "]"
 
 
-def scenario(n: int, seed: int | None = None) -> str:
-    """Random ``A = A_cl + L C`` with rho(A_cl) = 0.7, two outputs, E_z n x n."""
+def scenario(n: int, n_wz: int | None = None, seed: int | None = None) -> str:
+    """A scenario file's text: random ``A = A_cl + L C`` with rho(A_cl) = 0.7, n
+    states, two outputs, two actuator and two sensor faults, E_z n x n_wz
+    (default n x n).  The tests of large systems use the same systems."""
     rng = np.random.default_rng(n if seed is None else seed)
+    n_wz = n if n_wz is None else n_wz
     M = rng.standard_normal((n, n))
     A_cl = 0.7 * M / np.max(np.abs(np.linalg.eigvals(M)))
     C = rng.standard_normal((2, n))
@@ -39,7 +42,7 @@ def scenario(n: int, seed: int | None = None) -> str:
     rows = [f'name = "big{n}"', "[plant]", f"A = {_matrix(A_cl + L @ C)}", f"C = {_matrix(C)}",
             f"G = {_matrix(rng.standard_normal((n, 2)))}", f"P = {_matrix(np.eye(2))}",
             "[observer]", f"L = {_matrix(L)}",
-            "[bounded]", f"E_z = {_matrix(0.1 * rng.standard_normal((n, n)))}", f"F_z = {_matrix(np.eye(2))}",
+            "[bounded]", f"E_z = {_matrix(0.1 * rng.standard_normal((n, n_wz)))}", f"F_z = {_matrix(np.eye(2))}",
             "W_z = { radius = 0.01 }", "V_z = { radius = 0.01 }",
             "[gaussian]", f"E_g = {_matrix(0.1 * np.eye(n))}", f"F_g = {_matrix(np.eye(2))}",
             f"Q_w = {_matrix(0.001 * np.eye(n))}", f"Q_v = {_matrix(0.001 * np.eye(2))}",

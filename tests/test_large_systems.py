@@ -85,27 +85,21 @@ def test_contraction_rules_are_exact_or_upper_bounds():
     assert _contraction_rule(Zonotope(np.zeros(60), rng.standard_normal((60, 60))))[0] in ("facets", "inverse")
 
 
-def _matrix(X) -> str:
-    return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]" for row in np.atleast_2d(X)) + "]"
+def _bench_large():
+    """benchmarks/bench_large.py, the one generator of these random systems."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_large.py"
+    spec = importlib.util.spec_from_file_location("bench_large", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def big_scenario(n: int, n_wz: int | None = None, seed: int | None = None) -> str:
     """A random stable system with n states, two outputs, two actuator and two sensor faults."""
-    rng = np.random.default_rng(n if seed is None else seed)
-    n_wz = n if n_wz is None else n_wz
-    M = rng.standard_normal((n, n))
-    A_cl = 0.7 * M / np.max(np.abs(np.linalg.eigvals(M)))
-    C = rng.standard_normal((2, n))
-    L = 0.5 * rng.standard_normal((n, 2))
-    rows = [f'name = "big{n}"', "[plant]", f"A = {_matrix(A_cl + L @ C)}", f"C = {_matrix(C)}",
-            f"G = {_matrix(rng.standard_normal((n, 2)))}", f"P = {_matrix(np.eye(2))}",
-            "[observer]", f"L = {_matrix(L)}",
-            "[bounded]", f"E_z = {_matrix(0.1 * rng.standard_normal((n, n_wz)))}", f"F_z = {_matrix(np.eye(2))}",
-            "W_z = { radius = 0.01 }", "V_z = { radius = 0.01 }",
-            "[gaussian]", f"E_g = {_matrix(0.1 * np.eye(n))}", f"F_g = {_matrix(np.eye(2))}",
-            f"Q_w = {_matrix(0.001 * np.eye(n))}", f"Q_v = {_matrix(0.001 * np.eye(2))}",
-            "[analysis]", "alpha = 0.05"]
-    return "\n".join(rows) + "\n"
+    return _bench_large().scenario(n, n_wz, seed)
 
 
 def _mdf_json(tmp_path, capsys, text):
