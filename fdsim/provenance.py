@@ -1,7 +1,8 @@
 """Provenance of a result: what produced it, so that it can be produced again.
 
 Recorded in ``summary.json`` (key ``provenance``) and in ``REPORT.md``: the
-fdsim version, the Python, numpy and scipy versions, the SHA-256 of the
+fdsim version, the Python, numpy and scipy versions, the numba version of the
+compiled kernels (``None`` when they are off, :mod:`fdsim._jit`), the SHA-256 of the
 scenario file (or of the system's matrices when it was defined in code), the
 seed and the command line.
 """
@@ -92,17 +93,18 @@ def provenance(*, scenario_path: str | Path | None = None, model: Any = None, se
     --------
     >>> p = provenance(seed=1)
     >>> sorted(p)
-    ['command', 'fdsim', 'numpy', 'platform', 'python', 'scenario_sha256', 'scipy', 'seed', 'system_sha256']
+    ['command', 'fdsim', 'numba', 'numpy', 'platform', 'python', 'scenario_sha256', 'scipy', 'seed', 'system_sha256']
     """
     import scipy
 
-    from fdsim import __version__
+    from fdsim import __version__, _jit
 
     return {
         "fdsim": __version__,
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
+        "numba": _jit.numba_version(),
         "platform": f"{platform.system()} {platform.machine()}",
         "scenario_sha256": None if scenario_path is None else file_sha256(scenario_path),
         "system_sha256": None if model is None else system_sha256(model),

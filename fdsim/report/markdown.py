@@ -421,7 +421,8 @@ def provenance_section(results: list[ScenarioResults], command: str) -> str:
 
     p = provenance(command=command)
     lines = ["## Provenance", "",
-             f"fdsim {p['fdsim']}, Python {p['python']}, numpy {p['numpy']}, scipy {p['scipy']} "
+             f"fdsim {p['fdsim']}, Python {p['python']}, numpy {p['numpy']}, scipy {p['scipy']}, "
+             f"{'numba ' + p['numba'] if p['numba'] else 'no compiled kernels'} "
              f"({p['platform']}); command `{command}`.", ""]
     rows = []
     for r in results:

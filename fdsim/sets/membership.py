@@ -87,7 +87,7 @@ from scipy.spatial import ConvexHull, QhullError
 from scipy.special import ndtri
 from scipy.stats import qmc
 
-from fdsim import tolerances
+from fdsim import _jit, tolerances
 from fdsim.errors import ScenarioError, ShapeError, TooManyFacetsError
 from fdsim.sets.zonotope import Zonotope
 
@@ -488,6 +488,7 @@ class MembershipOracle:
         bits = int(np.clip(math.ceil(math.log2(_BUCKETS_PER_VERTEX * m)), _MIN_BUCKET_BITS,
                            _MAX_BUCKET_BITS))
         K = 1 << bits
+        self._n_buckets = K
         self._shift = 52 - bits
         self._base = int(np.array(2.0).view(np.uint64)) >> self._shift
         edges_lo = -1.0 + 2.0 * np.arange(K + 1) / K
@@ -708,7 +709,10 @@ class MembershipOracle:
         elif out.shape != (N,) or out.dtype != bool:
             raise ShapeError(f"out must be a bool array of shape ({N},), got {out.dtype} {out.shape}")
         exact = 0
-        if N:
+        if N and self._method == "angular" and _jit.ENABLED:
+            _jit.angular_contains(P[0], P[1], float(centre[0]), float(centre[1]), self._keys, self._tx,
+                                  self._ty, self._bucket, self._n_buckets, out)
+        elif N:
             with np.errstate(invalid="ignore", over="ignore"):
                 exact = _KERNELS[self._method](self, P, centre, out)
         with self._lock:
@@ -737,6 +741,7 @@ class MembershipOracle:
         return 0
 
     def _kernel_angular(self, P, centre, out) -> int:
+        # The reference; fdsim._jit.angular_contains does the same operations compiled.
         a, b, c, idx, flag = self._work(P.shape[1])
         x, y = P[0], P[1]
         if centre[0] != 0.0 or centre[1] != 0.0:

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdsim import _jit
 from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
 from fdsim.simulation.adversary import faulty_target, healthy_target
@@ -466,6 +467,8 @@ class _Tracker:
 
     def __init__(self, detector, plan: SimulationPlan, n: int, vert):
         self.d, self.plan, self.vert, self.n = detector, plan, vert, n
+        # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
+        self.time_varying = getattr(detector, "time_varying", False)
         K, onset = plan.steps, plan.onset
         labels = detector.labels
         self.c = Counts.zeros(K, onset, len(labels), plan.n_vertices)
@@ -478,22 +481,26 @@ class _Tracker:
         self.pending = {key: [np.ones(n, dtype=bool), np.empty(n, dtype=bool), n]
                         for key in ("alarm", "detection", "isolation")}
 
-    def _first(self, key: str, hist: np.ndarray, j: int, stay: np.ndarray) -> None:
-        """Runs still pending that do not ``stay`` have their first event at index ``j``."""
+    def _first(self, key: str, hist: np.ndarray, j: int, stay: np.ndarray) -> int:
+        """Runs still pending that do not ``stay`` have their first event at index ``j``.
+        Returns the number of runs that ``stay``."""
         p = self.pending[key]
-        np.logical_and(p[0], stay, out=p[1])
-        left = int(np.count_nonzero(p[1]))
+        if _jit.ENABLED:                          # one call without the interpreter lock (fdsim._jit)
+            n_stay, left = _jit.advance_pending(stay, p[0])
+        else:
+            np.logical_and(p[0], stay, out=p[1])
+            n_stay, left = int(np.count_nonzero(stay)), int(np.count_nonzero(p[1]))
+            p[0], p[1] = p[1], p[0]
         hist[j] += p[2] - left
-        p[0], p[1], p[2] = p[1], p[0], left
+        p[2] = left
+        return n_stay
 
     def update(self, k: int, r: np.ndarray, isolate: bool) -> None:
         """Tally step ``k`` (0-based) for the residuals ``r`` (n_y, n): alarms, first
         alarm/detection/isolation and, at the last step, the final decision."""
         plan, c = self.plan, self.c
-        # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
-        inside = self.d.inside_at(k, r) if getattr(self.d, "time_varying", False) else self.d.inside(r)
-        c.alarms[k] += self.n - int(np.count_nonzero(inside))
-        self._first("alarm", c.first_alarm, k, inside)
+        inside = self.d.inside_at(k, r) if self.time_varying else self.d.inside(r)
+        c.alarms[k] += self.n - self._first("alarm", c.first_alarm, k, inside)
         faulty = plan.fault is not None and k >= plan.onset
         if faulty:
             self._first("detection", c.first_detection, k - plan.onset, inside)

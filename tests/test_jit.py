@@ -1,0 +1,150 @@
+"""The compiled kernels of fdsim._jit give bit-identical answers to their numpy
+references: the planar angular membership on points at every scale, on and
+near the boundary, at the centre and non-finite; the first-event tally; and a
+whole engine run, count for count.  A negative control shows that the
+comparison catches a kernel whose bucket index is off by one."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from fdsim import _jit
+from fdsim.analysis.core import analyse
+from fdsim.errors import ScenarioError
+from fdsim.scenario import load_scenario
+from fdsim.sets.membership import MembershipOracle
+from fdsim.sets.zonotope import Zonotope
+from fdsim.simulation.engine import FaultInjection, make_plan, run
+from fdsim.study import hybrid_detector
+
+pytestmark = pytest.mark.skipif(not _jit.ENABLED, reason="compiled kernels are off (FDSIM_JIT=0 or no numba)")
+
+
+def _both(oracle: MembershipOracle, P: np.ndarray, shift=None, monkeypatch=None):
+    """(compiled, numpy) answers of ``oracle`` for the columns of ``P``."""
+    call = (lambda: oracle.contains(P)) if shift is None else (lambda: oracle.contains_shifted(P, shift))
+    fast = call().copy()
+    monkeypatch.setattr(_jit, "ENABLED", False)
+    ref = call().copy()
+    monkeypatch.setattr(_jit, "ENABLED", True)
+    return fast, ref
+
+
+def hard_points(Z: Zonotope, rng) -> np.ndarray:
+    """Points a kernel can get wrong: random ones at five scales, the vertices
+    and edge midpoints of R scaled by 1 +- a few ulps, the centre, the axes,
+    signed zeros and non-finite values."""
+    V = Z.vertices_2d()
+    mid = 0.5 * (V + np.roll(V, -1, axis=0))
+    c = Z.center
+    blocks = [c[:, None] + s * rng.standard_normal((2, 200_000)) * np.abs(Z.generators).sum() / 3
+              for s in (0.01, 0.3, 1.0, 1.5, 10.0)]
+    for B in (V, mid):
+        for f in (1 - 4e-16, 1 - 1e-12, 1.0, 1 + 1e-12, 1 + 4e-16):
+            blocks.append((c + f * (B - c)).T)
+    special = np.array([[0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 0.0, 0.0, np.inf, -np.inf, np.nan, 1e308, 5e-324],
+                        [0.0, 0.0, -0.0, -0.0, 0.0, 0.0, 1.0, -1.0, 0.0, 1.0, 0.0, -1e308, 0.0]])
+    blocks.append(c[:, None] + special)
+    blocks.append(special)
+    return np.ascontiguousarray(np.hstack(blocks))
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    out = {}
+    for name in ("vehicle", "manipulator"):
+        sc = load_scenario(name)
+        out[name] = (sc, analyse(sc.model, sc.alpha))
+    return out
+
+
+@pytest.mark.parametrize("name", ["vehicle", "manipulator"])
+def test_angular_kernel_is_bit_identical_on_the_shipped_sets(shipped, name, monkeypatch):
+    sc, an = shipped[name]
+    oracle = hybrid_detector(an).oracle
+    assert oracle.method == "angular"
+    P = hard_points(an.R, np.random.default_rng(5))
+    fast, ref = _both(oracle, P, monkeypatch=monkeypatch)
+    assert np.array_equal(fast, ref)
+    # Both answers occur, on and near the boundary too (the comparison is not vacuous).
+    assert 0.05 < fast.mean() < 0.95
+    shift = an.fault("actuator", 1).direction * 0.7
+    fast, ref = _both(oracle, P, shift=shift, monkeypatch=monkeypatch)
+    assert np.array_equal(fast, ref)
+
+
+@pytest.mark.parametrize("m", [2, 3, 7, 60, 3000])
+def test_angular_kernel_is_bit_identical_off_centre(m, monkeypatch):
+    rng = np.random.default_rng(m)
+    Z = Zonotope([3.0, -7.5], rng.standard_normal((2, m)) * rng.uniform(0.01, 3, m))
+    oracle = MembershipOracle(Z, method="angular")
+    fast, ref = _both(oracle, hard_points(Z, rng), monkeypatch=monkeypatch)
+    assert np.array_equal(fast, ref)
+
+
+@settings(max_examples=60, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                          st.floats(allow_nan=True, allow_infinity=True, width=64)), min_size=1, max_size=50))
+def test_angular_kernel_on_arbitrary_floats(pts):
+    Z = Zonotope([0.25, -0.5], np.array([[1.0, 0.3, -0.2], [0.1, 0.8, 0.5]]))
+    oracle = MembershipOracle(Z, method="angular")
+    P = np.ascontiguousarray(np.array(pts, dtype=float).T)
+    fast = oracle.contains(P).copy()
+    _jit.ENABLED = False
+    try:
+        ref = oracle.contains(P).copy()
+    finally:
+        _jit.ENABLED = True
+    assert np.array_equal(fast, ref)
+
+
+def test_a_shifted_bucket_is_caught(shipped):
+    # Negative control: the same kernel with its bucket table shifted by one
+    # slot (a label off by one) disagrees with the reference on these points.
+    _, an = shipped["manipulator"]
+    o = hybrid_detector(an).oracle
+    P = hard_points(an.R, np.random.default_rng(6))
+    good = np.empty(P.shape[1], dtype=bool)
+    bad = np.empty_like(good)
+    args = (P[0], P[1], float(o.zonotope.center[0]), float(o.zonotope.center[1]), o._keys, o._tx, o._ty)
+    _jit.angular_contains(*args, o._bucket, o._n_buckets, good)
+    _jit.angular_contains(*args, np.roll(o._bucket, 1), o._n_buckets, bad)
+    assert np.count_nonzero(good != bad) > 0
+    # ... and so does an edge normal off by one part in 10^4.
+    _jit.angular_contains(*args[:5], o._tx * (1 + 1e-4), o._ty, o._bucket, o._n_buckets, bad)
+    assert np.count_nonzero(good != bad) > 100
+
+
+def test_advance_pending_matches_numpy():
+    rng = np.random.default_rng(0)
+    inside = rng.random(10_001) < 0.9
+    pending = rng.random(10_001) < 0.7
+    expect_p = pending & inside
+    n_in, left = _jit.advance_pending(inside, pending)
+    assert (n_in, left) == (int(inside.sum()), int(expect_p.sum()))
+    assert np.array_equal(pending, expect_p)
+
+
+@pytest.mark.parametrize("disturbance, fault", [("uniform", None), ("worst", None),
+                                                ("vertex", FaultInjection("sensor", 2, 0.3))])
+def test_engine_counts_are_identical_without_the_kernels(shipped, disturbance, fault, monkeypatch):
+    sc, an = shipped["vehicle"]
+    det = hybrid_detector(an)
+    plan = make_plan(sc.model, an, steps=40, disturbance=disturbance, fault=fault)
+    fast = run(plan, [det], 3000, [7], jobs=2)["hybrid"]
+    monkeypatch.setattr(_jit, "ENABLED", False)
+    ref = run(plan, [det], 3000, [7], jobs=2)["hybrid"]
+    for field in ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision",
+                  "vertex_alarms", "vertex_runs"):
+        assert np.array_equal(getattr(fast, field), getattr(ref, field)), field
+    assert fast.alarms.sum() > 0                     # something to compare
+
+
+def test_bad_switch_is_refused(monkeypatch):
+    monkeypatch.setenv("FDSIM_JIT", "yes")
+    with pytest.raises(ScenarioError, match=r"FDSIM_JIT must be 0 or 1, got 'yes'"):
+        _jit._enabled_from_env()
+    monkeypatch.setenv("FDSIM_JIT", "0")
+    assert _jit._enabled_from_env() is False
