@@ -10,11 +10,14 @@ single call that releases the lock for its whole length:
 * :func:`angular_contains`: the planar angular membership of
   :meth:`fdsim.sets.membership.MembershipOracle._kernel_angular`;
 * :func:`advance_pending`: the first-event tally of the engine's tracker
-  (:class:`fdsim.simulation.engine._Tracker`).
+  (:class:`fdsim.simulation.engine._Tracker`);
+* :func:`lookup_classify`: the direction lookup of the membership in three
+  and four dimensions (its undecided points still go through the bracket).
 
 Each kernel performs the same floating-point operations, in the same order, as
 its numpy reference, with no fast-math and numpy's division semantics, so the
-answers are bit-identical (``tests/test_jit.py`` checks this on millions of
+answers are bit-identical (for the lookup, whose reference sums a product by
+BLAS, the answers are the same by the margin of its tables) (``tests/test_jit.py`` checks this on millions of
 points, the boundary and non-finite ones included).  The numpy references stay
 as the readable definition and the fallback.
 
@@ -28,6 +31,8 @@ import importlib.util
 import math
 import os
 import threading
+
+import numpy as np
 
 from fdsim.errors import ScenarioError
 
@@ -44,7 +49,7 @@ def _enabled_from_env() -> bool:
 #: on the first use of that kernel, not with this module.
 ENABLED: bool = _enabled_from_env()
 
-_SOURCES = ("angular_contains", "advance_pending")
+_SOURCES = ("angular_contains", "advance_pending", "lookup_classify")
 
 
 _COMPILE_LOCK = threading.Lock()
@@ -124,3 +129,64 @@ def _advance_pending(inside, pending):  # pragma: no cover - compiled
         if p:
             left += 1
     return n_in, left
+
+
+def _lookup_classify(P, W, shift, cells, pass_s, fail_s, out, amb):  # pragma: no cover - compiled
+    """The direction lookup of :meth:`fdsim.sets.membership.MembershipOracle._kernel_lookup`
+    for ``n = 3, 4``: per column of ``P``, ``q = W p - shift``, its orthant and
+    face cell, then ``out = s <= pass_s[cell]`` (inside), ``amb`` when neither
+    that nor ``s > fail_s[cell]`` (outside) decides, ``s = |q|_1``.  Returns
+    the number of undecided points, which the caller sends to the bracket.
+
+    ``W p`` is summed in a fixed order here and by BLAS in the reference, so
+    ``q`` may differ in its last bits; the tables carry a margin of ``1e-12``
+    and cells are widened to absorb that, so the final answers (the
+    bracket's) are the same.
+    """
+    n = P.shape[0]
+    N = P.shape[1]
+    d = n - 1
+    base = cells ** d
+    width = 512                               # columns at a time: loops the compiler vectorises
+    Q = np.empty((n, width))
+    S = np.empty(width)
+    code = np.empty(width, np.int64)
+    n_amb = 0
+    for j0 in range(0, N, width):
+        w = min(width, N - j0)
+        code[:w] = 0
+        for i in range(n):
+            for jj in range(w):
+                Q[i, jj] = W[i, 0] * P[0, j0 + jj]
+            for m in range(1, n):
+                wim = W[i, m]
+                for jj in range(w):
+                    Q[i, jj] = Q[i, jj] + wim * P[m, j0 + jj]
+            si = shift[i]
+            bit = (1 << i) * base             # orthant code sum_i 2^i [q_i < 0], times cells^d
+            for jj in range(w):
+                v = Q[i, jj] - si
+                if math.copysign(1.0, v) < 0.0:
+                    code[jj] += bit
+                Q[i, jj] = abs(v)
+        for jj in range(w):                   # s = |q|_1, summed as in the reference
+            S[jj] = Q[0, jj] + Q[1, jj]
+        for i in range(2, n):
+            for jj in range(w):
+                S[jj] = S[jj] + Q[i, jj]
+        scale = base
+        for i in range(d):                    # face coordinates |q_i| / s -> cell
+            scale //= cells
+            for jj in range(w):
+                t = Q[i, jj] / S[jj] * cells
+                f = int(math.floor(t)) if t < cells - 1 else cells - 1    # NaN too: np.fmin
+                code[jj] += f * scale
+        for jj in range(w):
+            idx = code[jj]
+            s = S[jj]
+            inside = s <= pass_s[idx]
+            out[j0 + jj] = inside
+            undecided = (not inside) and (not s > fail_s[idx])
+            amb[j0 + jj] = undecided
+            n_amb += undecided
+    return n_amb

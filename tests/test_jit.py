@@ -148,3 +148,37 @@ def test_bad_switch_is_refused(monkeypatch):
         _jit._enabled_from_env()
     monkeypatch.setenv("FDSIM_JIT", "0")
     assert _jit._enabled_from_env() is False
+
+
+def _lookup_points(Z: Zonotope, rng, k=40_000) -> np.ndarray:
+    """Residual-like points for the direction lookup: Gaussian clouds of several
+    sizes around the centre, points on rays at 1 +- 1e-9 of the boundary
+    distance (from the H-representation), the centre, signed zeros, non-finite."""
+    n = Z.dim
+    scale = np.abs(Z.generators).sum(axis=1)
+    clouds = [Z.center[:, None] + s * scale[:, None] * rng.standard_normal((n, k)) for s in (0.05, 0.3, 0.6, 1.2)]
+    A, b = Z.halfspaces()
+    D = rng.standard_normal((n, 3000))
+    D /= np.linalg.norm(D, axis=0)
+    proj = A @ D
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(proj > 0, (b - A @ Z.center)[:, None] / np.where(proj > 0, proj, 1.0), np.inf).min(axis=0)
+    rays = [Z.center[:, None] + f * t * D for f in (1 - 1e-9, 1 + 1e-9)]
+    special = np.zeros((n, 4))
+    special[0, 1] = -0.0
+    special[:, 2] = np.inf
+    special[1, 3] = np.nan
+    return np.ascontiguousarray(np.hstack([*clouds, *rays, Z.center[:, None] + special, special]))
+
+
+@pytest.mark.parametrize("n, m", [(3, 60), (4, 24)])
+def test_lookup_kernel_gives_the_same_answers(n, m, monkeypatch):
+    rng = np.random.default_rng(100 + n)
+    Z = Zonotope(rng.standard_normal(n), rng.standard_normal((n, m)))
+    oracle = MembershipOracle(Z, method="lookup")
+    P = _lookup_points(Z, rng)
+    fast, ref = _both(oracle, P, monkeypatch=monkeypatch)
+    assert np.array_equal(fast, ref)
+    assert 0.05 < fast.mean() < 0.95
+    fast, ref = _both(oracle, P, shift=0.3 * Z.generators[:, 0], monkeypatch=monkeypatch)
+    assert np.array_equal(fast, ref)

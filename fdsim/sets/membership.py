@@ -788,6 +788,15 @@ class MembershipOracle:
 
     def _kernel_lookup(self, P, centre, out) -> int:
         n, N = P.shape
+        if _jit.ENABLED:                         # the same lookup, compiled (fdsim._jit)
+            flag = getattr(self._local, "lookup_amb", None)
+            if flag is None or flag.size < N:
+                flag = self._local.lookup_amb = np.empty(N, dtype=bool)
+            flag = flag[:N]
+            if _jit.lookup_classify(P, self._whiten, self._whiten @ centre, self._cells, self._pass_s,
+                                    self._fail_s, out, flag) == 0:
+                return 0
+            return self._undecided(P, centre, out, np.flatnonzero(flag))
         k, d = self._cells, n - 1
         bufs = getattr(self._local, "lookup", None)
         if bufs is None or bufs[1].size < N:
@@ -829,6 +838,10 @@ class MembershipOracle:
         amb = np.flatnonzero(~flag)
         if amb.size == 0:
             return 0
+        return self._undecided(P, centre, out, amb)
+
+    def _undecided(self, P, centre, out, amb) -> int:
+        """The points ``amb`` that the lookup leaves undecided go through the bracket."""
         sub = np.empty(amb.size, dtype=bool)
         n_exact = self._kernel_bracket(np.ascontiguousarray(P[:, amb]), centre, sub)
         out[amb] = sub
