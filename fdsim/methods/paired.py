@@ -106,8 +106,9 @@ MAGNITUDE_BASES = ("hybrid_mdf", "bounded_mdf")
 COLUMNS = ("fault", "kind", "index", "magnitude_basis", "magnitude", "method", "mdf", "magnitude_over_mdf",
            "disturbance", "runs", "steady_detection_rate", "detected_fraction", "mean_detection_delay",
            "median_detection_delay", "isolated_fraction", "mean_isolation_delay", "median_isolation_delay",
-           "steady_false_alarm_rate", "false_alarm_lo", "false_alarm_upper", "alpha", "hybrid_earlier_fraction",
-           "hybrid_later_fraction", "paired_delay_diff_mean", "paired_delay_diff_lo", "paired_delay_diff_hi",
+           "steady_false_alarm_rate", "false_alarm_ci_low", "false_alarm_ci_high", "alpha",
+           "hybrid_earlier_fraction",
+           "hybrid_later_fraction", "paired_delay_diff_mean", "paired_delay_diff_ci_low", "paired_delay_diff_ci_high",
            "hybrid_isolated_earlier_fraction", "hybrid_isolated_later_fraction")
 
 
@@ -148,7 +149,7 @@ def _stateless():
 def _paired_columns(pr: PairedRuns, name: str, ref: str | None, level: float) -> dict:
     nan = math.nan
     out = dict.fromkeys(("hybrid_earlier_fraction", "hybrid_later_fraction", "paired_delay_diff_mean",
-                         "paired_delay_diff_lo", "paired_delay_diff_hi", "hybrid_isolated_earlier_fraction",
+                         "paired_delay_diff_ci_low", "paired_delay_diff_ci_high", "hybrid_isolated_earlier_fraction",
                          "hybrid_isolated_later_fraction"), nan)
     if ref is None or name == ref:
         return out
@@ -161,7 +162,8 @@ def _paired_columns(pr: PairedRuns, name: str, ref: str | None, level: float) ->
         d = b[both] - a[both]
         m, se = float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
         z = float(_st.norm.ppf(0.5 + level / 2))
-        out |= {"paired_delay_diff_mean": m, "paired_delay_diff_lo": m - z * se, "paired_delay_diff_hi": m + z * se}
+        out |= {"paired_delay_diff_mean": m, "paired_delay_diff_ci_low": m - z * se,
+                "paired_delay_diff_ci_high": m + z * se}
     ia, ib = pr.isolation_delay[ref], pr.isolation_delay[name]
     if np.any(np.isfinite(ia)) or np.any(np.isfinite(ib)):
         out["hybrid_isolated_earlier_fraction"] = float(np.count_nonzero(ia < ib) / n)
@@ -238,8 +240,8 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
                     "isolated_fraction": iso["isolated_runs"] / c.runs if c.runs else math.nan,
                     "mean_isolation_delay": iso["mean_isolation_delay"],
                     "median_isolation_delay": iso["median_isolation_delay"],
-                    "steady_false_alarm_rate": fa[n]["rate"], "false_alarm_lo": fa[n]["lo"],
-                    "false_alarm_upper": fa[n]["upper"], "alpha": alpha,
+                    "steady_false_alarm_rate": fa[n]["rate"], "false_alarm_ci_low": fa[n]["lo"],
+                    "false_alarm_ci_high": fa[n]["upper"], "alpha": alpha,
                     **_paired_columns(pr, n, ref, level),
                 })
                 steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault=label,
