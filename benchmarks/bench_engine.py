@@ -6,6 +6,8 @@ its thousands of generators), trajectory-steps per second of
 * the engine (healthy runs, uniform bounded disturbance, stationary start);
 * a loop that only draws the same random numbers and does nothing else;
 * the filterpy per-trajectory reference;
+* the engine with its numpy membership and tally instead of the compiled
+  kernels (``fdsim._jit``), the same answers;
 
 the ratios, measured side by side (interleaved repetitions, medians), and the
 peak resident memory of a run of 10^7 runs x 100 steps in a child process.
@@ -37,6 +39,7 @@ from threadpoolctl import threadpool_info, threadpool_limits
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fdsim import _jit  # noqa: E402
 from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.simulation.reference import reference_residuals  # noqa: E402
 from fdsim.scenario import load_scenario  # noqa: E402
@@ -123,16 +126,24 @@ def main(argv=None):
     det = hybrid_detector(an)
     plan = make_plan(sc.model, an, steps=a.steps, disturbance="uniform", init="stationary")
     work = a.runs * a.steps
-    rows = {k: [] for k in ("engine_2", "engine_1", "draws_2", "draws_1")}
+    rows = {k: [] for k in ("engine_2", "engine_1", "draws_2", "draws_1", "engine_2_numpy")}
+    jit = _jit.ENABLED
     with threadpool_limits(limits=1, user_api="blas"):
         run(plan, [det], 8192, [0], jobs=2, isolate=False)          # warm-up
         for rep in range(a.repeat):
             seed = [rep]
             rows["engine_2"].append(work / timed(lambda: run(plan, [det], a.runs, seed, jobs=2, isolate=False)))
+            if jit:                       # the same engine with its numpy references instead of the kernels
+                _jit.ENABLED = False
+                try:
+                    rows["engine_2_numpy"].append(
+                        work / timed(lambda: run(plan, [det], a.runs, seed, jobs=2, isolate=False)))
+                finally:
+                    _jit.ENABLED = True
             rows["draws_2"].append(work / timed(lambda: draw_only(plan, a.runs, seed, 2)))
             rows["engine_1"].append(work / timed(lambda: run(plan, [det], a.runs, seed, jobs=1, isolate=False)))
             rows["draws_1"].append(work / timed(lambda: draw_only(plan, a.runs, seed, 1)))
-    med = {k: statistics.median(v) for k, v in rows.items()}
+    med = {k: statistics.median(v) if v else None for k, v in rows.items()}
     # filterpy reference: a few trajectories on recorded draws.
     n_ref = 20
     _, rec = simulate_block(plan, [det], np.random.SeedSequence(3), n_ref, record=True)
@@ -150,6 +161,8 @@ def main(argv=None):
         "ratio_engine2_to_draws2": med["engine_2"] / med["draws_2"],
         "ratio_engine1_to_draws1": med["engine_1"] / med["draws_1"],
         "filterpy_reference": ref_rate, "ratio_engine2_to_filterpy": med["engine_2"] / ref_rate,
+        "compiled_kernels": _jit.numba_version(), "engine_2_cores_numpy_kernels": med["engine_2_numpy"],
+        "ratio_compiled_to_numpy_kernels": med["engine_2"] / med["engine_2_numpy"] if med["engine_2_numpy"] else None,
     }
     if not a.no_rss:
         out["memory"] = peak_rss(10**6 if a.quick else 10**7, 100)
@@ -164,13 +177,18 @@ def main(argv=None):
           + (f" (OPENBLAS_CORETYPE={out['openblas_coretype']} kept)" if out["openblas_coretype"] else ""))
     print(f"trajectory-steps per second (median of {a.repeat}, {a.runs} runs x {a.steps} steps):")
     for k, label in [("engine_2_cores", "engine, 2 cores"), ("engine_1_core", "engine, 1 core"),
+                     ("engine_2_cores_numpy_kernels", "engine, 2 cores, numpy kernels"),
                      ("draw_only_2_cores", "draw-only loop, 2 cores"), ("draw_only_1_core", "draw-only loop, 1 core"),
                      ("filterpy_reference", "filterpy reference, 1 core")]:
-        print(f"  {label:<28} {out[k]:12.4g}")
+        if out[k] is not None:
+            print(f"  {label:<31} {out[k]:12.4g}")
     print(f"ratios: engine(2)/draws(1) = {out['ratio_engine2_to_draws1']:.2f}, "
           f"engine(2)/draws(2) = {out['ratio_engine2_to_draws2']:.2f}, "
           f"engine(1)/draws(1) = {out['ratio_engine1_to_draws1']:.2f}, "
           f"engine(2)/filterpy = {out['ratio_engine2_to_filterpy']:.0f}")
+    if out["ratio_compiled_to_numpy_kernels"]:
+        print(f"compiled kernels (numba {out['compiled_kernels']}) / numpy kernels, both on 2 cores: "
+              f"{out['ratio_compiled_to_numpy_kernels']:.2f}")
     if "memory" in out:
         m = out["memory"]
         print(f"peak RSS for {m['runs']:.0e} runs x {m['steps']} steps: {m['peak_rss_mb']:.0f} MB "

@@ -437,13 +437,22 @@ def test_stats_count_the_exact_fallback():
 
 
 def test_norm_fallback_when_facets_are_too_many():
-    Z = Zonotope(np.zeros(3), np.random.default_rng(8).standard_normal((3, 40)))
+    Z = Zonotope(np.zeros(4), np.random.default_rng(8).standard_normal((4, 16)))
     oracle = MembershipOracle(Z, method="bracket", max_facets=100)
     rng = np.random.default_rng(9)
     P = test_points(Z, rng, k_ray=40, k_uniform=20)
     # The oracle's exact test is the LP norm here, so the reference is the other one.
     np.testing.assert_array_equal(oracle.contains(cols(P)), Z.contains(P, method="halfspace"))
     assert oracle.stats.exact_method == "lp" and oracle.stats.exact > 0
+
+
+def test_three_dimensions_enumerate_facets_for_the_exact_test():
+    # In R^3 the exact fallback enumerates up to MAX_FACETS_3D facets whatever max_facets says.
+    Z = Zonotope(np.zeros(3), np.random.default_rng(8).standard_normal((3, 40)))
+    oracle = MembershipOracle(Z, method="bracket", max_facets=100)
+    P = test_points(Z, np.random.default_rng(9), k_ray=40, k_uniform=20)
+    np.testing.assert_array_equal(oracle.contains(cols(P)), Z.contains(P, method="lp"))
+    assert oracle.stats.exact_method == "halfspace" and oracle.stats.exact > 0
 
 
 def test_batch_sizes_and_out_argument():

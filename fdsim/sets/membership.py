@@ -60,8 +60,9 @@ Methods (chosen by :attr:`MembershipOracle.method`):
     directions ``+-d`` (up to ``n = 6``).  Points outside the outer polytope
     fail, points in an inner set pass, and only those in between are decided
     exactly: by the H-representation of ``R`` when it has at most
-    ``max_facets`` facets, else by the zonotope norm [3]_ (a linear programme
-    per point, ``norm <= 1 + rtol``).  When that exact test is dear, a second,
+    ``max_facets`` facets (in R^3 at least ``MAX_FACETS_3D``, two million:
+    enumerated once, on the first point that needs it), else by the zonotope
+    norm [3]_ (a linear programme per point, ``norm <= 1 + rtol``).  When that exact test is dear, a second,
     finer bracket sits in front of it.  :attr:`MembershipOracle.stats` counts
     the points that reach the exact test.
 
@@ -313,7 +314,8 @@ class MembershipOracle:
         does not apply raises :class:`~fdsim.errors.ScenarioError`.
     max_facets : int
         ``"bracket"``'s exact fallback enumerates the facets when their number
-        ``2 C(m, r - 1)`` is at most this, else it solves the norm LP.
+        ``2 C(m, r - 1)`` is at most this (in R^3: at most the larger of this
+        and ``tolerances.MAX_FACETS_3D``), else it solves the norm LP.
 
     Raises
     ------
@@ -877,7 +879,11 @@ class MembershipOracle:
             with self._lock:
                 if self._exact is None:
                     exact: _Rows | str = "lp"
-                    if 2 * self._pairs <= self._max_facets:
+                    # In R^3 a facet is a 3-vector of 2x2 determinants: a million take about a
+                    # second to enumerate (as for the MDF, fdsim.analysis.mdf), and then every
+                    # exact test is one product instead of a linear programme.
+                    limit = max(self._max_facets, tolerances.MAX_FACETS_3D) if self._n == 3 else self._max_facets
+                    if 2 * self._pairs <= limit:
                         try:
                             exact = self._halfspace_rows(max_facets=self._pairs)
                         except TooManyFacetsError:
