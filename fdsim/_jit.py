@@ -16,8 +16,7 @@ single call that releases the lock for its whole length:
 
 Each kernel performs the same floating-point operations, in the same order, as
 its numpy reference, with no fast-math and numpy's division semantics, so the
-answers are bit-identical (for the lookup, whose reference sums a product by
-BLAS, the answers are the same by the margin of its tables) (``tests/test_jit.py`` checks this on millions of
+answers are bit-identical (``tests/test_jit.py`` checks this on millions of
 points, the boundary and non-finite ones included).  The numpy references stay
 as the readable definition and the fallback.
 
@@ -138,10 +137,8 @@ def _lookup_classify(P, W, shift, cells, pass_s, fail_s, out, amb):  # pragma: n
     that nor ``s > fail_s[cell]`` (outside) decides, ``s = |q|_1``.  Returns
     the number of undecided points, which the caller sends to the bracket.
 
-    ``W p`` is summed in a fixed order here and by BLAS in the reference, so
-    ``q`` may differ in its last bits; the tables carry a margin of ``1e-12``
-    and cells are widened to absorb that, so the final answers (the
-    bracket's) are the same.
+    ``W p`` is summed term by term, ``((W_i0 p_0 + W_i1 p_1) + ...)``, in the
+    reference as here.
     """
     n = P.shape[0]
     N = P.shape[1]

@@ -5,6 +5,8 @@ whole engine run, count for count.  A negative control shows that the
 comparison catches a kernel whose bucket index is off by one."""
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -19,12 +21,13 @@ from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.engine import FaultInjection, make_plan, run
 from fdsim.study import hybrid_detector
 
-pytestmark = pytest.mark.skipif(not _jit.ENABLED, reason="compiled kernels are off (FDSIM_JIT=0 or no numba)")
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed")
 
 
 def _both(oracle: MembershipOracle, P: np.ndarray, shift=None, monkeypatch=None):
     """(compiled, numpy) answers of ``oracle`` for the columns of ``P``."""
     call = (lambda: oracle.contains(P)) if shift is None else (lambda: oracle.contains_shifted(P, shift))
+    monkeypatch.setattr(_jit, "ENABLED", True)
     fast = call().copy()
     monkeypatch.setattr(_jit, "ENABLED", False)
     ref = call().copy()
@@ -91,12 +94,14 @@ def test_angular_kernel_on_arbitrary_floats(pts):
     Z = Zonotope([0.25, -0.5], np.array([[1.0, 0.3, -0.2], [0.1, 0.8, 0.5]]))
     oracle = MembershipOracle(Z, method="angular")
     P = np.ascontiguousarray(np.array(pts, dtype=float).T)
-    fast = oracle.contains(P).copy()
-    _jit.ENABLED = False
+    before = _jit.ENABLED
     try:
+        _jit.ENABLED = True
+        fast = oracle.contains(P).copy()
+        _jit.ENABLED = False
         ref = oracle.contains(P).copy()
     finally:
-        _jit.ENABLED = True
+        _jit.ENABLED = before
     assert np.array_equal(fast, ref)
 
 
@@ -133,6 +138,7 @@ def test_engine_counts_are_identical_without_the_kernels(shipped, disturbance, f
     sc, an = shipped["vehicle"]
     det = hybrid_detector(an)
     plan = make_plan(sc.model, an, steps=40, disturbance=disturbance, fault=fault)
+    monkeypatch.setattr(_jit, "ENABLED", True)
     fast = run(plan, [det], 3000, [7], jobs=2)["hybrid"]
     monkeypatch.setattr(_jit, "ENABLED", False)
     ref = run(plan, [det], 3000, [7], jobs=2)["hybrid"]
@@ -182,3 +188,42 @@ def test_lookup_kernel_gives_the_same_answers(n, m, monkeypatch):
     assert 0.05 < fast.mean() < 0.95
     fast, ref = _both(oracle, P, shift=0.3 * Z.generators[:, 0], monkeypatch=monkeypatch)
     assert np.array_equal(fast, ref)
+
+
+def test_bad_switch_on_the_command_line_is_one_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, FDSIM_JIT="yes")
+    p = subprocess.run([sys.executable, "-m", "fdsim", "run", "vehicle", "--runs", "10", "--out", str(tmp_path)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == ["fdsim: error: FDSIM_JIT must be 0 or 1, got 'yes'"]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("n, m", [(3, 60), (4, 24)])
+def test_lookup_decisions_are_bit_identical(n, m):
+    # The lookup's own decisions (inside / left to the bracket), before the bracket
+    # hides any difference, point by point.
+    rng = np.random.default_rng(200 + n)
+    Z = Zonotope(rng.standard_normal(n), rng.standard_normal((n, m)))
+    o = MembershipOracle(Z, method="lookup")
+    P = _lookup_points(Z, rng)
+    centre = o.zonotope.center + 0.1 * Z.generators[:, 0]
+    N = P.shape[1]
+    ref_in, ref_und = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+    fast_in, fast_und = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+    with np.errstate(invalid="ignore", over="ignore"):          # as in MembershipOracle._run
+        n_ref = o._lookup_classify(P, centre, ref_in, ref_und)
+    n_fast = _jit.lookup_classify(P, o._whiten, o._whiten @ centre, o._cells, o._pass_s, o._fail_s,
+                                  fast_in, fast_und)
+    assert n_ref == n_fast > 0
+    assert np.array_equal(ref_in, fast_in) and np.array_equal(ref_und, fast_und)
+    assert 0.05 < ref_in.mean() < 0.95
+    # Negative control: clamping the cell index to the wrong end changes decisions.
+    bad_in, bad_und = np.empty(N, dtype=bool), np.empty(N, dtype=bool)
+    _jit._lookup_classify(P[:, :4000], o._whiten, o._whiten @ centre, o._cells, o._pass_s[::-1].copy(),
+                          o._fail_s[::-1].copy(), bad_in[:4000], bad_und[:4000])
+    assert not (np.array_equal(bad_in[:4000], ref_in[:4000]) and np.array_equal(bad_und[:4000], ref_und[:4000]))

@@ -232,7 +232,13 @@ def _signal_name(exc=None) -> str:
 
 
 def _main(argv) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser()            # imports the commands: FDSIM_JIT is checked here
+    except FdsimError as exc:
+        if "--debug" in (sys.argv[1:] if argv is None else argv):
+            raise
+        print(f"fdsim: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:              # a usage error: one line, status 2 (--help and --version exit 0)

@@ -789,27 +789,38 @@ class MembershipOracle:
         return 0
 
     def _kernel_lookup(self, P, centre, out) -> int:
+        N = P.shape[1]
+        undecided = getattr(self._local, "lookup_undecided", None)
+        if undecided is None or undecided.size < N:
+            undecided = self._local.lookup_undecided = np.empty(N, dtype=bool)
+        undecided = undecided[:N]
+        if _jit.ENABLED:                         # the same operations, compiled (fdsim._jit)
+            n_undecided = _jit.lookup_classify(P, self._whiten, self._whiten @ centre, self._cells,
+                                               self._pass_s, self._fail_s, out, undecided)
+        else:
+            n_undecided = self._lookup_classify(P, centre, out, undecided)
+        if n_undecided == 0:
+            return 0
+        return self._undecided(P, centre, out, np.flatnonzero(undecided))
+
+    def _lookup_classify(self, P, centre, out, undecided) -> int:
+        """The direction lookup: ``out`` the points it finds inside, ``undecided``
+        those it leaves to the bracket; returns their number.  ``W p`` is summed
+        term by term, in the order of :func:`fdsim._jit.lookup_classify`."""
         n, N = P.shape
-        if _jit.ENABLED:                         # the same lookup, compiled (fdsim._jit)
-            flag = getattr(self._local, "lookup_amb", None)
-            if flag is None or flag.size < N:
-                flag = self._local.lookup_amb = np.empty(N, dtype=bool)
-            flag = flag[:N]
-            if _jit.lookup_classify(P, self._whiten, self._whiten @ centre, self._cells, self._pass_s,
-                                    self._fail_s, out, flag) == 0:
-                return 0
-            return self._undecided(P, centre, out, np.flatnonzero(flag))
         k, d = self._cells, n - 1
         bufs = getattr(self._local, "lookup", None)
         if bufs is None or bufs[1].size < N:
             bufs = (np.empty((n, N)), np.empty(N), np.empty(N), np.empty(N, dtype=np.intp),
-                    np.empty(N, dtype=bool), np.empty(N, dtype=bool))
+                    np.empty(N, dtype=bool), np.empty(N, dtype=bool), np.empty((n, N)))
             self._local.lookup = bufs
-        Q, s, c, idx, flag, fail = (b[..., :N] for b in bufs)
-        np.matmul(self._whiten, P, out=Q)
-        shift = self._whiten @ centre
-        if np.any(shift != 0.0):
-            Q -= shift[:, None]
+        Q, s, c, idx, flag, fail, term = (b[..., :N] for b in bufs)
+        W = self._whiten
+        np.multiply(W[:, :1], P[0], out=Q)
+        for m in range(1, n):
+            np.multiply(W[:, m:m + 1], P[m], out=term)
+            Q += term
+        Q -= (W @ centre)[:, None]
         # Orthant code sum_j 2^j [Q_j < 0]  (signbit: -0.0 may pick either side, both cells hold it).
         np.signbit(Q[0], out=flag)
         np.copyto(c, flag)
@@ -837,10 +848,8 @@ class MembershipOracle:
         np.take(self._fail_s, idx, mode="wrap", out=c)
         np.greater(s, c, out=fail)
         np.logical_or(out, fail, out=flag)
-        amb = np.flatnonzero(~flag)
-        if amb.size == 0:
-            return 0
-        return self._undecided(P, centre, out, amb)
+        np.logical_not(flag, out=undecided)
+        return int(np.count_nonzero(undecided))
 
     def _undecided(self, P, centre, out, amb) -> int:
         """The points ``amb`` that the lookup leaves undecided go through the bracket."""
