@@ -87,9 +87,10 @@ def test_help_shows_every_default_and_every_choice():
 
 
 def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
-    rc, _, _ = _run(capsys, "run", "vehicle", "--runs", "64", "--steps", "30", "--no-power", "--methods", "hybrid",
-                    "--out", str(tmp_path))
+    rc, _, _ = _run(capsys, "run", "vehicle", "--runs", "64", "--steps", "30", "--no-power", "--methods",
+                    "hybrid,bounded", "--out", str(tmp_path))
     assert rc == 0
+    assert (tmp_path / "vehicle" / "comparison.csv").is_file()
     from fdsim.report.pipeline import ensure_results
 
     sc = fdsim.load_scenario("vehicle")
@@ -104,6 +105,9 @@ def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
     err = capsys.readouterr().err
     assert tables["summary"]["runs"] == 96 and "have 64 runs per configuration, --runs asks for 96" in err
     assert json.loads((out / "summary.json").read_text())["runs"] == 96
+    # The comparison of the 64-run study does not stay beside the 96-run set.
+    assert not (out / "comparison.csv").exists() and not (out / "comparison_per_step.csv").exists()
+    assert "removed comparison.csv and comparison_per_step.csv of the earlier study" in err
 
 
 def test_bounded_power_is_on_its_own_mdf_scale():

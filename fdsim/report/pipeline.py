@@ -316,6 +316,13 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
         write_run_files(res, None, out, provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed,
                                                     command=command_line()))
         (out / "power_own_mdf.csv").unlink(missing_ok=True)
+        # A comparison of the earlier study would no longer match this set: it goes with it.
+        stale = [name for name in ("comparison.csv", "comparison_per_step.csv") if (out / name).is_file()]
+        for name in stale:
+            (out / name).unlink()
+        if stale:
+            log(f"{sc.name}: removed {' and '.join(stale)} of the earlier study; `fdsim run` computes the "
+                f"comparison again")
         tables = read_study_tables(out)
     if tables.get("power_own_mdf") is None and len(tables["power"]):
         own = own_mdf_power(sc, analysis, tables["power"], jobs=jobs)
