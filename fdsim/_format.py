@@ -46,3 +46,15 @@ def format_table(rows: list[dict], columns: list[str]) -> str:
     out = [line, "  ".join("-" * w for w in widths)]
     out += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
     return "\n".join(out)
+
+
+def percent(level: float) -> str:
+    """A confidence level as a percentage with the digits it needs: ``0.99`` -> ``"99%"``,
+    ``0.99875`` -> ``"99.875%"``.
+
+    Examples
+    --------
+    >>> percent(0.99), percent(0.99875), percent(0.95)
+    ('99%', '99.875%', '95%')
+    """
+    return f"{100.0 * level:.4f}".rstrip("0").rstrip(".") + "%"

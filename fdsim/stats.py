@@ -15,6 +15,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats as _st
 
+from fdsim._format import percent
 from fdsim.simulation.engine import Counts
 
 
@@ -246,6 +247,34 @@ class Looks:
     def sequential(self) -> bool:
         """Whether there is more than one look."""
         return len(self.totals) > 1
+
+    def describe(self) -> str:
+        """The intervals in words: ``"99% Clopper-Pearson"``, or with several looks
+        ``"99.875% Clopper-Pearson per look (99% over 8 looks)"``.
+
+        Examples
+        --------
+        >>> Looks.fixed(1000, 0.99).describe()
+        '99% Clopper-Pearson'
+        >>> Looks.doubling(1000, 128000, 0.99).describe()
+        '99.875% Clopper-Pearson per look (99% over 8 looks)'
+        """
+        if not self.sequential:
+            return f"{percent(self.level)} Clopper-Pearson"
+        return f"{percent(self.look_level)} Clopper-Pearson per look ({percent(self.level)} over {self.count} looks)"
+
+
+def interval_words(options) -> str:
+    """How the intervals of a study with these options were made, in words
+    (:meth:`Looks.describe`; options without looks are one look at ``options.level``)."""
+    looks = getattr(options, "looks", None)
+    return looks.describe() if looks is not None else f"{percent(options.level)} Clopper-Pearson"
+
+
+def interval_level(options) -> float:
+    """The level of each interval of a study with these options (per look under ``--runs auto``)."""
+    looks = getattr(options, "looks", None)
+    return looks.look_level if looks is not None else float(options.level)
 
 
 def per_step_table(c: Counts, level: float, onset: int, **tags) -> pd.DataFrame:

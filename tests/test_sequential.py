@@ -211,3 +211,31 @@ def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     row = res.false_alarm.iloc[0]
     assert (int(row["runs"]), int(row["looks"]), row["verdict"]) == (2000, 2, "holds")
     assert res.worst_vertices[0]["vertices_covered"] == plan.n_vertices
+
+
+def test_texts_and_figures_state_the_per_look_level():
+    # Under --runs auto every interval is at the per-look level; the texts and the
+    # coverage figure say so instead of the nominal level.
+    from types import SimpleNamespace as NS
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import pandas as pd
+    from matplotlib import pyplot as plt
+
+    from fdsim.report.figures import plot_healthy_coverage
+    from fdsim.report.terminal import render_run_summary
+    from fdsim.stats import Looks
+
+    lk = Looks.doubling(1000, 128000, 0.99)
+    o = NS(runs=1000, steps=50, seed=1, init="zero", mode="error", level=0.99, looks=lk)
+    txt = render_run_summary(scenario="s", opts=o, alpha=0.05, verdicts=pd.DataFrame(
+        columns=["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound",
+                 "verdict"]), out_dir="out", seconds=1.0)
+    assert "99.875% Clopper-Pearson per look (99% over 8 looks)" in txt
+    per_step = pd.DataFrame({"method": "hybrid", "fault": "none", "disturbance": "uniform", "k": [1, 2],
+                             "rate": 0.01, "ci_low": 0.0, "ci_high": 0.02, "level": lk.look_level})
+    fig, ax = plt.subplots()
+    plot_healthy_coverage(per_step, 0.05, ax)
+    assert ax.get_title() == "healthy runs (99.875% Clopper-Pearson band)"
+    plt.close(fig)

@@ -206,9 +206,7 @@ def summary_tables(res) -> str:
     """The full false-alarm, detection and worst-case tables of the study result ``res``, as terminal text."""
     o = res.options
     lk = o.looks
-    how = (f"{o.level:.0%} Clopper-Pearson" if not lk.sequential else
-           f"--runs auto: looks at {', '.join(map(str, lk.totals))} runs, each interval at level "
-           f"{lk.look_level:.5g} (Bonferroni over {lk.count} looks)")
+    how = lk.describe() + (f"; --runs auto: looks at {', '.join(map(str, lk.totals))} runs" if lk.sequential else "")
     fa = res.false_alarm
     fa = fa.assign(verdict=[verdict_text(r["verdict"], bool(r["guaranteed"]), r["runs_to_decide"])
                             for _, r in fa.iterrows()])

@@ -44,6 +44,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
+from fdsim._format import percent
 from fdsim.io import atomic_write_bytes
 from fdsim.sets.zonotope import Zonotope
 
@@ -543,7 +544,9 @@ def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, meth
     if len(d):
         ax.set_xlim(0, int(d["k"].max()) + 1)
     ax.grid(True)
-    band = f"{level:.0%} " if level is not None else ""
+    if level is None and "level" in d and len(d):
+        level = float(d["level"].iloc[0])          # the level the band was computed at
+    band = f"{percent(level)} " if level is not None else ""
     ax.set_title(f"healthy runs ({band}Clopper-Pearson band)")
     return out
 

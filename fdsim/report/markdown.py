@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
-from fdsim._format import number
+from fdsim._format import number, percent
 from fdsim.io import atomic_write_text
 from fdsim.methods.claim import claim_summary, render_claim
+from fdsim.stats import interval_level, interval_words
 from fdsim.tolerances import RATIO_SPREAD_RTOL
 
 #: ``[text](target)`` and ``![alt](target)``, with an optional title.
@@ -163,7 +164,7 @@ def false_alarm_table(study) -> str:
                      "any": num(r.get("any_alarm_fraction")), "verdict": _verdict_fa(r)})
     cols = [("method", "method"), ("disturbance", "disturbance"),
             ("rate", f"false-alarm rate at k = {study.options.steps}"),
-            ("ci", f"{study.options.level:.0%} CI"), ("any", "runs with any alarm over the horizon"),
+            ("ci", f"{percent(interval_level(study.options))} CI"), ("any", "runs with any alarm over the horizon"),
             ("verdict", f"rate <= alpha = {study.alpha:g}")]
     return md_table(rows, cols)
 
@@ -249,7 +250,7 @@ def run_paragraph(res: ScenarioResults) -> str:
             f"initial error `{o.init}`, `{o.mode}` mode, detectors {_join([_method_title(m) for m in o.methods])}. "
             f"Healthy for k = 1..{o.onset}, each fault injected after k = {o.onset}; the false-alarm and "
             f"detection rates are evaluated at k = K (one independent sample per run) with "
-            f"{o.level:.0%} Clopper-Pearson intervals. R has {an.R.n_generators} generators (mRPI: "
+            f"{interval_words(o)} intervals. R has {an.R.n_generators} generators (mRPI: "
             f"{an.mrpi.terms} terms).")
     if power_runs:
         pd_ = str(st.power["disturbance"].iloc[0])

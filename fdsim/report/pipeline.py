@@ -249,7 +249,8 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
                          f"figures, {' vs '.join(methods)} (Fig. 7 style). {note}")
 
     per_step, power = tables["per_step"], tables["power"]
-    level = summary.get("level")
+    # The level the per-step bands were computed at (per look under --runs auto).
+    level = float(per_step["level"].iloc[0]) if "level" in per_step and len(per_step) else summary.get("level")
     for m in dict.fromkeys(per_step["method"]):
         fig, _ = pl.figure_coverage(sc.name, per_step, sc.alpha, method=m, onset=onset, level=level, runs=runs)
         save(fig, f"coverage_{m}", f"Per-step false-alarm rate of healthy runs against alpha, per disturbance "

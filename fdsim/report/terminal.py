@@ -16,6 +16,8 @@ from typing import Any
 
 import pandas as pd
 
+from fdsim.stats import interval_words
+
 __all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "clip"]
 
 WIDTH = 100
@@ -153,7 +155,7 @@ def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.D
     size = size or f"{opts.runs} runs"
     head = [f"{scenario}: {size} x {opts.steps} steps, seed {opts.seed}, init {opts.init}, "
             f"mode {opts.mode}, alpha {alpha:g} ({seconds:.1f} s)", *notes,
-            f"Verdicts (rate [ci_low, ci_high] vs bound, {opts.level:.0%} Clopper-Pearson):"]
+            f"Verdicts (rate [ci_low, ci_high] vs bound, {interval_words(opts)}):"]
     claim = _claim_lines(comparison)
     n = len(list(files))
     tail = [f"wrote {n or 'the'} files to {out_dir}/ (columns: docs/outputs.md); --verbose prints the tables"]
