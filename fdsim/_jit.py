@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of the engine's two hot loops.
+"""Compiled kernels (numba) of the engine's hot loops.
 
 The Monte Carlo engine runs its blocks on threads.  A numpy step is about two
 dozen small array calls of a few microseconds each, and every call takes the

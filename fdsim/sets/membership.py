@@ -62,8 +62,8 @@ Methods (chosen by :attr:`MembershipOracle.method`):
     exactly: by the H-representation of ``R`` when it has at most
     ``max_facets`` facets (in R^3 at least ``MAX_FACETS_3D``, two million:
     enumerated once, on the first point that needs it), else by the zonotope
-    norm [3]_ (a linear programme per point, ``norm <= 1 + rtol``).  When that exact test is dear, a second,
-    finer bracket sits in front of it.  :attr:`MembershipOracle.stats` counts
+    norm [3]_ (a linear programme per point, ``norm <= 1 + rtol``).  When that
+    exact test is dear, a second, finer bracket sits in front of it.  :attr:`MembershipOracle.stats` counts
     the points that reach the exact test.
 
 References
