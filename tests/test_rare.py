@@ -19,7 +19,7 @@ from fdsim.errors import SimulationError
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import FaultInjection, make_plan, run
-from fdsim.simulation.rare import (MIN_ESS, bernstein_interval, build_mixture, estimate_false_alarm,
+from fdsim.simulation.rare import (MIN_ESS, bernstein_interval, build_mixture, estimate_false_alarm, estimate_miss,
                                    simulate_is_block, summarise)
 from fdsim.stats import Verdict, clopper_pearson
 
@@ -283,17 +283,21 @@ def test_cli_estimator_is(tmp_path, capsys):
     import pandas as pd
 
     from fdsim.cli.main import main
-    from fdsim.simulation.rare import TABLE_COLUMNS
+    from fdsim.simulation.rare import MISS_COLUMNS, TABLE_COLUMNS
 
     code = main(["run", "scenarios/vehicle.toml", "--estimator", "is", "--alpha", "1e-6", "--runs", "5000",
-                 "--steps", "20", "--out", str(tmp_path)])
+                 "--out", str(tmp_path)])
     out = capsys.readouterr().out
-    assert code == 0 and "importance sampling" in out
+    assert code == 0 and "importance sampling" in out and "Misses of each fault at 1 x its MDF" in out
     t = pd.read_csv(tmp_path / "vehicle" / "false_alarm_is.csv")
     assert tuple(t.columns) == TABLE_COLUMNS
     assert list(t["disturbance"]) == list(DISTS)
     assert (t["verdict"] == "holds").all() and (t["alpha"] == 1e-6).all() and (t["runs"] == 5000).all()
     assert (t["ci_high"] <= 1e-6).all() and (t["max_alarm_weight"] <= t["weight_bound"]).all()
+    m = pd.read_csv(tmp_path / "vehicle" / "miss_is.csv")
+    assert tuple(m.columns) == MISS_COLUMNS
+    assert sorted(set(m["fault"])) == ["f1", "f2", "s1", "s2"] and len(m) == 4 * len(DISTS)
+    assert m["guaranteed"].all() and (m["verdict"] == "holds").all() and (m["magnitude_mdf"] == 1.0).all()
 
 
 @pytest.mark.parametrize("argv,match", [
@@ -322,3 +326,51 @@ def test_cli_estimator_is_exit_status(tmp_path, capsys):
     assert "inconclusive" in capsys.readouterr().out
     assert main([*args, "--out", str(tmp_path / "b"), "--strict"]) == 3
     capsys.readouterr()
+
+
+# ---------------------------------------------------------------- the miss rate
+def _miss_plan(sc, alpha, dist, label, factor=1.0, steps=None):
+    an, det, _ = _setup(sc, alpha, 20, dist)
+    fm = next(f for f in an.faults if f.label == label)
+    plan = make_plan(sc.model, an, steps=steps or sc.simulation.steps, disturbance=dist,
+                     fault=FaultInjection(fm.kind, fm.index, factor * fm.mdf))
+    return an, det, plan
+
+
+@pytest.mark.parametrize("dist,label", [("uniform", "f1"), ("worst", "f1"), ("worst", "s2")])
+def test_miss_agrees_with_plain_monte_carlo(vehicle, dist, label):
+    """At alpha = 0.05 the miss at 1 x MDF is seen often enough by plain Monte Carlo
+    (2e5 runs): both 99% intervals overlap, and the verdict holds."""
+    an, det, plan = _miss_plan(vehicle, 0.05, dist, label)
+    est = estimate_miss(plan, det, 20000, 31, analysis=an, alpha=0.05)
+    c = run(plan, [det], 200_000, 32, isolate=False)["hybrid"]
+    k = c.runs - int(c.alarms[-1])                  # runs inside R at K: missed
+    lo, hi = clopper_pearson(k, c.runs, 0.99)
+    assert k > 5 and est.alarm_runs > 100
+    assert est.ci_low <= hi and lo <= est.ci_high, (est, k, lo, hi)
+    assert est.verdict is Verdict.HOLDS and est.event == "miss" and est.fault == label
+    assert est.max_alarm_weight <= est.weight_bound       # every miss lies beyond a box facet
+
+
+def test_miss_below_the_mdf_is_violated(vehicle):
+    """Negative control: at 0.5 x MDF the miss rate is far above alpha, and misses occur
+    with the Gaussian part inside the box, so the weight bound falls back (and says so)."""
+    an, det, plan = _miss_plan(vehicle, 1e-6, "uniform", "f1", factor=0.5, steps=60)
+    est = estimate_miss(plan, det, 4000, 33, analysis=an, alpha=1e-6)
+    assert est.verdict is Verdict.VIOLATED
+    assert est.weight_bound_source == "defensive component" and any("missed run has weight" in n for n in est.notes)
+
+
+def test_miss_holds_at_one_in_a_million(vehicle):
+    for dist in DISTS:
+        for label in ("f1", "s1"):
+            an, det, plan = _miss_plan(vehicle, 1e-6, dist, label)
+            est = estimate_miss(plan, det, 8000, 34, analysis=an, alpha=1e-6)
+            assert est.verdict is Verdict.HOLDS, (dist, label, est)
+
+
+def test_miss_needs_a_fault(vehicle, vehicle_analysis):
+    plan = make_plan(vehicle.model, vehicle_analysis, steps=20)
+    det = SetDetector.from_sets("hybrid", vehicle_analysis.R, vehicle_analysis.faults)
+    with pytest.raises(SimulationError, match="the miss rate needs a plan with a fault"):
+        estimate_miss(plan, det, 100, 1, analysis=vehicle_analysis, alpha=0.05)

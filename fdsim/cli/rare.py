@@ -45,22 +45,33 @@ def format_rare(res) -> str:
             lines.append(f"  note ({e.disturbance}): {n}")
         if e.runs_to_decide:
             lines.append(f"  {e.disturbance}: about {e.runs_to_decide} runs would decide")
+    if res.misses:
+        m = res.miss_table.assign(verdict=[v if g else f"{v} (not judged: transient at K)"
+                                           for v, g in zip(res.miss_table["verdict"], res.miss_table["guaranteed"])])
+        lines += [f"Misses of each fault at 1 x its MDF at k = {res.options.steps} by importance sampling "
+                  f"(bound alpha = {res.alpha:g}):",
+                  format_table(m.to_dict("records"), ["fault", "disturbance", "rate", "ci_low", "ci_high", "verdict",
+                                                      "runs", "missed_runs", "ess_missed"])]
+        for e in res.misses:
+            for n in e.notes:
+                if "weight" in n and "above the box bound" in n:
+                    lines.append(f"  note ({e.fault}, {e.disturbance}): {n}")
     lines.append("  (" + res.summary()["scope"] + ")")
     return "\n".join(lines)
 
 
 def cmd_run_is(sc, opts, args, prog) -> dict:
-    """The importance-sampling false-alarm study; writes false_alarm_is.csv and summary.json.
+    """The importance-sampling study; writes false_alarm_is.csv, miss_is.csv and summary.json.
     ``prog`` is the progress display of ``fdsim run``.  Returns the verdict counts
     (for the exit status of ``fdsim run``)."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.main import _out_dir
-    from fdsim.io import output_dir
+    from fdsim.io import output_dir, shown
     from fdsim.simulation.rare import rare_study
 
     sc = scenario_with_alpha(sc, args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc), replaces=("false_alarm_is.csv",)) as out, cluster_from_args(args, opts) as client:
+    with output_dir(_out_dir(args, sc), replaces=("false_alarm_is.csv", "miss_is.csv")) as out, cluster_from_args(args, opts) as client:
         t0 = time.perf_counter()
         try:
             res = rare_study(sc, an, opts, client=client, progress=prog)
@@ -77,5 +88,5 @@ def cmd_run_is(sc, opts, args, prog) -> dict:
             print(f"scenario {sc.name}: {opts.runs} importance-sampled runs x {opts.steps} steps per configuration, "
                   f"seed {opts.seed} ({seconds:.1f} s)")
             print(format_rare(res))
-            print(f"wrote {out}/")
+            print(f"wrote {shown(out)}/")
     return res.verdict_counts()

@@ -94,6 +94,7 @@ from scipy.special import logsumexp
 from fdsim.errors import SimulationError, TooManyFacetsError
 from fdsim.simulation.engine import SimulationPlan, _draw_bounded, block_seeds, map_blocks
 from fdsim.stats import Verdict, verdict_of
+from fdsim.tolerances import TRANSIENT_RTOL
 
 #: Probability of the untilted component of the mixture (bounds every weight by 1/pi_0).
 DEFENSIVE = 0.1
@@ -109,6 +110,8 @@ MIN_SHIFT_GAP = 0.5
 #: Effective number of alarm runs below which the CLT interval is not trusted.
 MIN_ESS = 100
 INTERVALS = ("bernstein", "clt")
+#: The events estimated: a false alarm of a healthy run (r_K not in R), a miss of a faulty one (r_K in R).
+EVENTS = ("alarm", "miss")
 #: Runs per group of worst-case target vertices (as in fdsim.stats.worst_vertex).
 GROUP_MIN_RUNS = 1000
 
@@ -186,8 +189,14 @@ def _box_facets(analysis):
 
 
 def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIVE, box_share: float = BOX_SHARE,
-                  max_components: int = MAX_COMPONENTS) -> TiltMixture:
-    """The defensive mixture of mean shifts for one healthy configuration."""
+                  max_components: int = MAX_COMPONENTS, event: str = "alarm") -> TiltMixture:
+    """The defensive mixture of mean shifts for one configuration.
+
+    For ``event = "miss"`` (a faulty run at ``f >= MDF``) only the box facets
+    are aimed at: a miss ``r_K in R`` needs the Gaussian part outside the box
+    ``R_g - mu`` (inside it, ``r_K`` lies in ``R + lambda f``, which meets ``R``
+    at most on its boundary, Theorem 5.3), which is where the box components
+    bound the weights; the facets of ``R`` lie the other way."""
     if not 0.0 < defensive < 1.0:
         raise SimulationError(f"defensive must be in (0, 1), got {defensive}")
     if not 0.0 < box_share < 1.0 - defensive:
@@ -197,10 +206,13 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
     mu = analysis.gaussian.mu
     box = _box_facets(analysis)
     cand_N, cand_b = [], []
+    if event == "miss" and box is None:
+        raise SimulationError("importance sampling of the miss rate needs a full-dimensional R_g")
     try:
-        A_h, b_h = analysis.R.halfspaces()
-        cand_N.append(A_h)
-        cand_b.append(b_h)
+        if event == "alarm":
+            A_h, b_h = analysis.R.halfspaces()
+            cand_N.append(A_h)
+            cand_b.append(b_h)
     except TooManyFacetsError:
         pass                                        # aim at the box facets only
     normals, t, is_box = [], [], []
@@ -282,11 +294,16 @@ class ISBlock:
     vertex_sum_y2: np.ndarray
 
 
-def check_plan(plan: SimulationPlan) -> None:
-    """Raise ``SimulationError`` unless the plan is healthy, in ``error`` mode and
-    started stationary (what importance sampling needs)."""
-    if plan.fault is not None:
+def check_plan(plan: SimulationPlan, event: str = "alarm") -> None:
+    """Raise ``SimulationError`` unless the plan is healthy (``event = "alarm"``) or
+    faulty (``event = "miss"``), in ``error`` mode and started stationary (what
+    importance sampling needs)."""
+    if event not in EVENTS:
+        raise SimulationError(f"event must be one of {', '.join(EVENTS)}, got {event!r}")
+    if event == "alarm" and plan.fault is not None:
         raise SimulationError("importance sampling estimates the healthy false-alarm rate; the plan has a fault")
+    if event == "miss" and plan.fault is None:
+        raise SimulationError("the miss rate needs a plan with a fault")
     if plan.mode != "error":
         raise SimulationError(f"importance sampling needs mode = \"error\", got {plan.mode!r}")
     if plan.init != "stationary":
@@ -295,9 +312,10 @@ def check_plan(plan: SimulationPlan) -> None:
 
 def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np.random.SeedSequence, n: int,
                       first_run: int = 0, record: bool = False):
-    """``n`` healthy runs under the tilted law; the alarm at step ``K`` and the
-    likelihood ratio of each.  With ``record`` also returns the per-run arrays
-    (component, log weight, alarm, r_K and the centred Gaussian part ``g``)."""
+    """``n`` runs under the tilted law; the event at step ``K`` (an alarm of a
+    healthy plan, a miss of a faulty one) and the likelihood ratio of each.  With
+    ``record`` also returns the per-run arrays (component, log weight, the event
+    as ``alarm``, r_K and the centred Gaussian part ``g``)."""
     rng = np.random.Generator(np.random.SFC64(seed))
     K, n_x, n_y = plan.steps, plan.n_x, plan.n_y
     J = mix.n_components
@@ -325,21 +343,20 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
     X[n_x] = Xn[n_x] = 1.0
     X[:n_x] = e
     b0, b1 = n_x + 1, n_x + 1 + plan.p_b
-    T = plan.T_healthy
-    Tr, Te = T[n_x:], T[:n_x]
     r = np.empty((n_y, n))
     for k in range(K):
         _draw_bounded(plan, rng, X[b0:b1], k, vert)
         z = X[b1:]
         rng.standard_normal(out=z)
         z += mix.step_shift[k][:, comp]
-        g += mix.G_steps[k] @ z
+        g += mix.G_steps[k] @ z                     # the fault moves the mean only: the same map
+        T = plan.T_faulty if k >= plan.onset else plan.T_healthy
         if k == K - 1:
-            np.matmul(Tr, X, out=r)                 # r_K (5)
+            np.matmul(T[n_x:], X, out=r)            # r_K (5)
         else:
-            np.matmul(Te, X, out=Xn[:n_x])          # e_{k+1} (4)
+            np.matmul(T[:n_x], X, out=Xn[:n_x])     # e_{k+1} (4)
             X, Xn = Xn, X
-    alarm = ~detector.inside(r)
+    alarm = detector.inside(r) if plan.fault is not None else ~detector.inside(r)
     logw = mix.log_weights(g)
     w = np.exp(logw)
     y = np.where(alarm, w, 0.0)
@@ -394,7 +411,10 @@ def _runs_to_decide(mean: float, var: float, n: int, b: float, level: float, bou
 
 @dataclass(frozen=True)
 class RareEstimate:
-    """The importance-sampling estimate of one healthy configuration.
+    """The importance-sampling estimate of one configuration: the false-alarm
+    rate of a healthy one (``event = "alarm"``) or the miss rate of a faulty one
+    (``event = "miss"``, ``fault`` and ``magnitude`` set; ``alarm_runs`` then
+    counts the missed runs).
 
     ``rate`` is unbiased; ``ci_low``/``ci_high`` the interval the verdict uses
     (``interval``), ``clt_low``/``clt_high`` the CLT interval for comparison.
@@ -429,6 +449,9 @@ class RareEstimate:
     notes: tuple[str, ...] = ()
     seconds: float = 0.0
     trajectory_steps: int = 0
+    event: str = "alarm"
+    fault: str | None = None
+    magnitude: float | None = None
 
     def as_dict(self) -> dict:
         """The estimate as a flat dict (verdict as its value, worst group spread over
@@ -469,7 +492,8 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
     notes = []
     b, source = mix.weight_bound, mix.weight_bound_source
     if tot["max_alarm_weight"] > b * (1.0 + 1e-9):
-        notes.append(f"an alarm run has weight {tot['max_alarm_weight']:.3g} above the box bound {b:.3g}; "
+        notes.append(f"a{'n alarm' if plan.fault is None else ' missed'} run has weight "
+                     f"{tot['max_alarm_weight']:.3g} above the box bound {b:.3g}; "
                      f"using the defensive bound {1.0 / mix.defensive:g}")
         b, source = 1.0 / mix.defensive, "defensive component"
     eb = bernstein_interval(mean, var, n, b, level)
@@ -477,7 +501,8 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
     ess = tot["sum_w"] ** 2 / tot["sum_w2"] if tot["sum_w2"] > 0 else 0.0
     ess_alarm = tot["sum_y"] ** 2 / tot["sum_y2"] if tot["sum_y2"] > 0 else 0.0
     if ess_alarm < MIN_ESS:
-        notes.append(f"effective number of alarm runs {ess_alarm:.1f} < {MIN_ESS}: the CLT interval is not "
+        notes.append(f"effective number of {'alarm' if plan.fault is None else 'missed'} runs {ess_alarm:.1f} < "
+                     f"{MIN_ESS}: the CLT interval is not "
                      "trusted" + (" (verdict inconclusive)" if interval == "clt" else
                                   "; the empirical-Bernstein interval stays valid"))
     lo, hi = eb if interval == "bernstein" else clt
@@ -497,11 +522,14 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
     need = None
     if verdict is Verdict.INCONCLUSIVE and interval == "bernstein":
         need = _runs_to_decide(mean, var, n, b, level, bound)
+    f = plan.fault
     return RareEstimate(plan.disturbance, n, int(tot["alarms"]), mean, lo, hi, clt[0], clt[1], level, bound,
                         verdict, interval, float(ess), float(ess_alarm), float(b), source,
                         float(tot["max_alarm_weight"]), mix.n_components, float(mix.t.min()), need, worst,
                         tuple(notes), 0.0,
-                        n * (plan.steps + (plan.burn_in if plan.disturbance != "worst" else 0)))
+                        n * (plan.steps + (plan.burn_in if plan.disturbance != "worst" else 0)),
+                        "alarm" if f is None else "miss", None if f is None else f.label,
+                        None if f is None else float(f.magnitude))
 
 
 def _worst_group(tot, b, level, bound, min_runs):
@@ -538,10 +566,32 @@ def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, ana
     child each), run on ``jobs`` threads or on the Dask ``client``; the result
     does not depend on either.
     """
-    check_plan(plan)
+    return _estimate(plan, detector, runs, seed, "alarm", analysis=analysis, alpha=alpha, level=level, jobs=jobs,
+                     client=client, interval=interval, mixture=mixture, progress=progress)
+
+
+def estimate_miss(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
+                  level: float = 0.99, jobs: int = 2, client=None, interval: str = "bernstein",
+                  mixture: TiltMixture | None = None, progress=None) -> RareEstimate:
+    """Importance-sampling estimate of the miss rate ``P(r_K in R)`` for a faulty plan.
+
+    Theorem 5.3 bounds it by ``alpha`` for a fault of at least its MDF (once its
+    transient has passed at ``K``).  The mixture aims at the facets of the box
+    ``R_g`` only (:func:`build_mixture` with ``event = "miss"``); the interval and
+    the checks are those of :func:`estimate_false_alarm`: if a missed run ever
+    carries a weight above the box bound (a fault below its MDF, or a transient
+    at ``K``), the bound falls back to the defensive one and the result says so.
+    """
+    return _estimate(plan, detector, runs, seed, "miss", analysis=analysis, alpha=alpha, level=level, jobs=jobs,
+                     client=client, interval=interval, mixture=mixture, progress=progress)
+
+
+def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs, client, interval, mixture,
+              progress) -> RareEstimate:
+    check_plan(plan, event)
     if runs < 2:
         raise SimulationError(f"runs must be >= 2, got {runs}")
-    mix = mixture if mixture is not None else build_mixture(plan, analysis)
+    mix = mixture if mixture is not None else build_mixture(plan, analysis, event=event)
     parts: list[ISBlock] = []
 
     def done(blk):
@@ -564,16 +614,47 @@ TABLE_COLUMNS = ("method", "disturbance", "estimator", "rate", "ci_low", "ci_hig
                  "worst_group_groups", "worst_group_verdict", "trajectory_steps", "notes")
 
 
+#: ``false_alarm_is.csv`` columns named after the event, and their names in ``miss_is.csv``.
+MISS_RENAMED = {"alarm_runs": "missed_runs", "ess_alarm": "ess_missed", "max_alarm_weight": "max_missed_weight"}
+#: Columns of ``miss_is.csv``: the fault, its magnitude and the transient check, then those of the table above.
+MISS_COLUMNS = ("method", "fault", "magnitude", "magnitude_mdf", "transient_at_K", "guaranteed",
+                *(MISS_RENAMED.get(c, c) for c in TABLE_COLUMNS[1:]))
+
+
 @dataclass
 class RareStudyResult:
-    """Importance-sampling estimates of the steady false-alarm rate of one scenario,
-    one per disturbance model (hybrid detector)."""
+    """Importance-sampling estimates of one scenario (hybrid detector): the steady
+    false-alarm rate, one per disturbance model, and the miss rate of every fault
+    at its MDF, one per fault and disturbance model (``misses``; ``transients``
+    gives each fault's distance from steady state at ``K``, and a miss is judged
+    only within ``TRANSIENT_RTOL``)."""
 
     scenario: str
     alpha: float
     options: object
     estimates: list[RareEstimate]
     timing: dict = field(default_factory=dict)
+    misses: list[RareEstimate] = field(default_factory=list)
+    transients: dict = field(default_factory=dict)
+
+    def guaranteed(self, e: RareEstimate) -> bool:
+        """Whether the bound applies to the estimate: every false alarm, a miss at >= 1 x its
+        MDF once the fault's transient has passed at ``K``."""
+        return e.event == "alarm" or self.transients.get(e.fault, math.inf) <= TRANSIENT_RTOL
+
+    @property
+    def miss_table(self):
+        """The miss estimates as a DataFrame with the columns ``MISS_COLUMNS``."""
+        import pandas as pd
+
+        rows = []
+        for e in self.misses:
+            d = e.as_dict()
+            d.update(method="hybrid", estimator="is", alpha=self.alpha, magnitude_mdf=1.0,
+                     transient_at_K=self.transients.get(e.fault), guaranteed=self.guaranteed(e))
+            d = {MISS_RENAMED.get(k, k): v for k, v in d.items()}
+            rows.append({c: d.get(c) for c in MISS_COLUMNS})
+        return pd.DataFrame(rows, columns=list(MISS_COLUMNS))
 
     @property
     def table(self):
@@ -588,10 +669,11 @@ class RareStudyResult:
         return pd.DataFrame(rows, columns=list(TABLE_COLUMNS))
 
     def verdict_counts(self) -> dict:
-        """How many estimates hold, are violated, are inconclusive."""
+        """How many guaranteed estimates (false alarms and misses) hold, are violated, are inconclusive."""
         counts = {v.value: 0 for v in Verdict}
-        for e in self.estimates:
-            counts[e.verdict.value] += 1
+        for e in [*self.estimates, *self.misses]:
+            if self.guaranteed(e):
+                counts[e.verdict.value] += 1
         return counts
 
     def summary(self) -> dict:
@@ -602,34 +684,42 @@ class RareStudyResult:
         recs = [{k: json_value(v) for k, v in r.items()} for r in self.table.to_dict("records")]
         return {"scenario": self.scenario, "alpha": self.alpha, "estimator": "is", "runs": o.runs,
                 "steps": o.steps, "seed": o.seed, "init": o.init, "mode": o.mode, "level": o.level,
-                "evaluation_step": o.steps, "false_alarm": recs, "verdict_counts": self.verdict_counts(),
-                "scope": SCOPE}
+                "evaluation_step": o.steps, "false_alarm": recs,
+                "miss": [{k: json_value(v) for k, v in r.items()} for r in self.miss_table.to_dict("records")],
+                "verdict_counts": self.verdict_counts(), "scope": SCOPE}
 
     def write(self, out_dir) -> list:
-        """``false_alarm_is.csv`` and ``summary.json`` (each atomically; no timings, so
-        that the same seed gives the same bytes on any backend)."""
+        """``false_alarm_is.csv``, ``miss_is.csv`` (with misses) and ``summary.json`` (each
+        atomically; no timings, so that the same seed gives the same bytes on any backend)."""
         from pathlib import Path
 
         from fdsim.io import write_csv, write_json
 
         out_dir = Path(out_dir)
         write_csv(out_dir / "false_alarm_is.csv", self.table)
+        paths = [out_dir / "false_alarm_is.csv"]
+        if self.misses:
+            write_csv(out_dir / "miss_is.csv", self.miss_table)
+            paths.append(out_dir / "miss_is.csv")
         write_json(out_dir / "summary.json", self.summary())
-        return [out_dir / "false_alarm_is.csv", out_dir / "summary.json"]
+        return [*paths, out_dir / "summary.json"]
 
 
-SCOPE = ("steady false-alarm rate at the evaluation step K of the hybrid detector (healthy runs, stationary "
-         "start, error mode); not the per-step rates before K, the any-alarm fraction, the miss rate or the "
-         "comparison detectors")
+SCOPE = ("steady false-alarm rate and miss rate at 1 x MDF at the evaluation step K of the hybrid detector "
+         "(stationary start, error mode); not the per-step rates before K, the any-alarm fraction, detection "
+         "delays or the comparison detectors")
 
 
-def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str = "bernstein") -> RareStudyResult:
-    """The importance-sampling false-alarm study of a scenario: one estimate per
-    disturbance model of ``opts`` (a :class:`fdsim.study.StudyOptions`), each with
-    its own seed ``config_seed(seed, "is", "healthy", model)``.  ``progress(label,
-    done, total)``.  The verdict bound is ``analysis.alpha``."""
+def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str = "bernstein",
+               misses_too: bool = True) -> RareStudyResult:
+    """The importance-sampling study of a scenario: the false-alarm rate, one
+    estimate per disturbance model of ``opts`` (a :class:`fdsim.study.StudyOptions`)
+    with seed ``config_seed(seed, "is", "healthy", model)``; with ``misses_too``
+    (and a full-dimensional ``R_g``) also the miss rate of every simulable fault at
+    its MDF per model, seed ``config_seed(seed, "is", "miss", fault, model)``.
+    ``progress(label, done, total)``.  The verdict bound is ``analysis.alpha``."""
     from fdsim.simulation.detectors import SetDetector
-    from fdsim.simulation.engine import config_seed, make_plan
+    from fdsim.simulation.engine import FaultInjection, config_seed, make_plan
 
     if opts.init != "stationary" or opts.mode != "error":
         raise SimulationError(f"--estimator is needs init = stationary and mode = error, got init {opts.init!r}, "
@@ -648,5 +738,22 @@ def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str 
         out.append(estimate_false_alarm(plan, det, opts.runs, config_seed(opts.seed, "is", "healthy", dist),
                                         analysis=analysis, alpha=analysis.alpha, level=opts.level, jobs=opts.jobs,
                                         client=client, interval=interval, progress=cb))
+    misses, transients = [], {}
+    if misses_too and analysis.R_g.generators.shape[1] == analysis.R_g.dim:
+        from fdsim.study import fault_transient
+
+        for fm in analysis.faults:
+            if not fm.simulable:
+                continue
+            transients[fm.label] = fault_transient(sc.model, FaultInjection(fm.kind, fm.index, 1.0), opts.steps,
+                                                   opts.onset, fm.direction)
+            for dist in opts.disturbances:
+                plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
+                                 fault=FaultInjection(fm.kind, fm.index, fm.mdf))
+                cb = (lambda done, d=dist, f=fm.label: progress(f"{f} at MDF/{d} (is)", done, opts.runs)) \
+                    if progress else None
+                misses.append(estimate_miss(plan, det, opts.runs, config_seed(opts.seed, "is", "miss", fm.label, dist),
+                                            analysis=analysis, alpha=analysis.alpha, level=opts.level,
+                                            jobs=opts.jobs, client=client, interval=interval, progress=cb))
     return RareStudyResult(sc.name, float(analysis.alpha), opts, out,
-                           {"seconds": sum(e.seconds for e in out)})
+                           {"seconds": sum(e.seconds for e in [*out, *misses])}, misses, transients)
