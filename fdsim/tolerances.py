@@ -107,3 +107,9 @@ KALMAN_ITER_RTOL = 1e-14      # methods/compare.py
 #: The stationary bounded error is drawn by a burn-in long enough that the
 #: neglected tail is below this fraction of the residual response.
 BURN_IN_RTOL = 1e-3      # simulation/engine.py
+#: Importance samples of the sampled coverage that drives the faulty adversary for
+#: n_y >= 3 (simulation/adversary.py), the seed of its common random numbers, and
+#: its Frank-Wolfe iterations (each: a gradient and a 16-point line search).
+ADVERSARY_SAMPLES = 20_000
+ADVERSARY_SEED = 2024
+ADVERSARY_SAMPLED_MAX_ITER = 40

@@ -112,3 +112,49 @@ def test_faulty_target_is_optimal_and_realised(calibrated, name):
         x = _realised(sc.model, paper, 60, plan.worst_signs, plan.worst_init)
         np.testing.assert_allclose(x, t.point, rtol=0, atol=1e-9 * np.abs(paper.R_z.generators).sum())
     assert max(gains) > 1.2            # the facet-normal point is clearly not the hardest for some fault
+
+
+@pytest.fixture(scope="module")
+def tri3():
+    sc = load_scenario("scenarios/tri3.toml")
+    return sc, analyse(sc.model, sc.alpha)
+
+
+def test_sampled_faulty_target_in_three_outputs_is_harder_and_realised(tri3):
+    # n_y = 3: Frank-Wolfe on the importance-sampled coverage.  The point is kept only
+    # when an independent sample finds it at least as hard as the facet-normal point.
+    sc, an = tri3
+    steps = sc.simulation.steps
+    gains = []
+    for fm in an.faults:
+        if not fm.simulable:
+            continue
+        t = faulty_target(sc.model, an, fm, fm.mdf, steps)
+        assert t.method == "sampled" and not t.converged
+        assert t.coverage >= t.facet_coverage > 0 and t.coverage_error < 0.1 * t.coverage
+        assert abs(t.weights.sum() - 1) < 1e-12 and np.all(t.weights > 0)
+        gains.append(t.coverage / t.facet_coverage)
+        from fdsim.simulation.engine import FaultInjection
+        plan = make_plan(sc.model, an, steps=steps, disturbance="worst", fault=FaultInjection(fm.kind, fm.index, fm.mdf))
+        x = _realised(sc.model, an, steps, plan.worst_signs, plan.worst_init)
+        np.testing.assert_allclose(x, t.point, rtol=0, atol=1e-9 * np.abs(an.R_z.generators).sum())
+    assert max(gains) > 2.0            # f1: about 4 times the miss probability of the facet-normal point
+
+
+def test_sampled_coverage_agrees_with_the_spherical_radial_rule(tri3):
+    # The sampled objective against the independent numerical coverage (fdsim.analysis.coverage),
+    # with a negative control: the same samples without their likelihood ratios.
+    from fdsim.simulation.adversary import _prepared, _SampledCoverage
+
+    sc, an = tri3
+    gp = _prepared(an)
+    for label in ("f1", "s1"):
+        fm = next(f for f in an.faults if f.label == label)
+        p = faulty_target(sc.model, an, fm, fm.mdf, sc.simulation.steps).point + fm.direction * fm.mdf
+        exact = gp.coverage(p)
+        cov = _SampledCoverage(an, p, 20000, 7)
+        v, se = cov.value(p)
+        assert abs(v - float(exact.value[0])) <= 3 * se + float(exact.error[0]), (label, v, se, exact)
+        cov.weights = np.ones_like(cov.weights)
+        wrong, _ = cov.value(p)
+        assert abs(wrong - float(exact.value[0])) > 100 * (3 * se + float(exact.error[0]))

@@ -21,7 +21,11 @@ magnitude ``f`` maximises ``g(x) = log P(x + lambda f + r_g in R)`` over the
 reachable set, a concave maximisation.  :func:`faulty_target` solves it by
 Frank-Wolfe (conditional gradient): the linear step is a support point, and
 the duality gap ``grad g(x)^T (s - x) >= g(x*) - g(x)`` certifies the
-tolerance, in units of log-coverage.
+tolerance, in units of log-coverage.  In the plane the coverage is exact; for
+``n_y >= 3`` it is estimated by importance sampling on common random numbers
+(:class:`_SampledCoverage`), the gap is then an estimate, and the point found
+is kept only if an independent sample finds it harder than the facet-normal
+point.
 
 References
 ----------
@@ -31,6 +35,7 @@ projection-free sparse convex optimization", ICML 2013 (the duality gap).
 """
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass
 
@@ -53,6 +58,7 @@ def _prepared(analysis) -> GaussianPolytope:
 _GP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _HEALTHY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _FAULTY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_ORACLE_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def reach_generators(model, analysis, steps: int) -> np.ndarray:
@@ -133,6 +139,8 @@ class FaultyTarget:
     gap: float
     iterations: int
     converged: bool
+    method: str = "exact"
+    coverage_error: float = 0.0
 
 
 def faulty_target(model, analysis, fault_mdf, magnitude: float, steps: int, *,
@@ -142,18 +150,24 @@ def faulty_target(model, analysis, fault_mdf, magnitude: float, steps: int, *,
     key = (fault_mdf.kind, fault_mdf.index, float(magnitude), int(steps), float(gap_tol), int(max_iter))
     per = _FAULTY_CACHE.setdefault(analysis, {})
     if key not in per:
-        per[key] = _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter)
+        solve = _faulty_target if analysis.R.dim <= 2 else _faulty_target_sampled
+        per[key] = solve(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter)
     return per[key]
+
+
+def _start(model, analysis, fault_mdf, magnitude, steps):
+    """Reach generators, the centre of R_z, the fault's shift ``lambda f``, and the
+    facet-normal start: the direction ``-n`` and its support point."""
+    G = reach_generators(model, analysis, steps)
+    c = analysis.R_z.center
+    d0 = fault_mdf.facet_normal if fault_mdf.facet_normal is not None else fault_mdf.direction
+    d0 = -np.asarray(d0, float) / np.linalg.norm(d0)
+    return G, c, fault_mdf.direction * magnitude, d0, support_point(c, G, d0)
 
 
 def _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter) -> FaultyTarget:
     gp = _prepared(analysis)
-    G = reach_generators(model, analysis, steps)
-    c = analysis.R_z.center
-    shift = fault_mdf.direction * magnitude
-    d0 = fault_mdf.facet_normal if fault_mdf.facet_normal is not None else fault_mdf.direction
-    d0 = -np.asarray(d0, float) / np.linalg.norm(d0)
-    x = support_point(c, G, d0)
+    G, c, shift, d0, x = _start(model, analysis, fault_mdf, magnitude, steps)
 
     def value(p):
         return float(gp.coverage(p + shift).value[0])
@@ -192,3 +206,91 @@ def _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_it
     keep = W > 0
     return FaultyTarget(x, np.array(dirs).T[:, keep], W[keep], value(x), facet_cov, float(gap), it,
                         bool(gap <= gap_tol))
+
+
+class _SampledCoverage:
+    """``c(p) = P(p + r_g in R)`` and its gradient by importance sampling with common
+    random numbers, for ``n_y >= 3`` (where the spherical-radial rule costs seconds
+    per point and ``c`` near the MDF is far too small for plain sampling).
+
+    The samples ``g_i`` come from the defensive mixture ``pi_0 N(mu, Q) + (1 - pi_0)
+    N(m, Q)``, ``m`` the dominant point of the miss region ``R - p_0`` (its point of
+    smallest Mahalanobis distance from ``mu``: a box-constrained least-squares
+    problem over the generators of ``R``), with weights ``w_i = phi(g_i) / q(g_i)``.
+    Then ``c(p) = E_q[w 1{p + g in R}]`` exactly and, since ``c(p) = int 1{y in R}
+    phi(y - p) dy``, ``grad c(p) = E_q[w 1{p + g in R} Q^{-1} (g - mu)]``.
+    """
+
+    def __init__(self, analysis, p0: np.ndarray, n: int, seed: int, defensive: float = 0.1):
+        from scipy.optimize import lsq_linear
+
+        from fdsim.sets.membership import MembershipOracle
+
+        g = analysis.gaussian
+        Q = 0.5 * (g.Q + g.Q.T)
+        L = np.linalg.cholesky(Q)
+        R = analysis.R.compact()
+        fit = lsq_linear(np.linalg.solve(L, R.generators), np.linalg.solve(L, p0 + g.mu - R.center), bounds=(-1, 1))
+        delta = R.center + R.generators @ fit.x - p0 - g.mu           # dominant point minus mu
+        rng = np.random.default_rng(seed)
+        Z = rng.standard_normal((Q.shape[0], n))
+        Z[:, rng.random(n) >= defensive] += np.linalg.solve(L, delta)[:, None]
+        self.samples = np.ascontiguousarray(g.mu[:, None] + L @ Z)
+        self.score = np.linalg.solve(L.T, Z)                           # Q^{-1} (g - mu)
+        u = np.linalg.solve(L, delta)
+        self.weights = 1.0 / (defensive + (1.0 - defensive) * np.exp(u @ Z - 0.5 * u @ u))
+        self.oracle = _ORACLE_CACHE.get(analysis)
+        if self.oracle is None:
+            self.oracle = _ORACLE_CACHE[analysis] = MembershipOracle(analysis.R)
+        self.n = n
+
+    def value(self, p) -> tuple[float, float]:
+        """``c(p)`` and its standard error."""
+        y = np.where(self.oracle.contains(self.samples + p[:, None]), self.weights, 0.0)
+        return float(y.mean()), float(y.std(ddof=1) / math.sqrt(self.n))
+
+    def value_grad(self, p) -> tuple[float, np.ndarray]:
+        """``c(p)`` and ``grad c(p)``."""
+        inside = self.oracle.contains(self.samples + p[:, None])
+        w = self.weights[inside]
+        return float(w.sum()) / self.n, (self.score[:, inside] * w).sum(axis=1) / self.n
+
+
+def _faulty_target_sampled(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_iter) -> FaultyTarget:
+    """Frank-Wolfe as in :func:`_faulty_target`, on the sampled coverage of
+    :class:`_SampledCoverage`, with a 16-point line search on the common random
+    numbers.  Its gap is an estimate, not a certificate, so the result is never
+    ``converged``.  The point found is kept only when, on an independent sample,
+    it is harder than the facet-normal point (``coverage``, ``facet_coverage`` and
+    ``coverage_error`` are from that sample)."""
+    G, c, shift, d0, x0 = _start(model, analysis, fault_mdf, magnitude, steps)
+    x = x0
+    cov = _SampledCoverage(analysis, x0 + shift, tol.ADVERSARY_SAMPLES, tol.ADVERSARY_SEED)
+    dirs, weights = [d0], [1.0]
+    gap, it = np.inf, 0
+    grid = np.linspace(0.0, 1.0, 17)[1:]
+    for it in range(1, min(max_iter, tol.ADVERSARY_SAMPLED_MAX_ITER) + 1):
+        cval, grad = cov.value_grad(x + shift)
+        if not cval > 0 or not np.any(grad):
+            break
+        grad = grad / cval                                             # grad log c
+        s_pt = support_point(c, G, grad / np.linalg.norm(grad))
+        gap = float(grad @ (s_pt - x))
+        if gap <= gap_tol:
+            break
+        vals = [cov.value(x + t * (s_pt - x) + shift)[0] for t in grid]
+        k = int(np.argmax(vals))
+        if not vals[k] > cval:
+            break
+        t = float(grid[k])
+        x = x + t * (s_pt - x)
+        weights = [w * (1.0 - t) for w in weights] + [t]
+        dirs.append(grad / np.linalg.norm(grad))
+    check = _SampledCoverage(analysis, x0 + shift, tol.ADVERSARY_SAMPLES, tol.ADVERSARY_SEED + 1)
+    (found, se), (facet, se0) = check.value(x + shift), check.value(x0 + shift)
+    if not found > facet:                                              # keep the facet-normal point
+        x, dirs, weights, found, se = x0, [d0], [1.0], facet, se0
+    W = np.asarray(weights)
+    keep = W > 0
+    return FaultyTarget(x, np.array(dirs).T[:, keep], W[keep], found, facet, float(gap), it, False,
+                        "sampled", max(se, se0))

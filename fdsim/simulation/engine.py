@@ -28,12 +28,14 @@ Bounded disturbance models (``xi`` are the generator coefficients of ``W_z`` and
     Healthy runs cycle systematically through the vertices of ``R_z`` (in the
     plane; otherwise seeded random directions, the first replaced by the vertex
     of smallest coverage found by :func:`fdsim.simulation.adversary.healthy_target`).
-    Faulty runs (n_y <= 2) aim at the reachable point that maximises the miss
-    probability ``P(x + lambda f + r_g in R)``, found by Frank-Wolfe
-    (:func:`fdsim.simulation.adversary.faulty_target`) and driven by a convex
-    combination of sign tables; for n_y >= 3 they use ``d = -n``, with ``n`` the
-    normal of the facet of ``R ⊕ -R`` hit by ``lambda f*``.  The coverage ``x -> P(x + r_g in R)`` is
-    log-concave, so its minimum over ``R_z`` is at a vertex.
+    Faulty runs aim at the reachable point that maximises the miss probability
+    ``P(x + lambda f + r_g in R)``, found by Frank-Wolfe
+    (:func:`fdsim.simulation.adversary.faulty_target`; on the exact coverage in
+    the plane, on an importance-sampled one for n_y >= 3, started from the
+    support point in ``-n``, ``n`` the normal of the facet of ``R ⊕ -R`` hit by
+    ``lambda f*``) and driven by a convex combination of sign tables.  The
+    coverage ``x -> P(x + r_g in R)`` is log-concave, so its minimum over
+    ``R_z`` is at a vertex.
 """
 from __future__ import annotations
 
@@ -316,9 +318,10 @@ def make_plan(
             fm = analysis.fault(fault.kind, fault.index)
             d = fm.facet_normal if fm.facet_normal is not None else fm.direction
             nrm = np.linalg.norm(d)
-            if n_y <= 2 and nrm > 0 and fm.simulable and init != "given":
-                # The hardest reachable r_z,K: Frank-Wolfe on log P(x + lambda f + r_g in R),
-                # realised by the same convex combination of sign tables (fdsim.simulation.adversary).
+            if nrm > 0 and fm.simulable and init != "given":
+                # The hardest reachable r_z,K: Frank-Wolfe on log P(x + lambda f + r_g in R) (exact in
+                # the plane, sampled for n_y >= 3), realised by the same convex combination of sign
+                # tables (fdsim.simulation.adversary).
                 tgt = faulty_target(model, analysis, fm, fault.magnitude, steps)
                 S, e1 = _worst_case_tables(model, analysis, steps, tgt.directions)
                 signs = (S.astype(float) @ tgt.weights)[:, :, None]
