@@ -71,7 +71,8 @@ def cmd_run_is(sc, opts, args, prog) -> dict:
 
     sc = scenario_with_alpha(sc, args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc), replaces=("false_alarm_is.csv", "miss_is.csv")) as out, cluster_from_args(args, opts) as client:
+    files = ("false_alarm_is.csv", "miss_is.csv")
+    with output_dir(_out_dir(args, sc), replaces=files) as out, cluster_from_args(args, opts) as client:
         t0 = time.perf_counter()
         try:
             res = rare_study(sc, an, opts, client=client, progress=prog)

@@ -1,4 +1,5 @@
-"""Rare-event estimation of the steady false-alarm rate by importance sampling.
+"""Rare-event estimation of the steady false-alarm rate (and of the miss rate at
+the MDF, see :func:`estimate_miss`) by importance sampling.
 
 At small ``alpha`` the false-alarm probability ``p = P(r_K not in R)`` of
 Theorem 5.2 is so small that plain Monte Carlo needs about ``5.3 / alpha`` runs
