@@ -4,7 +4,10 @@ Prints, for the shipped scenarios: per confidence set (paper, exact-box,
 calibrated) the scale relative to the paper's radius, P(r_g in R_g), the
 smallest coverage over the vertices of R_z and every MDF; per fault the miss
 probability at the Frank-Wolfe target and at the facet-normal point; the
-facet/LP agreement; and the analysis times.
+facet/LP agreement; and the analysis times.  ``--tri3`` adds the n_y = 3 case:
+the healthy vertex search on ``scenarios/tri3.toml``, and the faulty targets
+found on the sampled coverage for it and for the 4-state, 3-output benchmark
+plant.
 
     python benchmarks/bench_coverage.py [--tri3] [--mc]
 
@@ -53,6 +56,19 @@ def main(tri3: bool) -> None:
         h = healthy_target(an)
         print(f"healthy vertex search: chosen {h.coverage:.6f} (+-{h.error:.1e}), best of 512 random "
               f"{h.random_coverage:.6f}, {time.perf_counter() - t:.1f} s")
+        # n_y = 3 faulty targets: Frank-Wolfe on the importance-sampled coverage.
+        for path in ("scenarios/tri3.toml", "benchmarks/scenarios/four_states_3_outputs.toml"):
+            sc = load_scenario(path)
+            an = analyse(sc.model, sc.alpha)
+            print(f"{sc.name}: fault | miss P at sampled Frank-Wolfe target | at facet-normal point | "
+                  f"standard error | ratio | seconds")
+            for fm in an.faults:
+                if not fm.simulable:
+                    continue
+                t = time.perf_counter()
+                tg = faulty_target(sc.model, an, fm, fm.mdf, sc.simulation.steps)
+                print(f"{fm.label} | {tg.coverage:.3g} | {tg.facet_coverage:.3g} | {tg.coverage_error:.1e} | "
+                      f"{tg.coverage / tg.facet_coverage:.2f} | {time.perf_counter() - t:.1f}")
 
 
 def false_alarms() -> None:

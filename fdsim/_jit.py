@@ -3,8 +3,9 @@
 The Monte Carlo engine runs its blocks on threads.  A numpy step is about two
 dozen small array calls of a few microseconds each, and every call takes the
 interpreter lock back when it ends; two threads then spend their time waiting
-for the lock instead of computing (measured: a 5-microsecond ufunc runs slower
-on two threads than on one).  The kernels here do one such chain of calls in a
+for the lock instead of computing (``python benchmarks/bench_threads.py``
+measures it: such calls scale 0.7 to 1.2 on two threads, the compiled
+membership 1.9).  The kernels here do one such chain of calls in a
 single call that releases the lock for its whole length:
 
 * :func:`angular_contains`: the planar angular membership of
