@@ -9,7 +9,7 @@ names and units for the figures.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -75,6 +75,7 @@ def _cols(value, name: str) -> int:
     return as_matrix(value, name, (None, None)).shape[1]
 
 
+@dataclass(frozen=True, eq=False, init=False, repr=False)
 class System(Model):
     """A linear system under hybrid Gaussian and bounded uncertainty.
 
@@ -125,18 +126,39 @@ class System(Model):
     ValueError: assignment destination is read-only
     """
 
-    name: str
-    output_units: tuple[str, ...] | None
-    fault_units: Mapping[str, str]
+    name: str = "system"
+    output_units: tuple[str, ...] | None = None
+    fault_units: Mapping[str, str] = field(default_factory=dict)
 
     def __init__(self, *, A, C, L, E_z, F_z, W_z, V_z, E_g, F_g, Q_w, Q_v, B=None, G=None, P=None,
                  w_mean=None, v_mean=None, K=None, name: str = "system",
-                 output_units: Sequence[str] | None = None, fault_units: Mapping[str, str] | None = None) -> None:
+                 output_units: Sequence[str] | None = None, fault_units: Mapping[str, str] | None = None,
+                 feedback_spec=None, feedback_name: str = "K") -> None:
+        # ``feedback_spec``/``feedback_name`` are the stored form of ``K`` (the
+        # fields of Model): ``dataclasses.replace`` passes them back in.
+        if K is not None and feedback_spec is not None:
+            raise ScenarioError("give K or feedback_spec, not both")
         W = as_set(W_z, "W_z", _cols(E_z, "E_z"))
         V = as_set(V_z, "V_z", _cols(F_z, "F_z"))
         m = make_model(A=A, B=B, C=C, G=G, P=P, L=L, E_z=E_z, F_z=F_z, W_z=W, V_z=V, E_g=E_g, F_g=F_g,
-                       Q_w=Q_w, Q_v=Q_v, w_mean=w_mean, v_mean=v_mean, K=K)
+                       Q_w=Q_w, Q_v=Q_v, w_mean=w_mean, v_mean=v_mean, K=K if feedback_spec is None else feedback_spec,
+                       prefix=None if feedback_name == "K" else {"K": feedback_name})
         self._adopt(m, name, output_units, fault_units)
+
+    def with_(self, **changes: Any) -> "System":
+        """This system with some fields replaced, checked again like a new one
+        (the same as ``dataclasses.replace(system, **changes)``).
+
+        Examples
+        --------
+        >>> import fdsim
+        >>> s = fdsim.load_scenario("vehicle").system
+        >>> s.with_(Q_v=16 * s.Q_v).Q_v[0, 0] / s.Q_v[0, 0], s.with_(Q_v=s.Q_v).name
+        (16.0, 'vehicle')
+        """
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
 
     def _adopt(self, m: Model, name, output_units, fault_units) -> None:
         for f in _MODEL_FIELDS:
@@ -212,12 +234,6 @@ class System(Model):
         G = B if G is None else G
         P = np.eye(C.shape[0]) if P is None else P
         return cls(A=A, B=B, C=C, L=L, G=G, P=P, **kwargs)
-
-    def __setattr__(self, key, value):
-        raise AttributeError("System objects are immutable")
-
-    def __delattr__(self, key):
-        raise AttributeError("System objects are immutable")
 
     @property
     def model(self) -> Model:

@@ -223,3 +223,18 @@ def test_progress_bar_counts_every_run_once_and_can_be_silenced(capsys):
     assert "run/s" in buf.getvalue() and "/3.00k" in buf.getvalue()     # the rate and the total
     fdsim.validate(sc.system, runs=100, steps=30, disturbances=("uniform",), progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_replace_works_on_every_field_of_a_system_and_checks_again():
+    import dataclasses
+
+    s = fdsim.System(**MATS, name="toy", output_units=("m", "m/s"), fault_units={"f1": "N"})
+    for f in dataclasses.fields(s):
+        t = dataclasses.replace(s, **{f.name: getattr(s, f.name)})
+        assert type(t) is fdsim.System and t.name == "toy" and t.fault_units == {"f1": "N"}
+    t = s.with_(Q_v=4 * np.asarray(s.Q_v), name="toy2")
+    assert t.Q_v[0, 0] == pytest.approx(4 * s.Q_v[0, 0]) and t.name == "toy2" and s.name == "toy"
+    with pytest.raises(StabilityError, match=r"observer not stable"):
+        s.with_(L=np.zeros((2, 2)), A=[[1.1, 0], [0, 0.5]])
+    with pytest.raises(ScenarioError, match=r"^name must be a non-empty string"):
+        dataclasses.replace(s, name="")
