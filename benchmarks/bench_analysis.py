@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fdsim.analysis.core import analyse  # noqa: E402
-from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
 
 
 def main(argv=None):

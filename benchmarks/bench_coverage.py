@@ -21,7 +21,7 @@ import time
 
 from fdsim.analysis import analyse
 from fdsim.analysis.calibration import worst_vertex
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.adversary import faulty_target, healthy_target
 
 
@@ -76,7 +76,7 @@ def false_alarms() -> None:
 
     from fdsim.simulation.engine import _worst_case_tables, make_plan, run
     from fdsim.stats import check_rate
-    from fdsim.study import hybrid_detector
+    from fdsim.study.core import hybrid_detector
 
     for name, steps in (("vehicle", 12), ("manipulator", 300)):
         sc = load_scenario(f"scenarios/{name}.toml")

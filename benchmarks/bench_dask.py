@@ -27,9 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fdsim.analysis.core import analyse  # noqa: E402
-from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
 from fdsim.simulation.engine import BLOCK_RUNS, make_plan, run  # noqa: E402
-from fdsim.study import hybrid_detector  # noqa: E402
+from fdsim.study.core import hybrid_detector  # noqa: E402
 
 
 def main(argv=None):

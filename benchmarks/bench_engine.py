@@ -42,9 +42,9 @@ sys.path.insert(0, str(ROOT))
 from fdsim import _jit  # noqa: E402
 from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.simulation.reference import reference_residuals  # noqa: E402
-from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
 from fdsim.simulation.engine import block_seeds, make_plan, run, simulate_block  # noqa: E402
-from fdsim.study import hybrid_detector  # noqa: E402
+from fdsim.study.core import hybrid_detector  # noqa: E402
 
 
 def draw_only_block(plan, seed, n):
@@ -81,9 +81,9 @@ def peak_rss(runs: int, steps: int) -> dict:
 import resource, sys, time
 sys.path.insert(0, {str(ROOT)!r})
 from fdsim.analysis.core import analyse
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import make_plan, run
-from fdsim.study import hybrid_detector
+from fdsim.study.core import hybrid_detector
 sc = load_scenario({str(ROOT / 'scenarios/manipulator.toml')!r})
 an = analyse(sc.model, sc.alpha)
 plan = make_plan(sc.model, an, steps={steps}, disturbance="uniform", init="stationary")

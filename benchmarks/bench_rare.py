@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fdsim.analysis.core import analyse  # noqa: E402
-from fdsim.scenario import load_scenario  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
 from fdsim.simulation.detectors import SetDetector  # noqa: E402
 from fdsim.simulation.engine import config_seed, make_plan, run  # noqa: E402
 from fdsim.simulation.rare import estimate_false_alarm  # noqa: E402

@@ -29,8 +29,8 @@ sys.path.insert(0, str(ROOT))
 
 from fdsim import _jit  # noqa: E402
 from fdsim.analysis.core import analyse  # noqa: E402
-from fdsim.scenario import load_scenario  # noqa: E402
-from fdsim.study import hybrid_detector  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
+from fdsim.study.core import hybrid_detector  # noqa: E402
 
 
 def scaling(make, repeat: int) -> tuple[float, float]:

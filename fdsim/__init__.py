@@ -11,10 +11,10 @@ The public face (everything a script or a notebook needs)::
     res.verdicts                                   # DataFrame, one row per verdict
     fdsim.plot.coverage(res)                       # a matplotlib Figure
 
-The data flow, one folder each: scenario file -> :mod:`fdsim.scenario` ->
+The data flow, one folder each: scenario file -> :mod:`fdsim.model.scenario` ->
 :class:`fdsim.System` -> sets (:mod:`fdsim.sets`) and MDF (:mod:`fdsim.analysis`)
 -> simulation (:mod:`fdsim.simulation`, :mod:`fdsim.methods`) -> statistics
-(:mod:`fdsim.stats`, :mod:`fdsim.study`, :mod:`fdsim.validation`) -> report and
+(:mod:`fdsim.stats`, :mod:`fdsim.study.core`, :mod:`fdsim.study.result`) -> report and
 figures (:mod:`fdsim.report`, :mod:`fdsim.plot`).  The command line
 (:mod:`fdsim.cli`) is a thin layer over the same functions.
 
@@ -34,10 +34,12 @@ _LAZY = {
     "Analysis": "fdsim.analysis.core", "analyse": "fdsim.analysis.core",
     "FdsimError": "fdsim.errors", "ScenarioError": "fdsim.errors", "SimulationError": "fdsim.errors",
     "StabilityError": "fdsim.errors",
-    "Scenario": "fdsim.scenario", "load_scenario": "fdsim.scenario",
-    "SHIPPED": "fdsim.shipped", "shipped_scenarios": "fdsim.shipped",
-    "System": "fdsim.system",
-    "Validation": "fdsim.validation", "validate": "fdsim.validation",
+    "Scenario": "fdsim.model.scenario", "load_scenario": "fdsim.model.scenario",
+    "SHIPPED": "fdsim.model.shipped", "shipped_scenarios": "fdsim.model.shipped",
+    "System": "fdsim.model.system",
+    "Validation": "fdsim.study.result", "validate": "fdsim.study.pipeline", "run": "fdsim.study.pipeline",
+    "design": "fdsim.analysis.design", "DesignOptions": "fdsim.analysis.design",
+    "mdf_within": "fdsim.analysis.transient", "StudyConfig": "fdsim.model.config", "config_from_kwargs": "fdsim.model.config", "Truth": "fdsim.model.truth",
     "Zonotope": "fdsim.sets.zonotope",
 }
 #: Public modules, also loaded on first use (``fdsim.plot`` imports matplotlib).

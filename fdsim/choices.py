@@ -7,5 +7,19 @@ DISTURBANCES = ("uniform", "vertex", "worst")
 INITS = ("stationary", "zero", "given")
 #: Error dynamics (4)-(5) alone, or the plant (1) with the observer (2).
 MODES = ("error", "plant")
-#: Residual evaluation methods that a scenario can ask for.
-METHODS = ("hybrid", "bounded", "chi2")
+#: Residual evaluation methods: the hybrid detector of the paper and the comparison
+#: methods of :mod:`fdsim.methods` (the keys of its registry, in this order).
+METHODS = ("hybrid", "bounded", "chi2", "chi2-gauss-only")
+#: Estimators of a study: plain Monte Carlo, or importance sampling of the steady rates.
+ESTIMATORS = ("mc", "is")
+
+#: The confidence sets R_g, name -> what it is.  Every dispatch on the name and
+#: every "unknown confidence set" message comes from this one dict.
+CONFIDENCE_SETS = {
+    "paper": "box around the 1 - alpha ellipsoid in the eigenbasis of Q (Theorem 5.1), radius sqrt(chi2_ny(1 - alpha))",
+    "exact-box": "eigenbasis box of probability exactly 1 - alpha, radius Phi^-1((1 + (1 - alpha)^(1/r)) / 2)",
+    "calibrated": "smallest eigenbasis box with min over x in R_z of P(x + r_g in R_z + R_g) >= 1 - alpha "
+                  "(numerical coverage, fdsim.calibration)",
+}
+#: Fault kinds: columns of G (actuator) and of P (sensor).
+FAULT_KINDS = ("actuator", "sensor")

@@ -16,7 +16,6 @@ import pandas as pd
 from scipy import stats as _st
 
 from fdsim._format import percent
-from fdsim.simulation.engine import Counts
 
 
 def clopper_pearson(k, n, level: float = 0.99):
@@ -277,7 +276,7 @@ def interval_level(options) -> float:
     return looks.look_level if looks is not None else float(options.level)
 
 
-def per_step_table(c: Counts, level: float, onset: int, **tags) -> pd.DataFrame:
+def per_step_table(c: "Counts", level: float, onset: int, **tags) -> pd.DataFrame:
     """Alarm rate at every step with its interval (``rate, ci_low, ci_high, level``)."""
     K = c.alarms.size
     lo, hi = clopper_pearson(c.alarms, c.runs, level)
@@ -287,7 +286,7 @@ def per_step_table(c: Counts, level: float, onset: int, **tags) -> pd.DataFrame:
                          "ci_high": hi, "level": level})
 
 
-def steady_rate(c: Counts, level: float) -> dict:
+def steady_rate(c: "Counts", level: float) -> dict:
     """Alarm rate at the evaluation step ``K`` (one independent sample per run),
     with its interval as ``lo`` and ``upper`` (the keys of the comparison tables;
     the study tables use :func:`check_rate`)."""
@@ -296,7 +295,7 @@ def steady_rate(c: Counts, level: float) -> dict:
     return {"alarms": k, "runs": c.runs, "rate": k / c.runs, "lo": lo, "upper": hi}
 
 
-def delay_summary(c: Counts, onset: int) -> dict:
+def delay_summary(c: "Counts", onset: int) -> dict:
     """First-detection delay ``k - onset`` (steps after the onset, >= 1)."""
     hist = c.first_detection
     never = int(hist[-1])
@@ -312,7 +311,7 @@ def delay_summary(c: Counts, onset: int) -> dict:
                   "q10_delay": q(0.1), "q90_delay": q(0.9)}
 
 
-def isolation_summary(c: Counts) -> dict:
+def isolation_summary(c: "Counts") -> dict:
     """Isolation delay after the onset (in steps, >= 1): runs isolated, mean and median delay.
 
     The delays are ``NaN`` when no run isolated the fault."""
@@ -327,7 +326,7 @@ def isolation_summary(c: Counts) -> dict:
             "median_isolation_delay": float(delays[np.searchsorted(cdf, 0.5)])}
 
 
-def worst_vertex(c: Counts, directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
+def worst_vertex(c: "Counts", directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
                  ) -> dict | None:
     """The verdict on the worst-case targets' false-alarm rate at step K.
 

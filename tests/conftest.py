@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from fdsim.analysis.core import analyse
-from fdsim.model import make_model
-from fdsim.scenario import load_scenario
+from fdsim.model.linear import make_model
+from fdsim.model.scenario import load_scenario
 from fdsim.sets.zonotope import Zonotope
 
 REPO = Path(__file__).resolve().parents[1]

@@ -9,11 +9,11 @@ import pytest
 from fdsim.analysis import analyse
 from fdsim.analysis.calibration import worst_vertex
 from fdsim.analysis.gaussian import CONFIDENCE_SETS
-from fdsim.scenario import load_scenario, scenario_from_dict
+from fdsim.model.scenario import load_scenario, scenario_from_dict
 from fdsim.simulation.adversary import faulty_target
 from fdsim.simulation.engine import _worst_case_tables, make_plan, run
 from fdsim.stats import Verdict, check_rate
-from fdsim.study import hybrid_detector
+from fdsim.study.core import hybrid_detector
 
 ALPHA = 0.05
 

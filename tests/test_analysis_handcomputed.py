@@ -46,7 +46,7 @@ from scipy import stats
 from fdsim.analysis.core import analyse, bounded_disturbance_set
 from fdsim.sets.invariant import mrpi_outer
 from fdsim.analysis.mdf import fault_direction
-from fdsim.model import make_model
+from fdsim.model.linear import make_model
 from fdsim.sets.zonotope import Zonotope
 
 ALPHA = 0.05

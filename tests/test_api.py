@@ -172,11 +172,11 @@ def test_validate_verdicts_match_the_tables_and_a_shrunk_set_is_caught():
 
 def test_validate_rejects_bad_settings():
     s = fdsim.System(**MATS)
-    with pytest.raises(SimulationError, match=r"^disturbances must be among uniform, vertex, worst, got 'gauss'"):
+    with pytest.raises(ScenarioError, match=r"^disturbances must be one of uniform, vertex, worst, got 'gauss'"):
         fdsim.validate(s, disturbances=("gauss",), progress=False)
-    with pytest.raises(SimulationError, match=r"^runs must be >= 1, got 0"):
+    with pytest.raises(ScenarioError, match=r"^runs must be an integer >= 1, got 0"):
         fdsim.validate(s, runs=0, progress=False)
-    with pytest.raises(SimulationError, match=r"^system must be a fdsim.System"):
+    with pytest.raises(ScenarioError, match=r"^system must be a fdsim.System"):
         fdsim.validate("vehicle", progress=False)
 
 
@@ -195,7 +195,7 @@ def test_validation_repr_is_short_and_summary_has_provenance(tmp_path):
 
 
 def test_system_sha256_changes_with_any_matrix():
-    from fdsim.provenance import system_sha256
+    from fdsim.study.provenance import system_sha256
 
     a = fdsim.System(**MATS)
     b = fdsim.System(**{**MATS, "Q_v": 1.0001e-4 * np.eye(2)})
@@ -205,14 +205,14 @@ def test_system_sha256_changes_with_any_matrix():
 def test_progress_bar_counts_every_run_once_and_can_be_silenced(capsys):
     import io
 
-    from fdsim.progress import ProgressBar, study_runs
-    from fdsim.study import options_from_scenario
+    from fdsim.study.progress import ProgressBar, study_runs
+    from fdsim.study.core import options_from_scenario
 
     sc = fdsim.load_scenario("vehicle")
     an = fdsim.analyse(sc)
     opts = options_from_scenario(sc, runs=300, steps=30, power=False, disturbances=("uniform", "worst"),
                                  methods=("hybrid",))
-    from fdsim.study import run_study
+    from fdsim.study.core import run_study
 
     buf = io.StringIO()
     bar = ProgressBar(study_runs(sc, an, opts), file=buf)

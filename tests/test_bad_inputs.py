@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from fdsim.cli.main import main
-from fdsim.results import POWER_RATE, RATE
+from fdsim.study.files import POWER_RATE, RATE
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 VEH_PATH = SCENARIOS / "vehicle.toml"
@@ -292,19 +292,19 @@ TEXT_CASES = [
 VEH = str(VEH_PATH)
 # (id, argv after the command and scenario, fragment)
 RUN_OPTION_CASES = [
-    ("runs-zero", ["--runs", "0"], "--runs must be >= 1"),
+    ("runs-zero", ["--runs", "0"], "--runs must be an integer >= 1"),
     ("runs-word", ["--runs", "many"], "--runs must be an integer"),
     ("runs-empty", ["--runs", ""], "--runs must be an integer"),
     ("runs-float", ["--runs", "1e3"], "--runs must be an integer"),
-    ("runs-huge", ["--runs", "100000000000000000000"], "--runs must be <="),
-    ("steps-zero", ["--steps", "0"], "--steps must be >= 1"),
+    ("runs-huge", ["--runs", "100000000000000000000"], "--runs must be an integer <="),
+    ("steps-zero", ["--steps", "0"], "--steps must be an integer >= 1"),
     ("steps-word", ["--steps", "x"], "--steps must be an integer"),
     ("steps-before-onset", ["--steps", "5"], "steps must be after the fault onset"),
-    ("steps-huge", ["--steps", "1000000000000"], "--steps must be <="),
-    ("seed-negative", ["--seed", "-1"], "--seed must be >= 0"),
+    ("steps-huge", ["--steps", "1000000000000"], "--steps must be an integer <="),
+    ("seed-negative", ["--seed", "-1"], "--seed must be an integer >= 0"),
     ("seed-word", ["--seed", "s"], "--seed must be an integer"),
-    ("jobs-zero", ["--jobs", "0"], "--jobs must be >= 1"),
-    ("jobs-huge", ["--jobs", "99999"], "--jobs must be <="),
+    ("jobs-zero", ["--jobs", "0"], "--jobs must be an integer >= 1"),
+    ("jobs-huge", ["--jobs", "99999"], "--jobs must be an integer <="),
     ("methods-empty", ["--methods", ""], "--methods must be one of"),
     ("methods-trailing-comma", ["--methods", "hybrid,"], "--methods must be one of"),
     ("methods-typo", ["--methods", "hybird"], "--methods must be one of"),
@@ -313,8 +313,8 @@ RUN_OPTION_CASES = [
     ("init-typo", ["--init", "hot"], "--init must be one of"),
     ("mode-typo", ["--mode", "plnt"], "--mode must be one of"),
     ("magnitude-word", ["--magnitude", "big"], "--magnitude must be a number"),
-    ("magnitude-negative", ["--magnitude", "-1"], "magnitude must be finite and >= 0"),
-    ("magnitude-nan", ["--magnitude", "nan"], "magnitude must be finite and >= 0"),
+    ("magnitude-negative", ["--magnitude", "-1"], "--magnitude must be in [0, inf], got -1"),
+    ("magnitude-nan", ["--magnitude", "nan"], "--magnitude must be finite, got nan"),
     ("kappa-zero", ["--kappa", "0"], "kappa"),
     ("kappa-word", ["--kappa", "x"], "kappa"),
     ("unknown-option", ["--rnus", "10"], "unrecognized arguments: --rnus"),
@@ -436,7 +436,7 @@ def test_lqr_is_not_computed_for_mdf(tmp_path, capsys):
 
 def test_lqr_refusal_names_the_spectral_radius():
     from fdsim.errors import StabilityError
-    from fdsim.scenario import scenario_from_dict
+    from fdsim.model.scenario import scenario_from_dict
     import tomllib
 
     sc = scenario_from_dict(tomllib.loads(edit(B, "B = [[0],\n     [0]]")))
@@ -461,7 +461,7 @@ def test_out_is_a_file(tmp_path, capsys):
 
 
 def test_locked_output_is_refused(tmp_path, capsys):
-    from fdsim import io
+    from fdsim.study import io
 
     out = existing_results(tmp_path)
     before = snapshot(out)
@@ -558,8 +558,8 @@ def test_plot_checks_pass_on_genuine_results(study_results):
     import pandas as pd
 
     from fdsim.cli.plot import read_study_tables
-    from fdsim.results import check_study_tables
-    from fdsim.scenario import load_scenario
+    from fdsim.study.files import check_study_tables
+    from fdsim.model.scenario import load_scenario
 
     tables = read_study_tables(study_results / "vehicle")
     assert tables is not None and len(tables["power"]) > 0

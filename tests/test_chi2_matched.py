@@ -11,10 +11,10 @@ from fdsim.choices import DISTURBANCES
 from fdsim.methods import compare as cp
 from fdsim.methods.paired import run_paired
 from fdsim.methods.registry import build_detectors
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import config_seed, make_plan, run
 from fdsim.stats import Verdict, check_rate
-from fdsim.study import options_from_scenario, run_study
+from fdsim.study.core import options_from_scenario, run_study
 
 RUNS = 20_000
 

@@ -44,7 +44,7 @@ def test_mdf_by_shipped_name_with_alpha_and_confidence_set(capsys, tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["mdf", "vehicle", "--alpha", "1.5"], "--alpha must be in (0, 1), got 1.5"),
-    (["mdf", "vehicle", "--alpha", "x"], "--alpha must be a number in (0, 1), got 'x'"),
+    (["mdf", "vehicle", "--alpha", "x"], "--alpha must be a number, got 'x'"),
     (["mdf", "lorry"], "cannot read scenario lorry: neither a file nor a shipped scenario (manipulator, vehicle)"),
 ])
 def test_bad_overrides_are_one_line_errors(capsys, tmp_path, args, message):
@@ -106,8 +106,8 @@ def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
     assert tables["summary"]["runs"] == 96 and "have 64 runs per configuration, --runs asks for 96" in err
     assert json.loads((out / "summary.json").read_text())["runs"] == 96
     # The comparison of the 64-run study does not stay beside the 96-run set.
-    assert not (out / "comparison.csv").exists() and not (out / "comparison_per_step.csv").exists()
-    assert "removed comparison.csv and comparison_per_step.csv of the earlier study" in err
+    # The comparison is recomputed with the study (one pipeline), never left from the earlier one.
+    assert pd.read_csv(out / "comparison.csv")["runs"].max() == 96
 
 
 def test_bounded_power_is_on_its_own_mdf_scale():

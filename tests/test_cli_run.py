@@ -57,15 +57,15 @@ def test_result_files_are_byte_identical_whatever_the_jobs(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--runs", "0"], "--runs must be >= 1, got 0"),
-    (["--runs", "ten"], "--runs must be an integer or 'auto', got 'ten'"),
+    (["--runs", "0"], "--runs must be an integer >= 1, got 0"),
+    (["--runs", "ten"], '--runs must be an integer or "auto", got \'ten\''),
     (["--steps", "10"], r"steps must be after the fault onset (10), got 10"),
     (["--disturbance", "gaussian"], "--disturbance must be one of uniform, vertex, worst, got 'gaussian'"),
     (["--mode", "plnt"], "--mode must be one of error, plant, got 'plnt' (did you mean 'plant'?)"),
     (["--init", "warm"], "--init must be one of stationary, zero, given, got 'warm'"),
-    (["--jobs", "0"], "--jobs must be >= 1, got 0"),
-    (["--magnitude", "-1"], "magnitude must be finite and >= 0, got -1.0"),
-    (["--magnitude", "nan"], "magnitude must be finite and >= 0, got nan"),
+    (["--jobs", "0"], "--jobs must be an integer >= 1, got 0"),
+    (["--magnitude", "-1"], "--magnitude must be in [0, inf], got -1"),
+    (["--magnitude", "nan"], "--magnitude must be finite, got nan"),
 ])
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, args, message):
     rc, out, err = _run(capsys, "run", VEH, "--out", str(tmp_path), *args)
@@ -96,7 +96,7 @@ def test_plant_mode_on_unstable_plant_without_feedback(tmp_path, capsys):
 def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch):
     """Ctrl-C during the second configuration: exit 130, no result file, and the
     message says what was completed."""
-    import fdsim.study as study
+    import fdsim.study.core as study
 
     real = study.run
     calls = {"n": 0}
@@ -116,7 +116,7 @@ def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch):
 
 
 def test_debug_shows_the_traceback(tmp_path):
-    with pytest.raises(Exception, match="--runs must be >= 1"):
+    with pytest.raises(Exception, match="--runs must be an integer >= 1"):
         cli.main(["--debug", "run", VEH, "--runs", "0", "--out", str(tmp_path)])
 
 

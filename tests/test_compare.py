@@ -21,11 +21,11 @@ from fdsim import cli
 from fdsim.methods import compare as cp
 from fdsim.methods import paired as pp
 from fdsim.analysis.core import analyse
-from fdsim.errors import FdsimError
-from fdsim.model import make_model
+from fdsim.errors import FdsimError, ScenarioError
+from fdsim.model.linear import make_model
 from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
 from fdsim.stats import Verdict, clopper_pearson
-from fdsim.study import DETECTOR_BUILDERS, config_seed, hybrid_detector, options_from_scenario
+from fdsim.study.core import DETECTOR_BUILDERS, config_seed, hybrid_detector, options_from_scenario
 from fdsim.sets.zonotope import Zonotope
 
 VEH = str(Path(__file__).resolve().parent.parent / "scenarios" / "vehicle.toml")
@@ -385,14 +385,14 @@ def test_bad_kappa(vehicle, kappa, shown):
     msg = re.escape(f"kappa must be a finite number > 0, got {shown}")
     with pytest.raises(cp.ComparisonError, match=msg):
         cp.bounded_only_analysis(vehicle.model, 0.05, kappa=kappa)
-    if not isinstance(kappa, str):
-        with pytest.raises(cp.ComparisonError, match=msg):
+    if not isinstance(kappa, str):               # the study configuration: the scenario file's wording
+        with pytest.raises(ScenarioError, match=r"^kappa must be (in \(0, inf\]|finite), got "):
             options_from_scenario(vehicle, kappa=kappa)
     assert issubclass(cp.ComparisonError, FdsimError) and issubclass(cp.ComparisonError, ValueError)
 
 
 def test_unknown_method(vehicle, vehicle_analysis):
-    with pytest.raises(cp.ComparisonError, match="unknown method 'chi3'; expected one of hybrid, bounded, chi2"):
+    with pytest.raises(ScenarioError, match="methods must be one of hybrid, bounded, chi2, chi2-gauss-only, got 'chi3'"):
         options_from_scenario(vehicle, methods=("hybrid", "chi3"))
     with pytest.raises(cp.ComparisonError, match="unknown method 'chi3'; expected one of chi2, chi2-gauss-only"):
         cp.chi2_detector(vehicle.model, 0.05, "chi3")
@@ -469,11 +469,11 @@ def test_cli_text_output_and_kappa(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--kappa", "0"], "fdsim: error: kappa must be a finite number > 0, got 0"),
-    (["--kappa", "nan"], "fdsim: error: kappa must be a finite number > 0, got nan"),
-    (["--kappa", "-2"], "fdsim: error: kappa must be a finite number > 0, got -2"),
-    (["--kappa", "big"], "fdsim: error: kappa must be a finite number > 0, got 'big'"),
-    (["--methods", "hybrid,foo"], "fdsim: error: --methods must be one of hybrid, bounded, chi2, got 'foo'"),
+    (["--kappa", "0"], "fdsim: error: --kappa must be in (0, inf], got 0"),
+    (["--kappa", "nan"], "fdsim: error: --kappa must be finite, got nan"),
+    (["--kappa", "-2"], "fdsim: error: --kappa must be in (0, inf], got -2"),
+    (["--kappa", "big"], "fdsim: error: --kappa must be a number, got 'big'"),
+    (["--methods", "hybrid,foo"], "fdsim: error: --methods must be one of hybrid, bounded, chi2, chi2-gauss-only, got 'foo'"),
 ])
 def test_cli_bad_input_one_line(tmp_path, capsys, args, message):
     rc, out, err = _run(capsys, "run", VEH, "--runs", "100", "--no-power", "--out", str(tmp_path), *args)

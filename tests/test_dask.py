@@ -175,12 +175,12 @@ def test_ctrl_c_cancels_the_blocks(threads_client, vplan, tmp_path):
 
 
 def test_ctrl_c_in_the_cli_leaves_no_files(threads_client, tmp_path, capsys, monkeypatch):
-    from fdsim.cli import run as cli_run
+    from fdsim.study import progress
 
     def interrupt(self, label, done, total):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli_run.Progress, "__call__", interrupt)
+    monkeypatch.setattr(progress.ProgressBar, "__call__", interrupt)
     out = tmp_path / "res"
     code = main(["run", "scenarios/vehicle.toml", "--runs", "40000", "--steps", "20", "--estimator", "is",
                  "--out", str(out), "--scheduler", threads_client.scheduler.address])

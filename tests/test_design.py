@@ -19,11 +19,11 @@ from fdsim.analysis.design import (BARRIER, DesignOptions, _Objective, design_ga
 from fdsim.analysis.transient import delay_mdf
 from fdsim.cli.main import main
 from fdsim.errors import ScenarioError
-from fdsim.model import make_model
-from fdsim.scenario import load_scenario, scenario_from_dict
+from fdsim.model.linear import make_model
+from fdsim.model.scenario import load_scenario, scenario_from_dict
 from fdsim.sets.zonotope import Zonotope
 from fdsim.stats import check_rate
-from fdsim.study import options_from_scenario, run_study
+from fdsim.study.core import options_from_scenario, run_study
 
 TRI3 = Path(__file__).parent / "data" / "tri3.toml"
 QUICK = DesignOptions(starts=2, maxfev=120, restarts=0, seed=1)

@@ -10,8 +10,8 @@ import pytest
 matplotlib.use("Agg")
 
 #: Modules whose docstrings carry examples of the public API.
-PUBLIC = ("fdsim", "fdsim.system", "fdsim.shipped", "fdsim.scenario", "fdsim.analysis.core", "fdsim.validation",
-          "fdsim.progress", "fdsim.provenance", "fdsim.plot", "fdsim.report.terminal", "fdsim.report.reproduce",
+PUBLIC = ("fdsim", "fdsim.model.system", "fdsim.model.shipped", "fdsim.model.scenario", "fdsim.analysis.core", "fdsim.study.result",
+          "fdsim.study.progress", "fdsim.study.provenance", "fdsim.plot", "fdsim.report.terminal", "fdsim.report.reproduce",
           "fdsim.sets.zonotope")
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from fdsim.analysis.core import analyse
 from fdsim.simulation.detectors import SetDetector
-from fdsim.scenario import scenario_from_dict
+from fdsim.model.scenario import scenario_from_dict
 from fdsim.simulation.engine import Counts, FaultInjection, make_plan, run
 from fdsim.stats import clopper_pearson, worst_vertex
 

@@ -19,7 +19,7 @@ from scipy import stats
 
 from fdsim.analysis import analyse
 from fdsim.methods.registry import hybrid_detector
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.engine import make_plan, run
 from fdsim.stats import check_rate

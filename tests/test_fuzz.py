@@ -23,7 +23,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 from fdsim.analysis.core import analyse_scenario  # noqa: E402
 from fdsim.errors import FdsimError  # noqa: E402
-from fdsim.scenario import load_scenario, scenario_from_dict  # noqa: E402
+from fdsim.model.scenario import load_scenario, scenario_from_dict  # noqa: E402
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 BASE = tomllib.loads((SCENARIOS / "vehicle.toml").read_text(encoding="utf-8"))

@@ -7,7 +7,7 @@ from scipy import stats
 
 from fdsim.analysis.core import analyse
 from fdsim.analysis.gaussian import confidence_radius, confidence_zonotope, phi_kronecker, steady_state
-from fdsim.model import make_model
+from fdsim.model.linear import make_model
 from fdsim.sets.zonotope import Zonotope
 
 ALPHA = 0.05

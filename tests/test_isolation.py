@@ -22,7 +22,7 @@ import pytest
 
 from fdsim.analysis import analyse
 from fdsim.simulation.detectors import SetDetector
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
 from fdsim.methods.registry import hybrid_detector
 from fdsim.sets.zonotope import Zonotope

@@ -15,11 +15,11 @@ from hypothesis import strategies as st
 from fdsim import _jit
 from fdsim.analysis.core import analyse
 from fdsim.errors import ScenarioError
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.engine import FaultInjection, make_plan, run
-from fdsim.study import hybrid_detector
+from fdsim.study.core import hybrid_detector
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("numba") is None, reason="numba is not installed")
 

@@ -94,7 +94,8 @@ def test_registry_is_filled_without_importing_the_comparison_runs():
 
 
 def test_choices_are_defined_once():
-    from fdsim import choices, scenario
+    from fdsim import choices
+    from fdsim.model import scenario
     from fdsim.simulation import engine
 
     for name in ("DISTURBANCES", "INITS", "MODES"):

@@ -10,7 +10,7 @@ import pytest
 from fdsim import tolerances as tol
 from fdsim.analysis import analyse_scenario
 from fdsim.analysis.mdf import difference_facets, mdf_facets, mdf_lp_certified
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.sets.zonotope import Zonotope
 
 

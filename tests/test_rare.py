@@ -146,7 +146,7 @@ def test_agrees_with_plain_monte_carlo_manipulator(manipulator):
 def test_disagreement_is_detected():
     """Negative control of the agreement check: a weight off by a factor 3 (a
     plausible bug) is caught on the worst case, where plain MC sees hundreds of alarms."""
-    from fdsim.scenario import load_scenario
+    from fdsim.model.scenario import load_scenario
 
     sc = load_scenario("scenarios/vehicle.toml")
     an, det, plan = _setup(sc, 1e-2, 20, "worst")

@@ -23,7 +23,7 @@ from scipy import stats
 
 from fdsim.analysis import analyse
 from fdsim.methods.compare import residual_moments
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import BLOCK_RUNS, FaultInjection, make_plan, simulate_block
 from fdsim.simulation.reference import noise_factor, reference_sample
 

@@ -218,7 +218,7 @@ def test_plot_computes_what_is_missing_then_reads_it(tmp_path, capsys):
         assert (tmp_path / "vehicle" / "figures" / f"{fig}.png").stat().st_size > 0
     from fdsim.cli.plot import check_mdf_file, read_study_tables
     from fdsim.analysis.core import analyse
-    from fdsim.scenario import load_scenario
+    from fdsim.model.scenario import load_scenario
 
     sc = load_scenario(VEH)
     an = analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
@@ -239,7 +239,7 @@ def test_plot_stops_on_out_of_date_results(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["reproduce", "--runs", "0"], "--runs must be >= 1"),
+    (["reproduce", "--runs", "0"], "--runs must be an integer >= 1"),
     (["reproduce", "--scenarios", "no/such.toml"], "cannot read scenario"),
     (["reproduce", "--scale", "-1"], "--scale must be finite and >= 0"),
     (["plot", VEH, "--disturbance", "gauss"], "--disturbance must be one of"),

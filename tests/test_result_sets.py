@@ -11,7 +11,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from fdsim import io
+from fdsim.study import io
 from fdsim.cli.main import main
 from fdsim.errors import SimulationError
 

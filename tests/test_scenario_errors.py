@@ -11,7 +11,7 @@ import pytest
 
 from fdsim.cli.main import main
 from fdsim.errors import FdsimError, ScenarioError, ShapeError, StabilityError
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 VEHICLE = (SCENARIOS / "vehicle.toml").read_text(encoding="utf-8")

@@ -13,11 +13,12 @@ from fdsim import cli
 from fdsim.analysis.core import analyse_scenario
 from fdsim.errors import ScenarioError
 from fdsim.methods.registry import hybrid_detector
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import config_seed, make_plan, run
 from fdsim.stats import Verdict, check_rate
-from fdsim.study import false_alarm_check, options_from_scenario, run_study
-from fdsim.truth import merge_truth, simulation_analysis
+from fdsim.study.core import false_alarm_check, options_from_scenario, run_study
+from fdsim.analysis.core import simulation_analysis
+from fdsim.model.truth import merge_truth
 
 #: The exact-probability box with negligible bounded noise: P(r_K in R) = 1 - alpha
 #: up to 1e-9, so no number of runs decides the false-alarm verdict.
@@ -79,7 +80,7 @@ def test_scenario_runs_auto(exact_box):
 
 @pytest.mark.parametrize("sim, message", [
     ('runs = "sometimes"', 'simulation.runs must be an integer or "auto", got \'sometimes\''),
-    ("runs = 500\nmax_runs = 4000", 'simulation.max_runs needs runs = "auto", got runs = 500'),
+    ("runs = 500\nmax_runs = 4000", 'simulation.max_runs needs simulation.runs = "auto", got simulation.runs = 500'),
     ('runs = "auto"\nmax_runs = 0', "simulation.max_runs must be an integer >= 1, got 0"),
 ])
 def test_scenario_runs_errors(tmp_path, sim, message):
@@ -180,8 +181,8 @@ def test_help_documents_the_exit_status(capsys):
 @pytest.mark.parametrize("args, message", [
     (["--runs", "100", "--max-runs", "5000"], "--max-runs needs --runs auto, got --runs 100"),
     (["--max-runs", "5000"], "--max-runs needs --runs auto"),
-    (["--runs", "auto", "--max-runs", "0"], "--max-runs must be >= 1, got 0"),
-    (["--runs", "often"], "--runs must be an integer or 'auto', got 'often'"),
+    (["--runs", "auto", "--max-runs", "0"], "--max-runs must be an integer >= 1, got 0"),
+    (["--runs", "often"], '--runs must be an integer or "auto", got \'often\''),
 ])
 def test_run_size_errors(tmp_path, capsys, args, message):
     rc, out, err = _run(capsys, "run", VEH, *args, "--out", tmp_path)

@@ -133,7 +133,7 @@ def test_reproduce_interrupted_changes_nothing(tmp_path):
 def test_signal_during_the_swap_rolls_it_back(tmp_path, capsys, monkeypatch):
     """A signal that arrives while the set is being swapped in (signals held
     back) undoes the swap: the old set stays, exit 130."""
-    from fdsim import io
+    from fdsim.study import io
 
     out = existing_results(tmp_path)
     before = snapshot(out)

@@ -6,12 +6,12 @@ import pytest
 
 from fdsim.analysis.core import analyse
 from fdsim.errors import SimulationError
-from fdsim.model import lqr_gain
+from fdsim.model.linear import lqr_gain
 from fdsim.simulation.reference import reference_residuals
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import (BLOCK_RUNS, FaultInjection, block_seeds, make_plan, run, simulate_block,
                             worst_case_directions)
-from fdsim.study import hybrid_detector
+from fdsim.study.core import hybrid_detector
 from fdsim.sets.zonotope import Zonotope
 
 from conftest import rebuild

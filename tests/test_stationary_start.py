@@ -22,7 +22,7 @@ import pytest
 
 from fdsim.analysis import analyse
 from fdsim.methods.compare import residual_moments
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import BLOCK_RUNS, make_plan, simulate_block
 
 from conftest import rebuild

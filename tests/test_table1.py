@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from fdsim.analysis.core import analyse
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ from fdsim.analysis.mdf import fault_direction
 from fdsim.analysis.transient import (PerStepSetDetector, bounded_residual_sets, delay_directions, delay_mdf,
                                       healthy_sets, make_initial, zero_initial)
 from fdsim.errors import ScenarioError, SimulationError
-from fdsim.model import make_model
-from fdsim.scenario import load_scenario, scenario_from_dict
+from fdsim.model.linear import make_model
+from fdsim.model.scenario import load_scenario, scenario_from_dict
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.delay_check import CheckSettings, check_delay_mdf, check_per_step_false_alarm
 from fdsim.simulation.detectors import SetDetector

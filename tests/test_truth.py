@@ -13,8 +13,9 @@ import pytest
 from fdsim import cli
 from fdsim.analysis.core import analyse_scenario
 from fdsim.errors import ScenarioError
-from fdsim.scenario import load_scenario
-from fdsim.truth import merge_truth, parse_truth_option, simulation_analysis, truth_from_table
+from fdsim.model.scenario import load_scenario
+from fdsim.analysis.core import simulation_analysis
+from fdsim.model.truth import merge_truth, parse_truth_option, truth_from_table
 
 VEH = "scenarios/vehicle.toml"
 #: Both disturbance models the guarantee covers at their extremes, a modest size.

@@ -10,10 +10,10 @@ import pytest
 
 from fdsim.analysis.core import analyse
 from fdsim.simulation.detectors import SetDetector
-from fdsim.scenario import load_scenario
+from fdsim.model.scenario import load_scenario
 from fdsim.simulation.engine import make_plan, run
 from fdsim.stats import clopper_pearson, steady_rate
-from fdsim.study import options_from_scenario, run_study
+from fdsim.study.core import options_from_scenario, run_study
 
 SIZES = {"default": 8192, "slow": 100_000}
 

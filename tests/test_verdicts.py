@@ -182,7 +182,7 @@ def test_false_alarm_verdict_needs_the_worst_group_too():
     alpha: the row's verdict is violated, and the group is the one reported."""
     from types import SimpleNamespace
 
-    from fdsim.study import false_alarm_check
+    from fdsim.study.core import false_alarm_check
 
     plan = SimpleNamespace(worst_directions=np.eye(2)[:, [0] * 10])
     c = _healthy_counts([1000] * 10, [10] * 9 + [150])

@@ -1,13 +1,14 @@
 """The set-based analysis of Sections 4-5: sets R_z, R_g, R and every MDF."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from fdsim import tolerances as tol
-from fdsim._validate import as_choice, as_float
+from fdsim.model.checks import as_choice, as_float
 from fdsim.analysis.calibration import calibrated_confidence
 from fdsim.errors import ScenarioError
 from fdsim.analysis.gaussian import (CONFIDENCE_SETS, ConfidenceZonotope, GaussianSteadyState, confidence_zonotope,
@@ -193,3 +194,29 @@ def analyse(
             faults.append(compute_mdf(R, d, kind, i, facets=facets, method=mdf_method))
     return Analysis(model, alpha, confidence_set, mrpi, gss, conf, R_z, R_g, R, tuple(faults),
                     count, facets is not None)
+
+
+def simulation_analysis(analysis, truth, rtol: float | None = None):
+    """The analysis the simulator draws from: the nominal one, or under a truth a
+    copy whose mRPI set, Gaussian steady state and ``R_z`` are those of the true
+    model (the stationary start and the worst-case adversary live in the true
+    sets), while ``R``, the faulty sets and the MDFs stay nominal."""
+    if truth is None:
+        return analysis
+
+    tm = truth.model
+    rtol = analysis.mrpi.rtol if rtol is None else rtol
+    mrpi = mrpi_outer(tm.A_cl, bounded_disturbance_set(tm), rtol=rtol)
+    return dataclasses.replace(analysis, model=tm, mrpi=mrpi, gaussian=steady_state(tm), R_z=residual_bounded_set(tm, mrpi))
+
+
+def with_analysis(sc, alpha, confidence_set):
+    """``sc`` with ``alpha`` and ``confidence_set`` (when given), checked as in a scenario file."""
+    from fdsim.model.config import FIELDS
+
+    changes = {}
+    if alpha is not None:
+        changes["alpha"] = FIELDS["alpha"][0](alpha, "alpha")
+    if confidence_set is not None:
+        changes["confidence_set"] = FIELDS["confidence_set"][0](confidence_set, "confidence_set")
+    return dataclasses.replace(sc, **changes) if changes else sc

@@ -63,7 +63,17 @@ REPORT_DELAYS = (1, 2, 5, 10, 20)
 
 @dataclass(frozen=True)
 class DesignOptions:
-    """Settings of :func:`design_gain` (module docstring)."""
+    """Settings of :func:`design_gain` (module docstring).
+
+    Examples
+    --------
+    >>> DesignOptions(objective="delay", delay=5).validate(n_faults=4).delay
+    5
+    >>> DesignOptions(rho_max=1.2).validate(n_faults=4)
+    Traceback (most recent call last):
+    ...
+    fdsim.errors.ScenarioError: rho_max must be in (0, 1), got 1.2
+    """
 
     objective: str = "max-ratio"
     rho_max: float = 0.98
@@ -510,3 +520,30 @@ def fast_residual_generators(model, alpha: float, confidence_set: str, rtol: flo
     gss = steady_state(model)
     conf = confidence_zonotope(gss.mu, gss.Q, alpha, confidence_set)
     return np.hstack([np.hstack(blocks) / (1 - a), model.F_z @ model.V_z.generators, conf.set.generators])
+
+
+def design(system, *, alpha: float | None = None, confidence_set: str | None = None, progress=None,
+           **options) -> DesignResult:
+    """Design an observer gain ``L`` that minimises the MDFs of ``system`` (``fdsim design``).
+
+    ``system`` is a :class:`fdsim.System` or a scenario; ``alpha`` and
+    ``confidence_set`` override its analysis (a system: 0.05, ``paper``); every other
+    keyword is a field of :class:`DesignOptions` (``objective``, ``rho_max``,
+    ``weights``, ``delay``, ``mdf_d_delay``, ``mdf_d_bound``, ``starts``, ``seed``, ...).
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> res = fdsim.design(fdsim.load_scenario("vehicle").system, starts=1, maxfev=60, restarts=0)
+    >>> res.rho < 0.98, res.value <= res.value0
+    (True, True)
+    """
+    from fdsim.analysis.core import with_analysis
+    from fdsim.model.scenario import as_scenario
+
+    sc = with_analysis(as_scenario(system), alpha, confidence_set)
+    unknown = sorted(set(options) - set(DesignOptions.__dataclass_fields__))
+    if unknown:
+        raise ScenarioError(f"unknown design option {unknown[0]!r}; expected one of "
+                            f"{', '.join(DesignOptions.__dataclass_fields__)}")
+    return design_gain(sc, DesignOptions(**options), progress=progress)

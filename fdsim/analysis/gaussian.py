@@ -16,14 +16,7 @@ from scipy import linalg, stats
 
 from fdsim.sets.zonotope import Zonotope
 
-#: The confidence sets R_g, name -> what it is.  Every dispatch on the name and
-#: every "unknown confidence set" message comes from this one dict.
-CONFIDENCE_SETS = {
-    "paper": "box around the 1 - alpha ellipsoid in the eigenbasis of Q (Theorem 5.1), radius sqrt(chi2_ny(1 - alpha))",
-    "exact-box": "eigenbasis box of probability exactly 1 - alpha, radius Phi^-1((1 + (1 - alpha)^(1/r)) / 2)",
-    "calibrated": "smallest eigenbasis box with min over x in R_z of P(x + r_g in R_z + R_g) >= 1 - alpha "
-                  "(numerical coverage, fdsim.calibration)",
-}
+from fdsim.choices import CONFIDENCE_SETS  # noqa: E402  (re-exported)
 
 
 def _unknown_confidence_set(method) -> ValueError:

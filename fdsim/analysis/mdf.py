@@ -23,7 +23,7 @@ from fdsim import tolerances as tol
 from fdsim.errors import FdsimError
 from fdsim.sets.zonotope import Zonotope, nx_cross
 
-FAULT_KINDS = ("actuator", "sensor")
+from fdsim.choices import FAULT_KINDS  # noqa: E402  (re-exported)
 
 
 def fault_direction(model, kind: str, index: int) -> np.ndarray:

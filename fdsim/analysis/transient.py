@@ -43,55 +43,23 @@ contains.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
 from fdsim import tolerances as tol
-from fdsim._validate import as_matrix, as_vector, check_covariance
+from fdsim.model.initial import InitialLaw, make_initial, zero_initial  # noqa: F401  (re-exported)
 from fdsim.errors import ScenarioError, SimulationError
 from fdsim.analysis.gaussian import confidence_zonotope, steady_state
 from fdsim.analysis.mdf import FAULT_KINDS, compute_mdf, difference_facets
 from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.zonotope import Zonotope
 
-__all__ = ["InitialLaw", "make_initial", "zero_initial", "delay_directions", "HealthySets", "healthy_sets",
+__all__ = ["InitialLaw", "make_initial", "zero_initial", "mdf_within", "delay_directions", "HealthySets", "healthy_sets",
            "bounded_residual_sets", "DelayMDFTable", "delay_mdf", "scenario_delay_mdf", "PerStepSetDetector",
            "per_step_hybrid"]
-
-
-# ------------------------------------------------------------------ initial law
-@dataclass(frozen=True, eq=False)
-class InitialLaw:
-    """Law of the initial estimation error ``e_1 = e_z,1 + e_g,1``:
-    ``e_z,1`` anywhere in the zonotope ``E0`` (chosen by the bounded-disturbance
-    model), ``e_g,1 ~ N(mean, cov)``."""
-
-    E0: Zonotope
-    mean: np.ndarray
-    cov: np.ndarray
-
-
-def make_initial(model, E0: Zonotope, mean=None, cov=None, prefix: str = "initial") -> InitialLaw:
-    """Validate an initial law against ``model`` (errors name ``prefix.E_0`` etc.)."""
-    n = model.n_x
-    if not isinstance(E0, Zonotope):
-        raise ScenarioError(f"{prefix}.E_0 must be a zonotope, got {type(E0).__name__}")
-    if E0.dim != n:
-        raise ScenarioError(f"{prefix}.E_0 must live in R^{n} (n_x), got R^{E0.dim}")
-    mean = np.zeros(n) if mean is None else as_vector(mean, f"{prefix}.mean", n)
-    cov = np.zeros((n, n)) if cov is None else as_matrix(cov, f"{prefix}.covariance", (n, n), "n_x x n_x")
-    cov = check_covariance(cov, f"{prefix}.covariance", tol.COV_PSD_ATOL, tol.COV_SYM_RTOL)
-    mean.setflags(write=False)
-    cov.setflags(write=False)
-    return InitialLaw(E0, mean, cov)
-
-
-def zero_initial(model) -> InitialLaw:
-    """The law of ``init = "zero"``: ``e_1 = 0``."""
-    n = model.n_x
-    return InitialLaw(Zonotope.point(np.zeros(n)), np.zeros(n), np.zeros((n, n)))
 
 
 # ------------------------------------------------------------ fault directions
@@ -348,3 +316,35 @@ def scenario_delay_mdf(sc, analysis, delays: int) -> DelayMDFTable:
     initial = sc.initial if init == "given" else zero_initial(analysis.model)
     sets = healthy_sets(analysis.model, initial, onset + delays, analysis.alpha, analysis.confidence_set)
     return delay_mdf(analysis, delays, onset=onset, sets=sets)
+
+
+def mdf_within(system, delays: int, *, alpha: float | None = None, confidence_set: str | None = None,
+               onset: int | None = None, init: str | None = None) -> DelayMDFTable:
+    """The MDF within ``d`` steps, ``d = 1..delays``, of every fault of ``system``
+    (``fdsim mdf --delays``): the smallest fault detected with probability
+    ``>= 1 - alpha`` at step ``onset + d``.
+
+    ``system`` is a :class:`fdsim.System` or a scenario; ``alpha``,
+    ``confidence_set``, ``onset`` and ``init`` override its settings (a system:
+    0.05, ``paper``, 10, ``stationary``).
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> t = fdsim.mdf_within(fdsim.load_scenario("vehicle").system, 5)
+    >>> t.delays, int(t.to_frame()["d"].max())
+    (5, 5)
+    """
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.analysis.core import with_analysis
+    from fdsim.model.checks import as_int
+    from fdsim.model.config import FIELDS, config_from_kwargs
+    from fdsim.model.scenario import as_scenario
+
+    delays = as_int(delays, "delays", low=1, high=10**5)
+    sc = with_analysis(as_scenario(system), alpha, confidence_set)
+    if onset is not None or init is not None:
+        sc = dataclasses.replace(sc, config=config_from_kwargs(sc.config, onset=onset, init=init))
+    if sc.config.init == "given" and sc.initial is None:
+        raise ScenarioError(f"{FIELDS['init'][1]} = \"given\" needs an initial law ([initial]), got none")
+    return scenario_delay_mdf(sc, analyse_scenario(sc), delays)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from fdsim.cli.main import _out_dir, format_table
 from fdsim.errors import ScenarioError
-from fdsim.io import output_dir, write_csv
+from fdsim.study.io import output_dir, write_csv
 from fdsim.report.design import write_design
 
 
@@ -58,7 +58,7 @@ def _float(text, name: str) -> float:
 def options_from_args(args):
     """The :class:`~fdsim.analysis.design.DesignOptions` of ``fdsim design``, from the parsed arguments (validated;
     options not given keep their defaults)."""
-    from fdsim._validate import as_choice
+    from fdsim.model.checks import as_choice
     from fdsim.analysis.design import OBJECTIVES, DesignOptions
 
     kw = {"objective": as_choice(args.objective, "--objective", OBJECTIVES)}
@@ -88,7 +88,7 @@ def cmd_design(args) -> int:
     """``fdsim design``: optimise the observer gain of a scenario, write the designed scenario and its tables, print
     a summary; returns the exit status."""
     from fdsim.analysis.design import tradeoff
-    from fdsim.scenario import load_scenario
+    from fdsim.model.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     opts = options_from_args(args).validate(sum(sc.model.n_faults.values()))

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from fdsim import _signals
 from fdsim.errors import FdsimError, Interrupted
-from fdsim.io import MDF_FILES, inside, output_dir, shown_text
-from fdsim.io import shown as shown_path
+from fdsim.study.io import MDF_FILES, inside, output_dir, shown_text
+from fdsim.study.io import shown as shown_path
 
 
 def write_mdf(scenario, analysis, out):
@@ -64,20 +64,14 @@ def add_analysis_options(p) -> None:
 
 def analysis_overrides(args) -> dict:
     """``{"alpha": ..., "confidence_set": ...}`` from ``--alpha`` and
-    ``--confidence-set`` (only those given), validated."""
-    from fdsim._validate import as_choice, as_float
-    from fdsim.analysis.gaussian import CONFIDENCE_SETS
-    from fdsim.errors import ScenarioError
+    ``--confidence-set`` (only those given), checked by the study configuration's checkers."""
+    from fdsim.model.config import FIELDS, _cli_float
 
     changes = {}
     if getattr(args, "alpha", None) is not None:
-        try:
-            value = float(args.alpha)
-        except ValueError:
-            raise ScenarioError(f"--alpha must be a number in (0, 1), got {args.alpha!r}") from None
-        changes["alpha"] = as_float(value, "--alpha", low=0, high=1, low_open=True, high_open=True)
+        changes["alpha"] = FIELDS["alpha"][0](_cli_float(args.alpha, "--alpha"), "--alpha")
     if getattr(args, "confidence_set", None) is not None:
-        changes["confidence_set"] = as_choice(args.confidence_set, "--confidence-set", CONFIDENCE_SETS)
+        changes["confidence_set"] = FIELDS["confidence_set"][0](args.confidence_set, "--confidence-set")
     return changes
 
 
@@ -91,7 +85,7 @@ def apply_analysis_options(sc, args):
 
 def load_scenario_args(args):
     """Load ``args.scenario`` (a path or a shipped name) with the analysis overrides."""
-    from fdsim.scenario import load_scenario
+    from fdsim.model.scenario import load_scenario
 
     return apply_analysis_options(load_scenario(args.scenario), args)
 

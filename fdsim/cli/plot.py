@@ -7,8 +7,8 @@ import math
 
 from fdsim.cli.main import _out_dir
 from fdsim.errors import SimulationError
-from fdsim.io import FIGURE_FILES, MDF_FILES, output_dir, shown
-from fdsim.io import STUDY_FILES as IO_STUDY_FILES
+from fdsim.study.io import FIGURE_FILES, MDF_FILES, output_dir, shown
+from fdsim.study.io import STUDY_FILES as IO_STUDY_FILES
 from fdsim.report.pipeline import (FigureFile, STUDY_FILES, available_methods, check_mdf_file,  # noqa: F401
                                    decision_traces, draw_figures, ensure_results, fault_trajectory,
                                    fdi_detectors, read_study_tables)

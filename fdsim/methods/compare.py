@@ -50,7 +50,7 @@ noise), so that every rate and every delay is paired:
     ``k = 0``, so the first steps are not stationary).  That filter has a state
     per run, so the Kalman variants are evaluated by :func:`run_paired` with a
     fresh state per block and are not available to
-    :func:`fdsim.study.run_study`; the scenario-gain variants are stateless and
+    :func:`fdsim.study.core.run_study`; the scenario-gain variants are stateless and
     are registered in :data:`fdsim.methods.registry.DETECTOR_BUILDERS`.
 
 Under purely Gaussian noise (and a stationary start) the chi-square false-alarm
@@ -573,7 +573,7 @@ def _chi2_builder(variant):
 
 def stateless_builders() -> dict:
     """Builders ``(scenario, analysis, options) -> detector`` of the comparison
-    methods that keep no state per run (usable by :func:`fdsim.study.run_study`).
+    methods that keep no state per run (usable by :func:`fdsim.study.core.run_study`).
     A builder makes the detector for the disturbance model ``opts.disturbances[0]``
     (:func:`fdsim.methods.registry.build_detectors` sets it per model)."""
     out = {"bounded": _build_bounded}

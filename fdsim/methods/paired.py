@@ -175,7 +175,7 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     """Fig. 8 style comparison of every method, paired.
 
     One disturbance model (``opts.disturbances[0]``).  A healthy run (seed key
-    ``("healthy", dist)``, as in :func:`fdsim.study.run_study`) gives each
+    ``("healthy", dist)``, as in :func:`fdsim.study.core.run_study`) gives each
     method's steady false-alarm rate at the evaluation step.  Then each fault
     is injected once at its hybrid MDF and once at its bounded-only MDF (seed
     key ``("fault", label, magnitude, dist)``) and *every* method is evaluated

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from fdsim.errors import ScenarioError
-from fdsim.io import write_csv
+from fdsim.study.io import write_csv
 
 
 def parse_delays(text) -> int:

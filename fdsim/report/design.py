@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fdsim.io import atomic_write_text, write_csv
+from fdsim.study.io import atomic_write_text, write_csv
 
 
 def write_design(sc, out: Path, opts=None):

@@ -45,7 +45,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
 from fdsim._format import percent
-from fdsim.io import atomic_write_bytes
+from fdsim.study.io import atomic_write_bytes
 from fdsim.sets.zonotope import Zonotope
 
 __all__ = [

@@ -15,7 +15,7 @@ from pathlib import Path
 
 
 from fdsim._format import number, percent
-from fdsim.io import atomic_write_text
+from fdsim.study.io import atomic_write_text
 from fdsim.methods.claim import claim_summary, render_claim
 from fdsim.stats import interval_level, interval_words
 from fdsim.tolerances import RATIO_SPREAD_RTOL
@@ -31,10 +31,10 @@ METHOD_TITLES = {"hybrid": "hybrid (this method)", "bounded": "bounded-only", "c
 class ScenarioResults:
     """What ``fdsim reproduce`` computed for one scenario."""
 
-    scenario: object                 # fdsim.scenario.Scenario
+    scenario: object                 # fdsim.model.scenario.Scenario
     analysis: object                 # fdsim.analysis.Analysis
     mdf_rows: list                   # fdsim.cli.mdf_rows
-    study: object                    # fdsim.study.StudyResult
+    study: object                    # fdsim.study.core.StudyResult
     comparison: object | None        # fdsim.compare.ComparisonResult, or None
     figures: list                    # fdsim.cli_plot.FigureFile
     out_dir: Path
@@ -418,7 +418,7 @@ def render_report(results: list[ScenarioResults], report_dir: Path, *, command: 
 
 def provenance_section(results: list[ScenarioResults], command: str) -> str:
     """Versions, the command line, and each scenario's SHA-256 and seed."""
-    from fdsim.provenance import provenance, system_sha256
+    from fdsim.study.provenance import provenance, system_sha256
 
     p = provenance(command=command)
     lines = ["## Provenance", "",
@@ -430,7 +430,7 @@ def provenance_section(results: list[ScenarioResults], command: str) -> str:
         sc = r.scenario
         sha = ""
         if getattr(sc, "path", None) is not None:
-            from fdsim.provenance import file_sha256
+            from fdsim.study.provenance import file_sha256
 
             sha = file_sha256(sc.path)
         rows.append({"scenario": sc.name, "file": sc.path.name if sc.path is not None else "(in code)",

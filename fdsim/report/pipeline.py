@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdsim.io import shown, write_csv
+from fdsim.study.io import shown, write_csv
 from fdsim.report.tables import write_mdf
 from fdsim.errors import FdsimError
 from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
@@ -57,7 +57,7 @@ def available_methods(requested) -> tuple[str, ...]:
 def trajectory_seed(seed: int, label: str, scale: float, disturbance: str) -> np.random.SeedSequence:
     """The seed sequence of the figure trajectory for fault ``label`` at ``scale``
     times its MDF under ``disturbance``."""
-    from fdsim.study import config_seed
+    from fdsim.study.core import config_seed
 
     return np.random.SeedSequence(config_seed(seed, "figure", label, f"{scale:g}", disturbance))
 
@@ -94,7 +94,7 @@ def decision_traces(detectors, r: np.ndarray, true_label: str, onset: int):
 
 def fdi_detectors(sc, analysis, methods=("hybrid", "bounded")):
     """The hybrid detector and, when fdsim.methods.compare is available, the bounded one."""
-    from fdsim.study import build_detectors, options_from_scenario
+    from fdsim.study.core import build_detectors, options_from_scenario
 
     use = available_methods(methods)
     opts = options_from_scenario(sc, methods=use)
@@ -121,7 +121,7 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     from fdsim.methods.registry import build_detectors
     from fdsim.simulation.engine import run
     from fdsim.stats import steady_rate
-    from fdsim.study import config_seed, options_from_scenario
+    from fdsim.study.core import config_seed, options_from_scenario
 
     cols = ["method", "disturbance", "fault", "magnitude_mdf", "magnitude", "mdf", "alarms", "runs", "rate", "ci_low",
             "ci_high", "level"]
@@ -278,11 +278,6 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
 
     Returns the tables :func:`draw_figures` takes.
     """
-    from fdsim.progress import ProgressBar, study_runs
-    from fdsim.provenance import command_line, provenance
-    from fdsim.study import options_from_scenario, run_study
-    from fdsim.validation import write_run_files
-
     out = Path(out)
     mdf_path = out / "mdf.csv"
     if recompute or not mdf_path.is_file():
@@ -293,7 +288,7 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
     tables = None if recompute else read_study_tables(out)
     reason = "recomputing as asked" if recompute else f"results missing in {shown(out)}"
     if tables is not None:
-        from fdsim.results import check_study_tables
+        from fdsim.study.files import check_study_tables
 
         check_study_tables(sc, out, tables)
         have = tables["summary"].get("runs")
@@ -308,22 +303,21 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
             log(f"{sc.name}: using the results in {out} ({have} runs per configuration; --runs N or "
                 f"--recompute to change)")
     if tables is None:
-        methods = available_methods(sc.comparison.methods)
-        opts = options_from_scenario(sc, runs=runs, jobs=jobs, power_runs=power_runs, methods=methods)
-        log(f"{sc.name}: running the Monte Carlo study ({opts.runs} runs x {opts.steps} steps, "
-            f"{', '.join(methods)}; {reason})")
-        with ProgressBar(study_runs(sc, analysis, opts), desc=sc.name, enabled=progress) as bar:
-            res = run_study(sc, analysis, opts, progress=bar)
-        write_run_files(res, None, out, provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed,
-                                                    command=command_line()))
-        (out / "power_own_mdf.csv").unlink(missing_ok=True)
-        # A comparison of the earlier study would no longer match this set: it goes with it.
-        stale = [name for name in ("comparison.csv", "comparison_per_step.csv") if (out / name).is_file()]
-        for name in stale:
-            (out / name).unlink()
-        if stale:
-            log(f"{sc.name}: removed {' and '.join(stale)} of the earlier study; `fdsim run` computes the "
-                f"comparison again")
+        from fdsim.model.config import config_from_kwargs
+        from fdsim.study.pipeline import run
+        from fdsim.study.provenance import command_line
+
+        cfg = config_from_kwargs(sc.config, runs=runs, jobs=jobs, power_runs=power_runs, estimator="mc",
+                                 methods=available_methods(sc.comparison.methods))
+        log(f"{sc.name}: running the Monte Carlo study ({cfg.runs} runs x {cfg.steps} steps, "
+            f"{', '.join(cfg.methods)}; {reason})")
+        res = run(sc, cfg, analysis=analysis, progress=progress, command=command_line())
+        # The whole run set is written again (the comparison with it), as by fdsim run.
+        from fdsim.study.result import RUN_FILES
+
+        for name in RUN_FILES:
+            (out / name).unlink(missing_ok=True)
+        res.write_into(out)
         tables = read_study_tables(out)
     if tables.get("power_own_mdf") is None and len(tables["power"]):
         own = own_mdf_power(sc, analysis, tables["power"], jobs=jobs)

@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 
 from fdsim.errors import ScenarioError
-from fdsim.io import shown
+from fdsim.study.io import shown
 from fdsim.report.tables import write_mdf
 
-#: The shipped scenarios (see :mod:`fdsim.shipped`).
+#: The shipped scenarios (see :mod:`fdsim.model.shipped`).
 DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
 #: Runs per configuration by default: the scenario's own ``runs``, at most this.
 #: Both shipped scenarios ask for 20000; the whole command then takes about
@@ -40,7 +40,7 @@ def log(msg: str, t0: float | None = None) -> None:
 def scenario_paths(arg: str | None) -> list[Path]:
     """The scenario files named (comma-separated paths or shipped names), or
     every shipped scenario."""
-    from fdsim.shipped import resolve_scenario, shipped_scenarios
+    from fdsim.model.shipped import resolve_scenario, shipped_scenarios
 
     if arg is not None:                        # "" is refused, not read as "the shipped ones"
         paths = []
@@ -53,19 +53,42 @@ def scenario_paths(arg: str | None) -> list[Path]:
     return list(shipped_scenarios().values())
 
 
-def _bar(progress, sc, an, opts, compare):
-    from fdsim.progress import ProgressBar, study_runs
+def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = None, jobs: int | None = None):
+    """The study configuration ``fdsim reproduce`` runs for ``sc``, and the notes on
+    how it differs from the scenario file's: the scenario's own settings under every
+    disturbance model and with every available method, at most :data:`DEFAULT_RUNS`
+    runs per configuration unless ``runs`` says otherwise."""
+    from fdsim.model.config import config_from_kwargs
+    from fdsim.report.pipeline import available_methods
+    from fdsim.simulation.engine import DISTURBANCES
 
-    if progress is None or isinstance(progress, bool):
-        return ProgressBar(study_runs(sc, an, opts, comparison=compare), desc=sc.name, enabled=progress)
-    return progress
+    own = sc.config
+    notes = []
+    if own.estimator != "mc":
+        raise ScenarioError(f"{sc.name}: fdsim reproduce runs the Monte Carlo study (its report and figures need "
+                            f"the per-step tables), got simulation.estimator = {own.estimator!r}; use fdsim run "
+                            f"for the importance-sampling study")
+    if runs is None and not own.sequential and own.runs > DEFAULT_RUNS:
+        runs = DEFAULT_RUNS
+        notes.append(f"The scenario file asks for {own.runs} runs per configuration; reproduce used its default "
+                     f"of {runs} so that the whole command stays within about three minutes on two cores "
+                     f"(`fdsim reproduce --runs {own.runs}` uses the scenario's size).")
+    elif runs is not None and (runs != own.runs or own.sequential):
+        notes.append(f"Runs per configuration set by --runs ({runs}; the scenario file asks for "
+                     f"{'auto' if own.sequential else own.runs}).")
+    methods = available_methods(own.methods)
+    if len(methods) < len(own.methods):
+        notes.append("The comparison methods are not available in this installation: hybrid only.")
+    cfg = config_from_kwargs(own, runs=runs, power_runs=power_runs, jobs=jobs, methods=methods,
+                             disturbances=DISTURBANCES)
+    return cfg, notes
 
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
                        progress=None, command: str | None = None):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
-    (the files of ``fdsim run``) and the figures.
+    (the files of ``fdsim run``, by the same pipeline) and the figures.
 
     ``progress``: ``True``/``False``/``None`` (on a terminal only) for a bar,
     or a callback ``progress(label, done, total)``.  Returns a
@@ -73,58 +96,29 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     """
     t0 = time.perf_counter() if t0 is None else t0
     from fdsim.analysis.core import analyse_scenario
-    from fdsim.provenance import provenance
+    from fdsim.report.delays import delay_note, write_delay_mdf
     from fdsim.report.markdown import ScenarioResults
-    from fdsim.report.pipeline import available_methods, draw_figures
-    from fdsim.validation import write_run_files
-    from fdsim.simulation.engine import DISTURBANCES
-    from fdsim.study import options_from_scenario, run_study
+    from fdsim.report.pipeline import draw_figures
+    from fdsim.study.pipeline import run
 
     start = time.perf_counter()
+    cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
     an = analyse_scenario(sc)
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
-    from fdsim.report.delays import delay_note, write_delay_mdf
-
-    delays = write_delay_mdf(sc, an, out, max(1, sc.simulation.steps - sc.simulation.onset),
-                             figure_dir=out / "figures")
+    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures")
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
-
-    notes = [delay_note(delays, sc.name)]
-    own = sc.simulation.runs
-    if runs is None:
-        n = min(DEFAULT_RUNS, own)
-        if n < own:
-            notes.append(f"The scenario file asks for {own} runs per configuration; reproduce used its default "
-                         f"of {n} so that the whole command stays within about three minutes on two cores "
-                         f"(`fdsim reproduce --runs {own}` uses the scenario's size).")
-    else:
-        n = runs
-        if n != own:
-            notes.append(f"Runs per configuration set by --runs ({n}; the scenario file asks for {own}).")
-    pr = power_runs if power_runs is not None else max(1, n // POWER_FRACTION)
-    methods = available_methods(sc.comparison.methods)
-    if len(methods) < len(sc.comparison.methods):
-        notes.append("The comparison methods are not available in this installation: hybrid only.")
-    opts = options_from_scenario(sc, runs=n, power_runs=pr, jobs=jobs, methods=methods, disturbances=DISTURBANCES)
-    log(f"{sc.name}: Monte Carlo study, {opts.runs} runs x {opts.steps} steps per configuration, "
-        f"disturbances {', '.join(opts.disturbances)}, methods {', '.join(methods)}, power {pr} runs per point", t0)
-    compare = any(m != "hybrid" for m in methods)
-    bar = _bar(progress, sc, an, opts, compare)
-    with bar:
-        res = run_study(sc, an, opts, progress=bar)
-        comp = None
-        if compare:
-            from fdsim.methods.paired import run_comparison
-
-            log(f"{sc.name}: paired comparison of {', '.join(methods)} ({opts.runs} runs per configuration)", t0)
-            comp = run_comparison(sc, an, opts, progress=bar)
-    prov = provenance(scenario_path=sc.path, model=sc.model, seed=opts.seed, command=command)
-    write_run_files(res, comp, out, prov)
-    tables = {"per_step": res.per_step, "power": res.power, "summary": res.summary(), "power_own_mdf": None}
+    notes = [delay_note(delays, sc.name), *notes]
+    size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
+    log(f"{sc.name}: Monte Carlo study, {size} runs x {cfg.steps} steps per configuration, "
+        f"disturbances {', '.join(cfg.disturbances)}, methods {', '.join(cfg.methods)}, power "
+        f"{cfg.power_runs or max(1, cfg.runs // POWER_FRACTION)} runs per point", t0)
+    res = run(sc, cfg, analysis=an, progress=progress, command=command)
+    res.write_into(out)
+    tables = {"per_step": res.per_step, "power": res.power, "summary": res.study.summary(), "power_own_mdf": None}
     if len(res.power):
-        from fdsim.io import write_csv
+        from fdsim.study.io import write_csv
         from fdsim.report.pipeline import own_mdf_power
 
         log(f"{sc.name}: power curves at each method's own MDF", t0)
@@ -136,7 +130,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
-    return ScenarioResults(sc, an, rows, res, comp, figures, out, seconds, notes)
+    return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))
 
 
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
@@ -162,22 +156,23 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
     'REPORT.md'
     """
     from fdsim.errors import FdsimError, Interrupted
-    from fdsim.io import result_sets
+    from fdsim.study.io import result_sets
     from fdsim.report.markdown import render_report, write_report
-    from fdsim.scenario import load_scenario
+    from fdsim.model.scenario import load_scenario
 
     t0 = time.perf_counter()
     from dataclasses import replace
 
-    from fdsim._validate import as_choice, as_float
-    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+    from fdsim.model.config import FIELDS
 
     changes = {}
     if alpha is not None:
-        changes["alpha"] = as_float(alpha, "alpha", low=0, high=1, low_open=True, high_open=True)
+        changes["alpha"] = FIELDS["alpha"][0](alpha, "alpha")
     if confidence_set is not None:
-        changes["confidence_set"] = as_choice(confidence_set, "confidence_set", CONFIDENCE_SETS)
+        changes["confidence_set"] = FIELDS["confidence_set"][0](confidence_set, "confidence_set")
     loaded = [replace(load_scenario(p), **changes) for p in scenario_paths(scenarios)]
+    for sc in loaded:                          # every configuration checked before any work
+        reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
     names = [sc.name for sc in loaded]
     if len(set(names)) < len(names):
         raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "

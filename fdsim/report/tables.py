@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from fdsim.io import write_csv
+from fdsim.study.io import write_csv
 
 __all__ = ["mdf_rows", "mdf_frame", "write_mdf"]
 

@@ -16,9 +16,11 @@ from typing import Any
 
 import pandas as pd
 
+from fdsim._format import format_table
 from fdsim.stats import interval_words
 
-__all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "clip"]
+__all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "render_validation", "clip",
+           "verdict_text", "summary_tables", "format_rare"]
 
 WIDTH = 100
 MAX_LINES = 40
@@ -49,7 +51,7 @@ def _where(r) -> str:
 
 
 def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str]:
-    """One line per verdict of :func:`fdsim.validation.verdict_table`.
+    """One line per verdict of :func:`fdsim.study.result.verdict_table`.
 
     With ``budget`` (a number of lines) and more verdicts than that, the miss
     verdicts that hold are folded per method and disturbance model.
@@ -103,7 +105,7 @@ def _claim_lines(comparison: Any) -> list[str]:
         return []
     parts = getattr(claim, "parts", None)
     if parts is not None and not isinstance(claim, dict):
-        # the parts are verdict rows already (fdsim.validation.verdict_table); here the whole claim
+        # the parts are verdict rows already (fdsim.study.result.verdict_table); here the whole claim
         return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<13} the paper's comparison claim, all parts "
                 f"(comparison.csv; --verbose)"]
     if isinstance(claim, dict) and "holds" in claim:
@@ -123,7 +125,7 @@ def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.D
     scenario, opts, alpha
         The scenario's name, the study options and ``alpha``.
     verdicts : DataFrame
-        :func:`fdsim.validation.verdict_table` of the study.
+        :func:`fdsim.study.result.verdict_table` of the study.
     out_dir, files
         Where the files went, and their paths.
     seconds : float
@@ -168,3 +170,99 @@ def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.D
     if verbose and tables:
         text += "\n\n" + tables
     return text
+
+
+def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
+    """A verdict for the terminal: ``holds``, ``VIOLATED``, ``inconclusive (~N runs)``;
+    for methods without a guarantee, where the interval lies against alpha."""
+    v = str(verdict) if verdict is not None and verdict == verdict else ""
+    if not v:
+        return "-"
+    if not guaranteed:
+        return {"holds": "< alpha", "violated": "> alpha", "inconclusive": "~ alpha"}[v] + " (no guarantee)"
+    if v == "inconclusive":
+        ok = runs_to_decide is not None and runs_to_decide == runs_to_decide
+        return f"inconclusive (~{int(runs_to_decide)} runs)" if ok else "inconclusive"
+    return "VIOLATED" if v == "violated" else v
+
+
+def summary_tables(res) -> str:
+    """The full false-alarm, detection and worst-case tables of the study result ``res``, as terminal text."""
+    o = res.options
+    lk = o.looks
+    how = lk.describe() + (f"; --runs auto: looks at {', '.join(map(str, lk.totals))} runs" if lk.sequential else "")
+    fa = res.false_alarm
+    fa = fa.assign(verdict=[verdict_text(r["verdict"], bool(r["guaranteed"]), r["runs_to_decide"])
+                            for _, r in fa.iterrows()])
+    out = []
+    if o.truth is not None:
+        out.append(f"truth (what the simulator draws): {o.truth.describe()}; the detector keeps the nominal model")
+    out += [f"False alarms at the evaluation step k = {o.steps} (alpha = {res.alpha:g}, {how}):",
+            format_table(fa.to_dict("records"), ["method", "disturbance", "runs", "rate", "ci_low", "ci_high",
+                                                 "verdict", "any_alarm_fraction"]),
+            "  (any_alarm_fraction: at least one alarm over the horizon; the theorem bounds the per-step rate)"]
+    if len(res.detection):
+        d = res.detection
+        d = d.assign(miss_verdict=[verdict_text(r["verdict"], True, r["runs_to_decide"]) for _, r in d.iterrows()])
+        out += ["", "Detection at the evaluation step (fault after k = %d; rate = miss rate):" % o.onset,
+                format_table(d.to_dict("records"), ["method", "fault", "disturbance", "magnitude_mdf", "runs",
+                                                    "steady_detection_rate", "ci_high", "miss_verdict",
+                                                    "median_delay", "median_isolation_delay"])]
+    for w in res.worst_vertices:
+        out.append(f"worst-case targets ({w['method']}): {w['vertices_covered']} of {w['vertices']} vertices of R_z "
+                   f"covered in {w['groups']} groups; deciding group (vertices {w['vertices_from']}-"
+                   f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
+                   f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
+    c = res.verdict_counts()
+    out.append(f"verdicts: {c['holds']} holds, {c['violated']} violated, {c['inconclusive']} inconclusive")
+    return "\n".join(out)
+
+
+def format_rare(res) -> str:
+    """The importance-sampling false-alarm results ``res`` as terminal text: the table, then the notes per
+    disturbance."""
+    t = res.table.to_dict("records")
+    lines = [f"False alarms at the evaluation step k = {res.options.steps} by importance sampling "
+             f"(alpha = {res.alpha:g}, {res.options.level:.0%} empirical-Bernstein interval):",
+             format_table(t, ["method", "disturbance", "rate", "ci_low", "ci_high", "verdict", "runs", "alarm_runs",
+                              "ess_alarm", "worst_group_ci_high"])]
+    for e in res.estimates:
+        for n in e.notes:
+            lines.append(f"  note ({e.disturbance}): {n}")
+        if e.runs_to_decide:
+            lines.append(f"  {e.disturbance}: about {e.runs_to_decide} runs would decide")
+    if res.misses:
+        m = res.miss_table.assign(verdict=[v if g else f"{v} (not judged: transient at K)"
+                                           for v, g in zip(res.miss_table["verdict"], res.miss_table["guaranteed"])])
+        lines += [f"Misses of each fault at 1 x its MDF at k = {res.options.steps} by importance sampling "
+                  f"(bound alpha = {res.alpha:g}):",
+                  format_table(m.to_dict("records"), ["fault", "disturbance", "rate", "ci_low", "ci_high", "verdict",
+                                                      "runs", "missed_runs", "ess_missed"])]
+        for e in res.misses:
+            for n in e.notes:
+                if "weight" in n and "above the box bound" in n:
+                    lines.append(f"  note ({e.fault}, {e.disturbance}): {n}")
+    lines.append("  (" + res.summary()["scope"] + ")")
+    return "\n".join(lines)
+
+
+def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: bool = False) -> str:
+    """The terminal summary of a :class:`~fdsim.study.result.Validation` (``fdsim run``):
+    the verdicts first; ``verbose`` adds the full tables."""
+    cfg = res.config
+    if res.rare is not None:
+        return "\n".join([f"scenario {res.scenario.name}: {cfg.runs} importance-sampled runs x {cfg.steps} steps "
+                          f"per configuration, seed {cfg.seed} ({res.seconds:.1f} s)", format_rare(res.rare),
+                          f"wrote {out_dir}/"])
+    tables = ""
+    if verbose:
+        tables = summary_tables(res.study)
+        if res.comparison is not None:
+            from fdsim.methods.paired import format_comparison
+
+            tables += "\n\n" + format_comparison(res.comparison)
+    size = f"{cfg.runs} runs" if cfg.max_runs is None else f"{cfg.runs} to {cfg.max_runs} runs (auto)"
+    return render_run_summary(scenario=res.scenario.name, opts=cfg, alpha=res.scenario.alpha,
+                              verdicts=res.verdicts, out_dir=out_dir, seconds=res.seconds,
+                              comparison=res.comparison, files=files, verbose=verbose, tables=tables, size=size,
+                              notes=res.notes)

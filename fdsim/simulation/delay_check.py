@@ -24,9 +24,8 @@ import pandas as pd
 
 from fdsim.simulation.detectors import SetDetector
 from fdsim.errors import SimulationError
-from fdsim.simulation.engine import DISTURBANCES, FaultInjection, make_plan, run
+from fdsim.simulation.engine import DISTURBANCES, FaultInjection, config_seed, make_plan, run
 from fdsim.stats import check_rate
-from fdsim.study import config_seed
 from fdsim.analysis.transient import DelayMDFTable, HealthySets, PerStepSetDetector
 
 

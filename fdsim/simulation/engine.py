@@ -676,3 +676,18 @@ def map_blocks(fn, blocks, jobs: int, on_result, client=None) -> None:
 def config_seed(seed: int, *key) -> list[int]:
     """Entropy for one configuration: the scenario seed and a stable key hash."""
     return [int(seed), zlib.crc32("|".join(map(str, key)).encode())]
+
+
+def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direction: np.ndarray) -> float:
+    """Relative distance of the noise-free faulty residual at step K from its steady
+    value ``lambda f``: how far from steady state the evaluation step is."""
+    col = model.fault_column(fault.kind, fault.index)
+    fe, fr = (col, 0 * direction) if fault.kind == "actuator" else (-model.L @ col, col)
+    e = np.zeros(model.n_x)
+    r = np.zeros(model.n_y)
+    for k in range(steps):
+        on = k >= onset
+        r = model.C @ e + (fr if on else 0)
+        e = model.A_cl @ e + (fe if on else 0)
+    nrm = np.linalg.norm(direction)
+    return float(np.linalg.norm(r - direction) / nrm) if nrm > 0 else 0.0

@@ -689,21 +689,15 @@ class RareStudyResult:
                 "miss": [{k: json_value(v) for k, v in r.items()} for r in self.miss_table.to_dict("records")],
                 "verdict_counts": self.verdict_counts(), "scope": SCOPE}
 
-    def write(self, out_dir) -> list:
-        """``false_alarm_is.csv``, ``miss_is.csv`` (with misses) and ``summary.json`` (each
-        atomically; no timings, so that the same seed gives the same bytes on any backend)."""
-        from pathlib import Path
-
-        from fdsim.io import write_csv, write_json
-
-        out_dir = Path(out_dir)
-        write_csv(out_dir / "false_alarm_is.csv", self.table)
-        paths = [out_dir / "false_alarm_is.csv"]
+    def files(self) -> dict:
+        """The result files by name: ``false_alarm_is.csv``, ``miss_is.csv`` (with misses)
+        as frames and ``summary.json`` as a document (no timings, so that the same seed
+        gives the same bytes on any backend); :mod:`fdsim.study.result` writes them."""
+        out = {"false_alarm_is.csv": self.table}
         if self.misses:
-            write_csv(out_dir / "miss_is.csv", self.miss_table)
-            paths.append(out_dir / "miss_is.csv")
-        write_json(out_dir / "summary.json", self.summary())
-        return [*paths, out_dir / "summary.json"]
+            out["miss_is.csv"] = self.miss_table
+        out["summary.json"] = self.summary()
+        return out
 
 
 SCOPE = ("steady false-alarm rate and miss rate at 1 x MDF at the evaluation step K of the hybrid detector "
@@ -714,13 +708,13 @@ SCOPE = ("steady false-alarm rate and miss rate at 1 x MDF at the evaluation ste
 def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str = "bernstein",
                misses_too: bool = True) -> RareStudyResult:
     """The importance-sampling study of a scenario: the false-alarm rate, one
-    estimate per disturbance model of ``opts`` (a :class:`fdsim.study.StudyOptions`)
+    estimate per disturbance model of ``opts`` (a :class:`fdsim.study.core.StudyOptions`)
     with seed ``config_seed(seed, "is", "healthy", model)``; with ``misses_too``
     (and a full-dimensional ``R_g``) also the miss rate of every simulable fault at
     its MDF per model, seed ``config_seed(seed, "is", "miss", fault, model)``.
     ``progress(label, done, total)``.  The verdict bound is ``analysis.alpha``."""
     from fdsim.simulation.detectors import SetDetector
-    from fdsim.simulation.engine import FaultInjection, config_seed, make_plan
+    from fdsim.simulation.engine import FaultInjection, config_seed, fault_transient, make_plan
 
     if opts.init != "stationary" or opts.mode != "error":
         raise SimulationError(f"--estimator is needs init = stationary and mode = error, got init {opts.init!r}, "
@@ -741,8 +735,6 @@ def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str 
                                         client=client, interval=interval, progress=cb))
     misses, transients = [], {}
     if misses_too and analysis.R_g.generators.shape[1] == analysis.R_g.dim:
-        from fdsim.study import fault_transient
-
         for fm in analysis.faults:
             if not fm.simulable:
                 continue

@@ -20,7 +20,7 @@ been used) or ``max_runs`` is reached; every interval is
 then at the level that spends the error evenly over the possible looks.  Round
 ``j`` draws from its own seed (the configuration's, extended by ``j``), so the
 counts, the stopping point and the files do not depend on the number of workers.
-With a :class:`fdsim.truth.Truth` the simulator draws from the true model while
+With a :class:`fdsim.model.truth.Truth` the simulator draws from the true model while
 the detectors keep the nominal sets.
 """
 from __future__ import annotations
@@ -33,113 +33,37 @@ import pandas as pd
 
 from fdsim._format import json_value
 from fdsim.errors import SimulationError
-from fdsim.io import write_csv, write_json
-from fdsim.methods.compare import check_kappa, check_methods
+from fdsim.study.io import write_csv, write_json
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
-from fdsim.simulation.engine import DISTURBANCES, INITS, MODES, FaultInjection, config_seed, make_plan, run
+from fdsim.simulation.engine import (DISTURBANCES, INITS, MODES, FaultInjection, config_seed,  # noqa: F401
+                                    fault_transient, make_plan, run)
 from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS  # noqa: F401  (re-exported)
 from fdsim.stats import (Looks, Verdict, check_rate, clopper_pearson, combine, delay_summary, isolation_summary,
                          per_step_table, worst_vertex)
-from fdsim.truth import Truth, simulation_analysis
+from fdsim.analysis.core import simulation_analysis
+from fdsim.model.config import StudyConfig, config_from_kwargs
 from fdsim.tolerances import TRANSIENT_RTOL
 
 ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Theorem 5.2 bounds the "
                   "per-step rate, not this")
 
 
-@dataclass(frozen=True)
-class StudyOptions:
-    """Settings of a validation study: runs, horizon, seed, onset, disturbance models,
-    detectors, power curve and sequential sampling (see :func:`options_from_scenario`).
-
-    ``magnitude_scale`` overrides every fault's magnitude (in MDF units);
-    ``power_runs`` is the runs per power-curve point (default: a quarter of ``runs``)."""
-
-    runs: int
-    steps: int
-    seed: int
-    onset: int = 10
-    disturbances: tuple[str, ...] = DISTURBANCES
-    init: str = "stationary"
-    mode: str = "error"
-    jobs: int = 2
-    level: float = 0.99
-    magnitudes: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
-    power_runs: int | None = None
-    power: bool = True
-    magnitude_scale: float | None = None
-    methods: tuple[str, ...] = ("hybrid",)
-    kappa: float = 3.0
-    #: Sequential sampling (``--runs auto``): ``runs`` is the first round, this the cap.
-    max_runs: int | None = None
-    #: Model mismatch: what the simulator draws (the analysis stays nominal).
-    truth: Truth | None = None
-
-    @property
-    def looks(self) -> Looks:
-        """The sample sizes at which every configuration is judged."""
-        if self.max_runs is None:
-            return Looks.fixed(self.runs, self.level)
-        return Looks.doubling(self.runs, self.max_runs, self.level)
-
-    def validate(self) -> "StudyOptions":
-        """Check the options and return ``self``; raises :class:`SimulationError`, or
-        :class:`ComparisonError` for invalid ``methods`` or ``kappa``."""
-        if self.runs < 1:
-            raise SimulationError(f"runs must be >= 1, got {self.runs}")
-        if self.max_runs is not None and self.max_runs < self.runs:
-            raise SimulationError(f"max_runs must be >= the first round's runs ({self.runs}), got {self.max_runs}")
-        if self.jobs < 1:
-            raise SimulationError(f"jobs must be >= 1, got {self.jobs}")
-        if self.steps <= self.onset:
-            raise SimulationError(f"steps must be after the fault onset ({self.onset}), got {self.steps}")
-        for d in self.disturbances:
-            if d not in DISTURBANCES:
-                raise SimulationError(f"disturbance must be one of {', '.join(DISTURBANCES)}, got {d!r}")
-        if self.init not in INITS:
-            raise SimulationError(f"init must be one of {', '.join(INITS)}, got {self.init!r}")
-        if self.mode not in MODES:
-            raise SimulationError(f"mode must be one of {', '.join(MODES)}, got {self.mode!r}")
-        if self.magnitude_scale is not None and not (math.isfinite(self.magnitude_scale) and self.magnitude_scale >= 0):
-            raise SimulationError(f"magnitude must be finite and >= 0, got {self.magnitude_scale}")
-        for m in self.magnitudes:
-            if not (math.isfinite(m) and m >= 0):
-                raise SimulationError(f"magnitudes must be finite and >= 0, got {m}")
-
-        check_kappa(self.kappa)
-        check_methods(self.methods, ("hybrid", *DETECTOR_BUILDERS))
-        return self
+#: The settings of a study: the one configuration type (:class:`fdsim.model.config.StudyConfig`).
+StudyOptions = StudyConfig
 
 
-def options_from_scenario(sc, **overrides) -> StudyOptions:
-    """The study options of a scenario with ``overrides`` (``None`` values ignored).
+def options_from_scenario(sc, **overrides) -> StudyConfig:
+    """The study configuration of a scenario with ``overrides`` (Python values,
+    ``None`` ignored), each checked by :func:`fdsim.model.config.config_from_kwargs`.
 
     An explicit ``runs`` means that many runs: it turns off the scenario's
-    ``runs = "auto"`` unless ``max_runs`` is given too.
+    ``runs = "auto"`` unless ``max_runs`` is given too (then ``runs`` is the first round).
     """
-    s = sc.simulation
-    base = StudyOptions(runs=s.runs, steps=s.steps, seed=s.seed, onset=s.onset, disturbances=s.disturbance,
-                        init=s.init, mode=s.mode, jobs=s.jobs, level=s.level, magnitudes=s.magnitudes,
-                        methods=sc.comparison.methods, kappa=sc.comparison.kappa,
-                        max_runs=getattr(s, "max_runs", None), truth=getattr(sc, "truth", None))
-    if overrides.get("runs") is not None and overrides.get("max_runs") is None:
-        base = replace(base, max_runs=None)
-    return replace(base, **{k: v for k, v in overrides.items() if v is not None}).validate()
-
-
-def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direction: np.ndarray) -> float:
-    """Relative distance of the noise-free faulty residual at step K from its steady
-    value ``lambda f``: how far from steady state the evaluation step is."""
-    col = model.fault_column(fault.kind, fault.index)
-    fe, fr = (col, 0 * direction) if fault.kind == "actuator" else (-model.L @ col, col)
-    e = np.zeros(model.n_x)
-    r = np.zeros(model.n_y)
-    for k in range(steps):
-        on = k >= onset
-        r = model.C @ e + (fr if on else 0)
-        e = model.A_cl @ e + (fe if on else 0)
-    nrm = np.linalg.norm(direction)
-    return float(np.linalg.norm(r - direction) / nrm) if nrm > 0 else 0.0
+    kw = {k: v for k, v in overrides.items() if v is not None}
+    if isinstance(kw.get("runs"), int) and "max_runs" in kw:
+        first = kw.pop("runs")
+        return config_from_kwargs(sc.config, runs="auto", **kw).with_(runs=first)
+    return config_from_kwargs(sc.config, **kw)
 
 
 @dataclass

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fdsim import tolerances as tol
-from fdsim._validate import as_matrix, as_vector, check_covariance
+from fdsim.model.checks import as_matrix, as_vector, check_covariance
 from fdsim.errors import ScenarioError, ShapeError, StabilityError
 from fdsim.sets.zonotope import Zonotope
 

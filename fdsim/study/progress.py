@@ -25,7 +25,7 @@ def study_runs(scenario: Any, analysis: Any, opts: Any, comparison: bool = False
     Examples
     --------
     >>> import fdsim
-    >>> from fdsim.study import options_from_scenario
+    >>> from fdsim.study.core import options_from_scenario
     >>> sc = fdsim.load_scenario("vehicle")
     >>> an = fdsim.analyse(sc)
     >>> study_runs(sc, an, options_from_scenario(sc, runs=100, power=False, disturbances=("uniform",)))

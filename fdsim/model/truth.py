@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fdsim import tolerances as tol
-from fdsim._validate import as_float, as_matrix, as_set, as_vector, check_covariance, check_keys
+from fdsim.model.checks import as_float, as_matrix, as_set, as_vector, check_covariance, check_keys
 from fdsim.errors import ScenarioError
 from fdsim.sets.zonotope import Zonotope
 
@@ -45,7 +45,19 @@ TRUTH_KEYS = tuple(k for p in TRUTH_PARAMETERS for k in (p, p + SCALE))
 @dataclass(frozen=True, eq=False)
 class Truth:
     """A validated mismatch: the ``entries`` as given (key, value) and the
-    ``model`` the simulator draws from (the nominal one with those changes)."""
+    ``model`` the simulator draws from (the nominal one with those changes).
+
+    Made by :func:`truth_from_table` from the keys of ``[truth]`` / ``--truth``;
+    :func:`fdsim.validate` also takes those keys as a dict.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> s = fdsim.load_scenario("vehicle").system
+    >>> t = truth_from_table({"Q_v_scale": 16}, s)
+    >>> t.describe(), float(t.model.Q_v[0, 0] / s.Q_v[0, 0])
+    ('Q_v x16', 16.0)
+    """
 
     entries: tuple[tuple[str, object], ...]
     model: object
@@ -145,7 +157,7 @@ def parse_truth_option(text: str, option: str = "--truth") -> tuple[str, object]
     if not eq or not key or not value.strip():
         raise ScenarioError(f"{option} must be KEY=VALUE (e.g. Q_v_scale=4), got {text!r}")
     if key not in TRUTH_KEYS:
-        from fdsim._validate import suggest
+        from fdsim.model.checks import suggest
 
         raise ScenarioError(f"{option} key must be one of {', '.join(TRUTH_KEYS)}, got {key!r}{suggest(key, TRUTH_KEYS)}")
     try:
@@ -169,20 +181,3 @@ def merge_truth(base: Truth | None, options, nominal) -> Truth | None:
         table.pop(p + SCALE, None)
         table[key] = value
     return truth_from_table(table, nominal, where="--truth")
-
-
-def simulation_analysis(analysis, truth: Truth | None, rtol: float | None = None):
-    """The analysis the simulator draws from: the nominal one, or under a truth a
-    copy whose mRPI set, Gaussian steady state and ``R_z`` are those of the true
-    model (the stationary start and the worst-case adversary live in the true
-    sets), while ``R``, the faulty sets and the MDFs stay nominal."""
-    if truth is None:
-        return analysis
-    from fdsim.analysis.core import bounded_disturbance_set, residual_bounded_set
-    from fdsim.analysis.gaussian import steady_state
-    from fdsim.sets.invariant import mrpi_outer
-
-    tm = truth.model
-    rtol = analysis.mrpi.rtol if rtol is None else rtol
-    mrpi = mrpi_outer(tm.A_cl, bounded_disturbance_set(tm), rtol=rtol)
-    return replace(analysis, model=tm, mrpi=mrpi, gaussian=steady_state(tm), R_z=residual_bounded_set(tm, mrpi))

@@ -1,8 +1,8 @@
 """The public system type: plant (1), observer (2) and the hybrid uncertainty.
 
 :class:`System` is the validated, immutable model that the analysis and the
-Monte Carlo validation take.  It is a :class:`fdsim.model.Model` (every matrix
-converted and checked once by :func:`fdsim.model.make_model`), built from
+Monte Carlo validation take.  It is a :class:`fdsim.model.linear.Model` (every matrix
+converted and checked once by :func:`fdsim.model.linear.make_model`), built from
 keyword arguments in the paper's notation, with a short ``repr`` and optional
 names and units for the figures.
 """
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from fdsim._validate import as_matrix, as_vector
+from fdsim.model.checks import as_matrix, as_vector
 from fdsim.errors import ScenarioError
-from fdsim.model import Model, make_model
+from fdsim.model.linear import Model, make_model
 from fdsim.sets.zonotope import Zonotope
 
 __all__ = ["System", "as_set"]
@@ -153,7 +153,7 @@ class System(Model):
         --------
         >>> import fdsim
         >>> s = fdsim.load_scenario("vehicle").system
-        >>> s.with_(Q_v=16 * s.Q_v).Q_v[0, 0] / s.Q_v[0, 0], s.with_(Q_v=s.Q_v).name
+        >>> float(s.with_(Q_v=16 * s.Q_v).Q_v[0, 0] / s.Q_v[0, 0]), s.with_(Q_v=s.Q_v).name
         (16.0, 'vehicle')
         """
         import dataclasses
@@ -183,7 +183,7 @@ class System(Model):
     @classmethod
     def from_model(cls, model: Model, *, name: str = "system", output_units: Sequence[str] | None = None,
                    fault_units: Mapping[str, str] | None = None) -> "System":
-        """The :class:`System` of an already validated :class:`~fdsim.model.Model`.
+        """The :class:`System` of an already validated :class:`~fdsim.model.linear.Model`.
 
         Examples
         --------
@@ -237,7 +237,7 @@ class System(Model):
 
     @property
     def model(self) -> Model:
-        """The system itself, as a :class:`~fdsim.model.Model` (for code that asks ``.model``)."""
+        """The system itself, as a :class:`~fdsim.model.linear.Model` (for code that asks ``.model``)."""
         return self
 
     def fault_labels(self) -> tuple[str, ...]:

@@ -3,7 +3,7 @@
 A scenario file has the tables ``[plant]``, ``[observer]``, ``[bounded]``,
 ``[gaussian]``, ``[analysis]``, ``[simulation]``, ``[comparison]``, an optional
 array ``[[faults]]`` and an optional ``[truth]`` (a model mismatch for the
-simulator, :mod:`fdsim.truth`).  See ``scenarios/manipulator.toml`` for a commented example.
+simulator, :mod:`fdsim.model.truth`).  See ``scenarios/manipulator.toml`` for a commented example.
 Every value is checked here; errors name the field (``plant.C``), what was
 expected and what was found.
 """
@@ -15,14 +15,13 @@ from pathlib import Path
 
 
 from fdsim import tolerances as tol
-from fdsim.choices import DISTURBANCES, INITS, METHODS, MODES
-from fdsim._validate import as_set, as_choice, as_float, as_int, as_matrix, as_vector, check_keys
+from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, FAULT_KINDS, INITS, METHODS, MODES
+from fdsim.model.checks import as_set, as_choice, as_float, as_int, as_matrix, as_vector, check_keys
 from fdsim.errors import ScenarioError
-from fdsim.analysis.gaussian import CONFIDENCE_SETS
-from fdsim.analysis.mdf import FAULT_KINDS
-from fdsim.model import Model, make_model
-from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
-from fdsim.truth import Truth, truth_from_table
+from fdsim.model.linear import Model, make_model
+from fdsim.model.config import (MAX_JOBS, MAX_RUNS, MAX_SEED, MAX_STEPS, MIN_ALPHA,  # noqa: F401
+                                 StudyConfig, check_alpha, config_from_tables)
+from fdsim.model.truth import Truth, truth_from_table
 
 FAULT_UNITS = ("mdf", "absolute")
 MRPI_MAX_TERMS = tol.MRPI_MAX_TERMS
@@ -34,7 +33,8 @@ _TABLES = {
     "gaussian": ("E_g", "F_g", "w_mean", "Q_w", "v_mean", "Q_v"),
     "analysis": ("alpha", "confidence_set", "mrpi_rtol", "mrpi_max_terms", "mdf_method"),
     "simulation": ("runs", "steps", "seed", "onset", "disturbance", "init", "mode", "magnitudes",
-                   "u_ref", "jobs", "level", "max_runs"),
+                   "u_ref", "jobs", "level", "max_runs", "magnitude", "power", "power_runs", "estimator",
+                   "scheduler"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
     "units": ("outputs", "faults"),
@@ -60,35 +60,6 @@ class FaultSpec:
         return f"{'f' if self.kind == 'actuator' else 's'}{self.index}"
 
 
-@dataclass(frozen=True)
-class SimulationSettings:
-    """The ``[simulation]`` table: Monte Carlo runs, horizon, seed, fault onset step,
-    disturbance models, initial state, simulation mode, power-curve magnitudes (in
-    MDF units), reference input, worker count and confidence level."""
-
-    runs: int = 20_000
-    steps: int = 100
-    seed: int = 0
-    onset: int = 10
-    disturbance: tuple[str, ...] = DISTURBANCES
-    init: str = "stationary"
-    mode: str = "error"
-    magnitudes: tuple[float, ...] = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
-    u_ref: tuple[float, ...] | None = None
-    jobs: int = 2
-    level: float = 0.99
-    #: ``runs = "auto"``: ``runs`` is the first round and this the cap (None: fixed runs).
-    max_runs: int | None = None
-
-
-@dataclass(frozen=True)
-class ComparisonSettings:
-    """The ``[comparison]`` table: the detectors to compare and their ``kappa``."""
-
-    methods: tuple[str, ...] = METHODS
-    kappa: float = 3.0
-
-
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """A validated scenario file: the model, the analysis, simulation and
@@ -110,23 +81,36 @@ class Scenario:
     mrpi_rtol: float = tol.MRPI_RTOL
     mdf_method: str = "auto"
     mrpi_max_terms: int = MRPI_MAX_TERMS
-    simulation: SimulationSettings = field(default_factory=SimulationSettings)
-    comparison: ComparisonSettings = field(default_factory=ComparisonSettings)
+    #: The study settings of ``[simulation]``, ``[comparison]`` and ``[truth]``.
+    config: StudyConfig = field(default_factory=lambda: StudyConfig(methods=METHODS[:3]))
     faults: tuple[FaultSpec, ...] = ()
     reference_source: str = ""
     reference_mdf: dict[str, float] = field(default_factory=dict)
     path: Path | None = None
-    #: Model mismatch of the optional ``[truth]`` table (:class:`fdsim.truth.Truth`).
-    truth: Truth | None = None
     #: ``simulation.init = "given"``: the initial law of ``[initial]`` (fdsim.analysis.transient.InitialLaw).
     initial: object = None
     output_units: tuple[str, ...] | None = None
     fault_units: dict[str, str] = field(default_factory=dict)
 
     @property
+    def simulation(self) -> StudyConfig:
+        """The ``[simulation]`` settings: a view of :attr:`config`."""
+        return self.config
+
+    @property
+    def comparison(self) -> StudyConfig:
+        """The ``[comparison]`` settings (``methods``, ``kappa``): a view of :attr:`config`."""
+        return self.config
+
+    @property
+    def truth(self) -> Truth | None:
+        """The model mismatch of the optional ``[truth]`` table (:class:`fdsim.model.truth.Truth`)."""
+        return self.config.truth
+
+    @property
     def system(self):
         """The scenario's :class:`fdsim.System` (its model, name and units)."""
-        from fdsim.system import System
+        from fdsim.model.system import System
 
         return System.from_model(self.model, name=self.name, output_units=self.output_units,
                                  fault_units=self.fault_units)
@@ -152,21 +136,8 @@ def _table(doc: dict, name: str) -> dict:
     return t
 
 
-def _str_list(value, name: str, choices) -> tuple[str, ...]:
-    items = [value] if isinstance(value, str) else value
-    if not isinstance(items, list) or not items:
-        raise ScenarioError(f"{name} must be a name or a non-empty list of names, got {value!r}")
-    return tuple(as_choice(v, f"{name}", choices) for v in items)
-
-
 #: Limits of the settings that size a run (and its memory), and of the name.
-MAX_RUNS = 2**53            # counts stay exact integers in a float64 as well
-MAX_STEPS = 10**7
-MAX_JOBS = 1024
-MAX_SEED = 2**128 - 1
 MAX_NAME = 100
-#: Below this, ``1 - alpha`` is not resolved in double precision (relative error > 1e-6).
-MIN_ALPHA = 1e-10
 #: A scenario file larger than this is not a scenario file.
 MAX_FILE_BYTES = 64 * 2**20
 _UNSAFE_NAME_CHARS = set('/\\:*?"<>|')
@@ -218,16 +189,8 @@ def _model(doc: dict) -> Model:
 
 def _analysis(ana: dict) -> dict:
     """The keyword arguments of :class:`Scenario` from ``[analysis]``."""
-    raw = _need(ana, "alpha", "analysis")
-    if isinstance(raw, float) and 0 < raw < MIN_ALPHA:
-        alpha = raw
-    else:
-        alpha = as_float(raw, "analysis.alpha", low=0, high=1, low_open=True, high_open=True)
-    if alpha < MIN_ALPHA:
-        raise ScenarioError(f"analysis.alpha must be at least {MIN_ALPHA:g} (1 - alpha is not resolved in double "
-                            f"precision below that), got {alpha:g}")
     return dict(
-        alpha=alpha,
+        alpha=check_alpha(_need(ana, "alpha", "analysis"), "analysis.alpha"),
         confidence_set=as_choice(ana.get("confidence_set", "paper"), "analysis.confidence_set", CONFIDENCE_SETS),
         mrpi_rtol=as_float(ana.get("mrpi_rtol", tol.MRPI_RTOL), "analysis.mrpi_rtol", low=0, high=1,
                            low_open=True, high_open=True),
@@ -237,49 +200,11 @@ def _analysis(ana: dict) -> dict:
     )
 
 
-def _simulation(sim: dict, model: Model) -> SimulationSettings:
-    d = SimulationSettings()
-    steps = as_int(sim.get("steps", d.steps), "simulation.steps", low=1, high=MAX_STEPS)
-    onset = as_int(sim.get("onset", d.onset), "simulation.onset", low=0)
-    if steps <= onset:
-        raise ScenarioError(f"simulation.steps must be after the fault onset ({onset}), got {steps}")
-    mags = sim.get("magnitudes", list(d.magnitudes))
-    if not isinstance(mags, list) or not mags:
-        raise ScenarioError(f"simulation.magnitudes must be a non-empty list of numbers, got {mags!r}"[:300])
-    runs, max_runs = sim.get("runs", d.runs), None
-    if "max_runs" in sim:
-        max_runs = as_int(sim["max_runs"], "simulation.max_runs", low=1, high=MAX_RUNS)
-    if runs == "auto":
-        max_runs = max_runs or AUTO_MAX_RUNS
-        runs = min(AUTO_FIRST_RUNS, max_runs)
-    elif max_runs is not None:
-        raise ScenarioError(f"simulation.max_runs needs runs = \"auto\", got runs = {runs!r}"[:300])
-    elif isinstance(runs, str):
-        raise ScenarioError(f"simulation.runs must be an integer or \"auto\", got {runs!r}"[:300])
-    else:
-        runs = as_int(runs, "simulation.runs", low=1, high=MAX_RUNS)
-    return SimulationSettings(
-        max_runs=max_runs,
-        runs=runs,
-        steps=steps,
-        seed=as_int(sim.get("seed", d.seed), "simulation.seed", low=0, high=MAX_SEED),
-        onset=onset,
-        disturbance=_str_list(sim.get("disturbance", list(d.disturbance)), "simulation.disturbance", DISTURBANCES),
-        init=as_choice(sim.get("init", d.init), "simulation.init", INITS),
-        mode=as_choice(sim.get("mode", d.mode), "simulation.mode", MODES),
-        magnitudes=tuple(as_float(m, f"simulation.magnitudes[{i}]", low=0) for i, m in enumerate(mags, start=1)),
-        u_ref=None if "u_ref" not in sim else tuple(as_vector(sim["u_ref"], "simulation.u_ref", model.B.shape[1])),
-        jobs=as_int(sim.get("jobs", d.jobs), "simulation.jobs", low=1, high=MAX_JOBS),
-        level=as_float(sim.get("level", d.level), "simulation.level", low=0, high=1, low_open=True, high_open=True),
-    )
-
-
-def _comparison(cmp_: dict) -> ComparisonSettings:
-    dc = ComparisonSettings()
-    return ComparisonSettings(
-        methods=_str_list(cmp_.get("methods", list(dc.methods)), "comparison.methods", METHODS),
-        kappa=as_float(cmp_.get("kappa", dc.kappa), "comparison.kappa", low=0, low_open=True),
-    )
+def _study(sim: dict, cmp_: dict, truth, model: Model) -> StudyConfig:
+    """``[simulation]``, ``[comparison]`` and ``[truth]`` as the scenario's :class:`StudyConfig`."""
+    if "u_ref" in sim:
+        sim = {**sim, "u_ref": as_vector(sim["u_ref"], "simulation.u_ref", model.B.shape[1])}
+    return config_from_tables(sim, cmp_, truth)
 
 
 def _faults(raw, model: Model) -> tuple[FaultSpec, ...]:
@@ -348,12 +273,11 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     nm = check_name(doc.get("name", name))
     ana, sim, cmp_ = (_table(doc, k) for k in ("analysis", "simulation", "comparison"))
     model = _model(doc)
-    settings = _simulation(sim, model)
+    settings = _study(sim, cmp_, truth_from_table(doc.get("truth"), model), model)
     return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
-                    **_analysis(ana), simulation=settings, comparison=_comparison(cmp_),
+                    **_analysis(ana), config=settings,
                     faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
-                    path=path, truth=truth_from_table(doc.get("truth"), model), **_units(doc, model),
-                    initial=_initial(doc, model, settings.init))
+                    path=path, **_units(doc, model), initial=_initial(doc, model, settings.init))
 
 
 def _initial(doc: dict, model: Model, init: str):
@@ -366,7 +290,7 @@ def _initial(doc: dict, model: Model, init: str):
             raise ScenarioError('simulation.init = "given" needs a table [initial] with E_0 (and optionally '
                                 'mean, covariance), got none')
         return None
-    from fdsim.analysis.transient import make_initial
+    from fdsim.model.initial import make_initial
 
     t = _table(doc, "initial")
     E0 = as_set(_need(t, "E_0", "initial"), "initial.E_0", model.n_x)
@@ -380,7 +304,7 @@ def load_scenario(path: str | Path) -> Scenario:
     ----------
     path : str or Path
         A TOML file, or the name of a shipped scenario (``"manipulator"``,
-        ``"vehicle"``; see :mod:`fdsim.shipped`).
+        ``"vehicle"``; see :mod:`fdsim.model.shipped`).
 
     Returns
     -------
@@ -394,7 +318,7 @@ def load_scenario(path: str | Path) -> Scenario:
     >>> sc.name, sc.alpha, sc.system.n_y
     ('vehicle', 0.05, 2)
     """
-    from fdsim.shipped import resolve_scenario
+    from fdsim.model.shipped import resolve_scenario
 
     path = resolve_scenario(path)
     try:
@@ -418,3 +342,24 @@ def load_scenario(path: str | Path) -> Scenario:
     except RecursionError:
         raise ScenarioError(f"{path.name}: malformed TOML: arrays or tables nested too deeply") from None
     return scenario_from_dict(doc, name=path.stem, path=path)
+
+
+def as_scenario(system: Any, *, name: str | None = None, config: StudyConfig | None = None,
+                alpha: float = 0.05, confidence_set: str = "paper") -> Scenario:
+    """A :class:`~fdsim.model.scenario.Scenario` around a system defined in code
+    (a scenario is returned as it is).  A system's study defaults to the hybrid
+    detector alone.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> sc = as_scenario(fdsim.load_scenario("vehicle").system, alpha=0.01)
+    >>> sc.name, sc.alpha, len(sc.all_faults()), sc.config.methods
+    ('vehicle', 0.01, 4, ('hybrid',))
+    """
+    if isinstance(system, Scenario):
+        return system
+    if not hasattr(system, "A_cl"):
+        raise ScenarioError(f"system must be a fdsim.System, a Model or a Scenario, got {type(system).__name__}")
+    return Scenario(name=name or getattr(system, "name", "system"), description="", model=system, alpha=alpha,
+                    confidence_set=confidence_set, config=config or StudyConfig())

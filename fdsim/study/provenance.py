@@ -25,7 +25,7 @@ def file_sha256(path: str | Path) -> str:
 
     Examples
     --------
-    >>> from fdsim.shipped import resolve_scenario
+    >>> from fdsim.model.shipped import resolve_scenario
     >>> len(file_sha256(resolve_scenario("vehicle")))
     64
     """

@@ -18,7 +18,7 @@ __all__ = ["SHIPPED", "shipped_dir", "shipped_scenarios", "resolve_scenario"]
 #: runs these; any other TOML file shipped beside them is found by name too).
 SHIPPED = ("manipulator", "vehicle")
 
-_PACKAGE = Path(__file__).resolve().parent
+_PACKAGE = Path(__file__).resolve().parents[1]   # the fdsim package folder
 
 
 def shipped_dir() -> Path | None:

@@ -1,0 +1,315 @@
+"""The result of a study: :class:`Validation`, with its tables, its verdicts and
+its files.
+
+Whoever ran the study (:func:`fdsim.validate`, ``fdsim run``, ``fdsim
+reproduce`` or ``fdsim plot --recompute``, all through
+:func:`fdsim.study.pipeline.run`), the same result gives the same files:
+:meth:`Validation.files` names them and their contents, and
+:meth:`Validation.write_into` / :meth:`Validation.to_files` write them, the
+latter through the staged, locked writer of the command line.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+
+__all__ = ["Validation", "verdict_table", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
+           "EXIT_INCONCLUSIVE"]
+
+#: Exit status of a study's command (2: bad input, 130: interrupted).
+EXIT_OK = 0
+EXIT_VIOLATED = 1
+EXIT_INCONCLUSIVE = 3
+
+
+def exit_status(counts: dict, strict: bool = False) -> int:
+    """The exit status for verdict counts ``{"holds": n, "violated": n, "inconclusive": n}``:
+    1 when one is violated, 3 with ``strict`` when one is inconclusive, else 0."""
+    if counts.get("violated", 0):
+        return EXIT_VIOLATED
+    if strict and counts.get("inconclusive", 0):
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK
+
+
+def _verdict_word(value) -> str:
+    """A verdict cell (a Verdict, a str, a bool or None) as holds / violated / inconclusive / not judged."""
+    if value is None or (isinstance(value, float) and math.isnan(value)) or value == "":
+        return "not judged"
+    if isinstance(value, bool) or hasattr(value, "item") and isinstance(value.item(), bool):
+        return "holds" if bool(value) else "violated"
+    return str(getattr(value, "value", value))
+
+
+def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
+    """The verdicts of a study, one row each: what is checked, on which
+    configuration, the rate with its interval, the bound and the verdict.
+
+    Rows: the false-alarm rate of each method under each disturbance model
+    (bound ``alpha``, Theorem 5.2; for the comparison methods the rate is only
+    set against ``alpha``), then the miss rate of each fault at or above its MDF
+    (bound ``alpha``), then the parts of the comparison claim when there is one.
+    ``runs_to_decide``: for an inconclusive verdict, the runs that would decide
+    it if the rate stayed as observed.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> res = fdsim.validate(fdsim.load_scenario("vehicle").system, runs=200, seed=1,
+    ...                      disturbances=("uniform",), progress=False)
+    >>> list(res.verdicts.columns)                                # doctest: +NORMALIZE_WHITESPACE
+    ['check', 'method', 'disturbance', 'fault', 'rate', 'ci_low', 'ci_high', 'level', 'bound', 'verdict',
+     'runs_to_decide']
+    """
+    rows = []
+    level = getattr(getattr(study, "options", None), "level", math.nan)
+    fa = study.false_alarm
+    for i in fa.index:
+        g = bool(fa.at[i, "guaranteed"])
+        word = _verdict_word(fa.at[i, "verdict"])
+        rows.append({"check": "false alarm <= alpha" if g else "false alarm vs alpha",
+                     "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
+                     "rate": float(fa.at[i, "rate"]), "ci_low": float(fa.at[i, "ci_low"]),
+                     "ci_high": float(fa.at[i, "ci_high"]), "level": float(fa.at[i, "level"]),
+                     "bound": study.alpha,
+                     "verdict": word if g else f"rate {_vs_alpha(fa.at[i, 'ci_low'], fa.at[i, 'ci_high'], study.alpha)}",
+                     "runs_to_decide": _rtd(fa, i)})
+    det = study.detection
+    for i in det.index:            # the miss rate (rate, ci_low, ci_high), judged at >= 1 x MDF only
+        word = _verdict_word(det.at[i, "verdict"])
+        if word in ("not judged", ""):
+            continue
+        rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
+                     "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
+                     "rate": float(det.at[i, "rate"]), "ci_low": float(det.at[i, "ci_low"]),
+                     "ci_high": float(det.at[i, "ci_high"]), "level": float(det.at[i, "level"]),
+                     "bound": study.alpha, "verdict": word, "runs_to_decide": _rtd(det, i)})
+    claim = getattr(comparison, "claim", None)
+    for p in getattr(claim, "parts", None) or []:
+        rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":
+                     getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
+                     "ci_high": math.nan, "level": level, "bound": math.nan,
+                     "verdict": _verdict_word(p.verdict), "runs_to_decide": None})
+    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
+            "runs_to_decide"]
+    return pd.DataFrame(rows, columns=cols)
+
+
+def _rtd(frame: pd.DataFrame, i) -> int | None:
+    """``runs_to_decide`` of a row (``None`` when absent or empty)."""
+    if "runs_to_decide" not in frame:
+        return None
+    v = frame.at[i, "runs_to_decide"]
+    return None if v is None or pd.isna(v) else int(v)
+
+
+def _vs_alpha(lo: float, hi: float, alpha: float) -> str:
+    if hi < alpha:
+        return "< alpha"
+    if lo > alpha:
+        return "> alpha"
+    return "~ alpha"
+
+
+#: Every file of a run's result set (Monte Carlo or importance sampling): a new
+#: run replaces the whole set, so that no file of an earlier run is left beside it.
+RUN_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv", "summary.json",
+             "comparison.csv", "comparison_per_step.csv", "power_own_mdf.csv", "false_alarm_is.csv", "miss_is.csv")
+
+
+@dataclass(frozen=True, eq=False)
+class Validation:
+    """The result of one study (:func:`fdsim.validate` and every command that runs one).
+
+    Attributes
+    ----------
+    scenario : Scenario
+        What was simulated (a system defined in code is wrapped in one), with the
+        configuration's ``alpha`` and confidence set applied.
+    analysis : Analysis
+        The sets and MDFs the detector used.
+    config : StudyConfig
+        The configuration the study ran with.
+    study : StudyResult or None
+        The Monte Carlo study with every table (``None`` under ``estimator = "is"``).
+    comparison : ComparisonResult or None
+        The paired comparison, when comparison methods were asked for on the nominal model.
+    rare : RareStudyResult or None
+        The importance-sampling study (``estimator = "is"``).
+    provenance : dict
+        Versions, the scenario's SHA-256, the seed and the command (see :mod:`fdsim.study.provenance`).
+    seconds : float
+        Wall time of the simulation.
+    notes : tuple of str
+        What a reader should know about how the study ran (a model mismatch, a skipped stage).
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> res = fdsim.validate(fdsim.load_scenario("vehicle").system, runs=200, seed=1,
+    ...                      disturbances=("uniform",), progress=False)
+    >>> res                                                        # doctest: +ELLIPSIS
+    Validation('vehicle', alpha=0.05, 200 runs x 100 steps, disturbances uniform, methods hybrid; ...)
+    >>> res.false_alarm[["disturbance", "rate"]].shape
+    (1, 2)
+    """
+
+    scenario: Any
+    analysis: Any
+    config: Any
+    study: Any = None
+    comparison: Any = None
+    rare: Any = None
+    provenance: dict = field(default_factory=dict)
+    seconds: float = 0.0
+    notes: tuple[str, ...] = ()
+
+    @property
+    def options(self):
+        """The configuration (the name the study tables use)."""
+        return self.config
+
+    def _table(self, name: str) -> pd.DataFrame:
+        if self.study is None:
+            raise AttributeError(f"{name}: an importance-sampling study has no such table; see .rare")
+        return getattr(self.study, name)
+
+    @property
+    def false_alarm(self) -> pd.DataFrame:
+        """False-alarm rate at the evaluation step ``K``, per method and disturbance model
+        (under importance sampling, the estimates of ``false_alarm_is.csv``)."""
+        return self.rare.table if self.rare is not None else self.study.false_alarm
+
+    @property
+    def detection(self) -> pd.DataFrame:
+        """Detection and miss rates, delays and isolation, per fault, method and disturbance model."""
+        return self._table("detection")
+
+    @property
+    def per_step(self) -> pd.DataFrame:
+        """The alarm rate at every step ``k`` with its interval, per configuration."""
+        return self._table("per_step")
+
+    @property
+    def power(self) -> pd.DataFrame:
+        """The power curve (empty unless ``power=True``)."""
+        return self._table("power")
+
+    @property
+    def confusion(self) -> pd.DataFrame:
+        """Isolation decisions at ``K`` against the true fault."""
+        return self._table("confusion")
+
+    @property
+    def verdicts(self) -> pd.DataFrame:
+        """One row per verdict (see :func:`verdict_table`)."""
+        if self.rare is not None:
+            return _rare_verdicts(self.rare)
+        return verdict_table(self.study, self.comparison)
+
+    def verdict_counts(self) -> dict[str, int]:
+        """How many guaranteed verdicts hold, are violated, are inconclusive."""
+        return (self.rare or self.study).verdict_counts()
+
+    def summary(self) -> dict:
+        """The ``summary.json`` document, with the provenance."""
+        return {**(self.rare or self.study).summary(), "provenance": self.provenance}
+
+    def document(self) -> dict:
+        """The JSON document of ``fdsim run --json``: :meth:`summary` and, with a
+        comparison, its table, ``kappa`` and the paper's claim."""
+        doc = (self.rare or self.study).summary()
+        if self.comparison is not None:
+            from fdsim.methods.paired import comparison_records
+
+            doc["kappa"] = self.config.kappa
+            doc["comparison"] = comparison_records(self.comparison.table)
+            doc["paper_claim"] = self.comparison.claim.as_dict() if self.comparison.claim is not None else None
+        doc["provenance"] = self.provenance
+        return doc
+
+    def files(self) -> dict[str, Any]:
+        """The result files by name, each a DataFrame (a CSV file) or a dict (a JSON
+        file), in the order they are written.  The columns are described in
+        ``docs/outputs.md``."""
+        if self.rare is not None:
+            out = dict(self.rare.files())
+        else:
+            st = self.study
+            out = {"per_step.csv": st.per_step, "false_alarm.csv": st.false_alarm, "detection.csv": st.detection,
+                   "confusion.csv": st.confusion}
+            if not st.power.empty:
+                out["power.csv"] = st.power
+        out["summary.json"] = self.summary()
+        if self.comparison is not None:
+            out["comparison.csv"] = self.comparison.table
+            out["comparison_per_step.csv"] = self.comparison.per_step
+        return out
+
+    def write_into(self, folder: str | Path) -> list[Path]:
+        """Write :meth:`files` into ``folder`` (each file atomically); returns the paths.
+        The command line calls this inside its staged output folder."""
+        from fdsim.study.io import write_csv, write_json
+
+        folder = Path(folder)
+        paths = []
+        for name, content in self.files().items():
+            (write_json if name.endswith(".json") else write_csv)(folder / name, content)
+            paths.append(folder / name)
+        return paths
+
+    def to_files(self, out: str | Path) -> list[Path]:
+        """Write the files of ``fdsim run`` into the folder ``out``, through the same
+        staged and locked writer as the command line: the earlier run set in ``out``
+        is replaced whole, every other file there is kept.  Returns the final paths.
+
+        Examples
+        --------
+        >>> import fdsim, tempfile
+        >>> res = fdsim.validate(fdsim.load_scenario("vehicle").system, runs=100, seed=1,
+        ...                      disturbances=("uniform",), progress=False)
+        >>> sorted(p.name for p in res.to_files(tempfile.mkdtemp()))    # doctest: +NORMALIZE_WHITESPACE
+        ['confusion.csv', 'detection.csv', 'false_alarm.csv', 'per_step.csv', 'summary.json']
+        """
+        from fdsim.study.io import output_dir
+
+        out = Path(out)
+        with output_dir(out, replaces=RUN_FILES) as stage:
+            names = [p.name for p in self.write_into(stage)]
+        return [out / n for n in names]
+
+    def __repr__(self) -> str:
+        o = self.config
+        counts: dict[str, int] = {}
+        for w in self.verdicts["verdict"]:
+            counts[w] = counts.get(w, 0) + 1
+        verdicts = ", ".join(f"{n} {w}" for w, n in counts.items()) or "no verdicts"
+        est = "" if o.estimator == "mc" else ", importance sampling"
+        return (f"Validation({self.scenario.name!r}, alpha={self.scenario.alpha:g}, {o.runs} runs x {o.steps} steps, "
+                f"disturbances {','.join(o.disturbances)}, methods {','.join(o.methods)}{est}; {verdicts})")
+
+
+def _rare_verdicts(rare) -> pd.DataFrame:
+    """The verdict rows of an importance-sampling study (false alarms, then misses at the MDF)."""
+    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
+            "runs_to_decide"]
+    rows = []
+    for _, r in rare.table.iterrows():
+        rows.append({"check": "false alarm <= alpha", "method": r["method"], "disturbance": r["disturbance"],
+                     "fault": "none", "rate": float(r["rate"]), "ci_low": float(r["ci_low"]),
+                     "ci_high": float(r["ci_high"]), "level": float(r["level"]), "bound": rare.alpha,
+                     "verdict": _verdict_word(r["verdict"]), "runs_to_decide": _rtd(rare.table, _)})
+    if rare.misses:
+        m = rare.miss_table
+        for i, r in m.iterrows():
+            rows.append({"check": "miss <= alpha at the MDF", "method": r["method"], "disturbance": r["disturbance"],
+                         "fault": r["fault"], "rate": float(r["rate"]), "ci_low": float(r["ci_low"]),
+                         "ci_high": float(r["ci_high"]), "level": float(r["level"]), "bound": rare.alpha,
+                         "verdict": _verdict_word(r["verdict"]) if bool(r["guaranteed"]) else "not judged",
+                         "runs_to_decide": _rtd(m, i)})
+    return pd.DataFrame(rows, columns=cols)
