@@ -19,7 +19,7 @@ CONFIDENCE_SETS = {
     "paper": "box around the 1 - alpha ellipsoid in the eigenbasis of Q (Theorem 5.1), radius sqrt(chi2_ny(1 - alpha))",
     "exact-box": "eigenbasis box of probability exactly 1 - alpha, radius Phi^-1((1 + (1 - alpha)^(1/r)) / 2)",
     "calibrated": "smallest eigenbasis box with min over x in R_z of P(x + r_g in R_z + R_g) >= 1 - alpha "
-                  "(numerical coverage, fdsim.calibration)",
+                  "(numerical coverage, fdsim.analysis.calibration)",
 }
 #: Fault kinds: columns of G (actuator) and of P (sensor).
 FAULT_KINDS = ("actuator", "sensor")

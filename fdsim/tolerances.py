@@ -61,7 +61,7 @@ MEMBERSHIP_ROW_DEDUP_RTOL = 1e-12
 #: degenerate: it is at the resolution of floating-point membership tests.
 MDF_RESOLUTION_RTOL = 1e-6
 
-# --- numerical coverage (fdsim.coverage) ------------------------------------
+# --- numerical coverage (fdsim.analysis.coverage)---------------------------------
 #: Largest Gaussian mass of the shell left by dropping the thinnest generators
 #: of R before a coverage evaluation (a one-sided error, part of the stated one).
 COVERAGE_REDUCE_ATOL = 1e-12

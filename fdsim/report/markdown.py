@@ -33,10 +33,10 @@ class ScenarioResults:
 
     scenario: object                 # fdsim.model.scenario.Scenario
     analysis: object                 # fdsim.analysis.Analysis
-    mdf_rows: list                   # fdsim.cli.mdf_rows
+    mdf_rows: list                   # fdsim.report.tables.mdf_rows
     study: object                    # fdsim.study.core.StudyResult
-    comparison: object | None        # fdsim.compare.ComparisonResult, or None
-    figures: list                    # fdsim.cli_plot.FigureFile
+    comparison: object | None        # fdsim.methods.paired.ComparisonResult, or None
+    figures: list                    # fdsim.report.pipeline.FigureFile
     out_dir: Path
     seconds: float
     notes: list = field(default_factory=list)

@@ -10,7 +10,7 @@ an ``(n, N)`` array ("runs along the last axis"), the layout of the
 simulator's state.
 
 The answer is exact for ``R`` up to the slack of
-:meth:`Zonotope.contains <fdsim.zonotope.Zonotope.contains>`,
+:meth:`Zonotope.contains <fdsim.sets.zonotope.Zonotope.contains>`,
 ``tol = rtol * size + CENTER_ROUNDOFF_RTOL * ||c||_inf`` (``size`` the largest
 half-width of the interval hull).  Let ``T = {x : A x <= b + tol}`` be the set
 that ``Zonotope.contains(method="halfspace")`` accepts (``A x <= b`` the

@@ -708,7 +708,7 @@ SCOPE = ("steady false-alarm rate and miss rate at 1 x MDF at the evaluation ste
 def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str = "bernstein",
                misses_too: bool = True) -> RareStudyResult:
     """The importance-sampling study of a scenario: the false-alarm rate, one
-    estimate per disturbance model of ``opts`` (a :class:`fdsim.study.core.StudyOptions`)
+    estimate per disturbance model of ``opts`` (a :class:`fdsim.model.config.StudyConfig`)
     with seed ``config_seed(seed, "is", "healthy", model)``; with ``misses_too``
     (and a full-dimensional ``R_g``) also the miss rate of every simulable fault at
     its MDF per model, seed ``config_seed(seed, "is", "miss", fault, model)``.

@@ -48,10 +48,6 @@ ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Th
                   "per-step rate, not this")
 
 
-#: The settings of a study: the one configuration type (:class:`fdsim.model.config.StudyConfig`).
-StudyOptions = StudyConfig
-
-
 def options_from_scenario(sc, **overrides) -> StudyConfig:
     """The study configuration of a scenario with ``overrides`` (Python values,
     ``None`` ignored), each checked by :func:`fdsim.model.config.config_from_kwargs`.
@@ -73,7 +69,7 @@ class StudyResult:
 
     scenario: str
     alpha: float
-    options: StudyOptions
+    options: StudyConfig
     per_step: pd.DataFrame
     false_alarm: pd.DataFrame
     detection: pd.DataFrame
@@ -172,7 +168,7 @@ def false_alarm_check(c, plan, alpha: float, level: float) -> dict:
     return {"pooled": pooled, "worst": wv, "verdict": verdict, "runs_to_decide": need}
 
 
-def run_study(sc, analysis, opts: StudyOptions, progress=None, detectors=None, client=None) -> StudyResult:
+def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, client=None) -> StudyResult:
     """Run every configuration of a study.  ``progress(label, done, total)``; ``client``:
     a Dask client that runs the simulation blocks (same results as a local run)."""
     model = sc.model
