@@ -17,7 +17,7 @@ single call that releases the lock for its whole length:
 
 Each kernel performs the same floating-point operations, in the same order, as
 its numpy reference, with no fast-math and numpy's division semantics, so the
-answers are bit-identical (``tests/test_jit.py`` checks this on millions of
+answers are bit-identical (``tests/crosscheck/test_jit.py`` checks this on millions of
 points, the boundary and non-finite ones included).  The numpy references stay
 as the readable definition and the fallback.
 

@@ -133,3 +133,18 @@ def rebuild(model, **changes):
 def rebuild_model():
     """The helper :func:`rebuild`."""
     return rebuild
+
+
+def readme_system():
+    """The ``fdsim.System`` of the README's Python section, built in code."""
+    import fdsim
+
+    return fdsim.System(A=[[0.92, 0], [0.06, 0.95]], C=np.eye(2), L=[[0.5, 0], [0.03, 0.55]],
+                        G=[[0.1], [0]], P=np.eye(2), E_z=np.eye(2), F_z=np.eye(2), W_z=0.002, V_z=0.003,
+                        E_g=np.eye(2), F_g=np.eye(2), Q_w=1e-6 * np.eye(2), Q_v=4e-6 * np.eye(2))
+
+
+@pytest.fixture(scope="session")
+def readme():
+    """The README's System (see :func:`readme_system`)."""
+    return readme_system()

@@ -103,14 +103,6 @@ def test_a_changed_setting_changes_the_files(tmp_path):
 
 
 # ------------------------------------------------------------ the public API on a System built in code
-def readme_system():
-    import numpy as np
-
-    return fdsim.System(A=[[0.92, 0], [0.06, 0.95]], C=np.eye(2), L=[[0.5, 0], [0.03, 0.55]],
-                        G=[[0.1], [0]], P=np.eye(2), E_z=np.eye(2), F_z=np.eye(2), W_z=0.002, V_z=0.003,
-                        E_g=np.eye(2), F_g=np.eye(2), Q_w=1e-6 * np.eye(2), Q_v=4e-6 * np.eye(2))
-
-
 README_TOML = """name = "readme"
 [plant]
 A = [[0.92, 0.0], [0.06, 0.95]]
@@ -144,8 +136,8 @@ methods = ["hybrid", "bounded", "chi2"]
 
 @pytest.mark.parametrize("method", ["hybrid", "bounded", "chi2", "chi2-gauss-only"])
 @pytest.mark.parametrize("source", ["shipped", "code"])
-def test_every_method_runs_on_a_scenario_and_on_a_system(method, source):
-    system = fdsim.load_scenario("vehicle") if source == "shipped" else readme_system()
+def test_every_method_runs_on_a_scenario_and_on_a_system(method, source, readme):
+    system = fdsim.load_scenario("vehicle") if source == "shipped" else readme
     methods = ("hybrid",) if method == "hybrid" else ("hybrid", method)
     res = fdsim.validate(system, runs=200, steps=30, seed=3, disturbances=("uniform",), methods=methods,
                          power=False, progress=False)
@@ -155,15 +147,15 @@ def test_every_method_runs_on_a_scenario_and_on_a_system(method, source):
     assert (res.comparison is not None) == (method != "hybrid")
 
 
-def test_noise_four_times_the_design_violates_the_guarantee_from_python_and_from_the_cli(tmp_path, capsys):
+def test_noise_four_times_the_design_violates_the_guarantee_from_python_and_from_the_cli(tmp_path, capsys, readme):
     truth = {"Q_v_scale": 16, "Q_w_scale": 16}             # standard deviations 4x the designed ones
-    res = fdsim.validate(readme_system(), runs=2000, seed=1, disturbances=("uniform",),
+    res = fdsim.validate(readme, runs=2000, seed=1, disturbances=("uniform",),
                          methods=("hybrid", "bounded", "chi2"), truth=truth, progress=False)
     fa = res.verdicts[res.verdicts["check"].str.startswith("false alarm")].set_index("method")
     assert list(fa.index) == ["hybrid", "bounded", "chi2"]
     assert fa.loc["hybrid", "verdict"] == "violated" and 0.17 < fa.loc["hybrid", "rate"] < 0.27
     assert res.comparison is None and any("nominal model" in n for n in res.notes)
-    nominal = fdsim.validate(readme_system(), runs=2000, seed=1, disturbances=("uniform",), progress=False)
+    nominal = fdsim.validate(readme, runs=2000, seed=1, disturbances=("uniform",), progress=False)
     assert nominal.verdicts.loc[0, "verdict"] == "holds"      # negative control: the mismatch is the cause
     path = tmp_path / "readme.toml"
     path.write_text(README_TOML, encoding="utf-8")
@@ -174,8 +166,8 @@ def test_noise_four_times_the_design_violates_the_guarantee_from_python_and_from
     assert rate["hybrid"] == pytest.approx(fa.loc["hybrid", "rate"], abs=0.03)
 
 
-def test_truth_as_a_truth_object_and_as_keys_are_the_same():
-    system = readme_system()
+def test_truth_as_a_truth_object_and_as_keys_are_the_same(readme):
+    system = readme
     from fdsim.model.truth import truth_from_table
 
     t = truth_from_table({"Q_v_scale": 4}, system)
@@ -187,8 +179,8 @@ def test_truth_as_a_truth_object_and_as_keys_are_the_same():
         fdsim.validate(system, runs=10, truth={"Q_x_scale": 4}, progress=False)
 
 
-def test_runs_auto_estimator_is_and_design_on_a_system():
-    system = readme_system()
+def test_runs_auto_estimator_is_and_design_on_a_system(readme):
+    system = readme
     res = fdsim.validate(system, runs="auto", max_runs=2000, steps=30, disturbances=("uniform",), progress=False)
     assert res.config.sequential and res.summary()["sampling"]["max_runs"] == 2000
     rare = fdsim.validate(system, runs=2000, estimator="is", disturbances=("uniform",), progress=False)
@@ -214,6 +206,6 @@ def test_runs_auto_estimator_is_and_design_on_a_system():
     ({"estimator": "mcmc"}, r"^estimator must be one of mc, is, got 'mcmc'"),
     ({"max_runs": 100}, r'^max_runs needs runs = "auto"'),
 ])
-def test_the_python_boundary_checks_what_the_scenario_file_checks(kwargs, message):
+def test_the_python_boundary_checks_what_the_scenario_file_checks(kwargs, message, readme):
     with pytest.raises(fdsim.ScenarioError, match=message):
-        fdsim.validate(readme_system(), progress=False, **kwargs)
+        fdsim.validate(readme, progress=False, **kwargs)

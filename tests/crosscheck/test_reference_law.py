@@ -1,6 +1,6 @@
 """The noise law, checked against an independent reference.
 
-The matched-draw comparisons (``tests/test_simulate.py``) reuse the engine's
+The matched-draw comparisons (``tests/unit/test_simulate.py``) reuse the engine's
 square roots of ``Q_w`` and ``Q_v`` and so cannot see a wrong factor.  Here
 the filterpy reference draws its own noise through its own factor (pivoted
 Cholesky) and the engine's residuals, in error and in plant mode, are compared
@@ -35,9 +35,8 @@ P_TWO_SIDED = 1e-4
 
 
 @pytest.fixture(scope="module")
-def veh():
-    sc = load_scenario("scenarios/vehicle.toml")
-    return sc, analyse(sc.model, sc.alpha)
+def veh(vehicle, vehicle_analysis):
+    return vehicle, vehicle_analysis
 
 
 def _stat(r: np.ndarray, mo) -> float:

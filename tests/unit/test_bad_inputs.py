@@ -16,7 +16,7 @@ import pytest
 from fdsim.cli.main import main
 from fdsim.study.files import POWER_RATE, RATE
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 VEH_PATH = SCENARIOS / "vehicle.toml"
 VEHICLE = VEH_PATH.read_text(encoding="utf-8")
 MANIPULATOR = (SCENARIOS / "manipulator.toml").read_text(encoding="utf-8")

@@ -20,15 +20,13 @@ SEED = np.random.SeedSequence(20240607)
 
 
 @pytest.fixture(scope="module")
-def veh():
-    sc = load_scenario("scenarios/vehicle.toml")
-    return sc, analyse(sc.model, sc.alpha)
+def veh(vehicle, vehicle_analysis):
+    return vehicle, vehicle_analysis
 
 
 @pytest.fixture(scope="module")
-def man():
-    sc = load_scenario("scenarios/manipulator.toml")
-    return sc, analyse(sc.model, sc.alpha)
+def man(manipulator, manip_analysis):
+    return manipulator, manip_analysis
 
 
 def _record(plan, det, n=64, seed=SEED):

@@ -17,7 +17,7 @@ from fdsim.cli.main import main
 
 from test_bad_inputs import existing_results, snapshot
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 VEH = str(REPO / "scenarios" / "vehicle.toml")
 
 

@@ -25,7 +25,7 @@ from fdsim.analysis.core import analyse_scenario  # noqa: E402
 from fdsim.errors import FdsimError  # noqa: E402
 from fdsim.model.scenario import load_scenario, scenario_from_dict  # noqa: E402
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 BASE = tomllib.loads((SCENARIOS / "vehicle.toml").read_text(encoding="utf-8"))
 BASE["simulation"]["runs"] = 100
 

@@ -1,7 +1,7 @@
 """The figures the README quotes from `fdsim reproduce` at its default size.
 
 This reruns the whole reproduction (about 2 minutes), so it is marked slow:
-``python -m pytest -m slow tests/test_readme_figures.py``.
+``python -m pytest -m slow tests/unit/test_readme_figures.py``.
 """
 from __future__ import annotations
 

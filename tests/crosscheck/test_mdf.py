@@ -14,7 +14,7 @@ from fdsim.cli.main import main
 from fdsim.analysis.mdf import compute_mdf, difference_facets
 from fdsim.sets.zonotope import Zonotope
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 ALPHA = 0.05
 # (n_y, n_x, seed); small generator counts keep the facet enumeration feasible

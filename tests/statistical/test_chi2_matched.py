@@ -20,9 +20,8 @@ RUNS = 20_000
 
 
 @pytest.fixture(scope="module")
-def veh():
-    sc = load_scenario("scenarios/vehicle.toml")
-    return sc, analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol)
+def veh(vehicle, vehicle_analysis):
+    return vehicle, vehicle_analysis
 
 
 def _renamed(det, name):

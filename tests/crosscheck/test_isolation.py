@@ -88,17 +88,13 @@ def _check_against_recomputation(an, det, plan, n):
 
 
 @pytest.fixture(scope="module")
-def vehicle_setup():
-    sc = load_scenario("scenarios/vehicle.toml")
-    an = analyse(sc.model, sc.alpha)
-    return sc, an, hybrid_detector(an)
+def vehicle_setup(vehicle, vehicle_analysis):
+    return vehicle, vehicle_analysis, hybrid_detector(vehicle_analysis)
 
 
 @pytest.fixture(scope="module")
-def manipulator_setup():
-    sc = load_scenario("scenarios/manipulator.toml")
-    an = analyse(sc.model, sc.alpha)
-    return sc, an, hybrid_detector(an)
+def manipulator_setup(manipulator, manip_analysis):
+    return manipulator, manip_analysis, hybrid_detector(manip_analysis)
 
 
 @pytest.mark.parametrize("label, multiple", [("s1", 1.5), ("f1", 1.5), ("f2", 1.0)])

@@ -21,7 +21,7 @@ from fdsim.simulation.delay_check import CheckSettings, check_delay_mdf, check_p
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
 
-GIVEN = Path(__file__).parent / "data" / "vehicle_given.toml"
+GIVEN = Path(__file__).resolve().parents[1] / "data" / "vehicle_given.toml"
 
 
 def scalar_model(a=0.9, l=0.4, w=0.1, v=0.05, qw=0.0, qv=0.0, g=1.0, p=1.0):

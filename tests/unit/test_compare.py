@@ -28,7 +28,7 @@ from fdsim.stats import Verdict, clopper_pearson
 from fdsim.study.core import DETECTOR_BUILDERS, config_seed, hybrid_detector, options_from_scenario
 from fdsim.sets.zonotope import Zonotope
 
-VEH = str(Path(__file__).resolve().parent.parent / "scenarios" / "vehicle.toml")
+VEH = str(Path(__file__).resolve().parents[2] / "scenarios" / "vehicle.toml")
 
 
 def _binomial_ok(k: int, n: int, p: float, z: float = 3.89) -> bool:

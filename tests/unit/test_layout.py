@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parents[1] / "fdsim"
+PKG = Path(__file__).resolve().parents[2] / "fdsim"
 
 
 def import_graph(root: Path) -> dict[str, set[str]]:

@@ -90,7 +90,7 @@ def _bench_large():
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_large.py"
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_large.py"
     spec = importlib.util.spec_from_file_location("bench_large", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

@@ -13,7 +13,7 @@ from fdsim.cli.main import main
 from fdsim.errors import FdsimError, ScenarioError, ShapeError, StabilityError
 from fdsim.model.scenario import load_scenario
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 VEHICLE = (SCENARIOS / "vehicle.toml").read_text(encoding="utf-8")
 MANIPULATOR = (SCENARIOS / "manipulator.toml").read_text(encoding="utf-8")
 

@@ -25,7 +25,7 @@ from fdsim.sets.zonotope import Zonotope
 from fdsim.stats import check_rate
 from fdsim.study.core import options_from_scenario, run_study
 
-TRI3 = Path(__file__).parent / "data" / "tri3.toml"
+TRI3 = Path(__file__).resolve().parents[1] / "data" / "tri3.toml"
 QUICK = DesignOptions(starts=2, maxfev=120, restarts=0, seed=1)
 
 

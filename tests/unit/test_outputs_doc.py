@@ -10,7 +10,7 @@ import pytest
 
 from fdsim.cli import main
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "outputs.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "outputs.md"
 
 
 def documented() -> dict[str, list[str]]:
