@@ -31,6 +31,7 @@ import importlib.util
 import math
 import os
 import threading
+from importlib.metadata import version
 
 import numpy as np
 
@@ -61,7 +62,7 @@ def __getattr__(name: str):
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     with _COMPILE_LOCK:
         if name not in globals():
-            from numba import njit
+            from numba import njit  # deferred: numba, compiled on first use only
 
             globals()[name] = njit(nogil=True, cache=True, error_model="numpy")(globals()[f"_{name}"])
     return globals()[name]
@@ -71,7 +72,6 @@ def numba_version() -> str | None:
     """The numba version in use, or ``None`` when the kernels are off."""
     if not ENABLED:
         return None
-    from importlib.metadata import version
 
     return version("numba")
 

@@ -13,6 +13,7 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from fdsim.errors import SimulationError
 from fdsim.report import figures as _fig
 
 __all__ = ["coverage", "power", "mdf", "separation", "save"]
@@ -85,7 +86,6 @@ def power(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
     """
     name, alpha, _, pw, opts = _study(res)
     if pw is None or not len(pw):
-        from fdsim.errors import SimulationError
 
         raise SimulationError("the result has no power curve: validate with power=True")
     if ax is not None:

@@ -4,6 +4,10 @@ Every rate comes with an exact binomial (Clopper-Pearson) interval at a level
 the user chooses (99% by default).  A verdict compares that interval with the
 bound (:func:`check_rate`): ``holds`` when the whole interval is at or below it,
 ``violated`` when the whole interval is above it, ``inconclusive`` otherwise.
+
+A leaf of the package: pure functions of counts.  The table functions take the
+counts of one configuration as the engine tallies them (any object with the
+attributes of :class:`fdsim.simulation.engine.Counts`), without importing it.
 """
 from __future__ import annotations
 
@@ -276,7 +280,7 @@ def interval_level(options) -> float:
     return looks.look_level if looks is not None else float(options.level)
 
 
-def per_step_table(c: "Counts", level: float, onset: int, **tags) -> pd.DataFrame:
+def per_step_table(c, level: float, onset: int, **tags) -> pd.DataFrame:
     """Alarm rate at every step with its interval (``rate, ci_low, ci_high, level``)."""
     K = c.alarms.size
     lo, hi = clopper_pearson(c.alarms, c.runs, level)
@@ -286,7 +290,7 @@ def per_step_table(c: "Counts", level: float, onset: int, **tags) -> pd.DataFram
                          "ci_high": hi, "level": level})
 
 
-def steady_rate(c: "Counts", level: float) -> dict:
+def steady_rate(c, level: float) -> dict:
     """Alarm rate at the evaluation step ``K`` (one independent sample per run),
     with its interval as ``lo`` and ``upper`` (the keys of the comparison tables;
     the study tables use :func:`check_rate`)."""
@@ -295,7 +299,7 @@ def steady_rate(c: "Counts", level: float) -> dict:
     return {"alarms": k, "runs": c.runs, "rate": k / c.runs, "lo": lo, "upper": hi}
 
 
-def delay_summary(c: "Counts", onset: int) -> dict:
+def delay_summary(c, onset: int) -> dict:
     """First-detection delay ``k - onset`` (steps after the onset, >= 1)."""
     hist = c.first_detection
     never = int(hist[-1])
@@ -311,7 +315,7 @@ def delay_summary(c: "Counts", onset: int) -> dict:
                   "q10_delay": q(0.1), "q90_delay": q(0.9)}
 
 
-def isolation_summary(c: "Counts") -> dict:
+def isolation_summary(c) -> dict:
     """Isolation delay after the onset (in steps, >= 1): runs isolated, mean and median delay.
 
     The delays are ``NaN`` when no run isolated the fault."""
@@ -326,7 +330,7 @@ def isolation_summary(c: "Counts") -> dict:
             "median_isolation_delay": float(delays[np.searchsorted(cdf, 0.5)])}
 
 
-def worst_vertex(c: "Counts", directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
+def worst_vertex(c, directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
                  ) -> dict | None:
     """The verdict on the worst-case targets' false-alarm rate at step K.
 

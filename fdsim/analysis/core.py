@@ -8,13 +8,19 @@ import numpy as np
 import pandas as pd
 
 from fdsim import tolerances as tol
-from fdsim.model.checks import as_choice, as_float
 from fdsim.analysis.calibration import calibrated_confidence
-from fdsim.errors import ScenarioError
-from fdsim.analysis.gaussian import (CONFIDENCE_SETS, ConfidenceZonotope, GaussianSteadyState, confidence_zonotope,
-                                     steady_state)
-from fdsim.sets.invariant import MRPIResult, mrpi_outer
+from fdsim.analysis.gaussian import (
+    CONFIDENCE_SETS,
+    ConfidenceZonotope,
+    GaussianSteadyState,
+    confidence_zonotope,
+    steady_state,
+)
 from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
+from fdsim.errors import ScenarioError
+from fdsim.model.checks import as_choice, as_float
+from fdsim.model.config import FIELDS
+from fdsim.sets.invariant import MRPIResult, mrpi_outer
 from fdsim.sets.zonotope import Zonotope
 
 
@@ -212,7 +218,6 @@ def simulation_analysis(analysis, truth, rtol: float | None = None):
 
 def with_analysis(sc, alpha, confidence_set):
     """``sc`` with ``alpha`` and ``confidence_set`` (when given), checked as in a scenario file."""
-    from fdsim.model.config import FIELDS
 
     changes = {}
     if alpha is not None:

@@ -50,9 +50,13 @@ import numpy as np
 import pandas as pd
 from scipy.optimize import minimize
 
-from fdsim.analysis.core import analyse
-from fdsim.errors import FdsimError, ScenarioError
+from fdsim.analysis.core import analyse, with_analysis
+from fdsim.analysis.gaussian import confidence_zonotope, steady_state
+from fdsim.analysis.mdf import FAULT_KINDS, compute_mdf, difference_facets, fault_direction
 from fdsim.analysis.transient import delay_directions, delay_mdf
+from fdsim.errors import FdsimError, ScenarioError
+from fdsim.model.scenario import as_scenario
+from fdsim.sets.zonotope import Zonotope
 
 OBJECTIVES = ("max-ratio", "weighted-sum", "delay")
 #: Value given to infeasible candidates, times (1 + violation).
@@ -241,7 +245,6 @@ class _Objective:
 
     def _fast_mdfs(self, m, D: np.ndarray):
         """The MDFs of :meth:`mdfs` as ``1 / ||lambda||_{R ⊕ -R}`` by :func:`zonotope_norm_2d`."""
-        from fdsim.analysis.mdf import FAULT_KINDS, fault_direction
 
         faults = [(k, i) for k in FAULT_KINDS for i in range(1, m.n_faults[k] + 1)]
         with np.errstate(divide="ignore"):
@@ -280,7 +283,6 @@ class _Objective:
 
 def _mdf_at_delay(an, d: int) -> np.ndarray:
     """MDF_d of every fault at one delay, steady sets (fdsim.analysis.transient.delay_mdf for one d)."""
-    from fdsim.analysis.mdf import compute_mdf, difference_facets
 
     facets, _ = difference_facets(an.R)
     out = []
@@ -383,7 +385,6 @@ def settling_steps(model, rtol: float = 1e-3, cap: int = 100_000) -> int:
     """Smallest ``d`` after which every fault's residual shift stays within
     ``rtol`` (relative) of its steady value: the steps a run needs after the onset
     for the steady MDF to apply at its last step."""
-    from fdsim.analysis.mdf import fault_direction
 
     rho = float(np.max(np.abs(np.linalg.eigvals(model.A_cl))))
     D = int(min(cap, 50 + 3 * math.ceil(math.log(rtol) / math.log(max(rho, 1e-12)))))
@@ -497,8 +498,6 @@ def fast_residual_generators(model, alpha: float, confidence_set: str, rtol: flo
     outer approximation of Rakovic et al. (``(1 - a)^{-1} F_s``, contraction checked
     every :data:`CONTRACTION_STRIDE` terms), mapped by ``C``, with ``F_z V_z`` and
     ``R_g`` (Theorem 5.1).  ``None`` when ``W`` is not full-dimensional."""
-    from fdsim.analysis.gaussian import confidence_zonotope, steady_state
-    from fdsim.sets.zonotope import Zonotope
 
     A_cl, C = model.A_cl, model.C
     H_W = np.hstack([model.E_z @ model.W_z.generators, -(model.L @ model.F_z) @ model.V_z.generators])
@@ -538,8 +537,6 @@ def design(system, *, alpha: float | None = None, confidence_set: str | None = N
     >>> res.rho < 0.98, res.value <= res.value0
     (True, True)
     """
-    from fdsim.analysis.core import with_analysis
-    from fdsim.model.scenario import as_scenario
 
     sc = with_analysis(as_scenario(system), alpha, confidence_set)
     unknown = sorted(set(options) - set(DesignOptions.__dataclass_fields__))

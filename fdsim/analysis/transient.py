@@ -50,10 +50,15 @@ import numpy as np
 import pandas as pd
 
 from fdsim import tolerances as tol
-from fdsim.model.initial import InitialLaw, make_initial, zero_initial  # noqa: F401  (re-exported)
-from fdsim.errors import ScenarioError, SimulationError
+from fdsim.analysis.calibration import calibrated_confidence
+from fdsim.analysis.core import analyse_scenario, with_analysis
 from fdsim.analysis.gaussian import confidence_zonotope, steady_state
 from fdsim.analysis.mdf import FAULT_KINDS, compute_mdf, difference_facets
+from fdsim.errors import ScenarioError, SimulationError
+from fdsim.model.checks import as_int
+from fdsim.model.config import FIELDS, config_from_kwargs
+from fdsim.model.initial import InitialLaw, make_initial, zero_initial  # noqa: F401  (re-exported)
+from fdsim.model.scenario import as_scenario
 from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.zonotope import Zonotope
 
@@ -153,7 +158,6 @@ def healthy_sets(model, initial: InitialLaw, steps: int, alpha: float, confidenc
         Q = 0.5 * (Q + Q.T)
         if confidence_set == "calibrated":
             # The smallest box that still covers every vertex of this step's R_z,k (fdsim.analysis.calibration).
-            from fdsim.analysis.calibration import calibrated_confidence
 
             conf = calibrated_confidence(R_z[k], mu, Q, alpha)
         else:
@@ -335,11 +339,6 @@ def mdf_within(system, delays: int, *, alpha: float | None = None, confidence_se
     >>> t.delays, int(t.to_frame()["d"].max())
     (5, 5)
     """
-    from fdsim.analysis.core import analyse_scenario
-    from fdsim.analysis.core import with_analysis
-    from fdsim.model.checks import as_int
-    from fdsim.model.config import FIELDS, config_from_kwargs
-    from fdsim.model.scenario import as_scenario
 
     delays = as_int(delays, "delays", low=1, high=10**5)
     sc = with_analysis(as_scenario(system), alpha, confidence_set)

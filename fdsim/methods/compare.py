@@ -75,12 +75,14 @@ import weakref
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
-from scipy import linalg, stats as _st
+from scipy import linalg
+from scipy import stats as _st
 
 from fdsim.analysis.core import Analysis, analyse
 from fdsim.errors import SimulationError
 from fdsim.sets.zonotope import Zonotope
-from fdsim.tolerances import SINGULAR_RTOL, KALMAN_ITER_RTOL
+from fdsim.simulation.detectors import SetDetector
+from fdsim.tolerances import KALMAN_ITER_RTOL, SINGULAR_RTOL
 
 #: Variance of one bounded generator coefficient under each disturbance model
 #: of :mod:`fdsim.simulation.engine` (``worst`` drives the inputs to vertices: variance 1).
@@ -231,7 +233,6 @@ def cached_bounded_analysis(sc, kappa: float) -> BoundedOnlyAnalysis:
 def bounded_detector(bounded: BoundedOnlyAnalysis):
     """SetDetector ``bounded``: alarm when ``r_k`` is not in ``R_b``; isolation by
     the faulty sets ``R_b + lambda_i f_i,b*`` at its own MDFs."""
-    from fdsim.simulation.detectors import SetDetector
 
     return SetDetector.from_sets("bounded", bounded.R, bounded.faults)
 
@@ -516,7 +517,7 @@ def kalman_gain_filterpy(model, bounded: str | None = None, rtol: float = KALMAN
     """The same gain as :func:`kalman_gain_dare`, by iterating filterpy's
     ``KalmanFilter.predict`` / ``update`` until the gain stops changing
     (an independent computation: the Riccati recursion, Joseph form)."""
-    from filterpy.kalman import KalmanFilter
+    from filterpy.kalman import KalmanFilter  # deferred: filterpy, only for the Kalman comparison
 
     Qp, R = kalman_covariances(model, bounded)
     _check_measurement_noise(R)

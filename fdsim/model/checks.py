@@ -12,6 +12,7 @@ from collections.abc import Iterable, Mapping
 import numpy as np
 
 from fdsim.errors import ScenarioError, ShapeError
+from fdsim.sets.zonotope import Zonotope
 
 
 def _shape_str(shape) -> str:
@@ -220,7 +221,6 @@ SET_KEYS = ("radius", "center", "generators")
 def as_set(value, name: str, dim: int):
     """A bounded set in R^dim from a table: ``{radius = r}`` (a box, ``r`` a scalar
     or a vector, with an optional ``center``) or ``{center, generators}``."""
-    from fdsim.sets.zonotope import Zonotope
 
     if not isinstance(value, dict):
         raise ScenarioError(f"{name} must be a table {{radius = ...}} or {{center = ..., generators = ...}}, got {value!r}")

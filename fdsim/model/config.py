@@ -20,7 +20,6 @@ found.  The cross-field rules live in :meth:`StudyConfig.check`.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -28,7 +27,8 @@ from typing import Any
 from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, ESTIMATORS, INITS, METHODS, MODES
 from fdsim.errors import ScenarioError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
-from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS
+from fdsim.model.truth import Truth
+from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS, Looks
 
 __all__ = ["StudyConfig", "FIELDS", "config_from_tables", "config_from_args", "config_from_kwargs",
            "check_alpha", "MAX_RUNS", "MAX_STEPS", "MAX_JOBS", "MAX_SEED", "MIN_ALPHA"]
@@ -130,7 +130,6 @@ class StudyConfig:
     @property
     def looks(self):
         """The sample sizes at which every configuration is judged (:class:`fdsim.stats.Looks`)."""
-        from fdsim.stats import Looks
 
         if self.max_runs is None:
             return Looks.fixed(self.runs, self.level)
@@ -230,7 +229,6 @@ def check_alpha(v, name: str = "alpha") -> float:
 
 
 def _truth(v, name):
-    from fdsim.model.truth import Truth
 
     if not isinstance(v, Truth):
         raise ScenarioError(f"{name} must be a Truth (made from the model with the scenario), got {v!r}"[:300])

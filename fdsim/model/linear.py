@@ -10,10 +10,11 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import linalg
 
 from fdsim import tolerances as tol
-from fdsim.model.checks import as_matrix, as_vector, check_covariance
 from fdsim.errors import ScenarioError, ShapeError, StabilityError
+from fdsim.model.checks import as_matrix, as_vector, check_covariance
 from fdsim.sets.zonotope import Zonotope
 
 
@@ -95,7 +96,6 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, name: str = "K") -> np.ndarray:
 
     Raises :class:`StabilityError` naming ``name`` when the Riccati equation has
     no stabilising solution (an unstable mode that ``B`` cannot reach)."""
-    from scipy import linalg
 
     try:
         with np.errstate(all="ignore"):

@@ -12,15 +12,17 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-
+from typing import Any
 
 from fdsim import tolerances as tol
-from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, FAULT_KINDS, INITS, METHODS, MODES
-from fdsim.model.checks import as_set, as_choice, as_float, as_int, as_matrix, as_vector, check_keys
+from fdsim.choices import CONFIDENCE_SETS, FAULT_KINDS, METHODS
 from fdsim.errors import ScenarioError
+from fdsim.model.checks import as_choice, as_float, as_int, as_matrix, as_set, as_vector, check_keys
+from fdsim.model.config import StudyConfig, check_alpha, config_from_tables
+from fdsim.model.initial import make_initial
 from fdsim.model.linear import Model, make_model
-from fdsim.model.config import (MAX_JOBS, MAX_RUNS, MAX_SEED, MAX_STEPS, MIN_ALPHA,  # noqa: F401
-                                 StudyConfig, check_alpha, config_from_tables)
+from fdsim.model.shipped import resolve_scenario
+from fdsim.model.system import System
 from fdsim.model.truth import Truth, truth_from_table
 
 FAULT_UNITS = ("mdf", "absolute")
@@ -110,7 +112,6 @@ class Scenario:
     @property
     def system(self):
         """The scenario's :class:`fdsim.System` (its model, name and units)."""
-        from fdsim.model.system import System
 
         return System.from_model(self.model, name=self.name, output_units=self.output_units,
                                  fault_units=self.fault_units)
@@ -290,7 +291,6 @@ def _initial(doc: dict, model: Model, init: str):
             raise ScenarioError('simulation.init = "given" needs a table [initial] with E_0 (and optionally '
                                 'mean, covariance), got none')
         return None
-    from fdsim.model.initial import make_initial
 
     t = _table(doc, "initial")
     E0 = as_set(_need(t, "E_0", "initial"), "initial.E_0", model.n_x)
@@ -318,7 +318,6 @@ def load_scenario(path: str | Path) -> Scenario:
     >>> sc.name, sc.alpha, sc.system.n_y
     ('vehicle', 0.05, 2)
     """
-    from fdsim.model.shipped import resolve_scenario
 
     path = resolve_scenario(path)
     try:

@@ -8,14 +8,15 @@ names and units for the figures.
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
-from fdsim.model.checks import as_matrix, as_vector
 from fdsim.errors import ScenarioError
+from fdsim.model.checks import as_matrix, as_vector
 from fdsim.model.linear import Model, make_model
 from fdsim.sets.zonotope import Zonotope
 
@@ -156,7 +157,6 @@ class System(Model):
         >>> float(s.with_(Q_v=16 * s.Q_v).Q_v[0, 0] / s.Q_v[0, 0]), s.with_(Q_v=s.Q_v).name
         (16.0, 'vehicle')
         """
-        import dataclasses
 
         return dataclasses.replace(self, **changes)
 

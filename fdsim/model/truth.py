@@ -32,8 +32,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fdsim import tolerances as tol
-from fdsim.model.checks import as_float, as_matrix, as_set, as_vector, check_covariance, check_keys
 from fdsim.errors import ScenarioError
+from fdsim.model.checks import as_float, as_matrix, as_set, as_vector, check_covariance, check_keys, suggest
 from fdsim.sets.zonotope import Zonotope
 
 #: The uncertainty parameters a truth may change, with the dimension they live in.
@@ -157,7 +157,6 @@ def parse_truth_option(text: str, option: str = "--truth") -> tuple[str, object]
     if not eq or not key or not value.strip():
         raise ScenarioError(f"{option} must be KEY=VALUE (e.g. Q_v_scale=4), got {text!r}")
     if key not in TRUTH_KEYS:
-        from fdsim.model.checks import suggest
 
         raise ScenarioError(f"{option} key must be one of {', '.join(TRUTH_KEYS)}, got {key!r}{suggest(key, TRUTH_KEYS)}")
     try:

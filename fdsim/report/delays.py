@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from fdsim.analysis.transient import scenario_delay_mdf
 from fdsim.errors import ScenarioError
 from fdsim.study.io import write_csv
 
@@ -24,14 +25,13 @@ def parse_delays(text) -> int:
 def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None):
     """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf`` in ``figure_dir``,
     default ``out``); returns the table."""
-    from fdsim.analysis.transient import scenario_delay_mdf
 
     table = scenario_delay_mdf(sc, analysis, delays)
     frame = table.to_frame()
     write_csv(Path(out) / "mdf_delay.csv", frame)
     if figure:
-        from fdsim.report.figures import save_figure
-        from fdsim.report.transient_figures import figure_delay_mdf
+        from fdsim.report.figures import save_figure  # deferred: matplotlib, only when the figure is drawn
+        from fdsim.report.transient_figures import figure_delay_mdf  # deferred: matplotlib, as above
 
         fdir = Path(out) if figure_dir is None else Path(figure_dir)
         fdir.mkdir(parents=True, exist_ok=True)

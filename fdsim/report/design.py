@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from fdsim.analysis.design import design_gain, designed_scenario
 from fdsim.study.io import atomic_write_text, write_csv
 
 
 def write_design(sc, out: Path, opts=None):
     """Design a gain for ``sc`` and write ``<name>_designed.toml``, ``design.csv``
     and ``design_starts.csv`` in ``out``; returns (result, the designed file's path)."""
-    from fdsim.analysis.design import design_gain, designed_scenario
 
     res = design_gain(sc, opts)
     out = Path(out)

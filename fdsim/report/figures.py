@@ -45,8 +45,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
 from fdsim._format import percent
-from fdsim.study.io import atomic_write_bytes
 from fdsim.sets.zonotope import Zonotope
+from fdsim.errors import FdsimError
+from fdsim.study.io import atomic_write_bytes
 
 __all__ = [
     "OKABE_ITO", "COLORS", "METHOD_COLORS", "DISTURBANCE_COLORS", "FAULT_COLORS", "STYLE", "DPI",
@@ -100,7 +101,7 @@ STYLE = {
 # ------------------------------------------------------------------ helpers
 def _axes(ax):
     if ax is None:
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # deferred: matplotlib.pyplot picks its backend on first use
 
         ax = plt.gca()
     return ax
@@ -818,8 +819,11 @@ _METADATA = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer"
 
 
 def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list[Path]:
-    """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically."""
+    """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically;
+    ``name`` is a plain file name (one that would leave ``out_dir`` is refused)."""
     out_dir = Path(out_dir)
+    if not isinstance(name, str) or not name or name in (".", "..") or Path(name).name != name or "\\" in name:
+        raise FdsimError(f"name must be a plain file name inside {out_dir}, got {name!r}")
     paths = []
     with rc_context(STYLE):
         # Lay the figure out once, at the output resolution, and keep that layout

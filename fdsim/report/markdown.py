@@ -13,11 +13,11 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
 from fdsim._format import number, percent
-from fdsim.study.io import atomic_write_text
 from fdsim.methods.claim import claim_summary, render_claim
-from fdsim.stats import interval_level, interval_words
+from fdsim.stats import combine, interval_level, interval_words
+from fdsim.study.io import atomic_write_text
+from fdsim.study.provenance import file_sha256, provenance, system_sha256
 from fdsim.tolerances import RATIO_SPREAD_RTOL
 
 #: ``[text](target)`` and ``![alt](target)``, with an optional title.
@@ -370,7 +370,6 @@ def verdicts(r: ScenarioResults) -> dict:
     d = r.study.detection
     dh = d[(d["method"] == "hybrid") & d["verdict"].isin(["holds", "violated", "inconclusive"])] if len(d) else d
     claim = r.comparison.claim if r.comparison is not None else None
-    from fdsim.stats import combine
 
     return {"fa_verdict": combine(*h["verdict"]).value if len(h) else None,
             "max_ci_high": float(h["ci_high"].max()) if len(h) else None,
@@ -418,7 +417,6 @@ def render_report(results: list[ScenarioResults], report_dir: Path, *, command: 
 
 def provenance_section(results: list[ScenarioResults], command: str) -> str:
     """Versions, the command line, and each scenario's SHA-256 and seed."""
-    from fdsim.study.provenance import provenance, system_sha256
 
     p = provenance(command=command)
     lines = ["## Provenance", "",
@@ -430,7 +428,6 @@ def provenance_section(results: list[ScenarioResults], command: str) -> str:
         sc = r.scenario
         sha = ""
         if getattr(sc, "path", None) is not None:
-            from fdsim.study.provenance import file_sha256
 
             sha = file_sha256(sc.path)
         rows.append({"scenario": sc.name, "file": sc.path.name if sc.path is not None else "(in code)",

@@ -21,10 +21,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from fdsim.study.io import shown, write_csv
-from fdsim.report.tables import write_mdf
 from fdsim.errors import FdsimError
-from fdsim.simulation.engine import FaultInjection, make_plan, simulate_block
+from fdsim.methods.compare import cached_bounded_analysis
+from fdsim.methods.registry import DETECTOR_BUILDERS
+from fdsim.model.config import config_from_kwargs
+from fdsim.report.tables import write_mdf
+from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
+from fdsim.stats import steady_rate
+from fdsim.study.core import build_detectors, config_seed, options_from_scenario
+from fdsim.study.files import check_study_tables
+from fdsim.study.io import shown, write_csv
+from fdsim.study import pipeline as study_pipeline
+from fdsim.study.provenance import command_line
+from fdsim.study.result import RUN_FILES
 from fdsim.tolerances import MDF_RTOL
 
 #: Result files of ``fdsim run`` that the figures read.
@@ -48,7 +57,6 @@ def log(msg: str) -> None:
 
 def available_methods(requested) -> tuple[str, ...]:
     """``requested`` restricted to the methods a study can run."""
-    from fdsim.methods.registry import DETECTOR_BUILDERS
 
     return tuple(m for m in requested if m == "hybrid" or m in DETECTOR_BUILDERS)
 
@@ -57,7 +65,6 @@ def available_methods(requested) -> tuple[str, ...]:
 def trajectory_seed(seed: int, label: str, scale: float, disturbance: str) -> np.random.SeedSequence:
     """The seed sequence of the figure trajectory for fault ``label`` at ``scale``
     times its MDF under ``disturbance``."""
-    from fdsim.study.core import config_seed
 
     return np.random.SeedSequence(config_seed(seed, "figure", label, f"{scale:g}", disturbance))
 
@@ -81,7 +88,7 @@ def fault_trajectory(sc, analysis, fault, *, scale: float = 1.0, seed: int | Non
 
 def decision_traces(detectors, r: np.ndarray, true_label: str, onset: int):
     """Detection and isolation decisions of each detector along ``r`` (K, n_y)."""
-    from fdsim.report.figures import DecisionTrace
+    from fdsim.report.figures import DecisionTrace  # deferred: matplotlib, only when figures are drawn
 
     pts = np.ascontiguousarray(r.T)
     out = []
@@ -94,7 +101,6 @@ def decision_traces(detectors, r: np.ndarray, true_label: str, onset: int):
 
 def fdi_detectors(sc, analysis, methods=("hybrid", "bounded")):
     """The hybrid detector and, when fdsim.methods.compare is available, the bounded one."""
-    from fdsim.study.core import build_detectors, options_from_scenario
 
     use = available_methods(methods)
     opts = options_from_scenario(sc, methods=use)
@@ -117,11 +123,6 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     ``power.csv`` (``rate``, ``ci_low``, ``ci_high``, ``level``) plus ``mdf``
     (the method's own MDF); ``magnitude_mdf`` is in units of that MDF.  Empty when ``power`` has no such method.
     """
-    from fdsim.methods.compare import cached_bounded_analysis
-    from fdsim.methods.registry import build_detectors
-    from fdsim.simulation.engine import run
-    from fdsim.stats import steady_rate
-    from fdsim.study.core import config_seed, options_from_scenario
 
     cols = ["method", "disturbance", "fault", "magnitude_mdf", "magnitude", "mdf", "alarms", "runs", "rate", "ci_low",
             "ci_high", "level"]
@@ -205,7 +206,7 @@ def check_mdf_file(path: Path, analysis) -> None:
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
                  disturbance: str = "uniform", seed: int | None = None) -> list[FigureFile]:
     """Draw and write every figure of one scenario; returns what was written."""
-    from fdsim.report import figures as pl
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
 
     s = sc.simulation
     summary = tables.get("summary", {}) or {}
@@ -288,7 +289,6 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
     tables = None if recompute else read_study_tables(out)
     reason = "recomputing as asked" if recompute else f"results missing in {shown(out)}"
     if tables is not None:
-        from fdsim.study.files import check_study_tables
 
         check_study_tables(sc, out, tables)
         have = tables["summary"].get("runs")
@@ -303,17 +303,13 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
             log(f"{sc.name}: using the results in {out} ({have} runs per configuration; --runs N or "
                 f"--recompute to change)")
     if tables is None:
-        from fdsim.model.config import config_from_kwargs
-        from fdsim.study.pipeline import run
-        from fdsim.study.provenance import command_line
 
         cfg = config_from_kwargs(sc.config, runs=runs, jobs=jobs, power_runs=power_runs, estimator="mc",
                                  methods=available_methods(sc.comparison.methods))
         log(f"{sc.name}: running the Monte Carlo study ({cfg.runs} runs x {cfg.steps} steps, "
             f"{', '.join(cfg.methods)}; {reason})")
-        res = run(sc, cfg, analysis=analysis, progress=progress, command=command_line())
+        res = study_pipeline.run(sc, cfg, analysis=analysis, progress=progress, command=command_line())
         # The whole run set is written again (the comparison with it), as by fdsim run.
-        from fdsim.study.result import RUN_FILES
 
         for name in RUN_FILES:
             (out / name).unlink(missing_ok=True)

@@ -15,11 +15,23 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from fdsim.errors import ScenarioError
-from fdsim.study.io import shown
+from fdsim import __version__
+from fdsim.analysis.core import analyse_scenario
+from fdsim.errors import FdsimError, Interrupted, ScenarioError
+from fdsim.model.config import FIELDS, config_from_kwargs
+from fdsim.model.scenario import load_scenario
+from fdsim.model.shipped import resolve_scenario, shipped_scenarios
+from fdsim.report.delays import delay_note, write_delay_mdf
+from fdsim.report.design import write_design
+from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
+from fdsim.report.pipeline import available_methods, draw_figures, own_mdf_power
 from fdsim.report.tables import write_mdf
+from fdsim.simulation.engine import DISTURBANCES
+from fdsim.study.io import result_sets, shown, write_csv
+from fdsim.study.pipeline import run
 
 #: The shipped scenarios (see :mod:`fdsim.model.shipped`).
 DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
@@ -40,7 +52,6 @@ def log(msg: str, t0: float | None = None) -> None:
 def scenario_paths(arg: str | None) -> list[Path]:
     """The scenario files named (comma-separated paths or shipped names), or
     every shipped scenario."""
-    from fdsim.model.shipped import resolve_scenario, shipped_scenarios
 
     if arg is not None:                        # "" is refused, not read as "the shipped ones"
         paths = []
@@ -58,9 +69,6 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
     how it differs from the scenario file's: the scenario's own settings under every
     disturbance model and with every available method, at most :data:`DEFAULT_RUNS`
     runs per configuration unless ``runs`` says otherwise."""
-    from fdsim.model.config import config_from_kwargs
-    from fdsim.report.pipeline import available_methods
-    from fdsim.simulation.engine import DISTURBANCES
 
     own = sc.config
     notes = []
@@ -95,11 +103,6 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     :class:`fdsim.report.markdown.ScenarioResults`.
     """
     t0 = time.perf_counter() if t0 is None else t0
-    from fdsim.analysis.core import analyse_scenario
-    from fdsim.report.delays import delay_note, write_delay_mdf
-    from fdsim.report.markdown import ScenarioResults
-    from fdsim.report.pipeline import draw_figures
-    from fdsim.study.pipeline import run
 
     start = time.perf_counter()
     cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
@@ -118,8 +121,6 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     res.write_into(out)
     tables = {"per_step": res.per_step, "power": res.power, "summary": res.study.summary(), "power_own_mdf": None}
     if len(res.power):
-        from fdsim.study.io import write_csv
-        from fdsim.report.pipeline import own_mdf_power
 
         log(f"{sc.name}: power curves at each method's own MDF", t0)
         own = own_mdf_power(sc, an, res.power, jobs=jobs)
@@ -155,15 +156,9 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
     >>> path.name                                     # doctest: +SKIP
     'REPORT.md'
     """
-    from fdsim.errors import FdsimError, Interrupted
-    from fdsim.study.io import result_sets
-    from fdsim.report.markdown import render_report, write_report
-    from fdsim.model.scenario import load_scenario
 
     t0 = time.perf_counter()
-    from dataclasses import replace
 
-    from fdsim.model.config import FIELDS
 
     changes = {}
     if alpha is not None:
@@ -194,7 +189,6 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         if bad:
             raise FdsimError(f"{shown(report)} links to missing files: {', '.join(bad)}")
         if design:
-            from fdsim.report.design import write_design
 
             for sc in loaded:
                 t1 = time.perf_counter()
@@ -206,14 +200,12 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
 
 
 def _version() -> str:
-    from fdsim import __version__
 
     return __version__
 
 
 def summary_rows(results) -> list[dict]:
     """One summary dict per scenario result (verdicts, runs, figures, seconds)."""
-    from fdsim.report.markdown import verdicts
 
     rows = []
     for r in results:

@@ -17,6 +17,7 @@ from typing import Any
 import pandas as pd
 
 from fdsim._format import format_table
+from fdsim.methods.paired import format_comparison
 from fdsim.stats import interval_words
 
 __all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "render_validation", "clip",
@@ -258,7 +259,6 @@ def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: 
     if verbose:
         tables = summary_tables(res.study)
         if res.comparison is not None:
-            from fdsim.methods.paired import format_comparison
 
             tables += "\n\n" + format_comparison(res.comparison)
     size = f"{cfg.runs} runs" if cfg.max_runs is None else f"{cfg.runs} to {cfg.max_runs} runs (auto)"

@@ -34,7 +34,7 @@ class DelayArtists:
 
 def _axes(ax):
     if ax is None:
-        import matplotlib.pyplot as plt
+        import matplotlib.pyplot as plt  # deferred: matplotlib.pyplot picks its backend on first use
 
         ax = plt.gca()
     return ax

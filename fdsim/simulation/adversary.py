@@ -41,9 +41,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
+from scipy.optimize import lsq_linear
 
 from fdsim import tolerances as tol
 from fdsim.analysis.coverage import GaussianPolytope, min_vertex_coverage, screening_rule
+from fdsim.sets.membership import MembershipOracle
 
 
 def _prepared(analysis) -> GaussianPolytope:
@@ -222,9 +224,7 @@ class _SampledCoverage:
     """
 
     def __init__(self, analysis, p0: np.ndarray, n: int, seed: int, defensive: float = 0.1):
-        from scipy.optimize import lsq_linear
 
-        from fdsim.sets.membership import MembershipOracle
 
         g = analysis.gaussian
         Q = 0.5 * (g.Q + g.Q.T)

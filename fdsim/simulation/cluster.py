@@ -18,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import warnings
 
+from threadpoolctl import threadpool_limits
+
 from fdsim.errors import SimulationError
 
 #: How long to wait for a scheduler to answer, in seconds.
@@ -31,7 +33,7 @@ LOCAL_PROCESSES = False
 
 def _require_distributed():
     try:
-        import distributed
+        import distributed  # deferred: dask, the optional extra fdsim[dask]
     except ModuleNotFoundError:
         raise SimulationError("the Dask backend needs the optional extra: pip install 'fdsim[dask]'") from None
     return distributed
@@ -39,7 +41,6 @@ def _require_distributed():
 
 def _run_block(fn, *args):
     """One block on a worker, its BLAS on one thread (the worker's threads are the parallelism)."""
-    from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
         return fn(*args)

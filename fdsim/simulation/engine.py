@@ -44,13 +44,18 @@ import zlib
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass
+from math import comb
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from fdsim import _jit
+from fdsim import tolerances as tol
+from fdsim.analysis.transient import bounded_residual_sets
 from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
 from fdsim.simulation.adversary import faulty_target, healthy_target
+from fdsim.simulation.budget import check_run_memory, run_memory
 from fdsim.tolerances import BURN_IN_RTOL
 
 #: Runs per block: the unit of randomness.  Changing it changes the numbers.
@@ -195,9 +200,7 @@ def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray, init
 
 
 def _coverage_affordable(R) -> bool:
-    from math import comb
 
-    from fdsim import tolerances as tol
     m = R.compact().n_generators
     return 2 * comb(m, R.dim - 1) <= tol.ADVERSARY_MAX_FACETS
 
@@ -308,7 +311,6 @@ def make_plan(
             signs, w_init = _worst_case_tables(model, analysis, steps, dirs, init_set)
         elif fault is None:
             if init == "given":
-                from fdsim.analysis.transient import bounded_residual_sets
 
                 dirs = worst_case_directions(bounded_residual_sets(model, initial.E0, steps)[-1])
             else:
@@ -618,7 +620,6 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
         raise SimulationError(f"jobs must be >= 1, got {jobs}")
-    from fdsim.simulation.budget import check_run_memory, run_memory
 
     need = run_memory(steps=plan.steps, onset=plan.onset, n_x=plan.n_x, n_y=plan.n_y, p_draws=plan.p_b + plan.p_g,
                       n_labels=max((len(d.labels) for d in detectors), default=0), n_vertices=plan.n_vertices,
@@ -644,10 +645,9 @@ def map_blocks(fn, blocks, jobs: int, on_result, client=None) -> None:
     calling thread as blocks complete, so it needs no lock.  Ctrl-C cancels the
     blocks not started."""
     if client is not None:
-        from fdsim.simulation.cluster import map_blocks_dask
+        from fdsim.simulation.cluster import map_blocks_dask  # deferred: dask, the optional extra fdsim[dask]
 
         return map_blocks_dask(fn, blocks, client, on_result)
-    from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
         if jobs == 1 or len(blocks) == 1:

@@ -89,11 +89,23 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import pandas as pd
 from scipy import stats as _st
 from scipy.special import logsumexp
 
+from fdsim._format import json_value
 from fdsim.errors import SimulationError, TooManyFacetsError
-from fdsim.simulation.engine import SimulationPlan, _draw_bounded, block_seeds, map_blocks
+from fdsim.simulation.detectors import SetDetector
+from fdsim.simulation.engine import (
+    FaultInjection,
+    SimulationPlan,
+    _draw_bounded,
+    block_seeds,
+    config_seed,
+    fault_transient,
+    make_plan,
+    map_blocks,
+)
 from fdsim.stats import Verdict, verdict_of
 from fdsim.tolerances import TRANSIENT_RTOL
 
@@ -646,7 +658,6 @@ class RareStudyResult:
     @property
     def miss_table(self):
         """The miss estimates as a DataFrame with the columns ``MISS_COLUMNS``."""
-        import pandas as pd
 
         rows = []
         for e in self.misses:
@@ -660,7 +671,6 @@ class RareStudyResult:
     @property
     def table(self):
         """The estimates as a DataFrame with the columns ``TABLE_COLUMNS``."""
-        import pandas as pd
 
         rows = []
         for e in self.estimates:
@@ -679,7 +689,6 @@ class RareStudyResult:
 
     def summary(self) -> dict:
         """The JSON-ready summary: options, estimates and verdict counts."""
-        from fdsim._format import json_value
 
         o = self.options
         recs = [{k: json_value(v) for k, v in r.items()} for r in self.table.to_dict("records")]
@@ -713,8 +722,6 @@ def rare_study(sc, analysis, opts, *, client=None, progress=None, interval: str 
     (and a full-dimensional ``R_g``) also the miss rate of every simulable fault at
     its MDF per model, seed ``config_seed(seed, "is", "miss", fault, model)``.
     ``progress(label, done, total)``.  The verdict bound is ``analysis.alpha``."""
-    from fdsim.simulation.detectors import SetDetector
-    from fdsim.simulation.engine import FaultInjection, config_seed, fault_transient, make_plan
 
     if opts.init != "stationary" or opts.mode != "error":
         raise SimulationError(f"--estimator is needs init = stationary and mode = error, got init {opts.init!r}, "

@@ -26,6 +26,7 @@ from filterpy.kalman import KalmanFilter
 from scipy.linalg import lapack
 
 from fdsim.errors import SimulationError
+from fdsim.simulation.engine import _sqrt_factor
 
 
 def noise_factor(Q: np.ndarray) -> np.ndarray:
@@ -92,7 +93,6 @@ def reference_residuals(plan, draws: np.ndarray, e0: np.ndarray) -> np.ndarray:
     The normals become noise through the engine's square roots of ``Q_w`` and
     ``Q_v`` (the convention the draws were made in).
     """
-    from fdsim.simulation.engine import _sqrt_factor
 
     m = plan.model
     Sw, Sv = _sqrt_factor(m.Q_w), _sqrt_factor(m.Q_v)

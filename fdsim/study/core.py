@@ -26,22 +26,40 @@ the detectors keep the nominal sets.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 
 from fdsim._format import json_value
-from fdsim.errors import SimulationError
-from fdsim.study.io import write_csv, write_json
-from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
-from fdsim.simulation.engine import (DISTURBANCES, INITS, MODES, FaultInjection, config_seed,  # noqa: F401
-                                    fault_transient, make_plan, run)
-from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS  # noqa: F401  (re-exported)
-from fdsim.stats import (Looks, Verdict, check_rate, clopper_pearson, combine, delay_summary, isolation_summary,
-                         per_step_table, worst_vertex)
 from fdsim.analysis.core import simulation_analysis
+from fdsim.analysis.transient import per_step_hybrid
+from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
 from fdsim.model.config import StudyConfig, config_from_kwargs
+from fdsim.simulation.engine import (  # noqa: F401
+    DISTURBANCES,
+    INITS,
+    MODES,
+    FaultInjection,
+    config_seed,
+    fault_transient,
+    make_plan,
+    run,
+)
+from fdsim.stats import (  # noqa: F401  (re-exported)
+    AUTO_FIRST_RUNS,
+    AUTO_MAX_RUNS,
+    Looks,
+    Verdict,
+    check_rate,
+    clopper_pearson,
+    combine,
+    delay_summary,
+    isolation_summary,
+    per_step_table,
+    worst_vertex,
+)
+from fdsim.study.io import write_csv, write_json
 from fdsim.tolerances import TRANSIENT_RTOL
 
 ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Theorem 5.2 bounds the "
@@ -176,7 +194,6 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     initial = sc.initial if opts.init == "given" else None
     if detectors is None and initial is not None:
         # A run from a given initial law: the hybrid detector uses R_k at step k (fdsim.analysis.transient).
-        from fdsim.analysis.transient import per_step_hybrid
 
         dets = per_step_hybrid(dets, analysis, initial, opts.steps)
     alpha = sc.alpha

@@ -74,7 +74,7 @@ def check_summary(path: Path, summary, sc) -> None:
 
 def check_per_step(path: Path, frame, summary, sc) -> None:
     """Every configuration of the summary has the rows k = 1..K, once each."""
-    import numpy as np
+    import numpy as np  # deferred: the command line loads this module before any numerical one
 
     check_columns(path, frame, "per_step.csv")
     K, runs = summary["steps"], summary["runs"]
@@ -120,7 +120,7 @@ def check_per_step(path: Path, frame, summary, sc) -> None:
 def check_power(path: Path, frame, sc) -> None:
     """``power.csv`` (if present and non-empty) has the expected columns, the scenario's faults,
     finite numbers, rates in [0, 1] and runs >= 1; raises :class:`DamagedResults` otherwise."""
-    import numpy as np
+    import numpy as np  # deferred: the command line loads this module before any numerical one
 
     if frame is None or len(frame) == 0:
         return

@@ -71,6 +71,86 @@ FIGURE_FILES = ("figures",)
 STAGE_PREFIX = ".fdsim-stage-"
 
 
+#: In every result folder fdsim writes, the list of the files it wrote there (one
+#: relative path a line).  What is listed, fdsim may replace; what is not, it refuses
+#: to delete.  The same file in a base folder lists the file entries (``REPORT.md``).
+MANIFEST = ".fdsim-manifest"
+#: Files that fdsim writes, for result folders of versions before the manifest.
+_KNOWN = ("*.csv", "summary.json", "*.toml", "*.json", "figures/*.png", "figures/*.pdf", "design/*", "REPORT.md")
+
+
+class NotOurs(FdsimError):
+    """A path where fdsim would write holds something fdsim did not write."""
+
+
+def _read_manifest(folder: Path) -> set[str] | None:
+    try:
+        text = (folder / MANIFEST).read_text(encoding="utf-8")
+    except (FileNotFoundError, NotADirectoryError):
+        return None
+    return {line for line in text.splitlines() if line}
+
+
+def _files_below(folder: Path) -> list[str]:
+    out = []
+    for root, dirs, files in os.walk(folder):
+        rel = Path(root).relative_to(folder)
+        dirs[:] = [d for d in dirs if not d.startswith(".")]
+        out += [(rel / f).as_posix() for f in files if not f.startswith(".")]
+        if not files and not dirs and rel != Path("."):
+            out.append(rel.as_posix() + "/")           # an empty folder
+    return sorted(out)
+
+
+def _owned(folder: Path, rel: str, manifest: set[str] | None) -> bool:
+    """Whether fdsim wrote ``folder/rel``: listed in the manifest, or (a folder of an
+    earlier version, without one) of a name fdsim writes.  An empty folder loses nothing."""
+    if rel.endswith("/"):
+        return True
+    if manifest is not None:
+        return rel in manifest
+    return any(fnmatch.fnmatchcase(rel, p) for p in _KNOWN)
+
+
+def _refuse(path: Path, what: str) -> None:
+    raise NotOurs(f"{shown(path)} {what}, which fdsim did not write; refusing to replace it (move it away or "
+                  f"choose another --out)")
+
+
+def check_replaceable(base: Path, name: str, carry: tuple[str, ...] | None) -> None:
+    """Refuse to write the entry ``base/name`` over anything fdsim did not write: a
+    file where a result folder goes (or the reverse), or, in a result folder, a file
+    that the new set would remove (``carry``: the patterns the new set replaces;
+    ``None``: everything)."""
+    target = base / name
+    if not (target.exists() or target.is_symlink()):
+        return
+    if Path(name).suffix:                                   # a file entry, e.g. REPORT.md
+        if target.is_dir() and not target.is_symlink():
+            _refuse(target, "is a folder")
+        listed = _read_manifest(base)
+        if listed is not None and name in listed:
+            return
+        if listed is None and name == "REPORT.md" and target.is_file():
+            with open(target, "rb") as fh:
+                if fh.read(64).startswith(b"# "):
+                    return
+        _refuse(target, "is a file")
+    if target.is_symlink() or not target.is_dir():
+        _refuse(target, "is a file, not a result folder")
+    manifest = _read_manifest(target)
+    for rel in _files_below(target):
+        gone = carry is None or _matches(rel.rstrip("/"), carry)
+        if gone and not _owned(target, rel, manifest):
+            _refuse(target / rel, "is in the result folder")
+
+
+def _write_manifest(stage_dir: Path, foreign: set[str]) -> None:
+    """List what fdsim wrote in ``stage_dir``: every file but the carried ``foreign`` ones."""
+    files = [f for f in _files_below(stage_dir) if f not in foreign and not f.endswith("/")]
+    atomic_write_text(stage_dir / MANIFEST, "".join(f + "\n" for f in files))
+
+
 def shown(path) -> Path:
     """The path a staged result file will have once its set is swapped in: the
     one to name in messages."""
@@ -131,9 +211,12 @@ def _matches(rel: str, patterns) -> bool:
     return any(fnmatch.fnmatchcase(rel, p) or fnmatch.fnmatchcase(top, p) for p in patterns)
 
 
-def _carry_over(old: Path, new: Path, replaces) -> None:
+def _carry_over(old: Path, new: Path, replaces) -> set[str]:
     """Hard-link (or copy) the files of ``old`` into ``new``, except those the
-    new set replaces and temporary files of an interrupted write."""
+    new set replaces and temporary files of an interrupted write.  Returns the
+    carried files that fdsim did not write (they stay off the new manifest)."""
+    manifest = _read_manifest(old)
+    foreign = set()
     for root, dirs, files in os.walk(old):
         rel_root = Path(root).relative_to(old)
         dirs[:] = [d for d in dirs if not d.startswith(".") and not _matches((rel_root / d).as_posix(), replaces)]
@@ -146,6 +229,9 @@ def _carry_over(old: Path, new: Path, replaces) -> None:
                 os.link(Path(root) / f, new / rel)
             except OSError:
                 shutil.copy2(Path(root) / f, new / rel)
+            if not _owned(old, rel, manifest):
+                foreign.add(rel)
+    return foreign
 
 
 def _libc_renameat2():
@@ -198,7 +284,7 @@ def _commit(stage: Path, base: Path, names) -> None:
     one), signals held back.  If anything fails, or a signal has arrived at any
     point of the command, every step is undone: the old sets stay.  Once done, a
     signal no longer interrupts (the results are complete)."""
-    from fdsim import _signals
+    from fdsim import _signals  # deferred: the command line loads this module before any numerical one
 
     with _signals.deferred() as pending:
         if pending():
@@ -268,13 +354,24 @@ def result_sets(base: Path, names, carry: dict | None = None):
             # a staging folder of a killed command; harmless, and ours while locked
             if any((leftover / n).exists() for n in names):
                 _remove(leftover)
+        for name in names:
+            c = (carry or {}).get(name)
+            check_replaceable(base, name, None if c is None else tuple(c))
         stage = Path(tempfile.mkdtemp(prefix=STAGE_PREFIX, dir=base))
+        foreign: dict[str, set[str]] = {}
         for name, replaces in (carry or {}).items():
             old = base / name
             if old.is_dir():
-                _carry_over(old, stage / name, tuple(replaces))
+                foreign[name] = _carry_over(old, stage / name, tuple(replaces))
         yield stage
+        for name in names:
+            if (stage / name).is_dir() and not (stage / name).is_symlink():
+                _write_manifest(stage / name, foreign.get(name, set()))
+        files = [n for n in names if (stage / n).is_file()]
         _commit(stage, base, names)
+        if files:
+            listed = _read_manifest(base) or set()
+            atomic_write_text(base / MANIFEST, "".join(f + "\n" for f in sorted(listed | set(files))))
         stage = None
     except BaseException:
         if stage is not None:
@@ -333,7 +430,7 @@ def write_json(path: Path, obj) -> None:
 
 
 def _default(o):
-    import numpy as np
+    import numpy as np  # deferred: the command line loads this module before any numerical one
 
     if isinstance(o, np.generic):
         return o.item()

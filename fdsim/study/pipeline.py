@@ -23,9 +23,16 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from fdsim.analysis.core import analyse_scenario
 from fdsim.errors import Interrupted, SimulationError
+from fdsim.methods.paired import run_comparison
 from fdsim.model.config import StudyConfig, config_from_kwargs
 from fdsim.model.scenario import Scenario, as_scenario  # noqa: F401  (re-exported)
+from fdsim.model.truth import Truth, truth_from_table
+from fdsim.simulation.rare import rare_study
+from fdsim.study.core import run_study
+from fdsim.study.progress import ProgressBar, study_runs
+from fdsim.study.provenance import provenance
 from fdsim.study.result import Validation
 
 __all__ = ["run", "validate", "as_scenario", "scenario_for", "truth_of"]
@@ -41,7 +48,6 @@ def scenario_for(sc: Scenario, config: StudyConfig) -> Scenario:
 def truth_of(value: Any, model) -> Any:
     """A :class:`~fdsim.model.truth.Truth` from ``value``: a Truth, or a mapping of the
     keys of ``[truth]`` and ``--truth`` (``{"Q_v_scale": 16}``), checked against ``model``."""
-    from fdsim.model.truth import Truth, truth_from_table
 
     if value is None or isinstance(value, Truth):
         return value
@@ -54,7 +60,7 @@ def truth_of(value: Any, model) -> Any:
 def _client(config: StudyConfig):
     if config.scheduler is None:
         return contextlib.nullcontext(None)
-    from fdsim.simulation.cluster import dask_client
+    from fdsim.simulation.cluster import dask_client  # deferred: dask, the optional extra fdsim[dask]
 
     local = config.scheduler == "local"
     return dask_client(local=local, scheduler=None if local else config.scheduler, workers=config.jobs)
@@ -94,9 +100,6 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
     >>> res.verdicts.loc[0, ["check", "method", "disturbance"]].tolist()
     ['false alarm <= alpha', 'hybrid', 'uniform']
     """
-    from fdsim.analysis.core import analyse_scenario
-    from fdsim.study.progress import ProgressBar, study_runs
-    from fdsim.study.provenance import provenance
 
     sc = as_scenario(source)
     cfg = (config or sc.config).check()
@@ -123,15 +126,12 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
     with (contextlib.nullcontext(client) if client is not None else _client(cfg)) as cl, bar as prog:
         try:
             if cfg.estimator == "is":
-                from fdsim.simulation.rare import rare_study
 
                 rare = rare_study(sc, an, cfg, client=cl, progress=prog)
             else:
-                from fdsim.study.core import run_study
 
                 study = run_study(sc, an, cfg, progress=prog, client=cl)
                 if cfg.compare:
-                    from fdsim.methods.paired import run_comparison
 
                     comparison = run_comparison(sc, an, cfg, progress=prog)
         except KeyboardInterrupt:

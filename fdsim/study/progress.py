@@ -69,7 +69,7 @@ class ProgressBar:
 
     def __init__(self, total: int | None = None, *, desc: str = "", enabled: bool | None = True,
                  file: Any = None) -> None:
-        from tqdm.auto import tqdm
+        from tqdm.auto import tqdm  # deferred: tqdm.auto probes for a notebook when first used
 
         self.bar = tqdm(total=total, desc=desc or None, unit="run", unit_scale=True, dynamic_ncols=True,
                         disable=None if enabled is None else not enabled, file=file, leave=False,

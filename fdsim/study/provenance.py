@@ -16,6 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy
+
+from fdsim import __version__, _jit
 
 __all__ = ["provenance", "file_sha256", "system_sha256", "command_line"]
 
@@ -95,9 +98,7 @@ def provenance(*, scenario_path: str | Path | None = None, model: Any = None, se
     >>> sorted(p)
     ['command', 'fdsim', 'numba', 'numpy', 'platform', 'python', 'scenario_sha256', 'scipy', 'seed', 'system_sha256']
     """
-    import scipy
 
-    from fdsim import __version__, _jit
 
     return {
         "fdsim": __version__,

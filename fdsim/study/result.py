@@ -17,6 +17,8 @@ from typing import Any
 
 import pandas as pd
 
+from fdsim.methods.paired import comparison_records
+from fdsim.study.io import output_dir, write_csv, write_json
 
 __all__ = ["Validation", "verdict_table", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
            "EXIT_INCONCLUSIVE"]
@@ -225,7 +227,6 @@ class Validation:
         comparison, its table, ``kappa`` and the paper's claim."""
         doc = (self.rare or self.study).summary()
         if self.comparison is not None:
-            from fdsim.methods.paired import comparison_records
 
             doc["kappa"] = self.config.kappa
             doc["comparison"] = comparison_records(self.comparison.table)
@@ -254,7 +255,6 @@ class Validation:
     def write_into(self, folder: str | Path) -> list[Path]:
         """Write :meth:`files` into ``folder`` (each file atomically); returns the paths.
         The command line calls this inside its staged output folder."""
-        from fdsim.study.io import write_csv, write_json
 
         folder = Path(folder)
         paths = []
@@ -276,7 +276,6 @@ class Validation:
         >>> sorted(p.name for p in res.to_files(tempfile.mkdtemp()))    # doctest: +NORMALIZE_WHITESPACE
         ['confusion.csv', 'detection.csv', 'false_alarm.csv', 'per_step.csv', 'summary.json']
         """
-        from fdsim.study.io import output_dir
 
         out = Path(out)
         with output_dir(out, replaces=RUN_FILES) as stage:

@@ -101,3 +101,33 @@ def test_the_root_holds_only_the_facade_and_the_leaves(root):
     loose = sorted(p.stem for p in PACKAGE.glob("*.py"))
     assert loose == ["__init__", "__main__", "_format", "_jit", "_signals", "choices", "errors", "plot", "stats",
                      "tolerances"]
+
+
+def deferred_imports(package: Path = PACKAGE) -> list[str]:
+    """Imports inside functions, outside the command line, that give no reason
+    (``# deferred: ...`` on the line): each should be at the top of its module."""
+    bad = []
+    for path in sorted(package.rglob("*.py")):
+        rel = path.relative_to(package.parent).as_posix()
+        if rel.startswith("fdsim/cli/") or rel == "fdsim/__init__.py":
+            continue                 # the command line defers its imports so that it starts fast
+        lines = path.read_text(encoding="utf-8").splitlines()
+        for node in ast.walk(ast.parse("\n".join(lines))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for sub in ast.walk(node):
+                    if isinstance(sub, (ast.Import, ast.ImportFrom)) and \
+                            "# deferred: " not in lines[sub.end_lineno - 1]:
+                        bad.append(f"{rel}:{sub.lineno}")
+    return bad
+
+
+def test_every_deferred_import_says_why():
+    assert deferred_imports() == []
+
+
+def test_the_deferral_check_finds_an_import_without_a_reason(tmp_path):
+    pkg = tmp_path / "fdsim"
+    (pkg / "analysis").mkdir(parents=True)
+    (pkg / "analysis" / "x.py").write_text("def f():\n    import scipy\n\n\ndef g():\n"
+                                           "    import matplotlib  # deferred: matplotlib, figures only\n")
+    assert deferred_imports(pkg) == ["fdsim/analysis/x.py:2"]

@@ -108,25 +108,25 @@ def test_the_output_folder_never_leaves_out(tmp_path):
 
 def test_result_sets_commit_several_entries_together(tmp_path):
     base = tmp_path / "r"
-    base.mkdir()
-    (base / "a").mkdir()
-    (base / "a" / "old.txt").write_text("old a")
-    (base / "REPORT.md").write_text("old report")
+    with io.result_sets(base, ["a", "REPORT.md"]) as stage:       # an earlier set fdsim wrote
+        (stage / "a").mkdir()
+        (stage / "a" / "old.txt").write_text("old a")
+        (stage / "REPORT.md").write_text("old report")
     with io.result_sets(base, ["a", "b", "REPORT.md"]) as stage:
         (stage / "a").mkdir()
         (stage / "a" / "new.txt").write_text("new a")
         (stage / "b").mkdir()
         (stage / "REPORT.md").write_text("new report")
         assert (base / "a" / "old.txt").is_file()           # nothing visible before the commit
-    assert sorted(p.name for p in base.iterdir()) == ["REPORT.md", "a", "b"]
-    assert [p.name for p in (base / "a").iterdir()] == ["new.txt"]
+    assert sorted(p.name for p in base.iterdir() if p.name[0] != ".") == ["REPORT.md", "a", "b"]
+    assert [p.name for p in (base / "a").iterdir() if p.name[0] != "."] == ["new.txt"]
     assert (base / "REPORT.md").read_text() == "new report"
     with pytest.raises(RuntimeError):
         with io.result_sets(base, ["a", "REPORT.md"]) as stage:
             (stage / "REPORT.md").write_text("newer")
             raise RuntimeError("fails mid-way")
     assert (base / "REPORT.md").read_text() == "new report"
-    assert sorted(p.name for p in base.iterdir()) == ["REPORT.md", "a", "b"]
+    assert sorted(p.name for p in base.iterdir() if p.name[0] != ".") == ["REPORT.md", "a", "b"]
 
 
 # -- run size --------------------------------------------------------------------
