@@ -22,12 +22,19 @@ __all__ = ["coverage", "power", "mdf", "separation", "save"]
 def _study(res: Any):
     """(name, alpha, per_step, power, options) of a Validation or a StudyResult."""
     study = getattr(res, "study", res)
+    if not hasattr(study, "per_step"):
+        raise SimulationError(f"res must be the result of fdsim.validate (a Monte Carlo study), got "
+                              f"{type(res).__name__}")
     name = getattr(getattr(res, "scenario", None), "name", getattr(study, "scenario", ""))
     return name, study.alpha, study.per_step, study.power, study.options
 
 
 def _analysis(obj: Any):
-    return getattr(obj, "analysis", obj)
+    an = getattr(obj, "analysis", obj)
+    if not hasattr(an, "R") or not hasattr(an, "faults"):
+        raise SimulationError(f"analysis must be the result of fdsim.analyse or fdsim.validate, got "
+                              f"{type(obj).__name__}")
+    return an
 
 
 def _units(obj: Any):

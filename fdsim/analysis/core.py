@@ -18,7 +18,8 @@ from fdsim.analysis.gaussian import (
 )
 from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
 from fdsim.errors import ScenarioError
-from fdsim.model.checks import as_choice, as_float
+from fdsim.model.checks import as_choice, as_float, as_int
+from fdsim.model.config import check_alpha
 from fdsim.model.config import FIELDS
 from fdsim.sets.invariant import MRPIResult, mrpi_outer
 from fdsim.sets.zonotope import Zonotope
@@ -172,9 +173,17 @@ def analyse(
     mrpi_rtol = tol.MRPI_RTOL if mrpi_rtol is None else mrpi_rtol
     mdf_method = "auto" if mdf_method is None else mdf_method
     mrpi_max_terms = tol.MRPI_MAX_TERMS if mrpi_max_terms is None else mrpi_max_terms
-    alpha = as_float(alpha, "alpha", low=0, high=1, low_open=True, high_open=True)
+    if not hasattr(model, "A_cl"):
+        raise ScenarioError(f"model must be a fdsim.System, a Model or a Scenario (fdsim.load_scenario(name) reads "
+                            f"one), got {type(model).__name__} {model!r}"[:300])
+    alpha = check_alpha(alpha, "alpha")
     confidence_set = as_choice(confidence_set, "confidence_set", CONFIDENCE_SETS)
     mdf_method = as_choice(mdf_method, "mdf_method", ("auto", "facets", "lp"))
+    mrpi_rtol = as_float(mrpi_rtol, "mrpi_rtol", low=0, high=1, low_open=True, high_open=True)
+    mrpi_max_terms = as_int(mrpi_max_terms, "mrpi_max_terms", low=1, high=10**7)
+    if max_facets is not None:
+        max_facets = as_int(max_facets, "max_facets", low=1)
+    gaussian_scale = as_float(gaussian_scale, "gaussian_scale", low=0)
     with np.errstate(over="ignore", invalid="ignore"):
         W = bounded_disturbance_set(model)
         _check_finite(W.generators, "the bounded disturbance set E_z W_z + (-L F_z) V_z")

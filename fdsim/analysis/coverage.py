@@ -132,7 +132,9 @@ class GaussianPolytope:
         lam, V = np.linalg.eigh(0.5 * (Q + Q.T))
         if not lam.min(initial=np.inf) > tol.COVERAGE_MIN_EIG_RTOL * max(lam.max(initial=0.0), 1e-300):
             raise FdsimError(
-                f"coverage needs a positive definite covariance; its eigenvalues are {lam.tolist()}")
+                f"the numerical coverage P(x + r_g in R) needs a positive definite residual covariance Q of "
+                f"(10); its eigenvalues are {lam.tolist()} (some output has no Gaussian noise: give it some in "
+                f"gaussian.Q_v, or use confidence_set = 'paper' or 'exact-box')")
         W = (V / np.sqrt(lam)).T
         G = W @ R.generators
         c = W @ (R.center - mu)

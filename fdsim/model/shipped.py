@@ -8,6 +8,7 @@ a path when that file exists, and otherwise the name of a shipped scenario
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from fdsim.errors import ScenarioError
@@ -79,7 +80,12 @@ def resolve_scenario(spec: str | Path) -> Path:
     ...
     fdsim.errors.ScenarioError: cannot read scenario lorry: neither a file nor a shipped scenario (manipulator, vehicle)
     """
+    if not isinstance(spec, (str, os.PathLike)) or not str(spec).strip():
+        raise ScenarioError(f"scenario must be a file path or a shipped name ({', '.join(SHIPPED)}), got "
+                            f"{spec!r}"[:300])
     p = Path(spec)
+    if p.is_dir() and len(p.parts) == 1 and p.name in SHIPPED:
+        return shipped_scenarios()[p.name]     # a folder of results named like it: the shipped scenario wins
     if p.exists() or len(p.parts) != 1 or p.suffix not in ("", ".toml"):
         return p
     stem = p.stem if p.suffix == ".toml" else p.name

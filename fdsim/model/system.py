@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fdsim.errors import ScenarioError
-from fdsim.model.checks import as_matrix, as_vector
+from fdsim.model.checks import as_matrix, as_vector, check_magnitude
 from fdsim.model.linear import Model, make_model
 from fdsim.sets.zonotope import Zonotope
 
@@ -62,6 +62,7 @@ def as_set(value: Any, name: str, dim: int) -> Zonotope:
         r = float(arr)
         if not (np.isfinite(r) and r >= 0):
             raise ScenarioError(f"{name} radius must be finite and >= 0, got {r:g}")
+        check_magnitude(arr, f"{name} radius")
         return Zonotope(np.zeros(dim), np.eye(dim) * r)
     if arr.ndim == 1:
         r = as_vector(arr, f"{name} radii", dim)
@@ -73,7 +74,10 @@ def as_set(value: Any, name: str, dim: int) -> Zonotope:
 
 
 def _cols(value, name: str) -> int:
-    return as_matrix(value, name, (None, None)).shape[1]
+    cols = as_matrix(value, name, (None, None)).shape[1]
+    if cols == 0:
+        raise ScenarioError(f"{name} must have at least one column (the bounded input it maps), got none")
+    return cols
 
 
 @dataclass(frozen=True, eq=False, init=False, repr=False)

@@ -16,6 +16,10 @@ cancels every block still queued or running.
 from __future__ import annotations
 
 import contextlib
+import re
+import socket
+import struct
+import time
 import warnings
 
 from threadpoolctl import threadpool_limits
@@ -69,6 +73,46 @@ def map_blocks_dask(fn, blocks, client, on_result) -> None:
         client.cancel([remote_fn], force=True)
 
 
+#: A Dask message starts with its number of frames (a little-endian uint64): a few.
+MAX_HANDSHAKE_FRAMES = 64
+
+
+def probe_scheduler(address: str, timeout: float) -> None:
+    """Check, within ``timeout`` seconds in all, that ``address`` (``tcp://host:port``)
+    speaks first as a Dask scheduler does: it sends its handshake on connection.
+    A service that stays silent (an HTTP server, a dashboard port) or answers with
+    other bytes is refused by name, instead of hanging the Dask handshake."""
+    m = re.fullmatch(r"tcp://\[?([^\]/]+?)\]?:(\d+)/?", address.strip())
+    if m is None:                     # tls:// (the client speaks first) and in-process addresses: Dask's own check
+        return
+    host, port = m.group(1), int(m.group(2))
+    deadline = time.monotonic() + timeout
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            first = b""
+            while len(first) < 8:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                sock.settimeout(left)
+                chunk = sock.recv(8 - len(first))
+                if not chunk:
+                    break
+                first += chunk
+    except TimeoutError:
+        raise SimulationError(f"--scheduler: {address} accepted the connection but sent no Dask handshake within "
+                              f"{timeout:g} s (is it a dashboard, an HTTP server or another service?)") from None
+    except OSError as exc:
+        raise SimulationError(f"--scheduler: cannot connect to {address!r} ({exc.strerror or exc})") from None
+    if len(first) < 8:
+        raise SimulationError(f"--scheduler: {address} closed the connection without a Dask handshake "
+                              f"(got {first!r})")
+    frames = struct.unpack("<Q", first)[0]
+    if not 1 <= frames <= MAX_HANDSHAKE_FRAMES:
+        raise SimulationError(f"--scheduler: {address} answered with bytes that are not a Dask handshake "
+                              f"({first!r}); is it a Dask scheduler?")
+
+
 @contextlib.contextmanager
 def dask_client(*, local: bool = False, scheduler: str | None = None, workers: int = 2):
     """A Dask client for the command line: ``scheduler`` (``tcp://host:port``) for a
@@ -82,10 +126,12 @@ def dask_client(*, local: bool = False, scheduler: str | None = None, workers: i
         return
     distributed = _require_distributed()
     if scheduler:
+        probe_scheduler(scheduler, CONNECT_TIMEOUT)
         try:
             client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise SimulationError(f"--scheduler: cannot connect to {scheduler!r} ({exc})") from None
+        except (OSError, TimeoutError, ValueError, MemoryError) as exc:
+            raise SimulationError(f"--scheduler: cannot connect to {scheduler!r} ({type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())})"[:300]) from None
         with client:
             yield client
         return

@@ -398,6 +398,8 @@ def output_dir(path: Path, replaces=()):
     an earlier run that this one does not write again are gone afterwards); the
     other files already in ``path`` are carried over.  ``None``: the folder is
     replaced entirely."""
+    if not isinstance(path, (str, os.PathLike)) or not str(path).strip():
+        raise FdsimError(f"out must be a folder path, got {path!r}"[:300])
     path = Path(path)
     carry = None if replaces is None else {path.name: tuple(replaces)}
     with result_sets(path.parent, [path.name], carry) as stage:

@@ -32,7 +32,7 @@ from fdsim.model.truth import Truth, truth_from_table
 from fdsim.simulation.rare import rare_study
 from fdsim.study.core import run_study
 from fdsim.study.progress import ProgressBar, study_runs
-from fdsim.study.provenance import provenance
+from fdsim.study.provenance import provenance, system_sha256
 from fdsim.study.result import Validation
 
 __all__ = ["run", "validate", "as_scenario", "scenario_for", "truth_of"]
@@ -55,6 +55,20 @@ def truth_of(value: Any, model) -> Any:
         raise SimulationError(f"truth must be a Truth or a table of KEY = VALUE (e.g. {{'Q_v_scale': 4}}), "
                               f"got {value!r}"[:300])
     return truth_from_table(dict(value), model, where="truth")
+
+
+def check_analysis(analysis: Any, sc: Scenario) -> None:
+    """Refuse an analysis that was not made for ``sc``: another system, another
+    ``alpha`` or another confidence set would judge the runs against the wrong sets."""
+    if not hasattr(analysis, "R") or not hasattr(analysis, "faults"):
+        raise SimulationError(f"analysis must be a fdsim Analysis (fdsim.analyse), got {type(analysis).__name__}")
+    if analysis.alpha != sc.alpha or analysis.confidence_set != sc.confidence_set:
+        raise SimulationError(f"analysis was made for alpha = {analysis.alpha:g}, confidence set "
+                              f"{analysis.confidence_set!r}; the study asks for alpha = {sc.alpha:g}, "
+                              f"{sc.confidence_set!r} (pass no analysis, or one made with those)")
+    if analysis.model is not sc.model and system_sha256(analysis.model) != system_sha256(sc.model):
+        raise SimulationError("analysis was made for another system than the one validated (its matrices or "
+                              "sets differ); pass no analysis, or fdsim.analyse of this system")
 
 
 def _client(config: StudyConfig):
@@ -104,6 +118,8 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
     sc = as_scenario(source)
     cfg = (config or sc.config).check()
     sc = scenario_for(sc, cfg)
+    if analysis is not None:
+        check_analysis(analysis, sc)
     an = analysis if analysis is not None else analyse_scenario(sc)
     notes = []
     if cfg.truth is not None:
@@ -250,10 +266,8 @@ def validate(
         sc = as_scenario(system)
         base = config or StudyConfig(power=False)
     cfg = config_from_kwargs(
-        base, runs=runs, max_runs=max_runs, seed=seed, disturbances=None if disturbances is None else
-        tuple(disturbances) if not isinstance(disturbances, str) else disturbances, steps=steps, onset=onset,
-        init=init, mode=mode, magnitude=magnitude, level=level,
-        methods=None if methods is None else tuple(methods) if not isinstance(methods, str) else methods,
+        base, runs=runs, max_runs=max_runs, seed=seed, disturbances=disturbances, steps=steps, onset=onset,
+        init=init, mode=mode, magnitude=magnitude, level=level, methods=methods,
         kappa=kappa, power=power, power_runs=power_runs, truth=truth_of(truth, sc.model), estimator=estimator,
         alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler)
     return run(sc, cfg, analysis=analysis, progress=progress)

@@ -277,8 +277,8 @@ class Validation:
         ['confusion.csv', 'detection.csv', 'false_alarm.csv', 'per_step.csv', 'summary.json']
         """
 
-        out = Path(out)
         with output_dir(out, replaces=RUN_FILES) as stage:
+            out = Path(out)
             names = [p.name for p in self.write_into(stage)]
         return [out / n for n in names]
 

@@ -218,3 +218,54 @@ def test_missing_extra_is_a_clear_error(monkeypatch):
     with pytest.raises(SimulationError, match=r"fdsim\[dask\]"):
         with fcluster.dask_client(local=True):
             pass
+
+
+def _fake_service(answer: bytes | None):
+    """A loopback server that accepts and stays silent (``None``) or sends ``answer``."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if answer is not None:
+                conn.sendall(answer)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv, f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+
+
+@pytest.mark.parametrize("answer, match", [
+    (None, "accepted the connection but sent no Dask handshake within 1 s"),
+    (b"HTTP/1.1 400 Bad Request\r\n\r\n", "answered with bytes that are not a Dask handshake"),
+    (b"SSH-2.0-OpenSSH_9.6\r\n", "answered with bytes that are not a Dask handshake"),
+])
+def test_a_service_that_is_not_a_scheduler_is_named_within_the_timeout(tmp_path, capsys, monkeypatch, answer,
+                                                                       match):
+    import time
+
+    monkeypatch.setattr(fcluster, "CONNECT_TIMEOUT", 1.0)
+    srv, address = _fake_service(answer)
+    try:
+        t0 = time.monotonic()
+        code = main(["run", "scenarios/vehicle.toml", "--runs", "20", "--steps", "15", "--out", str(tmp_path / "o"),
+                     "--scheduler", address])
+        took = time.monotonic() - t0
+    finally:
+        srv.close()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and match in err[0] and took < 30
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_probe_passes_a_real_scheduler(threads_client):
+    fcluster.probe_scheduler(threads_client.scheduler.address, 5.0)

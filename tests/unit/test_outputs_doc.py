@@ -51,8 +51,9 @@ def written(tmp_path_factory):
 
 def test_every_file_written_has_a_section(written):
     doc = documented()
-    files = {p.name for p in written.iterdir() if p.is_file()}
+    files = {p.name for p in written.iterdir() if p.is_file() and p.name != ".fdsim-manifest"}
     assert files, "nothing written"
+    assert "## .fdsim-manifest" in DOC.read_text(encoding="utf-8") and (written / ".fdsim-manifest").is_file()
     assert files <= set(doc), f"undocumented files: {sorted(files - set(doc))}"
 
 
