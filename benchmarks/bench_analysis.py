@@ -1,8 +1,10 @@
 """Time to analyse each shipped scenario (a benchmark, not a test): the mRPI
 outer approximation at relative precision 1e-6 plus the MDF of every fault by
-both methods (facet enumeration and zonotope-norm LP).
+both methods (facet enumeration and zonotope-norm LP); then large systems whose
+bounded input has exactly n generators (E_z = 0.01 I, L = 0), the parallelotope
+case (target: n = 300 within 10 s).
 
-    python benchmarks/bench_analysis.py [--repeat 7] [--json]
+    python benchmarks/bench_analysis.py [--repeat 7] [--square 150,300] [--json]
 """
 from __future__ import annotations
 
@@ -20,10 +22,25 @@ from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.model.scenario import load_scenario  # noqa: E402
 
 
+def square_w_system(n: int):
+    """A stable n-state system whose bounded input has exactly n generators and no noise path (L = 0)."""
+    import numpy as np
+
+    from fdsim.model.system import System
+
+    rng = np.random.default_rng(0)
+    M = rng.standard_normal((n, n))
+    A = 0.5 * M / np.max(np.abs(np.linalg.eigvals(M)))
+    return System(A=A, C=np.eye(2, n), L=np.zeros((n, 2)), G=np.eye(n, 1), P=np.eye(2), E_z=0.01 * np.eye(n),
+                  F_z=np.eye(2), W_z=1.0, V_z=0.01, E_g=np.eye(n), F_g=np.eye(2), Q_w=1e-6 * np.eye(n),
+                  Q_v=1e-6 * np.eye(2))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--square", default="150,300", help="state dimensions of the square-W systems")
     a = ap.parse_args(argv)
     out = []
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
@@ -35,6 +52,16 @@ def main(argv=None):
             times.append(time.perf_counter() - t)
         out.append({"scenario": sc.name, "median_seconds": statistics.median(times), "min_seconds": min(times),
                     "mrpi_terms": an.mrpi.terms, "R_generators": an.R.n_generators,
+                    "faults": len(an.faults), "facets": an.facet_count})
+    for n in [int(x) for x in a.square.split(",") if x]:
+        system = square_w_system(n)
+        times = []
+        for _ in range(max(1, a.repeat // 3)):
+            t = time.perf_counter()
+            an = analyse(system, 0.05)
+            times.append(time.perf_counter() - t)
+        out.append({"scenario": f"square W, n = {n}", "median_seconds": statistics.median(times),
+                    "min_seconds": min(times), "mrpi_terms": an.mrpi.terms, "R_generators": an.R.n_generators,
                     "faults": len(an.faults), "facets": an.facet_count})
     if a.json:
         print(json.dumps(out, indent=2))

@@ -4,6 +4,7 @@ Every error fdsim raises on bad input derives from :class:`FdsimError`, and also
 from the matching built-in, so that ``except ValueError`` keeps working.  The
 command line turns these into a one-line message and exit status 2.
 """
+import contextlib
 
 
 class FdsimError(Exception):
@@ -32,3 +33,21 @@ class SimulationError(FdsimError, ValueError):
 
 class Interrupted(FdsimError):
     """The user stopped a command (Ctrl-C); the message says what was completed."""
+
+
+@contextlib.contextmanager
+def step(name: str):
+    """Name the step of a command that an unexpected error comes from: an exception
+    that is not fdsim's own leaves with ``exc.fdsim_step = name`` (the innermost
+    step wins), so that the command line can say what failed where."""
+    try:
+        yield
+    except FdsimError:
+        raise
+    except Exception as exc:
+        if getattr(exc, "fdsim_step", None) is None:
+            try:
+                exc.fdsim_step = name
+            except AttributeError:
+                pass
+        raise

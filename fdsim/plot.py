@@ -93,7 +93,6 @@ def power(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
     """
     name, alpha, _, pw, opts = _study(res)
     if pw is None or not len(pw):
-
         raise SimulationError("the result has no power curve: validate with power=True")
     if ax is not None:
         _fig.plot_power(pw, alpha, ax, method=method)

@@ -17,7 +17,7 @@ from fdsim.analysis.gaussian import (
     steady_state,
 )
 from fdsim.analysis.mdf import FAULT_KINDS, FaultMDF, compute_mdf, difference_facets, fault_direction
-from fdsim.errors import ScenarioError
+from fdsim.errors import ScenarioError, step
 from fdsim.model.checks import as_choice, as_float, as_int
 from fdsim.model.config import check_alpha
 from fdsim.model.config import FIELDS
@@ -99,7 +99,8 @@ def residual_bounded_set(model, mrpi: MRPIResult) -> Zonotope:
 def analyse_scenario(sc, **kw) -> "Analysis":
     """:func:`analyse` with the analysis settings of a scenario."""
     kw.setdefault("mrpi_max_terms", sc.mrpi_max_terms)
-    return analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method, **kw)
+    with step(f"the analysis of {sc.name}"):
+        return analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method, **kw)
 
 
 def _check_finite(value, what: str) -> None:

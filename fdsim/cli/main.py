@@ -26,6 +26,8 @@ def write_mdf(scenario, analysis, out):
     return _write_mdf(scenario, analysis, out)
 
 EXIT_USAGE = 2
+#: An unexpected error inside fdsim: never read as a verdict (1 means "violated").
+EXIT_INTERNAL = 4
 EXIT_INTERRUPTED = 130
 
 
@@ -38,7 +40,10 @@ def format_table(rows: list[dict], columns: list[str]) -> str:
 
 def _out_dir(args, scenario) -> Path:
     """``<--out>/<scenario name>``, never a folder outside ``--out``."""
-    base = Path(args.out) if getattr(args, "out", None) else Path("results")
+    out = getattr(args, "out", None)
+    if out is not None and not out.strip():
+        raise FdsimError("--out must be a folder path, got ''")
+    base = Path(out) if out is not None else Path("results")
     return inside(base, scenario.name)
 
 
@@ -205,6 +210,12 @@ def main(argv=None) -> int:
     shows tracebacks instead."""
     import warnings
 
+    for stream in (sys.stdout, sys.stderr):  # a path or a name the terminal cannot show: escaped, not a crash
+        if hasattr(stream, "reconfigure"):
+            try:
+                stream.reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):
+                pass
     previous = _signals.install()
     show = warnings.showwarning
     warnings.showwarning = _warning_line
@@ -269,6 +280,13 @@ def _main(argv) -> int:
             raise
         print(f"fdsim: interrupted ({_signal_name(exc)}); no result file was written or changed", file=sys.stderr)
         return _signals.exit_code(exc)
+    except Exception as exc:               # a bug, not a verdict: its own status, one line, nothing written
+        if debug:
+            raise
+        where = getattr(exc, "fdsim_step", None) or f"fdsim {getattr(args, 'command', None) or 'command'}"
+        print(f"fdsim: internal error in {where}: {type(exc).__name__}: {_one_line(exc)}; no result file was "
+              f"written or changed (--debug shows the traceback)"[:600], file=sys.stderr)
+        return EXIT_INTERNAL
     if _signals.interrupted():
         # The interruption was swallowed somewhere ("Exception ignored ..."); any
         # result set was refused at its commit, so nothing changed.

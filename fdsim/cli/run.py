@@ -13,6 +13,7 @@ EXIT_CODES_HELP = """exit status:
   1    some verdict is violated: its whole interval lies above alpha
   2    bad input (scenario, option or output folder)
   3    with --strict: none violated, but some verdict is inconclusive
+  4    an internal error (one line says what failed where; --debug shows it)
   130  interrupted
 
 Guaranteed verdicts: the hybrid false-alarm rate at k = K (with the worst

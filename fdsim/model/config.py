@@ -229,7 +229,6 @@ def check_alpha(v, name: str = "alpha") -> float:
 
 
 def _truth(v, name):
-
     if not isinstance(v, Truth):
         raise ScenarioError(f"{name} must be a Truth (made from the model with the scenario), got {v!r}"[:300])
     return v

@@ -328,6 +328,8 @@ def load_scenario(path: str | Path) -> Scenario:
     if len(data) > MAX_FILE_BYTES:
         raise ScenarioError(f"cannot read scenario {path}: larger than {MAX_FILE_BYTES // 2**20} MB, "
                             f"not a scenario file")
+    if data.startswith(b"\xef\xbb\xbf"):              # a UTF-8 byte-order mark, as some editors write
+        data = data[3:]
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -157,7 +157,6 @@ def parse_truth_option(text: str, option: str = "--truth") -> tuple[str, object]
     if not eq or not key or not value.strip():
         raise ScenarioError(f"{option} must be KEY=VALUE (e.g. Q_v_scale=4), got {text!r}")
     if key not in TRUTH_KEYS:
-
         raise ScenarioError(f"{option} key must be one of {', '.join(TRUTH_KEYS)}, got {key!r}{suggest(key, TRUTH_KEYS)}")
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]

@@ -289,7 +289,6 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
     tables = None if recompute else read_study_tables(out)
     reason = "recomputing as asked" if recompute else f"results missing in {shown(out)}"
     if tables is not None:
-
         check_study_tables(sc, out, tables)
         have = tables["summary"].get("runs")
         same_alpha = tables["summary"].get("alpha") in (None, sc.alpha)
@@ -303,7 +302,6 @@ def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: in
             log(f"{sc.name}: using the results in {out} ({have} runs per configuration; --runs N or "
                 f"--recompute to change)")
     if tables is None:
-
         cfg = config_from_kwargs(sc.config, runs=runs, jobs=jobs, power_runs=power_runs, estimator="mc",
                                  methods=available_methods(sc.comparison.methods))
         log(f"{sc.name}: running the Monte Carlo study ({cfg.runs} runs x {cfg.steps} steps, "

@@ -121,7 +121,6 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     res.write_into(out)
     tables = {"per_step": res.per_step, "power": res.power, "summary": res.study.summary(), "power_own_mdf": None}
     if len(res.power):
-
         log(f"{sc.name}: power curves at each method's own MDF", t0)
         own = own_mdf_power(sc, an, res.power, jobs=jobs)
         if len(own):
@@ -189,7 +188,6 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         if bad:
             raise FdsimError(f"{shown(report)} links to missing files: {', '.join(bad)}")
         if design:
-
             for sc in loaded:
                 t1 = time.perf_counter()
                 res, d = write_design(sc, out_base / sc.name / "design")
@@ -200,7 +198,6 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
 
 
 def _version() -> str:
-
     return __version__
 
 

@@ -259,7 +259,6 @@ def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: 
     if verbose:
         tables = summary_tables(res.study)
         if res.comparison is not None:
-
             tables += "\n\n" + format_comparison(res.comparison)
     size = f"{cfg.runs} runs" if cfg.max_runs is None else f"{cfg.runs} to {cfg.max_runs} runs (auto)"
     return render_run_summary(scenario=res.scenario.name, opts=cfg, alpha=res.scenario.alpha,

@@ -337,6 +337,14 @@ def _facets_nd(G):
         ``sum_k |N[j] . g_k|``.
     """
     d, m = G.shape
+    if m == d:
+        # A parallelotope {x : |G^-1 x|_inf <= 1}: its facet normals are the rows of
+        # G^-1, exactly and at the cost of one inverse (the choices of d - 1
+        # generators below would cost d determinants of order d - 1 each).
+        Ginv = np.linalg.inv(G)
+        N = Ginv / np.linalg.norm(Ginv, axis=1)[:, None]
+        if np.all(np.isfinite(N)):
+            return N, _abs_row_sums(N, G)
     k = d - 1
     count = math.comb(m, k)
     index = np.fromiter(

@@ -200,7 +200,6 @@ def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray, init
 
 
 def _coverage_affordable(R) -> bool:
-
     m = R.compact().n_generators
     return 2 * comb(m, R.dim - 1) <= tol.ADVERSARY_MAX_FACETS
 

@@ -24,7 +24,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from fdsim.analysis.core import analyse_scenario
-from fdsim.errors import Interrupted, SimulationError
+from fdsim.errors import Interrupted, SimulationError, step
 from fdsim.methods.paired import run_comparison
 from fdsim.model.config import StudyConfig, config_from_kwargs
 from fdsim.model.scenario import Scenario, as_scenario  # noqa: F401  (re-exported)
@@ -141,15 +141,13 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
     t0 = time.perf_counter()
     with (contextlib.nullcontext(client) if client is not None else _client(cfg)) as cl, bar as prog:
         try:
-            if cfg.estimator == "is":
-
-                rare = rare_study(sc, an, cfg, client=cl, progress=prog)
-            else:
-
-                study = run_study(sc, an, cfg, progress=prog, client=cl)
-                if cfg.compare:
-
-                    comparison = run_comparison(sc, an, cfg, progress=prog)
+            with step(f"the simulation of {sc.name}"):
+                if cfg.estimator == "is":
+                    rare = rare_study(sc, an, cfg, client=cl, progress=prog)
+                else:
+                    study = run_study(sc, an, cfg, progress=prog, client=cl)
+                    if cfg.compare:
+                        comparison = run_comparison(sc, an, cfg, progress=prog)
         except KeyboardInterrupt:
             done = ", ".join(getattr(prog, "done_configs", None) or []) or "none"
             raise Interrupted(f"interrupted; completed configurations: {done}; no result file was written") from None

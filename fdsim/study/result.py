@@ -227,7 +227,6 @@ class Validation:
         comparison, its table, ``kappa`` and the paper's claim."""
         doc = (self.rare or self.study).summary()
         if self.comparison is not None:
-
             doc["kappa"] = self.config.kappa
             doc["comparison"] = comparison_records(self.comparison.table)
             doc["paper_claim"] = self.comparison.claim.as_dict() if self.comparison.claim is not None else None

@@ -113,7 +113,7 @@ def test_thin_generators_dropped_within_the_stated_error():
 
 def test_singular_covariance_is_refused():
     R = Zonotope.box([1.0, 1.0])
-    with pytest.raises(FdsimError, match="positive definite covariance"):
+    with pytest.raises(FdsimError, match="positive definite residual covariance Q"):
         coverage(R, np.zeros(2), np.diag([1.0, 0.0]), np.zeros(2))
 
 

@@ -585,3 +585,27 @@ class TestConstruction:
             z.halfspaces()
         pts = np.vstack([z.center, z.center + 1e4])
         np.testing.assert_array_equal(z.contains(pts), [True, False])
+
+
+@pytest.mark.parametrize("n", [3, 5, 8])
+def test_a_parallelotope_has_the_facets_of_the_general_construction(n):
+    # The square-generator shortcut (rows of G^-1) against Lemma 2.1: the facet of
+    # each choice of n - 1 generators has the normal of their cross product.
+    from fdsim.sets import zonotope as zmod
+
+    rng = np.random.default_rng(n)
+    G = rng.normal(size=(n, n))
+    N_fast, s_fast = zmod._facets_nd(G)
+    rows = []
+    for j in range(n):
+        x = nx_cross(np.delete(G, j, axis=1)[None])[0]
+        x = x / np.linalg.norm(x)
+        rows.append(x)
+    N_gen = np.array(rows)
+    s_gen = np.abs(N_gen @ G).sum(axis=1)
+    sign = lambda N: N * np.sign(N[:, :1])                       # noqa: E731
+    assert_same_hrep(sign(N_fast), s_fast, sign(N_gen), s_gen)
+    # and the set it describes is {x : |G^-1 x|_inf <= 1}
+    pts = rng.normal(size=(2000, n)) * 2
+    inside = np.all(np.abs(pts @ N_fast.T) <= s_fast + 1e-12, axis=1)
+    np.testing.assert_array_equal(inside, np.abs(np.linalg.solve(G, pts.T)).max(axis=0) <= 1)
