@@ -89,6 +89,8 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
             f"its eigenvalues are {lam.tolist()} (use 'exact-box')")
     target = 1.0 - alpha
     c_hi = confidence_radius(alpha, n, n, "exact-box")
+    if n == 1:
+        return _calibrated_1d(R_z, mu, Q, alpha, c_hi, atol)
     count = [0]
     cache: dict[float, VertexCoverage] = {}
 
@@ -111,6 +113,17 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
         gp = GaussianPolytope.prepare(_healthy_set(R_z, mu, Q, c), mu, Q)
         return float(gp.coverage(cand).value.min()) - target
 
+    def root(lo, hi):
+        """The root of ``restricted`` in ``[lo, hi]``, bracketed first: the numerical
+        coverage can miss the theoretical signs at the ends by its own error."""
+        f_hi = restricted(hi)
+        if not f_hi > 0:
+            return hi
+        f_lo = restricted(lo) if lo > 0 else -1.0
+        if not f_lo < 0:
+            return lo
+        return optimize.brentq(restricted, lo, hi, xtol=atol, rtol=4 * np.finfo(float).eps)
+
     lo = 0.0
     # At c = 0, R_z - x lies in a half-space through 0 for every vertex x, so the
     # coverage is at most 1/2 (< 1 - alpha when alpha < 1/2).
@@ -121,10 +134,12 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
     else:
         hi = c_hi
         while True:
-            c0 = optimize.brentq(restricted, lo, hi, xtol=atol, rtol=4 * np.finfo(float).eps)
+            c0 = root(lo, hi)
             c = min(c0 + atol, c_hi)
             w = full(c)
-            if w.coverage >= target:
+            # At c_exact the guarantee holds exactly (module docstring), whatever the
+            # numerical coverage says within its error.
+            if w.coverage >= target or c >= c_hi:
                 break
             # The minimiser was outside the candidates: they are refreshed and the bracket moves up.
             lo, cand = c, np.vstack([cand, w.candidates])
@@ -132,4 +147,30 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
     worst = cache[c]
     cal = Calibration(float(c), float(c / np.sqrt(stats.chi2.ppf(target, n))), worst,
                       (float(lo), float(c)), float(atol), count[0])
+    return box_confidence(mu, Q, c, "calibrated", alpha, calibration=cal)
+
+
+def _calibrated_1d(R_z, mu, Q, alpha: float, c_hi: float, atol: float) -> ConfidenceZonotope:
+    """One output, exactly.  With ``R_z = [z - rho, z + rho]`` and ``r_g ~ N(mu, s^2)``,
+    the coverage at the vertex ``z + rho`` (and, by symmetry, at ``z - rho``) of
+    ``R = [z + mu - rho - c s, z + mu + rho + c s]`` is
+    ``Phi(c) - Phi(-c - 2 rho / s)``, increasing in ``c``, ``< 1 - alpha`` at 0 and
+    ``>= 1 - alpha`` at the exact box's ``c_hi = Phi^-1(1 - alpha / 2)``."""
+    s = float(np.sqrt(Q[0, 0]))
+    rho = float(np.abs(R_z.generators).sum())
+    z = float(R_z.center[0])
+    target = 1.0 - alpha
+
+    def cover(c):
+        return float(stats.norm.cdf(c) - stats.norm.cdf(-c - 2.0 * rho / s))
+
+    if cover(0.0) >= target:
+        c, lo = 0.0, 0.0
+    else:
+        root = optimize.brentq(lambda c: cover(c) - target, 0.0, c_hi, xtol=atol, rtol=4 * np.finfo(float).eps)
+        c, lo = min(root + atol, c_hi), max(0.0, root - atol)
+    worst = VertexCoverage(point=np.array([z + rho]), coverage=cover(c), error=0.0, method="exact (one output)",
+                           direction=np.array([1.0]), evaluated=2, screened=0)
+    cal = Calibration(float(c), float(c / np.sqrt(stats.chi2.ppf(target, 1))), worst, (float(lo), float(c)),
+                      float(atol), 1)
     return box_confidence(mu, Q, c, "calibrated", alpha, calibration=cal)

@@ -208,6 +208,10 @@ def bounded_only_analysis(model, alpha: float, kappa: float = 3.0, mrpi_rtol: fl
     """
     kw = {} if mrpi_rtol is None else {"mrpi_rtol": mrpi_rtol}
     aug, Wg, Vg = bounded_only_model(model, kappa)
+    if confidence_set == "calibrated":
+        # The calibration is the hybrid method's (its Gaussian part against R_z); this
+        # method has no Gaussian part, its R_g is the point 0 under any construction.
+        confidence_set = "paper"
     an = analyse(aug, alpha, confidence_set, mdf_method=mdf_method, **kw)
     base = {f.name: getattr(an, f.name) for f in fields(Analysis)}
     return BoundedOnlyAnalysis(**base, kappa=float(kappa), source_model=model, W_g_box=Wg, V_g_box=Vg)

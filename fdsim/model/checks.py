@@ -111,11 +111,13 @@ def as_matrix(value, name: str, shape: tuple[int | None, int | None], meaning: s
         arr = arr.reshape(1, 1)
     # A free dimension (None) is shown as the size found, so that a 2x3 C for a
     # 2-state plant reads "must be 2x2, got 2x3" rather than "must be ?x2".
-    free_r = arr.shape[0] if arr.ndim == 2 else "?"
-    free_c = arr.shape[1] if arr.ndim == 2 else "?"
-    want = f"{free_r if rows is None else rows}x{free_c if cols is None else cols}"
     extra = f" ({meaning})" if meaning else ""
-    if arr.ndim != 2 or (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
+    if arr.ndim != 2:
+        want = f"{'rows' if rows is None else rows} x {'columns' if cols is None else cols}"
+        found = f"a vector of {arr.size} entries" if arr.ndim == 1 else f"an array of shape {_shape_str(arr.shape)}"
+        raise ShapeError(f"{name} must be a matrix, a list of rows ({want}{extra}), got {found}")
+    want = f"{arr.shape[0] if rows is None else rows}x{arr.shape[1] if cols is None else cols}"
+    if (rows is not None and arr.shape[0] != rows) or (cols is not None and arr.shape[1] != cols):
         raise ShapeError(f"{name} must be {want}{extra}, got {_shape_str(arr.shape)}")
     if arr.size and not np.all(np.isfinite(arr)):
         bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])

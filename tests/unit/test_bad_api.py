@@ -78,6 +78,8 @@ CASES = [
     ("confidence-set", lambda S: fdsim.analyse(S, confidence_set="box"), r"^confidence_set must be one of paper"),
     ("W_z-huge", lambda S: fdsim.System(**{**MATS, "W_z": 1e200}), r"^W_z radius must be of magnitude 0 or between"),
     ("W_z-negative", lambda S: fdsim.System(**{**MATS, "W_z": -1}), r"^W_z radius must be finite and >= 0"),
+    ("A-vector", lambda S: fdsim.System(**{**MATS, "A": [1.0, 2.0]}), r"^A must be a matrix, a list of rows \(rows x "
+                                                                    r"columns\), got a vector of 2 entries$"),
     ("E_z-empty", lambda S: fdsim.System(**{**MATS, "E_z": np.zeros((2, 0))}), r"^E_z must have at least one column"),
     ("name-empty", lambda S: S.with_(name=""), r"^name must be a non-empty string"),
     # calls that do not name their argument
