@@ -156,6 +156,11 @@ class GroupCheck:
     violated groups, or else the one with the highest upper end (not the highest
     rate: a small group with a high rate can have a lower upper end than a large
     group with a slightly lower rate).  ``index`` is its position.
+
+    ``max_rate`` is the largest observed group rate and ``[max_ci_low, max_ci_high]``
+    a simultaneous interval at ``level`` for the largest true group rate: all the
+    Bonferroni intervals hold together with probability ``>= level``, and then
+    ``max lo <= max p <= max hi``.  The verdict is that interval's, against the bound.
     """
 
     worst: RateCheck
@@ -164,6 +169,9 @@ class GroupCheck:
     level: float
     verdict: Verdict
     violated_groups: int
+    max_rate: float = math.nan
+    max_ci_low: float = math.nan
+    max_ci_high: float = math.nan
 
 
 def check_groups(failures, runs, bound: float, level: float = 0.99) -> GroupCheck:
@@ -188,7 +196,9 @@ def check_groups(failures, runs, bound: float, level: float = 0.99) -> GroupChec
     j = int(bad[np.argmax(lo[bad])]) if bad.size else int(np.argmax(hi))
     worst = check_rate(int(failures[keep[j]]), int(runs[keep[j]]), bound, each)
     verdict = Verdict.VIOLATED if bad.size else (Verdict.HOLDS if hi.max() <= bound else Verdict.INCONCLUSIVE)
-    return GroupCheck(worst, int(keep[j]), n_groups, each, verdict, int(bad.size))
+    rates = failures[keep] / runs[keep]
+    return GroupCheck(worst, int(keep[j]), n_groups, each, verdict, int(bad.size), float(rates.max()),
+                      float(lo.max()), float(hi.max()))
 
 
 #: ``--runs auto`` / ``runs = "auto"``: runs of the first round, and the default cap.
@@ -358,4 +368,7 @@ def worst_vertex(c, directions: np.ndarray | None, level: float, bound: float, m
             # in runs of the whole configuration (the group gets its share of them)
             "runs_to_decide": (math.ceil(w.runs_to_decide * c.runs / w.runs)
                                if g.verdict is Verdict.INCONCLUSIVE and w.runs_to_decide is not None else None),
-            "groups": g.groups, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v}
+            "groups": g.groups, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v,
+            # the headline: the worst group's rate, with a simultaneous interval for the largest one
+            "max_rate": g.max_rate, "max_ci_low": g.max_ci_low, "max_ci_high": g.max_ci_high,
+            "vertices_per_group": int(math.ceil(n_v / g.groups))}

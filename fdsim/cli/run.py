@@ -38,8 +38,11 @@ def add_run_options(p) -> None:
     p.add_argument("--runs", help="runs per configuration, or 'auto': rounds of doubling size from 1000 runs "
                                   "until every verdict is decided or --max-runs is reached (default: the "
                                   "scenario's simulation.runs, else 20000)")
-    p.add_argument("--max-runs", help="cap on the runs per configuration of --runs auto (default: scenario, "
-                                      "else 128000)")
+    p.add_argument("--max-runs", help="cap on the runs per configuration of --runs auto, or 'auto': no cap but "
+                                      "the time budget (--budget) (default: scenario, else 128000)")
+    p.add_argument("--budget", help="time budget of sequential sampling, e.g. 60s, 2m: no round starts that would "
+                                    "end past it; with --max-runs auto the rounds go on while it lasts (default: "
+                                    "none; 60s with --max-runs auto)")
     p.add_argument("--steps", help="horizon K, also the evaluation step (default: the scenario's, else 100)")
     p.add_argument("--seed", help="seed of the study (default: the scenario's, else 0)")
     p.add_argument("--disturbance", help=f"bounded-disturbance models, comma-separated, among "

@@ -40,6 +40,10 @@ MAX_JOBS = 1024
 MAX_SEED = 2**128 - 1
 #: Below this, ``1 - alpha`` is not resolved in double precision (relative error > 1e-6).
 MIN_ALPHA = 1e-10
+#: ``max_runs = "auto"``: the cap of the doubling rounds, which the time budget bounds.
+BUDGET_MAX_RUNS = 2**30
+#: ``max_runs = "auto"`` without a budget: this many seconds.
+DEFAULT_BUDGET = 60.0
 #: The default magnitudes of the power curve, in MDF units.
 DEFAULT_MAGNITUDES = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0)
 
@@ -86,6 +90,10 @@ class StudyConfig:
     scheduler : str or None
         ``None``: local threads; ``"local"``: a local Dask cluster of ``jobs`` workers;
         ``"tcp://host:port"``: that Dask cluster.
+    budget : float or None
+        Seconds: under sequential sampling, no new round starts that would end past
+        this time budget (``max_runs = "auto"``: up to :data:`BUDGET_MAX_RUNS` runs
+        while it lasts; default 60 s).
 
     Examples
     --------
@@ -120,6 +128,7 @@ class StudyConfig:
     alpha: float | None = None
     confidence_set: str | None = None
     scheduler: str | None = None
+    budget: float | None = None
 
     # ------------------------------------------------------------ views
     @property
@@ -168,6 +177,8 @@ class StudyConfig:
         if self.max_runs is not None and self.max_runs < self.runs:
             raise ScenarioError(f"{nm('max_runs')} must be >= the first round's runs ({self.runs}), "
                                 f"got {self.max_runs}")
+        if self.max_runs == BUDGET_MAX_RUNS and self.budget is None:
+            return replace(self, budget=DEFAULT_BUDGET).check(names)
         if self.estimator == "is":
             if self.max_runs is not None:
                 raise ScenarioError(f"{nm('estimator')} is needs a fixed number of runs (its interval is not "
@@ -261,6 +272,7 @@ FIELDS: dict[str, tuple[Callable, str, str]] = {
     "confidence_set": (_optional(lambda v, n: as_choice(v, n, CONFIDENCE_SETS)), "analysis.confidence_set",
                        "--confidence-set"),
     "scheduler": (_optional(_scheduler), "simulation.scheduler", "--scheduler"),
+    "budget": (_optional(lambda v, n: as_float(v, n, low=0, low_open=True)), "simulation.budget", "--budget"),
 }
 _TOML, _CLI, _PY = 1, 2, 0
 
@@ -283,6 +295,12 @@ def _checked(values: Mapping[str, Any], source: int) -> dict:
 def _split_runs(runs, max_runs, source: int) -> tuple[Any, Any]:
     """(first round, cap) from ``runs`` (an integer or ``"auto"``) and ``max_runs``."""
     rl, ml = _label("runs", source), _label("max_runs", source)
+    if isinstance(max_runs, str):
+        if max_runs.strip().lower() != "auto":
+            raise ScenarioError(f"{ml} must be an integer or \"auto\" (bounded by the time budget), got "
+                                f"{max_runs!r}"[:300])
+        max_runs = BUDGET_MAX_RUNS
+        runs = "auto" if runs is None else runs
     if isinstance(runs, str):
         if runs.strip().lower() != "auto":
             raise ScenarioError(f"{rl} must be an integer or \"auto\", got {runs!r}"[:300])
@@ -343,7 +361,7 @@ def config_from_kwargs(base: StudyConfig | None = None, **kwargs) -> StudyConfig
     if "runs" in kw or "max_runs" in kw:
         runs, cap = kw.pop("runs", None), kw.pop("max_runs", None)
         if runs is None:                        # max_runs alone: the base's "auto", another cap
-            if base.max_runs is None:
+            if base.max_runs is None and not isinstance(cap, str):
                 raise ScenarioError("max_runs needs runs = \"auto\", got a fixed number of runs")
             runs = "auto"
         first, cap = _split_runs(runs, cap, _PY)
@@ -363,6 +381,16 @@ def _cli_float(text, option):
         return float(str(text).strip())
     except ValueError:
         raise ScenarioError(f"{option} must be a number, got {text!r}"[:300]) from None
+
+
+def _cli_seconds(text, option):
+    """``60``, ``60s``, ``2m`` or ``1h`` as seconds."""
+    t = str(text).strip().lower()
+    factor = {"s": 1.0, "m": 60.0, "h": 3600.0}.get(t[-1:], None)
+    try:
+        return float(t[:-1] if factor else t) * (factor or 1.0)
+    except ValueError:
+        raise ScenarioError(f"{option} must be a time such as 60s, 2m or 1h, got {text!r}"[:300]) from None
 
 
 def _cli_list(text):
@@ -390,6 +418,8 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
             kw[k] = g(k)
     if g("estimator") is not None:
         kw["estimator"] = g("estimator")
+    if g("budget") is not None:
+        kw["budget"] = _cli_seconds(g("budget"), "--budget")
     if g("dask"):
         if g("scheduler"):
             raise ScenarioError("--dask and --scheduler exclude each other, got both")
@@ -398,7 +428,9 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
         kw["power"] = False
     if g("runs") is not None or g("max_runs") is not None:
         runs = g("runs")
-        cap = None if g("max_runs") is None else _cli_int(g("max_runs"), "--max-runs")
+        cap = g("max_runs")
+        if cap is not None and str(cap).strip().lower() != "auto":
+            cap = _cli_int(cap, "--max-runs")
         if runs is not None and str(runs).strip().lower() != "auto":
             try:
                 runs = int(str(runs).strip())
@@ -406,7 +438,7 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
                 raise ScenarioError(f"--runs must be an integer or \"auto\", got {runs!r}"[:300]) from None
         elif runs is not None:
             runs = "auto"
-        elif base.max_runs is None:
+        elif base.max_runs is None and not isinstance(cap, str):
             raise ScenarioError("--max-runs needs --runs auto (or runs = \"auto\" in [simulation]), got neither")
         else:
             runs = "auto"

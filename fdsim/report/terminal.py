@@ -226,7 +226,7 @@ def format_rare(res) -> str:
     lines = [f"False alarms at the evaluation step k = {res.options.steps} by importance sampling "
              f"(alpha = {res.alpha:g}, {res.options.level:.0%} empirical-Bernstein interval):",
              format_table(t, ["method", "disturbance", "rate", "ci_low", "ci_high", "verdict", "runs", "alarm_runs",
-                              "ess_alarm", "worst_group_ci_high"])]
+                              "ess_alarm", "low_ess", "headline"])]
     for e in res.estimates:
         for n in e.notes:
             lines.append(f"  note ({e.disturbance}): {n}")

@@ -122,6 +122,9 @@ FACET_RELATIVE_MASS = 1e-4
 MIN_SHIFT_GAP = 0.5
 #: Effective number of alarm runs below which the CLT interval is not trusted.
 MIN_ESS = 100
+#: Below this effective number of event runs a row is flagged (``low_ess``): the
+#: estimate rests on a handful of weighted runs and varies widely between seeds.
+LOW_ESS = 30
 INTERVALS = ("bernstein", "clt")
 #: The events estimated: a false alarm of a healthy run (r_K not in R), a miss of a faulty one (r_K in R).
 EVENTS = ("alarm", "miss")
@@ -471,9 +474,15 @@ class RareEstimate:
         ``worst_group_*`` keys, notes joined)."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("worst_group", "notes")}
         d["verdict"] = self.verdict.value
-        wg = self.worst_group or {}
-        for key in ("rate", "ci_low", "ci_high", "runs", "groups", "verdict"):
-            d[f"worst_group_{key}"] = wg.get(key)
+        wg = self.worst_group
+        # Under the adversary the headline is the worst group of target vertices (its
+        # simultaneous interval); the estimate over every run is the pooled average.
+        d.update(pooled_rate=self.rate, pooled_ci_low=self.ci_low, pooled_ci_high=self.ci_high,
+                 headline="pooled" if wg is None else "worst vertex group",
+                 vertices_per_group=None if wg is None else wg["vertices_per_group"],
+                 groups=None if wg is None else wg["groups"], low_ess=bool(self.ess_alarm < LOW_ESS))
+        if wg is not None:
+            d.update(rate=wg["max_rate"], ci_low=wg["max_ci_low"], ci_high=wg["max_ci_high"])
         d["notes"] = "; ".join(self.notes)
         return d
 
@@ -556,16 +565,22 @@ def _worst_group(tot, b, level, bound, min_runs):
     sy = np.add.reduceat(vy, edges[:-1])
     sy2 = np.add.reduceat(vy2, edges[:-1])
     lev = 1.0 - (1.0 - level) / n_groups
-    best = None
+    best, rates, los, his = None, [], [], []
     for g in range(n_groups):
         if runs[g] < 2:
             continue
         m, v = _mean_var(sy[g], sy2[g], int(runs[g]))
         lo, hi = bernstein_interval(m, v, int(runs[g]), b, lev)
+        rates.append(m), los.append(lo), his.append(hi)
         if best is None or hi > best["ci_high"]:
             best = {"group": g, "vertices_from": int(edges[g]), "vertices_to": int(edges[g + 1] - 1),
-                    "rate": m, "ci_low": lo, "ci_high": hi, "runs": int(runs[g]), "groups": n_groups,
-                    "verdict": verdict_of(lo, hi, bound).value}
+                    "rate": m, "ci_low": lo, "ci_high": hi, "runs": int(runs[g]), "groups": n_groups}
+    if best is not None:
+        # A simultaneous interval for the largest group rate: every group's interval holds
+        # together with probability >= level, and then max lo <= max rate <= max hi.
+        best.update(max_rate=float(max(rates)), max_ci_low=float(max(los)), max_ci_high=float(max(his)),
+                    vertices_per_group=int(np.ceil(n_v / n_groups)),
+                    verdict=verdict_of(max(los), max(his), bound).value)
     return best
 
 
@@ -623,8 +638,8 @@ def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs
 TABLE_COLUMNS = ("method", "disturbance", "estimator", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
                  "interval", "clt_low", "clt_high", "runs", "alarm_runs", "ess", "ess_alarm", "weight_bound",
                  "weight_bound_source", "max_alarm_weight", "components", "min_distance", "runs_to_decide",
-                 "worst_group_rate", "worst_group_ci_low", "worst_group_ci_high", "worst_group_runs",
-                 "worst_group_groups", "worst_group_verdict", "trajectory_steps", "notes")
+                 "low_ess", "headline", "vertices_per_group", "groups", "pooled_rate", "pooled_ci_low",
+                 "pooled_ci_high", "trajectory_steps", "notes")
 
 
 #: ``false_alarm_is.csv`` columns named after the event, and their names in ``miss_is.csv``.

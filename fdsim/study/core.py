@@ -26,6 +26,7 @@ the detectors keep the nominal sets.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,6 +97,8 @@ class StudyResult:
     worst_vertices: list = field(default_factory=list)
     skipped_faults: list = field(default_factory=list)
     timing: dict = field(default_factory=dict)
+    #: What the reader should know about the sampling (a cap too low to decide, a time budget reached).
+    notes: list = field(default_factory=list)
 
     def verdicts(self) -> list[dict]:
         """Every verdict that checks a guarantee (hybrid false alarms, with the
@@ -127,7 +130,8 @@ class StudyResult:
                 "onset": o.onset, "init": o.init, "mode": o.mode, "level": o.level,
                 "sampling": {"mode": "auto" if lk.sequential else "fixed", "first_runs": lk.totals[0],
                              "max_runs": lk.totals[-1], "looks": list(lk.totals), "look_level": lk.look_level,
-                             "error_spending": "Bonferroni over the looks"},
+                             "error_spending": "Bonferroni over the looks", "budget_seconds": o.budget},
+                "notes": list(self.notes),
                 "truth": None if o.truth is None else {"description": o.truth.describe(), **o.truth.to_dict()},
                 "verdict_counts": self.verdict_counts(),
                 "evaluation_step": o.steps, "false_alarm": fa, "any_alarm_note": ANY_ALARM_NOTE,
@@ -152,8 +156,8 @@ class StudyResult:
 
 _py = json_value
 FA_SUMMARY = ("method", "disturbance", "runs", "looks", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
-              "runs_to_decide", "guaranteed", "worst_group_rate", "worst_group_ci_low", "worst_group_ci_high",
-              "worst_group_level", "worst_group_verdict", "any_alarm_fraction")
+              "runs_to_decide", "guaranteed", "headline", "vertices_per_group", "groups", "pooled_rate",
+              "pooled_ci_low", "pooled_ci_high", "any_alarm_fraction")
 DET_SUMMARY = ("method", "disturbance", "kind", "index", "fault", "magnitude", "magnitude_mdf", "magnitude_unit",
                "runs", "looks", "steady_detection_rate", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
                "runs_to_decide", "median_delay", "mean_delay", "never_detected_fraction", "median_isolation_delay")
@@ -194,7 +198,6 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     initial = sc.initial if opts.init == "given" else None
     if detectors is None and initial is not None:
         # A run from a given initial law: the hybrid detector uses R_k at step k (fdsim.analysis.transient).
-
         dets = per_step_hybrid(dets, analysis, initial, opts.steps)
     alpha = sc.alpha
     looks = opts.looks
@@ -204,6 +207,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     sim_analysis = simulation_analysis(analysis, truth, sc.mrpi_rtol)
     # Detectors per disturbance model (a chi-square test is moment-matched to each); same names and labels.
     per_model = {} if detectors is None else None
+    notes: list[str] = []
 
     def dets_for(disturbance):
         if per_model is None:
@@ -224,13 +228,25 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                          init=opts.init, mode=opts.mode, fault=fault, feedback=feedback, u_ref=u_ref,
                          initial=initial)
 
-    def simulate(label, plan, key, decided=None, isolate=True, totals=None):
+    t_start = time.perf_counter()
+
+    def simulate(label, plan, key, decided=None, isolate=True, totals=None, need=None):
         """Sample the configuration at the looks until ``decided(counts)`` (one
-        look when ``decided`` is None or the looks are fixed); returns the counts
-        and the number of looks taken."""
+        look when ``decided`` is None or the looks are fixed), or until the time
+        budget would be exceeded; returns the counts and the number of looks taken.
+        ``need(counts)``: the runs that would decide, for the note when above the cap."""
         totals = looks.totals if totals is None else totals
         counts, done = None, 0
         for j, target in enumerate(totals):
+            if j and opts.budget is not None:
+                spent = time.perf_counter() - t_start
+                # The next round is as large as all before it: it takes about as long again.
+                if spent + (time.perf_counter() - t_round) * (target - done) / max(done, 1) > opts.budget:
+                    notes.append(f"{label}: the time budget of {opts.budget:g} s stopped the sampling at {done} "
+                                 f"runs (the stopping point depends on the machine's speed)")
+                    j -= 1
+                    break
+            t_round = time.perf_counter()
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
             cb = (lambda n, d0=done, t=target: progress(label, d0 + n, t)) if progress else None
             part = run(plan, dets_for(plan.disturbance), target - done, seed, opts.jobs, cb, isolate, first_run=done,
@@ -243,6 +259,13 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             done = target
             if decided is None or decided(counts):
                 break
+            if j == 0 and need is not None and len(totals) > 1:
+                n = need(counts)
+                if n is not None and n > totals[-1]:
+                    notes.append(f"{label}: at the observed rate about {n} runs would decide it, more than the "
+                                 f"cap of {totals[-1]}; raise max_runs (--max-runs) to about {n}, give "
+                                 f"--max-runs auto with a --budget, or use the importance-sampling estimator "
+                                 f"(--estimator is) for a small alpha")
         return counts, j + 1
 
     for dist in opts.disturbances:
@@ -255,25 +278,33 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                 return False
             return _decided(*(false_alarm_check(res[n], plan, alpha, level)["verdict"] for n in guaranteed))
 
-        res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided)
+        def fa_need(res, plan=plan):
+            needs = [false_alarm_check(res[n], plan, alpha, level)["runs_to_decide"] for n in guaranteed]
+            needs = [x for x in needs if x is not None]
+            return max(needs) if needs else None
+
+        res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided, need=fa_need)
         for d in dets:
             c = res[d.name]
             chk = false_alarm_check(c, plan, alpha, level)
             p, wv = chk["pooled"], chk["worst"]
             steps_frames.append(per_step_table(c, level, opts.onset, method=d.name, disturbance=dist,
                                                fault="none", magnitude=0.0, magnitude_mdf=0.0))
+            # Under the adversary the headline is the worst group of target vertices (a
+            # simultaneous interval for the largest group rate), the pooled average beside it.
+            head = (p.rate, p.ci_low, p.ci_high) if wv is None else (wv["max_rate"], wv["max_ci_low"],
+                                                                    wv["max_ci_high"])
             fa_rows.append({"method": d.name, "disturbance": dist, "alarms": p.failures, "runs": c.runs,
-                            "looks": taken, "rate": p.rate, "ci_low": p.ci_low, "ci_high": p.ci_high,
+                            "looks": taken, "rate": head[0], "ci_low": head[1], "ci_high": head[2],
                             "level": p.level, "alpha": alpha, "verdict": chk["verdict"].value,
                             "runs_to_decide": chk["runs_to_decide"],
                             # Only the hybrid method guarantees rate <= alpha (Theorem 5.2); the others
                             # get the same rule, and their verdicts do not enter the exit status.
                             "guaranteed": d.name in guaranteed,
-                            "worst_group_rate": None if wv is None else wv["rate"],
-                            "worst_group_ci_low": None if wv is None else wv["ci_low"],
-                            "worst_group_ci_high": None if wv is None else wv["ci_high"],
-                            "worst_group_level": None if wv is None else wv["level"],
-                            "worst_group_verdict": None if wv is None else wv["verdict"],
+                            "headline": "pooled" if wv is None else "worst vertex group",
+                            "vertices_per_group": None if wv is None else wv["vertices_per_group"],
+                            "groups": None if wv is None else wv["groups"],
+                            "pooled_rate": p.rate, "pooled_ci_low": p.ci_low, "pooled_ci_high": p.ci_high,
                             "any_alarm_fraction": float(c.first_alarm[:-1].sum() / c.runs)})
             conf_rows.append(_confusion_row(d, c, "healthy", dist, 0.0))
             if wv is not None:
@@ -309,7 +340,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
 
         for dist in opts.disturbances:
             plan = make(fault, dist)
-            res, taken = simulate(f"{spec.label}/{dist}", plan, ("fault", spec.label, mag, dist), miss_decided)
+            res, taken = simulate(f"{spec.label}/{dist}", plan, ("fault", spec.label, mag, dist), miss_decided,
+                                  need=lambda res, judged=judged: max(
+                                      [x for x in (miss(res[n]).runs_to_decide for n in judged) if x is not None],
+                                      default=None))
             for d in dets:
                 c = res[d.name]
                 ms = miss(c)
@@ -348,7 +382,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                                      "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
-                       pd.DataFrame(pow_rows), worst, skipped)
+                       pd.DataFrame(pow_rows), worst, skipped, notes=notes)
 
 
 def _confusion_row(det, c, truth: str, dist: str, mag: float) -> dict:

@@ -130,7 +130,8 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
                          "method's own rates are in the study tables)")
     if cfg.sequential:
         lk = cfg.looks
-        notes.append(f"runs auto: looks at {', '.join(map(str, lk.totals))} runs, each interval at level "
+        shown = lk.totals if lk.count <= 8 else (*lk.totals[:3], "...", lk.totals[-1])
+        notes.append(f"runs auto: looks at {', '.join(map(str, shown))} runs, each interval at level "
                      f"{lk.look_level:.5g} (Bonferroni over {lk.count} looks)")
     if progress is None or isinstance(progress, bool):
         total = study_runs(sc, an, cfg, comparison=cfg.compare) if cfg.estimator == "mc" else None
@@ -152,6 +153,8 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
             done = ", ".join(getattr(prog, "done_configs", None) or []) or "none"
             raise Interrupted(f"interrupted; completed configurations: {done}; no result file was written") from None
     seconds = time.perf_counter() - t0
+    if study is not None:
+        notes += study.notes
     prov = provenance(scenario_path=sc.path, model=sc.model, seed=cfg.seed, command=command)
     return Validation(sc, an, cfg, study, comparison, rare, prov, seconds, tuple(notes))
 
@@ -161,7 +164,8 @@ def validate(
     alpha: float | None = None,
     *,
     runs: int | str | None = None,
-    max_runs: int | None = None,
+    max_runs: int | str | None = None,
+    budget: float | None = None,
     seed: int | None = None,
     disturbances: Sequence[str] | None = None,
     steps: int | None = None,
@@ -201,7 +205,8 @@ def validate(
         The false-alarm bound of the confidence set (0.05; a scenario's own).
     runs : int or "auto"
         Runs per configuration (20000), or ``"auto"``: rounds of 1000, 2000, ...
-        runs up to ``max_runs`` (128000) until every verdict is decided.
+        runs up to ``max_runs`` (128000) until every verdict is decided;
+        ``max_runs="auto"``: no cap but the time ``budget`` (seconds, 60 by default).
     steps, seed, onset : int
         Horizon ``K`` (100), seed (0), last healthy step (10).
     disturbances : sequence of str
@@ -267,5 +272,5 @@ def validate(
         base, runs=runs, max_runs=max_runs, seed=seed, disturbances=disturbances, steps=steps, onset=onset,
         init=init, mode=mode, magnitude=magnitude, level=level, methods=methods,
         kappa=kappa, power=power, power_runs=power_runs, truth=truth_of(truth, sc.model), estimator=estimator,
-        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler)
+        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler, budget=budget)
     return run(sc, cfg, analysis=analysis, progress=progress)

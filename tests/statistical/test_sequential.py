@@ -9,6 +9,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import fdsim
+
 from fdsim import cli
 from fdsim.analysis.core import analyse_scenario
 from fdsim.errors import ScenarioError
@@ -240,3 +242,44 @@ def test_texts_and_figures_state_the_per_look_level():
     plot_healthy_coverage(per_step, 0.05, ax)
     assert ax.get_title() == "healthy runs (99.875% Clopper-Pearson band)"
     plt.close(fig)
+
+
+# ------------------------------------------------------------ a cap too low, and a time budget
+def _near_alpha(**kw):
+    # Sensor noise of twice the variance on the manipulator: the rate sits near alpha.
+    return fdsim.validate(fdsim.load_scenario("manipulator"), runs="auto", disturbances=("uniform",),
+                          methods=("hybrid",), truth={"Q_v_scale": 2}, power=False, progress=False, **kw)
+
+
+def test_a_cap_too_low_to_decide_is_said_at_the_first_look():
+    res = _near_alpha(max_runs=4000)
+    assert res.false_alarm.iloc[0]["verdict"] == "inconclusive"
+    note = [n for n in res.notes if "would decide it, more than the cap of 4000" in n]
+    assert len(note) == 1 and "--estimator is" in note[0] and "--max-runs auto" in note[0]
+    # Negative control: a decided configuration gets no such note.
+    ok = fdsim.validate(fdsim.load_scenario("vehicle"), runs="auto", max_runs=4000, disturbances=("uniform",),
+                        methods=("hybrid",), power=False, progress=False)
+    assert ok.false_alarm.iloc[0]["verdict"] == "holds" and not any("cap of" in n for n in ok.notes)
+
+
+def test_max_runs_auto_samples_while_the_budget_lasts():
+    res = _near_alpha(max_runs="auto", budget=1.0)
+    row = res.false_alarm.iloc[0]
+    assert res.config.max_runs == 2**30 and res.config.budget == 1.0
+    assert any("the time budget of 1 s stopped the sampling" in n for n in res.notes)
+    assert 1000 <= row["runs"] < 2**30
+    lk = res.config.looks
+    assert row["level"] == pytest.approx(lk.look_level) and lk.count == 22     # spent over every possible look
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--budget", "soon"], "--budget must be a time such as 60s, 2m or 1h, got 'soon'"),
+    (["--budget", "0"], "--budget must be in (0, inf], got 0"),
+    (["--max-runs", "lots"], "--max-runs must be an integer, got 'lots'"),
+])
+def test_bad_budget_options_are_one_line(tmp_path, capsys, argv, message):
+    from fdsim.cli.main import main
+
+    rc = main(["run", "vehicle", "--runs", "auto", *argv, "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[0]

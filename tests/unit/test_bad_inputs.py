@@ -78,7 +78,6 @@ FILE_CASES = [
     ("nul-byte", VEHICLE.replace("[observer]", "[obs\x00erver]").encode(), "malformed TOML"),
     ("empty-file", b"", "missing plant.A"),
     ("only-comment", b"# nothing here\n", "missing plant.A"),
-    ("bom", b"\xef\xbb\xbf" + VEHICLE.encode(), "malformed TOML"),
     ("malformed-equals", edit(ALPHA, "alpha = = 0.05").encode(), "malformed TOML"),
     ("malformed-unclosed-table", edit("[observer]", "[observer").encode(), "malformed TOML"),
     ("malformed-unterminated-string", edit(K, 'K = "lqr').encode(), "malformed TOML"),

@@ -25,19 +25,24 @@ def _fa(out, name):
 @pytest.mark.slow
 def test_readme_false_alarm_figures(reproduced):
     m, v = _fa(reproduced, "manipulator"), _fa(reproduced, "vehicle")
-    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0099, abs=5e-5)
-    assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0090, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0335, abs=5e-5)
+    assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0229, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0099, abs=5e-5)
+    assert v.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0090, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "groups"] == 20 and v.loc[("hybrid", "worst"), "vertices_per_group"] == 1
     for t in (m, v):
         h = t.loc["hybrid"]
         assert (h["verdict"] == "holds").all()
-        assert h.loc["worst", "rate"] > max(h.loc["uniform", "rate"], h.loc["vertex", "rate"])
+        assert h.loc["worst", "pooled_rate"] > max(h.loc["uniform", "rate"], h.loc["vertex", "rate"])
     assert m.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.052, abs=5e-4)
     assert v.loc[("chi2", "uniform"), "rate"] == pytest.approx(0.050, abs=5e-4)
     # Matched to each model: under vertex the test has the variance-1 moments.
     assert m.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.048, abs=5e-4)
     assert v.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.051, abs=5e-4)
-    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.093, abs=5e-4)
-    assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.12, abs=5e-3)
+    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.106, abs=5e-4)
+    assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.161, abs=5e-4)
+    assert m.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.093, abs=5e-4)
+    assert v.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.12, abs=5e-3)
 
 
 @pytest.mark.slow

@@ -161,12 +161,12 @@ def test_verdict_columns(reproduced):
         for _, r in fa.iterrows():
             # The file's verdicts against its own numbers.
             assert bool(r["guaranteed"]) == (r["method"] == "hybrid")
-            if pd.isna(r["worst_group_verdict"]):
-                assert r["verdict"] == _rule(r)
-            else:   # the pooled interval and the worst vertex group together
-                group = {"ci_low": r["worst_group_ci_low"], "ci_high": r["worst_group_ci_high"], "alpha": r["alpha"]}
-                assert r["worst_group_verdict"] == _rule(group)
-                both = {_rule(r), r["worst_group_verdict"]}
+            pooled = {"ci_low": r["pooled_ci_low"], "ci_high": r["pooled_ci_high"], "alpha": r["alpha"]}
+            if r["headline"] == "pooled":
+                assert r["verdict"] == _rule(r) == _rule(pooled) and r["rate"] == r["pooled_rate"]
+            else:   # the worst vertex group (the headline) and the pooled interval together
+                assert r["disturbance"] == "worst" and r["ci_high"] >= r["pooled_ci_low"]
+                both = {_rule(r), _rule(pooled)}
                 assert r["verdict"] == ("violated" if "violated" in both else
                                         "holds" if both == {"holds"} else "inconclusive")
             assert cells[(r["method"], r["disturbance"])] == _expected_fa(r), (name, r.to_dict())

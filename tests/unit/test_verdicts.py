@@ -217,3 +217,11 @@ def test_sequential_error_at_the_default_schedule():
     assert clopper_pearson(round((h + v) * n_seq), n_seq, 0.999)[1] <= 0.01, (h, v)
     h0, v0 = _sequential_errors(looks, 0.99, ALPHA, ALPHA, n_seq, seed=5)
     assert clopper_pearson(round((h0 + v0) * n_seq), n_seq, 0.999)[0] > 0.01, (h0, v0)
+
+
+def test_the_headline_of_the_groups_is_a_simultaneous_interval_for_the_largest_rate():
+    g = check_groups([5, 1, 30], [400, 100, 1000], ALPHA, 0.99)
+    each = 1 - 0.01 / 3
+    lo, hi = zip(*(clopper_pearson(k, n, each) for k, n in ((5, 400), (1, 100), (30, 1000))))
+    assert g.max_rate == pytest.approx(0.03) and g.max_ci_low == pytest.approx(max(lo))
+    assert g.max_ci_high == pytest.approx(max(hi)) and g.max_ci_low <= g.max_rate <= g.max_ci_high
