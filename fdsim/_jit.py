@@ -50,7 +50,7 @@ def _enabled_from_env() -> bool:
 #: on the first use of that kernel, not with this module.
 ENABLED: bool = _enabled_from_env()
 
-_SOURCES = ("angular_contains", "advance_pending", "lookup_classify")
+_SOURCES = ("angular_contains", "advance_pending", "lookup_classify", "observer_residuals")
 
 
 _COMPILE_LOCK = threading.Lock()
@@ -188,3 +188,39 @@ def _lookup_classify(P, W, shift, cells, pass_s, fail_s, out, amb):  # pragma: n
             amb[j0 + jj] = undecided
             n_amb += undecided
     return n_amb
+
+
+def _observer_residuals(A, B, C, L, U, Y, x, skip, R):  # pragma: no cover - compiled
+    """The Luenberger observer (2) along a log: ``r_k = y_k - C x_k`` into ``R[k]``
+    and ``x_{k+1} = A x_k + B u_k + L r_k`` (predict only where ``skip[k]``); ``x`` is
+    updated in place.  Explicit sums in a fixed order, so that one step at a time
+    (:class:`fdsim.study.recorded.Monitor`) and a whole log give the same bits."""
+    n_x = A.shape[0]
+    n_y = C.shape[0]
+    n_u = B.shape[1]
+    nxt = np.empty(n_x)
+    r = np.empty(n_y)
+    for k in range(Y.shape[0]):
+        for i in range(n_y):
+            acc = Y[k, i]
+            for j in range(n_x):
+                acc -= C[i, j] * x[j]
+            r[i] = 0.0 if skip[k] else acc
+            R[k, i] = r[i]
+        for i in range(n_x):
+            acc = 0.0
+            for j in range(n_x):
+                acc += A[i, j] * x[j]
+            for j in range(n_u):
+                acc += B[i, j] * U[k, j]
+            for j in range(n_y):
+                acc += L[i, j] * r[j]
+            nxt[i] = acc
+        for i in range(n_x):
+            x[i] = nxt[i]
+
+
+def observer(A, B, C, L, U, Y, x, skip, R) -> None:
+    """:func:`_observer_residuals`, compiled when :data:`ENABLED` (else the same loop in Python)."""
+    fn = globals()["__getattr__"]("observer_residuals") if ENABLED else _observer_residuals
+    fn(A, B, C, L, U, Y, x, skip, R)

@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _extend_parser(sub) -> None:
     """Sub-commands defined in other modules register here."""
-    for name in ("run", "plot", "reproduce", "design"):
+    for name in ("run", "plot", "reproduce", "design", "data"):
         try:
             mod = __import__(f"fdsim.cli.{name}", fromlist=["register"])
         except ModuleNotFoundError as exc:

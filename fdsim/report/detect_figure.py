@@ -1,0 +1,76 @@
+"""The figure of ``fdsim detect``: the logged residuals against the healthy set R,
+in the style of the paper's Figs. 3 and 6 (the plane for two outputs; otherwise
+one panel per output with the bounds of R's interval hull), alarms marked and
+the first alarm annotated."""
+from __future__ import annotations
+
+import numpy as np
+from matplotlib import rc_context
+from matplotlib.figure import Figure
+
+from fdsim.report.figures import OKABE_ITO, STYLE, WIDTH
+
+__all__ = ["figure_detection"]
+
+#: At most this many residuals are drawn (evenly thinned, every alarm kept).
+MAX_POINTS = 20_000
+
+
+def _shown(detections):
+    n = len(detections)
+    keep = np.zeros(n, dtype=bool)
+    keep[:: max(1, n // MAX_POINTS)] = True
+    keep |= detections["alarm"].to_numpy(bool)
+    return detections[keep]
+
+
+def figure_detection(detections, R, title: str = "", burn_in: int = 0) -> Figure:
+    """Residuals of a log against ``R`` (a :class:`~fdsim.sets.zonotope.Zonotope`)."""
+    d = _shown(detections)
+    n_y = R.dim
+    alarm = d["alarm"].to_numpy(bool)
+    first = detections.loc[detections["alarm"], "k"]
+    healthy, red = OKABE_ITO["blue"], OKABE_ITO["vermillion"]
+    with rc_context(STYLE):
+        if n_y == 2:
+            fig = Figure(figsize=(WIDTH * 0.6, WIDTH * 0.55), layout="constrained")
+            ax = fig.subplots()
+            V = np.asarray(R.vertices_2d())
+            V = np.vstack([V, V[:1]])
+            ax.fill(V[:, 0], V[:, 1], color=healthy, alpha=0.15, lw=0)
+            ax.plot(V[:, 0], V[:, 1], color=healthy, lw=1.0, label="healthy set R")
+            ax.plot(d.loc[~alarm, "r1"], d.loc[~alarm, "r2"], ".", ms=2, color="0.35", label="residual")
+            ax.plot(d.loc[alarm, "r1"], d.loc[alarm, "r2"], "x", ms=4, color=red, label="alarm")
+            if len(first):
+                k0 = int(first.iloc[0])
+                row = detections[detections["k"] == k0].iloc[0]
+                ax.plot(row["r1"], row["r2"], "o", ms=7, mfc="none", mec="black", mew=0.9)
+                ax.annotate(f"first alarm, k = {k0}", (row["r1"], row["r2"]), xytext=(0.98, 0.04),
+                            textcoords="axes fraction", ha="right", fontsize=8,
+                            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.6", "lw": 0.5},
+                            arrowprops={"arrowstyle": "-", "color": "black", "lw": 0.6})
+            ax.set_xlabel("$r_1$")
+            ax.set_ylabel("$r_2$")
+            ax.legend(loc="best", fontsize=7)
+        else:
+            fig = Figure(figsize=(WIDTH, 1.6 * n_y + 0.4), layout="constrained")
+            axes = np.atleast_1d(fig.subplots(n_y, 1, sharex=True))
+            lo, hi = R.interval_hull()
+            k = d["k"].to_numpy()
+            for i, ax in enumerate(axes):
+                r = d[f"r{i + 1}"].to_numpy()
+                ax.axhspan(lo[i], hi[i], color=healthy, alpha=0.12, lw=0)
+                ax.axhline(lo[i], color=healthy, lw=0.8)
+                ax.axhline(hi[i], color=healthy, lw=0.8)
+                ax.plot(k[~alarm], r[~alarm], ".", ms=1.5, color="0.35")
+                ax.plot(k[alarm], r[alarm], "x", ms=3, color=red)
+                ax.set_ylabel(f"$r_{i + 1}$")
+            if len(first):
+                for ax in axes:
+                    ax.axvline(int(first.iloc[0]), color=red, lw=0.8, ls="--")
+                axes[0].set_title(f"first alarm at k = {int(first.iloc[0])} (dashed); band: interval hull of R",
+                                  fontsize=8)
+            axes[-1].set_xlabel("step k")
+        if title:
+            fig.suptitle(title + (f"\nno alarm in the burn-in, k <= {burn_in}" if burn_in else ""), fontsize=9)
+    return fig

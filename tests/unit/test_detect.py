@@ -1,0 +1,217 @@
+"""The detector on recorded data: ``fdsim simulate`` writes a log, ``fdsim detect``
+and ``fdsim.detect`` run the observer on it; the streaming ``Monitor`` gives the
+same detections; bad data is one line naming the row and the column."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import fdsim
+from fdsim.cli.main import main
+from fdsim.simulation.detectors import SetDetector
+from fdsim.study.recorded import burn_in_steps
+
+VEH = "scenarios/vehicle.toml"
+
+
+def _main(capsys, argv):
+    rc = main(argv)
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.fixture(scope="module")
+def vehicle_log():
+    sc = fdsim.load_scenario(VEH)
+    return sc, fdsim.simulate_log(sc, steps=400, fault="s1", magnitude=1.0, fault_onset=200, seed=5)
+
+
+def test_the_log_has_the_shape_of_a_recording(vehicle_log):
+    sc, log = vehicle_log
+    assert list(log.columns) == ["k", "u1", "y1", "y2", "fault", "magnitude"]
+    assert (log["k"] == np.arange(1, 401)).all()
+    assert (log.loc[log["k"] <= 200, "fault"] == "none").all() and (log.loc[log["k"] > 200, "fault"] == "s1").all()
+    mdf = next(f.mdf for f in fdsim.analyse(sc).faults if f.label == "s1")
+    assert log["magnitude"].iloc[-1] == pytest.approx(mdf)
+
+
+def test_detect_gives_the_membership_of_the_residuals_step_for_step(vehicle_log):
+    # The residuals recomputed from the log by an independent observer loop, and the
+    # engine's own membership oracle on them.
+    sc, log = vehicle_log
+    res = fdsim.detect(sc, log)
+    m = sc.model
+    x = np.zeros(m.n_x)
+    R = []
+    for _, row in log.iterrows():
+        y, u = row[["y1", "y2"]].to_numpy(float), row[["u1"]].to_numpy(float)
+        r = y - m.C @ x
+        R.append(r)
+        x = m.A @ x + m.B @ u + m.L @ r
+    R = np.array(R)
+    np.testing.assert_allclose(res.detections[["r1", "r2"]].to_numpy(), R, rtol=0, atol=1e-12)
+    an = fdsim.analyse(sc)
+    inside = SetDetector.from_sets("hybrid", an.R, an.faults).inside(np.ascontiguousarray(R.T))
+    np.testing.assert_array_equal(res.detections["inside"].to_numpy(), inside)
+
+
+def test_the_fault_is_found_and_isolated(vehicle_log):
+    sc, log = vehicle_log
+    s = fdsim.detect(sc, log).summary
+    after = [a for a, b in s["alarm_steps"] if b > 200]
+    assert after and 200 < max(after[0], 201) <= 205            # alarmed within a few steps of the onset
+    assert sum(b - a + 1 for a, b in s["alarm_steps"] if b <= 200) <= 3    # before it: at the healthy rate
+    assert s["isolated"] == "ambiguous" and s["burn_in"] == burn_in_steps(sc.model) == 10
+    assert s["alarm_steps"][-1][1] == 400
+
+
+@pytest.mark.parametrize("fault", ["f1", "f2", "s1", "s2"])
+def test_isolation_is_the_studys_rule(fault):
+    # The decision named in most alarms of a log equals the study's most frequent decision at K
+    # for the same fault at its MDF (f1, f2 isolated; s1, s2 in several faulty sets on the vehicle).
+    sc = fdsim.load_scenario(VEH)
+    log = fdsim.simulate_log(sc, steps=400, fault=fault, magnitude=1.0, fault_onset=200, seed=5)
+    got = fdsim.detect(sc, log).summary["isolated"]
+    study = fdsim.validate(sc, runs=300, disturbances=("uniform",), methods=("hybrid",), power=False,
+                           progress=False).confusion.set_index("true")
+    row = study.loc[fault, [c for c in study.columns if c.startswith("decided_")]]
+    assert got == row.astype(int).idxmax().removeprefix("decided_")
+
+
+def test_a_healthy_log_read_with_the_wrong_model_raises_alarms():
+    # Negative control: the same healthy log with its outputs wired the wrong way round.
+    sc = fdsim.load_scenario(VEH)
+    log = fdsim.simulate_log(sc, steps=3000, seed=6)
+    right = fdsim.detect(sc, log).summary["alarms"]
+    wrong = fdsim.detect(sc, log, columns={"y1": "y2", "y2": "y1"}).summary["alarms"]
+    assert right <= 20 and wrong > 500
+
+
+def test_the_monitor_gives_the_same_detections_as_detect(vehicle_log):
+    sc, log = vehicle_log
+    res = fdsim.detect(sc, log)
+    mon = fdsim.Monitor(sc)
+    recs = [mon.update(r[["y1", "y2"]].to_numpy(float), u=r[["u1"]].to_numpy(float)) for _, r in log.iterrows()]
+    d = res.detections
+    assert np.array_equal(np.array([r["residual"] for r in recs]), d[["r1", "r2"]].to_numpy())
+    assert [r["alarm"] for r in recs] == d["alarm"].tolist()
+    assert [r["candidates"] for r in recs] == d["candidates"].tolist()
+    # run() continues from the monitor's state: two halves give the whole
+    mon = fdsim.Monitor(sc)
+    halves = pd.concat([mon.run(log.iloc[:150]), mon.run(log.iloc[150:])], ignore_index=True)
+    assert np.array_equal(halves[["r1", "r2"]].to_numpy(), d[["r1", "r2"]].to_numpy())
+    assert halves["alarm"].tolist() == d["alarm"].tolist()
+
+
+def test_the_command_line_and_the_api_agree(tmp_path, capsys, vehicle_log):
+    sc, log = vehicle_log
+    rc, out, err = _main(capsys, ["simulate", VEH, "--fault", "s1", "--magnitude", "1", "--fault-onset", "200",
+                                  "--steps", "400", "--seed", "5", "--out", str(tmp_path / "log.csv")])
+    assert rc == 0, err
+    written = pd.read_csv(tmp_path / "log.csv")
+    np.testing.assert_array_equal(written[["u1", "y1", "y2"]].to_numpy(), log[["u1", "y1", "y2"]].to_numpy())
+    rc, out, err = _main(capsys, ["detect", VEH, str(tmp_path / "log.csv"), "--out", str(tmp_path / "r"), "--json",
+                                  "--fail-on-alarm"])
+    assert rc == 1, err
+    doc = json.loads(out)
+    api = fdsim.detect(sc, log).summary
+    for key in ("first_alarm", "alarms", "alarm_steps", "isolated", "burn_in"):
+        assert doc[key] == api[key]
+    folder = tmp_path / "r" / "vehicle" / "detect"
+    cli = pd.read_csv(folder / "detections.csv", keep_default_na=False)
+    assert cli["alarm"].tolist() == fdsim.detect(sc, log).detections["alarm"].tolist()
+    assert (folder / "figures" / "detect.png").stat().st_size > 10_000
+    # without --fail-on-alarm the data were processed: 0
+    assert _main(capsys, ["detect", VEH, str(tmp_path / "log.csv"), "--out", str(tmp_path / "r")])[0] == 0
+
+
+def test_detect_streams_a_csv_in_chunks(tmp_path, monkeypatch, vehicle_log):
+    from fdsim.study import recorded
+
+    sc, log = vehicle_log
+    log.to_csv(tmp_path / "log.csv", index=False)
+    whole = fdsim.detect(sc, tmp_path / "log.csv")
+    monkeypatch.setattr(recorded, "CHUNK_ROWS", 37)
+    chunked = fdsim.detect(sc, tmp_path / "log.csv")
+    assert chunked.detections.equals(whole.detections)
+
+
+def test_named_columns_extra_columns_and_missing_samples(vehicle_log):
+    sc, log = vehicle_log
+    renamed = log.rename(columns={"y1": "position", "u1": "torque"}).assign(temperature=20.0)
+    res = fdsim.detect(sc, renamed, columns={"y1": "position", "u1": "torque"})
+    assert res.summary["extra_columns"] == ["temperature"]
+    assert res.detections["alarm"].tolist() == fdsim.detect(sc, log).detections["alarm"].tolist()
+    holes = log.copy()
+    holes.loc[[50, 51], "y2"] = np.nan
+    skip = fdsim.detect(sc, holes, missing="skip")
+    assert skip.summary["missing"] == 2 and skip.detections["skipped"].sum() == 2
+    hold = fdsim.detect(sc, holes, missing="hold")
+    assert hold.summary["missing"] == 2 and not hold.detections["skipped"].any()
+
+
+def _bad(tmp_path, text: str) -> Path:
+    p = tmp_path / "bad.csv"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+GOOD = "k,u1,y1,y2\n" + "".join(f"{k},0,0,0\n" for k in range(1, 41))
+
+
+@pytest.mark.parametrize("name, text, args, message", [
+    ("missing-column", "k,u1,y1\n1,0,0\n", [], "the log lacks the columns y2; expected u1, y1, y2"),
+    ("mapped-missing", GOOD, ["--columns", "y2=level"], "the log lacks the columns y2 (column 'level')"),
+    ("unknown-signal", GOOD, ["--columns", "y3=a"], "--columns: unknown signal 'y3'"),
+    ("bad-pair", GOOD, ["--columns", "y2"], "--columns must be NAME=COLUMN pairs"),
+    ("not-a-number", GOOD.replace("\n5,0,0,0\n", "\n5,0,abc,0\n"), [], "row 6, column y1: not a number, got 'abc'"),
+    ("nan-cell", GOOD.replace("\n5,0,0,0\n", "\n5,0,NaN,0\n"), [], "row 6, column y1: empty or NaN"),
+    ("empty-cell", GOOD.replace("\n5,0,0,0\n", "\n5,0,,0\n"), [], "row 6, column y1: empty or NaN"),
+    ("k-gap", GOOD.replace("\n5,0,0,0\n", "\n7,0,0,0\n"), [], "row 6, column k: k must increase by one"),
+    ("k-repeat", GOOD.replace("\n5,0,0,0\n", "\n4,0,0,0\n"), [], "row 6, column k: k must increase by one"),
+    ("too-short", "k,u1,y1,y2\n1,0,0,0\n2,0,0,0\n", [], "not more than the burn-in of 10 steps"),
+    ("empty-file", "", [], "is empty"),
+    ("header-only", "k,u1,y1,y2\n", [], "has no rows"),
+    ("infinite", GOOD.replace("\n5,0,0,0\n", "\n5,0,inf,0\n"), [], "row 6, column y1: must be finite"),
+    ("hold-at-start", GOOD.replace("1,0,0,0\n", "1,0,,0\n", 1), ["--missing", "hold"],
+     "row 2, column y1: empty or NaN with no earlier sample to hold"),
+])
+def test_bad_data_is_one_line_exit_2_nothing_written(tmp_path, capsys, name, text, args, message):
+    path = _bad(tmp_path, text)
+    rc, out, err = _main(capsys, ["detect", VEH, str(path), "--out", str(tmp_path / "r"), *args])
+    lines = err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and message in lines[0], err
+    assert not (tmp_path / "r").exists()
+
+
+def test_good_data_of_the_table_passes(tmp_path, capsys):
+    # Negative control for the table: the unmodified file is accepted.
+    rc, out, err = _main(capsys, ["detect", VEH, str(_bad(tmp_path, GOOD)), "--out", str(tmp_path / "r")])
+    assert rc == 0, err
+
+
+def test_simulate_refuses_to_replace_a_users_file(tmp_path, capsys):
+    target = tmp_path / "notes.csv"
+    target.write_text("my,own\n1,2\n")
+    rc, out, err = _main(capsys, ["simulate", VEH, "--steps", "30", "--out", str(target)])
+    assert rc == 2 and "is not a log fdsim simulate wrote" in err and target.read_text() == "my,own\n1,2\n"
+    assert _main(capsys, ["simulate", VEH, "--steps", "30", "--out", str(tmp_path / "log.csv")])[0] == 0
+    assert _main(capsys, ["simulate", VEH, "--steps", "40", "--out", str(tmp_path / "log.csv")])[0] == 0
+
+
+def test_the_burn_in_from_a_bound_on_the_initial_error():
+    # A larger initial error needs more steps; the start-up transient of a log whose
+    # observer starts far from the plant raises no alarm within that burn-in.
+    sc = fdsim.load_scenario(VEH)
+    an = fdsim.analyse(sc)
+    small, large = burn_in_steps(sc.model, 0.01, an.R), burn_in_steps(sc.model, 10.0, an.R)
+    assert 0 <= small < large
+    log = fdsim.simulate_log(sc, steps=400, seed=8)
+    far = fdsim.detect(sc, log, x0=[5.0, -5.0], e0_radius=5.0).summary
+    assert far["burn_in"] == burn_in_steps(sc.model, 5.0, an.R) and far["alarms"] <= 3
+    # Negative control: no burn-in, and the transient is flagged.
+    assert fdsim.detect(sc, log, x0=[5.0, -5.0], burn_in=0).summary["first_alarm"] == 1
