@@ -10,7 +10,7 @@ rows; at most 20 microseconds per Monitor.update for n_y <= 3.
 from __future__ import annotations
 
 import argparse
-import resource
+import subprocess
 import statistics
 import sys
 import tempfile
@@ -53,16 +53,29 @@ def main(argv=None):
         t = time.perf_counter()
         write_log(path, sc, a.rows)
         print(f"wrote a log of {a.rows} rows ({path.stat().st_size / 2**20:.0f} MB) in {time.perf_counter() - t:.1f} s")
-        fdsim.detect(sc, pd.read_csv(path, nrows=1000), analysis=an)          # start-up: compile, analyse
-        rates = []
-        for _ in range(a.repeat):
-            t = time.perf_counter()
-            res = fdsim.detect(sc, path, analysis=an)
-            rates.append(a.rows / (time.perf_counter() - t))
-        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"detect: median {statistics.median(rates):.3g} samples/s over {a.repeat} runs "
-          f"(min {min(rates):.3g}, max {max(rates):.3g}); {res.summary['alarms']} alarms; "
-          f"peak RSS of this process {peak:.0f} MB")
+        # Each run in a fresh process, streaming the detections to a file as `fdsim detect` does;
+        # its peak resident memory and its rate after start-up (the analysis and the compile).
+        code = ("import resource, sys, time, fdsim\n"
+                "sc = fdsim.load_scenario(sys.argv[1]); an = fdsim.analyse(sc)\n"
+                "fdsim.detect(sc, __import__('pandas').read_csv(sys.argv[2], nrows=1000), analysis=an)\n"
+                "out = open(sys.argv[3], 'w')\n"
+                "write = sys.argv[4] == 'csv'\n"
+                "sink = (lambda p: p.to_csv(out, index=False, float_format='%.10g')) if write else (lambda p: None)\n"
+                "t = time.perf_counter()\n"
+                "res = fdsim.detect(sc, sys.argv[2], analysis=an, sink=sink)\n"
+                "dt = time.perf_counter() - t\n"
+                "print(dt, res.summary['alarms'], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+        for what, label in (("none", "detect, detections discarded"), ("csv", "detect, detections.csv written")):
+            rates, peaks = [], []
+            for _ in range(a.repeat):
+                r = subprocess.run([sys.executable, "-c", code, a.scenario, str(path), str(Path(d) / "det.csv"),
+                                    what], capture_output=True, text=True, check=True, cwd=ROOT)
+                dt, alarms, peak = r.stdout.split()
+                rates.append(a.rows / float(dt))
+                peaks.append(float(peak))
+            print(f"{label}: median {statistics.median(rates):.3g} samples/s over {a.repeat} runs "
+                  f"(min {min(rates):.3g}, max {max(rates):.3g}); {alarms} alarms; peak RSS median "
+                  f"{statistics.median(peaks):.0f} MB (max {max(peaks):.0f} MB)")
     mon = fdsim.Monitor(sc, analysis=an)
     y, u = np.zeros(sc.model.n_y), np.zeros(sc.model.B.shape[1])
     for _ in range(1000):

@@ -74,17 +74,25 @@ def cmd_detect(args) -> int:
     from fdsim.model.config import _cli_float, _cli_int
     from fdsim.report.detect_figure import figure_detection
     from fdsim.report.figures import save_figure
-    from fdsim.study.io import output_dir, shown
+    from fdsim.study.io import output_dir, shown, write_json
     from fdsim.study.provenance import command_line
     from fdsim.study.recorded import detect
 
     sc = load_scenario_args(args)
     with output_dir(_out_dir(args, sc) / "detect", replaces=None) as out:
-        res = detect(sc, args.data, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
-                     burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
-                     e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
-                     missing=args.missing, command=command_line())
-        res.write_into(out)
+        table = open(out / "detections.csv", "w", encoding="utf-8", newline="")
+        header = [True]
+
+        def sink(part):                      # the detections streamed to the file, chunk by chunk
+            part.to_csv(table, index=False, header=header[0], float_format="%.10g", lineterminator="\n")
+            header[0] = False
+
+        with table:
+            res = detect(sc, args.data, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
+                         burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
+                         e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
+                         missing=args.missing, command=command_line(), sink=sink)
+        write_json(out / "detect_summary.json", res.summary)
         from fdsim.analysis.core import analyse_scenario
 
         fig = figure_detection(res.detections, analyse_scenario(res.scenario).R,
@@ -125,7 +133,7 @@ def register(sub) -> None:
     p.add_argument("--disturbance", help="bounded disturbances: uniform or vertex (default: uniform)")
     p.add_argument("--seed", help="seed (default: 0)")
     p.add_argument("--inputs", help="CSV file of the inputs, one row per step (default: the feedback, else zero)")
-    p.add_argument("--out", required=True, help="the log file to write (CSV)")
+    p.add_argument("--out", required=True, help="the log file to write (CSV; required, no default)")
     add_analysis_options(p)
     p.set_defaults(func=cmd_simulate)
 

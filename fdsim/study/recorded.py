@@ -28,11 +28,12 @@ import numpy as np
 import pandas as pd
 
 from fdsim import _jit
-from fdsim.analysis.core import analyse_scenario
+from fdsim.analysis.core import analyse_scenario, with_analysis
 from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.scenario import as_scenario
 from fdsim.simulation.detectors import SetDetector
+from fdsim.study.io import write_csv, write_json
 from fdsim.study.provenance import provenance
 
 __all__ = ["simulate_log", "Monitor", "detect", "Detection", "burn_in_steps", "read_log", "MISSING"]
@@ -47,7 +48,9 @@ BURN_IN_FRACTION = 0.01
 #: only, no check), or the last sample held.
 MISSING = ("error", "skip", "hold")
 #: Rows of a CSV log read at a time.
-CHUNK_ROWS = 1_000_000
+CHUNK_ROWS = 250_000
+#: With a sink, the rows of each chunk kept for the figure besides the alarms.
+SHOWN_PER_CHUNK = 2_000
 
 
 def burn_in_steps(model, e0_radius: float | None = None, R=None) -> int:
@@ -197,8 +200,6 @@ class Monitor:
     k: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
-        from fdsim.analysis.core import with_analysis
-
         sc = with_analysis(as_scenario(self.system), self.alpha, self.confidence_set)
         self.scenario = sc
         self.model = sc.model
@@ -374,8 +375,6 @@ class Detection:
 
     def write_into(self, folder) -> list[Path]:
         """Write :meth:`files` into ``folder``, each atomically; returns the paths."""
-        from fdsim.study.io import write_csv, write_json
-
         folder = Path(folder)
         paths = []
         for name, content in self.files().items():
@@ -402,7 +401,7 @@ def _runs_of(steps: np.ndarray) -> list[list[int]]:
 def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set: str | None = None,
            columns: Mapping[str, str] | None = None, x0: Any = None, burn_in: int | None = None,
            e0_radius: float | None = None, missing: str = "error", analysis: Any = None,
-           command: str | None = None) -> Detection:
+           command: str | None = None, sink: Any = None) -> Detection:
     """Run the detector of ``system`` on a recorded log and return a :class:`Detection`.
 
     Parameters
@@ -420,6 +419,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         Steps in which no alarm is raised (default: :func:`burn_in_steps`).
     e0_radius : float, optional
         A bound on every entry of the initial estimation error, for the burn-in.
+    sink : callable, optional
+        ``sink(frame)`` receives the detections chunk by chunk (a long log then never
+        sits in memory whole); :attr:`Detection.detections` keeps a thinned copy
+        (every alarm and about :data:`SHOWN_PER_CHUNK` other rows per chunk), for the figure.
     missing : str
         ``error`` (default), ``skip`` (predict only at that step) or ``hold`` (the last sample).
 
@@ -432,8 +435,6 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     >>> res.summary["alarm_steps"][-1][1], res.summary["isolated"]
     (200, 'f1')
     """
-    from fdsim.analysis.core import with_analysis
-
     sc = with_analysis(as_scenario(system), alpha, confidence_set)
     model = sc.model
     an = analysis if analysis is not None else analyse_scenario(sc)
@@ -455,6 +456,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     else:
         raise ScenarioError(f"data must be a DataFrame or the path of a CSV file, got {type(data).__name__}")
     parts, info_all, row, k0 = [], {"rows": 0, "missing": 0, "extra_columns": []}, 2, None
+    alarm_runs: list[list[int]] = []
+    named: dict[str, int] = {}
+    first = None
+    alarms = 0
     try:
         for chunk in chunks:
             U, Y, skip, info = read_log(chunk, model, columns=columns, missing=missing, first_row=row,
@@ -467,7 +472,34 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
             k0 = int(ks[-1]) + 1 if len(ks) else k0
             inside = det.inside(np.ascontiguousarray(R.T))
             inside[skip] = True
-            parts.append((ks, R, inside, skip))
+            step = info_all["rows"] + np.arange(1, len(chunk) + 1)      # steps since the observer started
+            alarm = ~inside & (step > b)
+            cand = np.full(len(chunk), "", dtype=object)
+            if alarm.any():
+                cand[alarm] = _candidate_labels(det, np.ascontiguousarray(R[alarm].T),
+                                                np.zeros(int(alarm.sum()), bool))
+                alarm_k = ks[alarm]
+                for run in _runs_of(alarm_k):          # run-length encoding, merged across chunks
+                    if alarm_runs and run[0] == alarm_runs[-1][1] + 1:
+                        alarm_runs[-1][1] = run[1]
+                    else:
+                        alarm_runs.append(run)
+                counted = cand[alarm][1:] if first is None else cand[alarm]
+                for lab, n in pd.Series(counted).value_counts().items():
+                    named[lab] = named.get(lab, 0) + int(n)
+                if first is None:
+                    first, first_label = int(alarm_k[0]), cand[alarm][0]
+                alarms += int(alarm.sum())
+            frame = {"k": ks}
+            frame |= {f"r{i + 1}": R[:, i] for i in range(model.n_y)}
+            frame |= {"inside": inside, "alarm": alarm, "candidates": cand, "skipped": skip}
+            part = pd.DataFrame(frame)
+            if sink is None:
+                parts.append(part)
+            else:
+                sink(part)
+                stride = max(1, len(part) // SHOWN_PER_CHUNK)
+                parts.append(part[(np.arange(len(part)) % stride == 0) | alarm][: SHOWN_PER_CHUNK * 2])
             info_all["rows"] += info["rows"]
             info_all["missing"] += info["missing"]
             info_all["extra_columns"] = info["extra_columns"]
@@ -479,29 +511,15 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     if info_all["rows"] <= b:
         raise ScenarioError(f"the log has {info_all['rows']} rows, not more than the burn-in of {b} steps "
                             f"(the observer's initial error decays in that time); give a longer log or --burn-in")
-    ks = np.concatenate([p[0] for p in parts])
-    R = np.concatenate([p[1] for p in parts])
-    inside = np.concatenate([p[2] for p in parts])
-    skip = np.concatenate([p[3] for p in parts])
-    step = np.arange(1, ks.size + 1)                      # steps since the observer started
-    alarm = ~inside & (step > b)
-    cand = np.full(ks.size, "", dtype=object)
-    if alarm.any():
-        cand[alarm] = _candidate_labels(det, np.ascontiguousarray(R[alarm].T), np.zeros(int(alarm.sum()), bool))
-    frame = {"k": ks}
-    frame |= {f"r{i + 1}": R[:, i] for i in range(model.n_y)}
-    frame |= {"inside": inside, "alarm": alarm, "candidates": cand, "skipped": skip}
-    detections = pd.DataFrame(frame)
-    alarm_k = ks[alarm]
-    first = int(alarm_k[0]) if alarm_k.size else None
+    detections = pd.concat(parts, ignore_index=True)
     isolated = None
-    if alarm_k.size:
+    if first is not None:
         # The decision named in the most alarms after the first (the first alone when it is the only
         # one): a fault, "unknown" (in no faulty set) or "ambiguous" (in several, or a tie).
-        named = pd.Series(cand[alarm][1:] if alarm_k.size > 1 else cand[alarm]).value_counts()
-        isolated = str(named.index[0]) if len(named) == 1 or named.iloc[0] > named.iloc[1] else "ambiguous"
-    summary = {"scenario": sc.name, "alpha": sc.alpha, "confidence_set": sc.confidence_set, "steps": int(ks.size),
-               "first_alarm": first, "alarms": int(alarm.sum()), "alarm_steps": _runs_of(alarm_k),
+        counts = sorted((named or {first_label: 1}).items(), key=lambda kv: -kv[1])
+        isolated = str(counts[0][0]) if len(counts) == 1 or counts[0][1] > counts[1][1] else "ambiguous"
+    summary = {"scenario": sc.name, "alpha": sc.alpha, "confidence_set": sc.confidence_set, "steps": int(info_all["rows"]),
+               "first_alarm": first, "alarms": alarms, "alarm_steps": alarm_runs,
                "isolated": isolated, "burn_in": b,
                "burn_in_rule": ("given" if burn_in is not None else
                                 f"steps until rho(A - L C)^k < {BURN_IN_DECAY:g}, rho = {model.spectral_radius:.4g}"

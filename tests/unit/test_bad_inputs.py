@@ -323,7 +323,7 @@ RUN_OPTION_CASES = [
 # (id, argv, fragment): the command line itself
 ARGV_CASES = [
     ("no-command", [], "the following arguments are required"),
-    ("unknown-command", ["simulate", VEH], "invalid choice"),
+    ("unknown-command", ["simulation", VEH], "invalid choice"),
     ("mdf-no-scenario", ["mdf"], "the following arguments are required: scenario"),
     ("mdf-missing-file", ["mdf", "nothere.toml"], "cannot read scenario"),
     ("mdf-directory", ["mdf", str(SCENARIOS)], "cannot read scenario"),
