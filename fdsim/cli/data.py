@@ -92,7 +92,7 @@ def cmd_detect(args) -> int:
                          burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
                          missing=args.missing, command=command_line(), sink=sink)
-        write_json(out / "detect_summary.json", res.summary)
+        write_json(out / "summary.json", res.summary)
         from fdsim.analysis.core import analyse_scenario
 
         fig = figure_detection(res.detections, analyse_scenario(res.scenario).R,

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fdsim.errors import ScenarioError
-from fdsim.model.checks import as_matrix, as_vector, check_magnitude
+from fdsim.model.checks import _check_entries, as_matrix, as_vector, check_magnitude
 from fdsim.model.linear import Model, make_model
 from fdsim.sets.zonotope import Zonotope
 
@@ -55,7 +55,12 @@ def as_set(value: Any, name: str, dim: int) -> Zonotope:
         if value.dim != dim:
             raise ScenarioError(f"{name} must live in R^{dim}, got a zonotope in R^{value.dim}")
         return value
-    arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes, Mapping)) else None
+    if isinstance(value, (list, tuple)):
+        _check_entries(value, f"{name} generators")           # every entry a number, named as in a file
+    try:
+        arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bytes, Mapping)) else None
+    except (TypeError, ValueError):
+        arr = None
     if arr is None or arr.dtype == object:
         raise ScenarioError(f"{name} must be a radius, an array of generators or a Zonotope, got {value!r}"[:200])
     if arr.ndim == 0:

@@ -370,8 +370,8 @@ class Detection:
     state: np.ndarray = None
 
     def files(self) -> dict[str, Any]:
-        """``detections.csv`` and ``detect_summary.json``."""
-        return {"detections.csv": self.detections, "detect_summary.json": self.summary}
+        """``detections.csv`` and ``summary.json``."""
+        return {"detections.csv": self.detections, "summary.json": self.summary}
 
     def write_into(self, folder) -> list[Path]:
         """Write :meth:`files` into ``folder``, each atomically; returns the paths."""

@@ -104,6 +104,24 @@ CASES = [
 ]
 
 
+def _matrix_cases():
+    """Every argument of fdsim.System with the wrong shape, a NaN, a string and a string entry."""
+    out = []
+    for key in MATS:
+        gen = "( generators)?"
+        for kind, bad, msg in (
+                ("shape", np.eye(3), rf"^{'C' if key == 'A' else key}{gen} must be \d+x\d+"),
+                ("nan", np.full((2, 2), np.nan), rf"^{key}{gen} must be finite, got nan at entry \(1, 1\)$"),
+                ("text", "x", rf"^{key} must be (a number or a list of numbers|a radius, an array of generators)"),
+                ("text-entry", [[1, "a"], [0, 1]], rf"^{key}{gen} must contain only numbers, got a string 'a' at "
+                                                   rf"entry \(1, 2\)$")):
+            out.append((f"System-{key}-{kind}", lambda S, key=key, bad=bad: fdsim.System(**{**MATS, key: bad}), msg))
+    return out
+
+
+CASES += _matrix_cases()
+
+
 @pytest.mark.parametrize("call, message", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_a_bad_call_is_one_line_of_fdsims_own(S, call, message):
     with pytest.raises(FdsimError, match=message) as info:
@@ -125,7 +143,10 @@ def test_the_table_can_fail():
 
 
 ANY = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=True, allow_infinity=True),
-                st.text(max_size=4), st.lists(st.integers(0, 2), max_size=3), st.dictionaries(st.text(max_size=2),
+                st.text(max_size=4), st.lists(st.integers(0, 2), max_size=3),
+                st.lists(st.lists(st.one_of(st.integers(-2, 2), st.text(max_size=1), st.none()), max_size=2),
+                         max_size=2),
+                st.dictionaries(st.text(max_size=2),
                                                                                             st.integers(), max_size=2))
 KEYWORDS = ("runs", "seed", "steps", "onset", "level", "jobs", "methods", "disturbances", "kappa", "magnitude",
             "power", "power_runs", "estimator", "alpha", "confidence_set", "init", "mode", "truth", "max_runs")
