@@ -58,11 +58,12 @@ def main(argv=None):
         code = ("import resource, sys, time, fdsim\n"
                 "sc = fdsim.load_scenario(sys.argv[1]); an = fdsim.analyse(sc)\n"
                 "fdsim.detect(sc, __import__('pandas').read_csv(sys.argv[2], nrows=1000), analysis=an)\n"
-                "out = open(sys.argv[3], 'w')\n"
-                "write = sys.argv[4] == 'csv'\n"
-                "sink = (lambda p: p.to_csv(out, index=False, float_format='%.10g')) if write else (lambda p: None)\n"
+                "from fdsim.cli.data import DetectionsWriter\n"
+                "w = DetectionsWriter(sys.argv[3])\n"
+                "sink = w.write if sys.argv[4] == 'csv' else (lambda p: None)\n"
                 "t = time.perf_counter()\n"
-                "res = fdsim.detect(sc, sys.argv[2], analysis=an, sink=sink)\n"
+                "with w:\n"
+                "    res = fdsim.detect(sc, sys.argv[2], analysis=an, sink=sink)\n"
                 "dt = time.perf_counter() - t\n"
                 "print(dt, res.summary['alarms'], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
         for what, label in (("none", "detect, detections discarded"), ("csv", "detect, detections.csv written")):

@@ -29,6 +29,37 @@ def _numbers(text: str | None, option: str):
         raise ScenarioError(f"{option} must be numbers separated by commas, got {text!r}") from None
 
 
+class DetectionsWriter:
+    """``detections.csv`` written chunk by chunk (a context manager), by Arrow's CSV
+    writer: full-precision floats, ``true``/``false``, quotes only where needed."""
+
+    def __init__(self, path) -> None:
+        self.path = path
+        self._writer = None
+        self._sink = None
+
+    def write(self, part) -> None:
+        """Append the detections of one chunk of the log."""
+        import pyarrow as pa  # deferred: the command line starts without it
+        import pyarrow.csv as pacsv  # deferred: as above
+
+        table = pa.Table.from_pandas(part, preserve_index=False)
+        if self._writer is None:
+            self._schema = table.schema
+            self._sink = pa.OSFile(str(self.path), "wb")
+            self._writer = pacsv.CSVWriter(self._sink, table.schema,
+                                           write_options=pacsv.WriteOptions(quoting_style="needed"))
+        self._writer.write_table(table if table.schema == self._schema else table.cast(self._schema))
+
+    def __enter__(self) -> "DetectionsWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._writer is not None:
+            self._writer.close()
+            self._sink.close()
+
+
 def cmd_simulate(args) -> int:
     """``fdsim simulate``: one trajectory of the plant written as a log (CSV)."""
     from pathlib import Path
@@ -80,18 +111,12 @@ def cmd_detect(args) -> int:
 
     sc = load_scenario_args(args)
     with output_dir(_out_dir(args, sc) / "detect", replaces=None) as out:
-        table = open(out / "detections.csv", "w", encoding="utf-8", newline="")
-        header = [True]
-
-        def sink(part):                      # the detections streamed to the file, chunk by chunk
-            part.to_csv(table, index=False, header=header[0], float_format="%.10g", lineterminator="\n")
-            header[0] = False
-
-        with table:
+        writer = DetectionsWriter(out / "detections.csv")
+        with writer:
             res = detect(sc, args.data, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
                          burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
-                         missing=args.missing, command=command_line(), sink=sink)
+                         missing=args.missing, command=command_line(), sink=writer.write)
         write_json(out / "summary.json", res.summary)
         from fdsim.analysis.core import analyse_scenario
 
