@@ -441,3 +441,14 @@ def _default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def write_files(folder, files) -> list[Path]:
+    """Write ``files`` (name -> a DataFrame for ``.csv``, a document for ``.json``) into
+    ``folder``, each atomically; returns the paths, in order."""
+    folder = Path(folder)
+    paths = []
+    for name, content in files.items():
+        (write_json if name.endswith(".json") else write_csv)(folder / name, content)
+        paths.append(folder / name)
+    return paths

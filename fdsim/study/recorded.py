@@ -33,7 +33,7 @@ from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.scenario import as_scenario
 from fdsim.simulation.detectors import SetDetector
-from fdsim.study.io import write_csv, write_json
+from fdsim.study.io import write_files
 from fdsim.study.provenance import provenance
 
 __all__ = ["simulate_log", "Monitor", "detect", "Detection", "burn_in_steps", "read_log", "MISSING"]
@@ -375,12 +375,7 @@ class Detection:
 
     def write_into(self, folder) -> list[Path]:
         """Write :meth:`files` into ``folder``, each atomically; returns the paths."""
-        folder = Path(folder)
-        paths = []
-        for name, content in self.files().items():
-            (write_json if name.endswith(".json") else write_csv)(folder / name, content)
-            paths.append(folder / name)
-        return paths
+        return write_files(folder, self.files())
 
     def __repr__(self) -> str:
         s = self.summary

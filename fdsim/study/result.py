@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from fdsim.methods.paired import comparison_records
-from fdsim.study.io import output_dir, write_csv, write_json
+from fdsim.study.io import output_dir, write_files
 
 __all__ = ["Validation", "verdict_table", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
            "EXIT_INCONCLUSIVE"]
@@ -254,13 +254,7 @@ class Validation:
     def write_into(self, folder: str | Path) -> list[Path]:
         """Write :meth:`files` into ``folder`` (each file atomically); returns the paths.
         The command line calls this inside its staged output folder."""
-
-        folder = Path(folder)
-        paths = []
-        for name, content in self.files().items():
-            (write_json if name.endswith(".json") else write_csv)(folder / name, content)
-            paths.append(folder / name)
-        return paths
+        return write_files(folder, self.files())
 
     def to_files(self, out: str | Path) -> list[Path]:
         """Write the files of ``fdsim run`` into the folder ``out``, through the same
