@@ -25,18 +25,22 @@ def _main(capsys, argv):
 
 
 @pytest.mark.parametrize("where, argv, step", [
-    ("fdsim.analysis.core.analyse", ["mdf", VEH], "the analysis of vehicle"),
-    ("fdsim.analysis.core.analyse", RUN, "the analysis of vehicle"),
+    # Names looked up at call time in their own module only, so that no other module
+    # imported during the test binds the broken function for good.
+    ("fdsim.analysis.core.steady_state", ["mdf", VEH], "the analysis of vehicle"),
+    ("fdsim.analysis.core.steady_state", RUN, "the analysis of vehicle"),
     ("fdsim.study.pipeline.run_study", RUN, "the simulation of vehicle"),
 ])
 def test_an_internal_error_exits_4_with_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch, where, argv,
                                                                    step):
+    import importlib
+
     mod, name = where.rsplit(".", 1)
 
     def broken(*a, **k):
         raise ZeroDivisionError("injected")
 
-    monkeypatch.setattr(sys.modules[mod] if mod in sys.modules else __import__(mod, fromlist=[name]), name, broken)
+    monkeypatch.setattr(importlib.import_module(mod), name, broken)
     rc, out, err = _main(capsys, [*argv, "--out", str(tmp_path / "o")])
     assert rc == EXIT_INTERNAL == 4 and rc != 1
     lines = err.strip().splitlines()
