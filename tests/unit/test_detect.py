@@ -215,3 +215,13 @@ def test_the_burn_in_from_a_bound_on_the_initial_error():
     assert far["burn_in"] == burn_in_steps(sc.model, 5.0, an.R) and far["alarms"] <= 3
     # Negative control: no burn-in, and the transient is flagged.
     assert fdsim.detect(sc, log, x0=[5.0, -5.0], burn_in=0).summary["first_alarm"] == 1
+
+
+def test_no_alarm_inside_the_burn_in_and_one_right_after():
+    # An observer started far from the plant: the transient is outside R for many steps,
+    # so the first alarm is the first step after the burn-in, whatever the burn-in.
+    sc = fdsim.load_scenario(VEH)
+    log = fdsim.simulate_log(sc, steps=100, seed=8)
+    for b in (0, 5, 9):
+        s = fdsim.detect(sc, log, x0=[50.0, -50.0], burn_in=b).summary
+        assert s["first_alarm"] == b + 1 and s["burn_in"] == b
