@@ -82,11 +82,12 @@ def cmd_simulate(args) -> int:
             inputs = pd.read_csv(args.inputs).to_numpy(dtype=float)
         except (OSError, ValueError) as exc:
             raise ScenarioError(f"--inputs: cannot read {args.inputs}: {' '.join(str(exc).split())}"[:300]) from None
-    log = simulate_log(sc, steps=_cli_int(args.steps, "--steps") if args.steps else 200, fault=args.fault,
-                       magnitude=_cli_float(args.magnitude, "--magnitude") if args.magnitude else 1.0,
-                       fault_onset=_cli_int(args.fault_onset, "--fault-onset") if args.fault_onset else 10,
-                       disturbance=args.disturbance or "uniform",
-                       seed=_cli_int(args.seed, "--seed") if args.seed else 0, inputs=inputs)
+    given = lambda v, conv, option, default: default if v is None else conv(v, option)  # noqa: E731
+    log = simulate_log(sc, steps=given(args.steps, _cli_int, "--steps", 200), fault=args.fault,
+                       magnitude=given(args.magnitude, _cli_float, "--magnitude", 1.0),
+                       fault_onset=given(args.fault_onset, _cli_int, "--fault-onset", 10),
+                       disturbance="uniform" if args.disturbance is None else args.disturbance,
+                       seed=given(args.seed, _cli_int, "--seed", 0), inputs=inputs)
     text = log.to_csv(index=False, float_format="%.17g", lineterminator="\n")
     header = text.split("\n", 1)[0]
     if out.exists():
@@ -102,6 +103,7 @@ def cmd_simulate(args) -> int:
 def cmd_detect(args) -> int:
     """``fdsim detect``: the detector run on a recorded log; writes the detections,
     the summary and the figure, prints the summary; 1 with ``--fail-on-alarm`` after an alarm."""
+    from fdsim.analysis.core import analyse_scenario
     from fdsim.model.config import _cli_float, _cli_int
     from fdsim.report.detect_figure import figure_detection
     from fdsim.report.figures import save_figure
@@ -111,16 +113,15 @@ def cmd_detect(args) -> int:
 
     sc = load_scenario_args(args)
     with output_dir(_out_dir(args, sc) / "detect", replaces=None) as out:
+        an = analyse_scenario(sc)               # once, for the detector and the figure
         writer = DetectionsWriter(out / "detections.csv")
         with writer:
-            res = detect(sc, args.data, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
+            res = detect(sc, args.data, analysis=an, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
                          burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
                          missing=args.missing, command=command_line(), sink=writer.write)
         write_json(out / "summary.json", res.summary)
-        from fdsim.analysis.core import analyse_scenario
-
-        fig = figure_detection(res.detections, analyse_scenario(res.scenario).R,
+        fig = figure_detection(res.detections, an.R,
                                title=f"{sc.name}: the log's residuals against R", burn_in=res.summary["burn_in"])
         save_figure(fig, out / "figures", "detect")
         s = res.summary

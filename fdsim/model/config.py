@@ -292,9 +292,15 @@ def _checked(values: Mapping[str, Any], source: int) -> dict:
     return out
 
 
-def _split_runs(runs, max_runs, source: int) -> tuple[Any, Any]:
-    """(first round, cap) from ``runs`` (an integer or ``"auto"``) and ``max_runs``."""
+def _split_runs(runs, max_runs, source: int, base_sequential: bool = False) -> tuple[Any, Any]:
+    """(first round, cap) from ``runs`` (an integer or ``"auto"``) and ``max_runs``;
+    ``runs=None`` with a cap keeps the base's ``"auto"`` (``base_sequential``)."""
     rl, ml = _label("runs", source), _label("max_runs", source)
+    if runs is None and max_runs is not None and not isinstance(max_runs, str):
+        if not base_sequential:
+            raise ScenarioError("--max-runs needs --runs auto (or runs = \"auto\" in [simulation]), got neither"
+                                if source == _CLI else f"{ml} needs {rl} = \"auto\", got a fixed number of runs")
+        runs = "auto"
     if isinstance(max_runs, str):
         if max_runs.strip().lower() != "auto":
             raise ScenarioError(f"{ml} must be an integer or \"auto\" (bounded by the time budget), got "
@@ -317,7 +323,7 @@ def _split_runs(runs, max_runs, source: int) -> tuple[Any, Any]:
 
 def _build(base: StudyConfig, values: dict, source: int) -> StudyConfig:
     names = {k: _label(k, source) for k in FIELDS}
-    return replace(base, **_checked({k: v for k, v in values.items()}, source)).check(names)
+    return replace(base, **_checked(values, source)).check(names)
 
 
 # ------------------------------------------------------------ the three sources
@@ -359,13 +365,8 @@ def config_from_kwargs(base: StudyConfig | None = None, **kwargs) -> StudyConfig
     if "magnitude" in kw:
         kw["magnitude_scale"] = kw.pop("magnitude")
     if "runs" in kw or "max_runs" in kw:
-        runs, cap = kw.pop("runs", None), kw.pop("max_runs", None)
-        if runs is None:                        # max_runs alone: the base's "auto", another cap
-            if base.max_runs is None and not isinstance(cap, str):
-                raise ScenarioError("max_runs needs runs = \"auto\", got a fixed number of runs")
-            runs = "auto"
-        first, cap = _split_runs(runs, cap, _PY)
-        kw.update(runs=first, max_runs=cap)
+        kw["runs"], kw["max_runs"] = _split_runs(kw.pop("runs", None), kw.pop("max_runs", None), _PY,
+                                                 base.sequential)
     return _build(base, kw, _PY)
 
 
@@ -403,23 +404,20 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
     by the same checkers as the scenario file).  ``truth`` is the merged model
     mismatch of the scenario and ``--truth``."""
     g = lambda k: getattr(args, k, None)  # noqa: E731
+    text = lambda v, option: v  # noqa: E731   (a name, checked as it is)
     kw: dict[str, Any] = {}
-    for k, conv in (("steps", _cli_int), ("seed", _cli_int), ("jobs", _cli_int), ("onset", _cli_int),
-                    ("kappa", _cli_float), ("magnitude", _cli_float), ("alpha", _cli_float),
-                    ("power_runs", _cli_int), ("level", _cli_float)):
-        if g(k) is not None:
-            kw["magnitude_scale" if k == "magnitude" else k] = conv(g(k), FIELDS["magnitude_scale" if k == "magnitude"
-                                                                               else k][2])
-    for k, f in (("disturbance", "disturbances"), ("methods", "methods")):
-        if g(k) is not None:                    # "" is refused, not ignored
-            kw[f] = _cli_list(g(k))
-    for k in ("init", "mode", "confidence_set", "scheduler"):
-        if g(k) is not None:
-            kw[k] = g(k)
-    if g("estimator") is not None:
-        kw["estimator"] = g("estimator")
-    if g("budget") is not None:
-        kw["budget"] = _cli_seconds(g("budget"), "--budget")
+    # argparse attribute -> (field, how its text becomes a value); "" is refused, not ignored.
+    for attr, (fld, conv) in {"steps": ("steps", _cli_int), "seed": ("seed", _cli_int), "jobs": ("jobs", _cli_int),
+                              "onset": ("onset", _cli_int), "power_runs": ("power_runs", _cli_int),
+                              "kappa": ("kappa", _cli_float), "magnitude": ("magnitude_scale", _cli_float),
+                              "alpha": ("alpha", _cli_float), "level": ("level", _cli_float),
+                              "budget": ("budget", _cli_seconds),
+                              "disturbance": ("disturbances", lambda v, o: _cli_list(v)),
+                              "methods": ("methods", lambda v, o: _cli_list(v)),
+                              "init": ("init", text), "mode": ("mode", text), "estimator": ("estimator", text),
+                              "confidence_set": ("confidence_set", text), "scheduler": ("scheduler", text)}.items():
+        if g(attr) is not None:
+            kw[fld] = conv(g(attr), FIELDS[fld][2])
     if g("dask"):
         if g("scheduler"):
             raise ScenarioError("--dask and --scheduler exclude each other, got both")
@@ -427,8 +425,7 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
     if g("no_power"):
         kw["power"] = False
     if g("runs") is not None or g("max_runs") is not None:
-        runs = g("runs")
-        cap = g("max_runs")
+        runs, cap = g("runs"), g("max_runs")
         if cap is not None and str(cap).strip().lower() != "auto":
             cap = _cli_int(cap, "--max-runs")
         if runs is not None and str(runs).strip().lower() != "auto":
@@ -436,12 +433,6 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
                 runs = int(str(runs).strip())
             except ValueError:
                 raise ScenarioError(f"--runs must be an integer or \"auto\", got {runs!r}"[:300]) from None
-        elif runs is not None:
-            runs = "auto"
-        elif base.max_runs is None and not isinstance(cap, str):
-            raise ScenarioError("--max-runs needs --runs auto (or runs = \"auto\" in [simulation]), got neither")
-        else:
-            runs = "auto"
-        kw["runs"], kw["max_runs"] = _split_runs(runs, cap, _CLI)
+        kw["runs"], kw["max_runs"] = _split_runs(runs, cap, _CLI, base.sequential)
     kw["truth"] = truth
     return _build(base, kw, _CLI)

@@ -57,19 +57,24 @@ def figure_detection(detections, R, title: str = "", burn_in: int = 0) -> Figure
             axes = np.atleast_1d(fig.subplots(n_y, 1, sharex=True))
             lo, hi = R.interval_hull()
             k = d["k"].to_numpy()
+            k0 = int(detections["k"].iloc[0])
             for i, ax in enumerate(axes):
                 r = d[f"r{i + 1}"].to_numpy()
-                ax.axhspan(lo[i], hi[i], color=healthy, alpha=0.12, lw=0)
+                ax.axhspan(lo[i], hi[i], color=healthy, alpha=0.12, lw=0, label="interval hull of R")
                 ax.axhline(lo[i], color=healthy, lw=0.8)
                 ax.axhline(hi[i], color=healthy, lw=0.8)
-                ax.plot(k[~alarm], r[~alarm], ".", ms=1.5, color="0.35")
-                ax.plot(k[alarm], r[alarm], "x", ms=3, color=red)
+                if burn_in:
+                    ax.axvspan(k0 - 0.5, k0 + burn_in - 0.5, color="0.85", lw=0, label="burn-in (no alarm)")
+                ax.plot(k[~alarm], r[~alarm], ".", ms=1.5, color="0.35", label="residual")
+                ax.plot(k[alarm], r[alarm], "x", ms=3, color=red, label="alarm")
                 ax.set_ylabel(f"$r_{i + 1}$")
             if len(first):
                 for ax in axes:
                     ax.axvline(int(first.iloc[0]), color=red, lw=0.8, ls="--")
-                axes[0].set_title(f"first alarm at k = {int(first.iloc[0])} (dashed); band: interval hull of R",
-                                  fontsize=8)
+            axes[0].set_title((f"first alarm at k = {int(first.iloc[0])} (dashed); " if len(first) else "")
+                              + "R is not a box: an alarm can lie inside every band", fontsize=8)
+            handles, labels = axes[0].get_legend_handles_labels()
+            fig.legend(handles, labels, loc="outside lower center", fontsize=7, ncol=4, frameon=False)
             axes[-1].set_xlabel("step k")
         if title:
             fig.suptitle(title + (f"\nno alarm in the burn-in, k <= {burn_in}" if burn_in else ""), fontsize=9)

@@ -19,7 +19,7 @@ alarm.  Both the burn-in and its reason are in the summary.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,9 @@ from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.scenario import as_scenario
 from fdsim.simulation.detectors import SetDetector
+from fdsim.simulation.engine import _sqrt_factor
 from fdsim.study.io import write_files
+from fdsim.study.pipeline import check_analysis
 from fdsim.study.provenance import provenance
 
 __all__ = ["simulate_log", "Monitor", "detect", "Detection", "burn_in_steps", "read_log", "MISSING"]
@@ -83,8 +85,8 @@ def burn_in_steps(model, e0_radius: float | None = None, R=None) -> int:
                           f"{limit:.3g} within 100000 steps")
 
 
-def _names(prefix: str, n: int, given: Iterable[str] | None = None) -> list[str]:
-    return list(given) if given is not None else [f"{prefix}{i}" for i in range(1, n + 1)]
+def _names(prefix: str, n: int) -> list[str]:
+    return [f"{prefix}{i}" for i in range(1, n + 1)]
 
 
 # ------------------------------------------------------------------ simulate a log
@@ -136,7 +138,11 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         shift_x, shift_y = (col, shift_y) if kind == "actuator" else (shift_x, col)
     n_u = m.B.shape[1]
     if inputs is not None:
-        inputs = np.asarray(inputs, dtype=float).reshape(steps, n_u)
+        inputs = np.asarray(inputs, dtype=float)
+        if inputs.size != steps * n_u or not np.isfinite(inputs).all():
+            raise ScenarioError(f"inputs must be {steps} rows of {n_u} finite numbers (one row per step), got "
+                                f"shape {inputs.shape}")
+        inputs = inputs.reshape(steps, n_u)
     K = m.K if inputs is None else None
     u_ref = np.zeros(n_u) if sc.config.u_ref is None else np.asarray(sc.config.u_ref, float)
     if inputs is None and K is None and np.max(np.abs(np.linalg.eigvals(m.A))) >= 1:
@@ -149,9 +155,8 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         return Z.center + xi @ Z.generators.T
 
     def gaussian(mean, Q, n):
-        w, V = np.linalg.eigh(0.5 * (Q + Q.T))
-        S = V * np.sqrt(np.clip(w, 0, None))
-        return mean + rng.standard_normal((n, Q.shape[0])) @ S.T
+        S = _sqrt_factor(Q)                     # the engine's factor: S S^T = Q
+        return mean + rng.standard_normal((n, S.shape[1])) @ S.T
 
     wz, vz = bounded(m.W_z, steps), bounded(m.V_z, steps)
     wg, vg = gaussian(m.w_mean, m.Q_w, steps), gaussian(m.v_mean, m.Q_v, steps)
@@ -168,7 +173,7 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     frame = {"k": k}
     frame |= {c: U[:, i] for i, c in enumerate(_names("u", n_u))}
     frame |= {c: Y[:, i] for i, c in enumerate(_names("y", m.n_y))}
-    frame["fault"] = np.where(k > fault_onset, fault or "none", "none") if fault else "none"
+    frame["fault"] = np.where(k > fault_onset, fault, "none") if fault else "none"
     frame["magnitude"] = np.where(k > fault_onset, size, 0.0)
     return pd.DataFrame(frame)
 
@@ -205,6 +210,7 @@ class Monitor:
         self.model = sc.model
         if self.analysis is None:
             self.analysis = analyse_scenario(sc)
+        check_analysis(self.analysis, sc)
         self.detector = SetDetector.from_sets("hybrid", self.analysis.R, self.analysis.faults)
         self.burn_in = burn_in_steps(self.model) if self.burn_in is None else as_int(self.burn_in, "burn_in", low=0)
         self.x_hat = np.zeros(self.model.n_x) if self.x0 is None else \
@@ -292,10 +298,12 @@ def _map_columns(columns: Mapping[str, str] | None, want: list[str], have: list[
 
 
 def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = None, missing: str = "error",
-             first_row: int = 2, first_k: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+             first_row: int = 2, first_k: int | None = None,
+             last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """``(U, Y, skipped, info)`` of a log chunk: checked numbers, the steps to skip
     (``missing = "skip"``), and counts; errors name the file row and the column.
-    ``first_row``: the file row of the chunk's first line (the header is row 1)."""
+    ``first_row``: the file row of the chunk's first line (the header is row 1);
+    ``last``: the previous chunk's last sample ``[u, y]``, held under ``missing = "hold"``."""
     missing = as_choice(missing, "missing", MISSING)
     n_u = model.B.shape[1]
     want_u, want_y = _names("u", n_u), _names("y", model.n_y)
@@ -348,12 +356,14 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
             skipped = holes
             U = np.where(np.isnan(U), 0.0, U)
         else:                                         # hold the last sample, column by column
-            for M in (U, Y):
-                df = pd.DataFrame(M).ffill()
-                if df.isna().to_numpy().any():
-                    raise ScenarioError(f"row {first_row + i}, column {col}: empty or NaN with no earlier sample "
-                                        f"to hold")
-                M[:] = df.to_numpy()
+            M = np.hstack([U, Y])
+            if last is not None:
+                M = np.vstack([last, M])
+            M = pd.DataFrame(M).ffill().to_numpy()[0 if last is None else 1:]
+            if np.isnan(M).any():
+                raise ScenarioError(f"row {first_row + i}, column {col}: empty or NaN with no earlier sample "
+                                    f"to hold")
+            U, Y = M[:, :n_u], M[:, n_u:]
     return U, Y, skipped, info
 
 
@@ -416,8 +426,9 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         A bound on every entry of the initial estimation error, for the burn-in.
     sink : callable, optional
         ``sink(frame)`` receives the detections chunk by chunk (a long log then never
-        sits in memory whole); :attr:`Detection.detections` keeps a thinned copy
-        (every alarm and about :data:`SHOWN_PER_CHUNK` other rows per chunk), for the figure.
+        sits in memory whole); :attr:`Detection.detections` keeps a thinned copy for the
+        figure: per chunk, rows at an even stride (about :data:`SHOWN_PER_CHUNK`) and the
+        alarms, in order, at most ``2 * SHOWN_PER_CHUNK`` of them.
     missing : str
         ``error`` (default), ``skip`` (predict only at that step) or ``hold`` (the last sample).
 
@@ -432,6 +443,8 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     """
     sc = with_analysis(as_scenario(system), alpha, confidence_set)
     model = sc.model
+    if analysis is not None:
+        check_analysis(analysis, sc)
     an = analysis if analysis is not None else analyse_scenario(sc)
     det = SetDetector.from_sets("hybrid", an.R, an.faults)
     b = burn_in_steps(model, e0_radius, an.R) if burn_in is None else as_int(burn_in, "burn_in", low=0)
@@ -455,12 +468,14 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     named: dict[str, int] = {}
     first = None
     alarms = 0
+    last = None
     try:
         for chunk in chunks:
             U, Y, skip, info = read_log(chunk, model, columns=columns, missing=missing, first_row=row,
-                                        first_k=k0)
+                                        first_k=k0, last=last)
             if len(chunk) == 0:
                 continue
+            last = np.hstack([U[-1], Y[-1]])[None]
             R, x = _observer(model, U, Y, x, skip)
             ks = (pd.to_numeric(chunk["k"]).to_numpy().astype(np.int64) if "k" in chunk.columns else
                   info_all["rows"] + 1 + np.arange(len(chunk)))

@@ -73,33 +73,35 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     fa = study.false_alarm
     for i in fa.index:
         g = bool(fa.at[i, "guaranteed"])
-        word = _verdict_word(fa.at[i, "verdict"])
-        rows.append({"check": "false alarm <= alpha" if g else "false alarm vs alpha",
-                     "method": fa.at[i, "method"], "disturbance": fa.at[i, "disturbance"], "fault": "none",
-                     "rate": float(fa.at[i, "rate"]), "ci_low": float(fa.at[i, "ci_low"]),
-                     "ci_high": float(fa.at[i, "ci_high"]), "level": float(fa.at[i, "level"]),
-                     "bound": study.alpha,
-                     "verdict": word if g else f"rate {_vs_alpha(fa.at[i, 'ci_low'], fa.at[i, 'ci_high'], study.alpha)}",
-                     "runs_to_decide": _rtd(fa, i)})
+        word = _verdict_word(fa.at[i, "verdict"]) if g else \
+            f"rate {_vs_alpha(fa.at[i, 'ci_low'], fa.at[i, 'ci_high'], study.alpha)}"
+        rows.append(_rate_row("false alarm <= alpha" if g else "false alarm vs alpha", fa, i, study.alpha, word))
     det = study.detection
     for i in det.index:            # the miss rate (rate, ci_low, ci_high), judged at >= 1 x MDF only
         word = _verdict_word(det.at[i, "verdict"])
-        if word in ("not judged", ""):
-            continue
-        rows.append({"check": "miss <= alpha at the MDF", "method": det.at[i, "method"],
-                     "disturbance": det.at[i, "disturbance"], "fault": det.at[i, "fault"],
-                     "rate": float(det.at[i, "rate"]), "ci_low": float(det.at[i, "ci_low"]),
-                     "ci_high": float(det.at[i, "ci_high"]), "level": float(det.at[i, "level"]),
-                     "bound": study.alpha, "verdict": word, "runs_to_decide": _rtd(det, i)})
+        if word not in ("not judged", ""):
+            rows.append(_rate_row("miss <= alpha at the MDF", det, i, study.alpha, word))
     claim = getattr(comparison, "claim", None)
     for p in getattr(claim, "parts", None) or []:
         rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":
                      getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
                      "ci_high": math.nan, "level": level, "bound": math.nan,
                      "verdict": _verdict_word(p.verdict), "runs_to_decide": None})
-    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
-            "runs_to_decide"]
-    return pd.DataFrame(rows, columns=cols)
+    return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
+
+
+#: The columns of :func:`verdict_table`.
+VERDICT_COLUMNS = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
+                   "runs_to_decide"]
+
+
+def _rate_row(check: str, table: pd.DataFrame, i, bound: float, verdict: str) -> dict:
+    """A verdict row judging the rate of row ``i`` of ``table`` (false alarms, or misses of one fault)."""
+    return {"check": check, "method": table.at[i, "method"], "disturbance": table.at[i, "disturbance"],
+            "fault": table.at[i, "fault"] if "fault" in table else "none",
+            "rate": float(table.at[i, "rate"]), "ci_low": float(table.at[i, "ci_low"]),
+            "ci_high": float(table.at[i, "ci_high"]), "level": float(table.at[i, "level"]), "bound": bound,
+            "verdict": verdict, "runs_to_decide": _rtd(table, i)}
 
 
 def _rtd(frame: pd.DataFrame, i) -> int | None:
@@ -288,20 +290,12 @@ class Validation:
 
 def _rare_verdicts(rare) -> pd.DataFrame:
     """The verdict rows of an importance-sampling study (false alarms, then misses at the MDF)."""
-    cols = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
-            "runs_to_decide"]
-    rows = []
-    for _, r in rare.table.iterrows():
-        rows.append({"check": "false alarm <= alpha", "method": r["method"], "disturbance": r["disturbance"],
-                     "fault": "none", "rate": float(r["rate"]), "ci_low": float(r["ci_low"]),
-                     "ci_high": float(r["ci_high"]), "level": float(r["level"]), "bound": rare.alpha,
-                     "verdict": _verdict_word(r["verdict"]), "runs_to_decide": _rtd(rare.table, _)})
+    fa = rare.table
+    rows = [_rate_row("false alarm <= alpha", fa, i, rare.alpha, _verdict_word(fa.at[i, "verdict"]))
+            for i in fa.index]
     if rare.misses:
         m = rare.miss_table
-        for i, r in m.iterrows():
-            rows.append({"check": "miss <= alpha at the MDF", "method": r["method"], "disturbance": r["disturbance"],
-                         "fault": r["fault"], "rate": float(r["rate"]), "ci_low": float(r["ci_low"]),
-                         "ci_high": float(r["ci_high"]), "level": float(r["level"]), "bound": rare.alpha,
-                         "verdict": _verdict_word(r["verdict"]) if bool(r["guaranteed"]) else "not judged",
-                         "runs_to_decide": _rtd(m, i)})
-    return pd.DataFrame(rows, columns=cols)
+        rows += [_rate_row("miss <= alpha at the MDF", m, i, rare.alpha,
+                           _verdict_word(m.at[i, "verdict"]) if bool(m.at[i, "guaranteed"]) else "not judged")
+                 for i in m.index]
+    return pd.DataFrame(rows, columns=VERDICT_COLUMNS)

@@ -225,3 +225,33 @@ def test_no_alarm_inside_the_burn_in_and_one_right_after():
     for b in (0, 5, 9):
         s = fdsim.detect(sc, log, x0=[50.0, -50.0], burn_in=b).summary
         assert s["first_alarm"] == b + 1 and s["burn_in"] == b
+
+
+def test_hold_carries_the_last_sample_across_chunks(tmp_path, monkeypatch, vehicle_log):
+    from fdsim.study import recorded
+
+    sc, log = vehicle_log
+    holes = log.copy()
+    holes.loc[[37, 38], "y1"] = np.nan                # the first rows of the second chunk of 37
+    holes.to_csv(tmp_path / "holes.csv", index=False)
+    whole = fdsim.detect(sc, holes, missing="hold")
+    monkeypatch.setattr(recorded, "CHUNK_ROWS", 37)
+    chunked = fdsim.detect(sc, tmp_path / "holes.csv", missing="hold")
+    assert chunked.summary["missing"] == 2
+    assert chunked.detections.equals(whole.detections)
+
+
+def test_an_analysis_of_another_system_is_refused(vehicle_log):
+    sc, log = vehicle_log
+    other = fdsim.analyse(fdsim.load_scenario("manipulator"))
+    with pytest.raises(fdsim.FdsimError, match="^analysis was made for another system"):
+        fdsim.detect(sc, log, analysis=other)
+    with pytest.raises(fdsim.FdsimError, match="^analysis was made for another system"):
+        fdsim.Monitor(sc, analysis=other)
+
+
+def test_simulate_refuses_inputs_of_the_wrong_size(tmp_path, capsys):
+    (tmp_path / "u.csv").write_text("u1\n" + "0\n" * 5)
+    rc, out, err = _main(capsys, ["simulate", VEH, "--steps", "30", "--inputs", str(tmp_path / "u.csv"),
+                                  "--out", str(tmp_path / "log.csv")])
+    assert rc == 2 and "inputs must be 30 rows of 1 finite numbers" in err and not (tmp_path / "log.csv").exists()
