@@ -23,3 +23,14 @@ CONFIDENCE_SETS = {
 }
 #: Fault kinds: columns of G (actuator) and of P (sensor).
 FAULT_KINDS = ("actuator", "sensor")
+
+#: Objectives of ``fdsim design`` (:mod:`fdsim.analysis.design`).
+OBJECTIVES = ("max-ratio", "weighted-sum", "delay")
+
+#: ``fdsim reproduce`` (:mod:`fdsim.report.reproduce`): the shipped scenarios (see :mod:`fdsim.model.shipped`).
+DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
+#: Runs per configuration by default: the scenario's own ``runs``, at most this.
+#: Both shipped scenarios ask for 20000.
+DEFAULT_RUNS = 20_000
+#: Runs per point of the power curve: this fraction of the runs.
+POWER_FRACTION = 4

@@ -51,3 +51,19 @@ def step(name: str):
             except AttributeError:
                 pass
         raise
+
+
+#: Exit status of a study's command (2: bad input, 4: internal error, 130: interrupted).
+EXIT_OK = 0
+EXIT_VIOLATED = 1
+EXIT_INCONCLUSIVE = 3
+
+
+def exit_status(counts: dict, strict: bool = False) -> int:
+    """The exit status for verdict counts ``{"holds": n, "violated": n, "inconclusive": n}``:
+    1 when one is violated, 3 with ``strict`` when one is inconclusive, else 0."""
+    if counts.get("violated", 0):
+        return EXIT_VIOLATED
+    if strict and counts.get("inconclusive", 0):
+        return EXIT_INCONCLUSIVE
+    return EXIT_OK

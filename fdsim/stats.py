@@ -15,9 +15,12 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
-from scipy import stats as _st
+
+if TYPE_CHECKING:  # pandas loads on use (start-up time)
+    import pandas as pd
 
 from fdsim._format import percent
 
@@ -27,12 +30,14 @@ def clopper_pearson(k, n, level: float = 0.99):
 
     Returns ``(lo, hi)`` arrays (scalars for scalar input).
     """
+    from scipy.special import betaincinv  # deferred: the scenario loader uses this module, and needs no scipy
+
     k = np.asarray(k, dtype=float)
     n = np.asarray(n, dtype=float)
     a = 1.0 - level
     with np.errstate(invalid="ignore", divide="ignore"):
-        lo = np.where(k > 0, _st.beta.ppf(a / 2, k, n - k + 1), 0.0)
-        hi = np.where(k < n, _st.beta.ppf(1 - a / 2, k + 1, n - k), 1.0)
+        lo = np.where(k > 0, betaincinv(k, n - k + 1, a / 2), 0.0)          # Beta(k, n - k + 1) quantile
+        hi = np.where(k < n, betaincinv(k + 1, n - k, 1 - a / 2), 1.0)
     if lo.ndim == 0:
         return float(lo), float(hi)
     return lo, hi
@@ -290,8 +295,10 @@ def interval_level(options) -> float:
     return looks.look_level if looks is not None else float(options.level)
 
 
-def per_step_table(c, level: float, onset: int, **tags) -> pd.DataFrame:
+def per_step_table(c, level: float, onset: int, **tags) -> "pd.DataFrame":
     """Alarm rate at every step with its interval (``rate, ci_low, ci_high, level``)."""
+    import pandas as pd  # deferred: the scenario loader uses this module, and needs no pandas
+
     K = c.alarms.size
     lo, hi = clopper_pearson(c.alarms, c.runs, level)
     steps = np.arange(1, K + 1)

@@ -21,11 +21,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from fdsim import tolerances as tol
 from fdsim.analysis.coverage import GaussianPolytope, VertexCoverage, min_vertex_coverage
-from fdsim.analysis.gaussian import ConfidenceZonotope, box_confidence, confidence_radius
+from fdsim.analysis.gaussian import ConfidenceZonotope, box_confidence, chi2_ppf, confidence_radius
 from fdsim.errors import FdsimError
 
 
@@ -102,7 +102,7 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
     # At c_exact the coverage is >= 1 - alpha at every x (the box alone holds 1 - alpha), so
     # [0, c_exact] brackets the root.  The first full search is at a guess near the root
     # (about 0.73 times the paper's radius on the shipped cases); its lowest vertices seed Brent.
-    paper = float(np.sqrt(stats.chi2.ppf(target, n)))
+    paper = float(np.sqrt(chi2_ppf(target, n)))
     first = full(min(GUESS_SCALE * paper, c_hi))
     cand = first.candidates
 
@@ -145,7 +145,7 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
             lo, cand = c, np.vstack([cand, w.candidates])
         lo = max(lo, c0 - atol)
     worst = cache[c]
-    cal = Calibration(float(c), float(c / np.sqrt(stats.chi2.ppf(target, n))), worst,
+    cal = Calibration(float(c), float(c / np.sqrt(chi2_ppf(target, n))), worst,
                       (float(lo), float(c)), float(atol), count[0])
     return box_confidence(mu, Q, c, "calibrated", alpha, calibration=cal)
 
@@ -162,7 +162,7 @@ def _calibrated_1d(R_z, mu, Q, alpha: float, c_hi: float, atol: float) -> Confid
     target = 1.0 - alpha
 
     def cover(c):
-        return float(stats.norm.cdf(c) - stats.norm.cdf(-c - 2.0 * rho / s))
+        return float(special.ndtr(c) - special.ndtr(-c - 2.0 * rho / s))
 
     if cover(0.0) >= target:
         c, lo = 0.0, 0.0
@@ -171,6 +171,6 @@ def _calibrated_1d(R_z, mu, Q, alpha: float, c_hi: float, atol: float) -> Confid
         c, lo = min(root + atol, c_hi), max(0.0, root - atol)
     worst = VertexCoverage(point=np.array([z + rho]), coverage=cover(c), error=0.0, method="exact (one output)",
                            direction=np.array([1.0]), evaluated=2, screened=0)
-    cal = Calibration(float(c), float(c / np.sqrt(stats.chi2.ppf(target, 1))), worst, (float(lo), float(c)),
+    cal = Calibration(float(c), float(c / np.sqrt(chi2_ppf(target, 1))), worst, (float(lo), float(c)),
                       float(atol), 1)
     return box_confidence(mu, Q, c, "calibrated", alpha, calibration=cal)

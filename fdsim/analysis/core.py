@@ -4,8 +4,12 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas loads on use (start-up time)
+    import pandas as pd
 
 from fdsim import tolerances as tol
 from fdsim.analysis.calibration import calibrated_confidence
@@ -64,7 +68,7 @@ class Analysis:
         raise KeyError(f"no {kind} fault {index}")
 
     @property
-    def mdf(self) -> pd.DataFrame:
+    def mdf(self) -> "pd.DataFrame":
         """The MDF of every fault, one row each (the columns of ``mdf.csv``'s
         first part: see ``docs/outputs.md``)."""
         return self.to_frame()
@@ -74,8 +78,10 @@ class Analysis:
         return (f"Analysis(alpha={self.alpha:g}, confidence_set={self.confidence_set!r}, n_y={self.R.dim}, "
                 f"R with {self.R.n_generators} generators, MDF {mdfs})")
 
-    def to_frame(self) -> pd.DataFrame:
+    def to_frame(self) -> "pd.DataFrame":
         """The MDF table as a DataFrame (see :attr:`mdf`)."""
+        import pandas as pd  # deferred: fdsim mdf needs no pandas (start-up time)
+
         rows = []
         for f in self.faults:
             rows.append({

@@ -56,11 +56,11 @@ from dataclasses import dataclass, replace
 from math import comb, gamma, sqrt
 
 import numpy as np
-from scipy import special, stats
-from scipy.stats import qmc
+from scipy import special
 
 from fdsim import tolerances as tol
 from fdsim.errors import FdsimError
+from fdsim.analysis.gaussian import norm_pdf
 from fdsim.sets.zonotope import Zonotope
 
 #: Coverage methods by dimension, see the module docstring.
@@ -270,7 +270,7 @@ def _interval(A, b, Z, gradient):
     err = np.full(z.shape, 4 * np.finfo(float).eps)
     grad = None
     if gradient:
-        grad = (stats.norm.pdf(lo - z) - stats.norm.pdf(hi - z))[:, None]
+        grad = (norm_pdf(lo - z) - norm_pdf(hi - z))[:, None]
     return val, err, grad
 
 
@@ -331,7 +331,7 @@ def _planar(V: np.ndarray, Z: np.ndarray, gradient: bool):
         err[start:start + z.shape[0]] = (np.where(far, special.ndtr(-ah), 0.0).sum(axis=1)
                                          + 16 * E * eps * (1.0 + np.abs(terms).sum(axis=1)))
         if gradient:
-            line = stats.norm.pdf(h) * (special.ndtr(sb) - special.ndtr(sa))   # int_edge phi_2 ds
+            line = norm_pdf(h) * (special.ndtr(sb) - special.ndtr(sa))   # int_edge phi_2 ds
             grad[start:start + z.shape[0]] = -line @ nrm        # d/dz = -(boundary integral of phi n)
     return np.clip(val, 0.0, 1.0), err, grad
 
@@ -352,6 +352,8 @@ def _sphere_points(n: int, m: int, repeats: int, seed: int) -> np.ndarray:
     ss = np.random.SeedSequence(seed).spawn(repeats)
     out = np.empty((repeats, 2 * m, n))
     for i, s in enumerate(ss):
+        from scipy.stats import qmc  # deferred: scipy.stats loads in seconds, only rqmc needs it
+
         pts = qmc.Sobol(n, scramble=True, seed=np.random.default_rng(s)).random(m)
         g = special.ndtri(np.clip(pts, 1e-16, 1 - 1e-16))
         g /= np.linalg.norm(g, axis=1, keepdims=True)

@@ -58,7 +58,7 @@ from fdsim.errors import FdsimError, ScenarioError
 from fdsim.model.scenario import as_scenario
 from fdsim.sets.zonotope import Zonotope
 
-OBJECTIVES = ("max-ratio", "weighted-sum", "delay")
+from fdsim.choices import OBJECTIVES  # noqa: E402, F401  (re-exported)
 #: Value given to infeasible candidates, times (1 + violation).
 BARRIER = 1e6
 #: Delays reported in the before/after table.

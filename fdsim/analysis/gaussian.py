@@ -12,11 +12,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg, stats
+from scipy import linalg, special
 
 from fdsim.sets.zonotope import Zonotope
 
 from fdsim.choices import CONFIDENCE_SETS  # noqa: E402  (re-exported)
+
+
+def chi2_ppf(q, df):
+    """The chi-square quantile, ``scipy.stats.chi2.ppf(q, df)`` (the same
+    ``2 gammaincinv(df / 2, q)``) without loading ``scipy.stats``."""
+    return 2.0 * special.gammaincinv(0.5 * np.asarray(df, dtype=float), q)
+
+
+def norm_pdf(x):
+    """The standard normal density, as ``scipy.stats.norm.pdf`` evaluates it."""
+    return np.exp(-np.square(x) / 2.0) / np.sqrt(2.0 * np.pi)
 
 
 def _unknown_confidence_set(method) -> ValueError:
@@ -73,9 +84,9 @@ def confidence_radius(alpha: float, rank: int, n_y: int, method: str) -> float:
     ``1 - alpha``.
     """
     if method == "paper":
-        return float(np.sqrt(stats.chi2.ppf(1.0 - alpha, n_y)))
+        return float(np.sqrt(chi2_ppf(1.0 - alpha, n_y)))
     if method == "exact-box":
-        return float(stats.norm.ppf(0.5 * (1.0 + (1.0 - alpha) ** (1.0 / max(rank, 1)))))
+        return float(special.ndtri(0.5 * (1.0 + (1.0 - alpha) ** (1.0 / max(rank, 1)))))
     if method == "calibrated":
         raise ValueError("confidence_set 'calibrated' depends on R_z: use fdsim.analysis.calibration.calibrated_confidence")
     raise _unknown_confidence_set(method)
@@ -120,6 +131,6 @@ def box_confidence(mu: np.ndarray, Q: np.ndarray, c: float, method: str, alpha: 
     keep = lam > 0.0
     r = int(keep.sum())
     gens = c * V[:, keep] * np.sqrt(lam[keep])
-    prob = float((2.0 * stats.norm.cdf(c) - 1.0) ** r)
-    paper = float(np.sqrt(stats.chi2.ppf(1.0 - alpha, Q.shape[0])))
+    prob = float((2.0 * special.ndtr(c) - 1.0) ** r)
+    paper = float(np.sqrt(chi2_ppf(1.0 - alpha, Q.shape[0])))
     return ConfidenceZonotope(Zonotope(mu, gens), float(c), method, prob, r, calibration, float(c) / paper)

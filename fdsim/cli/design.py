@@ -22,7 +22,6 @@ from pathlib import Path
 from fdsim.cli.main import _out_dir, format_table
 from fdsim.errors import ScenarioError
 from fdsim.study.io import output_dir, write_csv
-from fdsim.report.design import write_design
 
 
 def _floats(text: str, name: str) -> tuple[float, ...]:
@@ -59,7 +58,8 @@ def options_from_args(args):
     """The :class:`~fdsim.analysis.design.DesignOptions` of ``fdsim design``, from the parsed arguments (validated;
     options not given keep their defaults)."""
     from fdsim.model.checks import as_choice
-    from fdsim.analysis.design import OBJECTIVES, DesignOptions
+    from fdsim.analysis.design import DesignOptions
+    from fdsim.choices import OBJECTIVES
 
     kw = {"objective": as_choice(args.objective, "--objective", OBJECTIVES)}
     if args.rho_max is not None:
@@ -89,6 +89,7 @@ def cmd_design(args) -> int:
     a summary; returns the exit status."""
     from fdsim.analysis.design import tradeoff
     from fdsim.model.scenario import load_scenario
+    from fdsim.report.design import write_design
 
     sc = load_scenario(args.scenario)
     opts = options_from_args(args).validate(sum(sc.model.n_faults.values()))
@@ -124,7 +125,7 @@ def cmd_design(args) -> int:
 
 def register(sub) -> None:
     """Add the ``design`` sub-command to the sub-parsers ``sub``."""
-    from fdsim.analysis.design import OBJECTIVES
+    from fdsim.choices import OBJECTIVES
 
     p = sub.add_parser("design", help="an observer gain L that minimises the MDFs (Remark 5.4)")
     p.add_argument("scenario", help="scenario file, or the name of a shipped scenario (manipulator, vehicle)")

@@ -58,7 +58,7 @@ def add_scenario_argument(p) -> None:
 
 def add_analysis_options(p) -> None:
     """``--alpha`` and ``--confidence-set``: override the scenario's ``[analysis]``."""
-    from fdsim.analysis.gaussian import CONFIDENCE_SETS
+    from fdsim.choices import CONFIDENCE_SETS
 
     p.add_argument("--alpha", help="false-alarm bound of the confidence set, in (0, 1) (default: the scenario's "
                                    "analysis.alpha)")
@@ -98,9 +98,9 @@ def load_scenario_args(args):
 def cmd_mdf(args) -> int:
     """``fdsim mdf``: compute the MDF of every fault, write ``mdf.csv`` (and the delay MDFs with ``--delays``),
     print the table or JSON; returns the exit status."""
+    sc = load_scenario_args(args)          # a bad file fails before the analysis loads
     from fdsim.analysis.core import analyse_scenario
 
-    sc = load_scenario_args(args)
     an = analyse_scenario(sc)
     with output_dir(_out_dir(args, sc), replaces=MDF_FILES) as out:
         rows = write_mdf(sc, an, out)

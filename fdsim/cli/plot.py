@@ -7,12 +7,22 @@ import math
 
 from fdsim.cli.main import _out_dir
 from fdsim.errors import SimulationError
+from fdsim.choices import DISTURBANCES
 from fdsim.study.io import FIGURE_FILES, MDF_FILES, output_dir, shown
 from fdsim.study.io import STUDY_FILES as IO_STUDY_FILES
-from fdsim.report.pipeline import (FigureFile, STUDY_FILES, available_methods, check_mdf_file,  # noqa: F401
-                                   decision_traces, draw_figures, ensure_results, fault_trajectory,
-                                   fdi_detectors, read_study_tables)
-from fdsim.simulation.engine import DISTURBANCES
+
+#: Names of :mod:`fdsim.report.pipeline` that this module gives on first use
+#: (``fdsim plot --help`` loads no numerical module).
+_PIPELINE = ("FigureFile", "STUDY_FILES", "available_methods", "check_mdf_file", "decision_traces", "draw_figures",
+             "ensure_results", "fault_trajectory", "fdi_detectors", "read_study_tables")
+
+
+def __getattr__(name: str):
+    if name in _PIPELINE:
+        from fdsim.report import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ------------------------------------------------------------ command
@@ -32,6 +42,7 @@ def cmd_plot(args) -> int:
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.run import _int
     from fdsim.cli.main import load_scenario_args
+    from fdsim.report.pipeline import draw_figures, ensure_results
 
     sc = load_scenario_args(args)
     scale = _positive_float(args.scale, "--scale") if args.scale is not None else 1.0

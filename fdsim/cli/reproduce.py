@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import time
 
-from fdsim._format import format_table
-from fdsim.report.reproduce import (DEFAULT_RUNS, DEFAULT_SCENARIOS, POWER_FRACTION, reproduce,  # noqa: F401
-                                    reproduce_scenario, scenario_paths, summary_rows)
+from fdsim.choices import DEFAULT_RUNS, POWER_FRACTION
 
 
 def _command(args) -> str:
     """The command line, with scenario file names only and without the output
     folder (the report lives in it), so that the report names no local path."""
+    from fdsim.report.reproduce import scenario_paths
+
     parts = ["fdsim reproduce"]
     for opt in ("runs", "power_runs", "jobs", "scale", "alpha", "confidence_set"):
         v = getattr(args, opt, None)
@@ -27,7 +27,9 @@ def cmd_reproduce(args) -> int:
     exit status from the verdicts."""
     from fdsim.cli.main import analysis_overrides
     from fdsim.cli.plot import _positive_float
+    from fdsim._format import format_table
     from fdsim.cli.run import _int, exit_status
+    from fdsim.report.reproduce import reproduce, summary_rows
 
     t0 = time.perf_counter()
     runs = None if args.runs is None else _int(args.runs, "--runs", 1)

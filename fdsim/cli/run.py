@@ -6,7 +6,7 @@ import json
 from fdsim.choices import DISTURBANCES, INITS, METHODS, MODES
 from fdsim.cli.main import _out_dir
 
-from fdsim.study.result import EXIT_INCONCLUSIVE, EXIT_OK, EXIT_VIOLATED, exit_status  # noqa: F401, E402
+from fdsim.errors import EXIT_INCONCLUSIVE, EXIT_OK, EXIT_VIOLATED, exit_status  # noqa: F401, E402
 
 EXIT_CODES_HELP = """exit status:
   0    no guaranteed verdict is violated (each holds or is inconclusive)

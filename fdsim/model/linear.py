@@ -10,7 +10,6 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg
 
 from fdsim import tolerances as tol
 from fdsim.errors import ScenarioError, ShapeError, StabilityError
@@ -96,6 +95,8 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, name: str = "K") -> np.ndarray:
 
     Raises :class:`StabilityError` naming ``name`` when the Riccati equation has
     no stabilising solution (an unstable mode that ``B`` cannot reach)."""
+
+    from scipy import linalg  # deferred: only the plant mode's LQR gain needs it (fdsim's start-up time)
 
     try:
         with np.errstate(all="ignore"):

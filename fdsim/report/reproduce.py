@@ -33,14 +33,7 @@ from fdsim.simulation.engine import DISTURBANCES
 from fdsim.study.io import result_sets, shown, write_csv
 from fdsim.study.pipeline import run
 
-#: The shipped scenarios (see :mod:`fdsim.model.shipped`).
-DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
-#: Runs per configuration by default: the scenario's own ``runs``, at most this.
-#: Both shipped scenarios ask for 20000; the whole command then takes about
-#: 100 s on two cores.
-DEFAULT_RUNS = 20_000
-#: Runs per point of the power curve: this fraction of the runs.
-POWER_FRACTION = 4
+from fdsim.choices import DEFAULT_RUNS, DEFAULT_SCENARIOS, POWER_FRACTION  # noqa: E402, F401  (re-exported)
 
 
 def log(msg: str, t0: float | None = None) -> None:

@@ -7,11 +7,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import pandas as pd
+from fdsim.study.io import atomic_write_text, records_csv
 
-from fdsim.study.io import write_csv
-
-__all__ = ["mdf_rows", "mdf_frame", "write_mdf"]
+__all__ = ["mdf_rows", "mdf_records", "mdf_frame", "write_mdf"]
 
 
 def mdf_rows(scenario, analysis) -> list[dict]:
@@ -34,19 +32,26 @@ def mdf_rows(scenario, analysis) -> list[dict]:
     return rows
 
 
-def mdf_frame(rows: list[dict]) -> pd.DataFrame:
-    """The rows of :func:`mdf_rows` as the frame of ``mdf.csv`` (vectors spread
+def mdf_records(rows: list[dict]) -> list[dict]:
+    """The rows of :func:`mdf_rows` as the records of ``mdf.csv`` (vectors spread
     over numbered columns ``lambda_1``, ``lambda_2``, ...)."""
     vectors = ("lambda", "facet_normal", "faulty_set_center")
-    return pd.DataFrame([{**{k: v for k, v in r.items() if k not in vectors},
-                          **{f"{name}_{j + 1}": v for name in vectors for j, v in enumerate(r[name] or [])}}
-                         for r in rows])
+    return [{**{k: v for k, v in r.items() if k not in vectors},
+             **{f"{name}_{j + 1}": v for name in vectors for j, v in enumerate(r[name] or [])}}
+            for r in rows]
+
+
+def mdf_frame(rows: list[dict]):
+    """:func:`mdf_records` as a DataFrame."""
+    import pandas as pd  # deferred: fdsim mdf writes its table without pandas (start-up time)
+
+    return pd.DataFrame(mdf_records(rows))
 
 
 def write_mdf(scenario, analysis, out: Path) -> list[dict]:
     """Write ``out/mdf.csv``, the table of ``fdsim mdf``; returns its rows."""
     rows = mdf_rows(scenario, analysis)
-    write_csv(Path(out) / "mdf.csv", mdf_frame(rows))
+    atomic_write_text(Path(out) / "mdf.csv", records_csv(mdf_records(rows)))
     return rows
 
 

@@ -43,8 +43,6 @@ import math
 from numbers import Real
 
 import numpy as np
-from scipy import sparse
-from scipy.optimize import linprog
 
 from fdsim import tolerances
 from fdsim.errors import FdsimError, ScenarioError, ShapeError, TooManyFacetsError
@@ -1181,6 +1179,9 @@ def _boundary_distance(G, D):
     FdsimError
         If HiGHS does not report an optimal solution.
     """
+    from scipy import sparse  # deferred: loading a scenario needs no LP solver (fdsim's start-up time)
+    from scipy.optimize import linprog  # deferred: as above
+
     r, m = G.shape
     k = D.shape[0]
     width = m + 1

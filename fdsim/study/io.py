@@ -7,9 +7,11 @@ target and swapped in whole (:func:`result_sets`), under a lock.
 from __future__ import annotations
 
 import contextlib
+import csv
 import ctypes
 import errno
 import fnmatch
+import io
 import json
 import os
 import re
@@ -426,6 +428,28 @@ def atomic_write_text(path: Path, text: str) -> None:
 def write_csv(path: Path, frame) -> None:
     """A pandas frame as CSV, with full float precision and a stable format."""
     atomic_write_text(path, frame.to_csv(index=False, float_format="%.10g", lineterminator="\n"))
+
+
+def _csv_cell(value) -> str:
+    if value is None or (isinstance(value, float) and value != value):
+        return ""
+    if isinstance(value, float) or type(value).__name__.startswith("float"):
+        return "%.10g" % value
+    return str(value)
+
+
+def records_csv(rows: list[dict]) -> str:
+    """Records (dicts with the same keys, in order of first appearance) as the
+    CSV text :func:`write_csv` writes for their DataFrame, without loading
+    pandas: floats as ``%.10g``, ``None`` and NaN empty, minimal quoting.  A test
+    holds the two byte-identical."""
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_csv_cell(r.get(c)) for c in columns])
+    return buf.getvalue()
 
 
 def write_json(path: Path, obj) -> None:

@@ -23,20 +23,7 @@ from fdsim.study.io import output_dir, write_files
 __all__ = ["Validation", "verdict_table", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
            "EXIT_INCONCLUSIVE"]
 
-#: Exit status of a study's command (2: bad input, 130: interrupted).
-EXIT_OK = 0
-EXIT_VIOLATED = 1
-EXIT_INCONCLUSIVE = 3
-
-
-def exit_status(counts: dict, strict: bool = False) -> int:
-    """The exit status for verdict counts ``{"holds": n, "violated": n, "inconclusive": n}``:
-    1 when one is violated, 3 with ``strict`` when one is inconclusive, else 0."""
-    if counts.get("violated", 0):
-        return EXIT_VIOLATED
-    if strict and counts.get("inconclusive", 0):
-        return EXIT_INCONCLUSIVE
-    return EXIT_OK
+from fdsim.errors import EXIT_INCONCLUSIVE, EXIT_OK, EXIT_VIOLATED, exit_status  # noqa: E402  (re-exported)
 
 
 def _verdict_word(value) -> str:

@@ -1,0 +1,106 @@
+"""Start-up: the commands a user runs while tuning a scenario load only what
+they use.  Each check runs a fresh interpreter and reads ``sys.modules`` at
+exit, so a module imported on the way (by any path) is seen.  The times
+themselves are measured by ``benchmarks/bench_cli.py``, not here."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fdsim.study.io import records_csv
+
+HEAVY = ("pandas", "matplotlib", "dask", "distributed", "numba", "scipy.stats", "pyarrow")
+
+#: Runs ``code`` and prints the heavy modules loaded by then (as a JSON list).
+PROBE = """
+import atexit, json, sys
+heavy = {heavy!r}
+def report():
+    print("LOADED=" + json.dumps(sorted(m for m in heavy if m in sys.modules)), file=sys.__stderr__)
+atexit.register(report)
+{code}
+"""
+
+
+def loaded(code: str, tmp_path) -> list[str]:
+    p = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY, code=code)], capture_output=True,
+                       text=True, timeout=120, cwd=tmp_path)
+    line = [s for s in p.stderr.splitlines() if s.startswith("LOADED=")]
+    assert line, p.stderr
+    return json.loads(line[-1][len("LOADED="):])
+
+
+def cli(*argv: str) -> str:
+    return f"import sys\nsys.argv = ['fdsim', *{list(argv)!r}]\nfrom fdsim.cli import console\nconsole()"
+
+
+def test_import_fdsim_loads_no_heavy_module(tmp_path):
+    assert loaded("import fdsim", tmp_path) == []
+
+
+@pytest.mark.parametrize("argv", [("--version",), ("--help",), ("run", "--help"), ("mdf", "--help"),
+                                  ("reproduce", "--help"), ("plot", "--help"), ("design", "--help"),
+                                  ("detect", "--help"), ("simulate", "--help")])
+def test_version_and_help_load_no_heavy_module(argv, tmp_path):
+    assert loaded(cli(*argv), tmp_path) == []
+
+
+def test_a_bad_scenario_fails_before_any_heavy_module_loads(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[model]\nA = 1\n", encoding="utf-8")
+    assert loaded(cli("mdf", str(bad)), tmp_path) == []
+
+
+def test_mdf_loads_neither_pandas_nor_the_plotting_stack(tmp_path):
+    # It writes mdf.csv and prints the table: the analysis needs scipy.linalg,
+    # scipy.optimize and scipy.special, nothing else heavy.
+    got = loaded(cli("mdf", "vehicle", "--out", str(tmp_path / "out")), tmp_path)
+    assert got == []
+    assert (tmp_path / "out" / "vehicle" / "mdf.csv").is_file()
+
+
+def test_the_probe_sees_a_heavy_import(tmp_path):
+    # Negative control: the probe reports what was loaded.
+    assert "pandas" in loaded("import pandas", tmp_path)
+
+
+RECORDS = [
+    {"fault": "f1", "kind": "actuator", "index": 1, "mdf": 0.123456789012345, "method": "facets", "ok": True,
+     "note": "a, b", "reference": None, "ratio": float("nan"), "big": 1.5e12, "tiny": 3e-17, "neg": -0.0,
+     "inf": float("inf"), "np": np.float64(2.0) / 3, "whole": 3.0},
+    {"fault": "s\"2", "kind": "sensor", "index": 2, "mdf": float("inf"), "method": "lp", "ok": False,
+     "note": "line", "reference": 0.5, "ratio": 2.0, "big": 7.0, "tiny": 1.0, "neg": -1.25,
+     "inf": -float("inf"), "np": np.float64(1e-300), "whole": 4.0},
+]
+
+
+def test_records_csv_is_what_pandas_writes():
+    # The mdf.csv writer without pandas: byte-identical to the DataFrame path of write_csv.
+    expected = pd.DataFrame(RECORDS).to_csv(index=False, float_format="%.10g", lineterminator="\n")
+    assert records_csv(RECORDS) == expected
+
+
+def test_records_csv_differs_when_a_value_does():
+    # Negative control: the comparison above can fail.
+    changed = [dict(RECORDS[0], mdf=0.1234567891), RECORDS[1]]
+    assert records_csv(changed) != pd.DataFrame(RECORDS).to_csv(index=False, float_format="%.10g",
+                                                                 lineterminator="\n")
+
+
+def test_mdf_csv_reads_back_as_the_analysis(tmp_path):
+    import fdsim
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.report.tables import mdf_frame, mdf_rows, write_mdf
+
+    sc = fdsim.load_scenario("vehicle")
+    an = analyse_scenario(sc)
+    rows = write_mdf(sc, an, tmp_path)
+    text = (tmp_path / "mdf.csv").read_text(encoding="utf-8")
+    assert text == mdf_frame(mdf_rows(sc, an)).to_csv(index=False, float_format="%.10g", lineterminator="\n")
+    back = pd.read_csv(tmp_path / "mdf.csv")
+    assert np.allclose(back["mdf"], [r["mdf"] for r in rows], rtol=1e-9)
