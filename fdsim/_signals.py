@@ -20,7 +20,9 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 _received: list[int] = []
-_state = {"defer": 0, "committed": False}
+_state = {"defer": 0, "committed": False, "redelivered": False}
+#: Seconds after which a signal that arrived inside a finaliser is delivered again.
+REDELIVERY_DELAY = 0.02
 
 
 class Interruption(KeyboardInterrupt):
@@ -31,8 +33,27 @@ class Interruption(KeyboardInterrupt):
         self.signum = signum
 
 
+def _in_finaliser(frame, depth: int = 6) -> bool:
+    """Whether ``frame`` (or one of its ``depth`` callers) runs a finaliser: an
+    exception raised there is printed as "Exception ignored" and lost."""
+    while frame is not None and depth > 0:
+        code = frame.f_code
+        if code.co_name == "__del__" or (code.co_name == "__call__" and code.co_filename.endswith("weakref.py")):
+            return True
+        frame, depth = frame.f_back, depth - 1
+    return False
+
+
+def _redeliver(signum: int) -> None:
+    _state["redelivered"] = True
+    signal.raise_signal(signum)
+
+
 def _handler(signum, frame):
-    _received.append(signum)
+    if _state["redelivered"]:           # the same signal again, after a finaliser: already counted
+        _state["redelivered"] = False
+    else:
+        _received.append(signum)
     if _state["defer"] or _state["committed"]:
         # Inside the swap of a result set the signal only counts (the swap checks
         # and undoes itself); after it, the work is done.
@@ -41,6 +62,10 @@ def _handler(signum, frame):
     # is only recorded, so that the clean-up (removing a staged result set)
     # completes; a third insists.
     if len(_received) == 1 or len(_received) >= 3:
+        if _in_finaliser(frame):
+            # Raised here it would be swallowed: deliver it again once the finaliser is done.
+            threading.Timer(REDELIVERY_DELAY, _redeliver, (signum,)).start()
+            return
         raise Interruption(signum)
 
 
@@ -50,7 +75,7 @@ def install() -> dict | None:
     if threading.current_thread() is not threading.main_thread():
         return None
     _received.clear()
-    _state.update(defer=0, committed=False)
+    _state.update(defer=0, committed=False, redelivered=False)
     previous = {s: signal.getsignal(s) for s in SIGNALS}
     for s in SIGNALS:
         signal.signal(s, _handler)

@@ -72,10 +72,11 @@ def _finish(proc: subprocess.Popen, code: int, log_lines: bool = False) -> str:
                                                   (signal.SIGINT, 130, 0.3), (signal.SIGTERM, 143, 0.6)],
                          ids=["sigint-at-once", "sigterm-at-once", "sigint-0.3s", "sigterm-0.6s"])
 def test_signal_while_modules_load(tmp_path, signum, code, delay):
-    """The numerical modules take seconds to import; a signal then is handled too."""
+    """The numerical modules take a second or more to import (a study's: the
+    engine, pandas, the kernels); a signal then is handled too."""
     out = existing_results(tmp_path)
     before = snapshot(out)
-    proc = _start(["mdf", VEH, "--out", str(out)], tmp_path)
+    proc = _start(["run", VEH, "--runs", "2000", "--out", str(out)], tmp_path)
     _wait_for_handlers(proc)
     time.sleep(delay)
     assert proc.poll() is None, "finished before the signal"
@@ -199,3 +200,29 @@ def test_importing_fdsim_loads_no_numerical_module():
     res = subprocess.run([sys.executable, "-c", "import fdsim; print(fdsim.Zonotope.__name__)"],
                          capture_output=True, text=True, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)})
     assert res.stdout.strip() == "Zonotope"           # the public names still resolve
+
+
+def test_a_signal_inside_a_finaliser_is_delivered_after_it(capfd):
+    """Raised inside a finaliser, the interruption would be printed as
+    "Exception ignored" and lost; it is delivered again once the finaliser ends."""
+    from fdsim import _signals
+
+    class Finalised:
+        def __del__(self):
+            signal.raise_signal(signal.SIGINT)    # the handler runs here, inside __del__
+            for _ in range(1000):
+                pass
+
+    previous = _signals.install()
+    try:
+        with pytest.raises(_signals.Interruption):
+            obj = Finalised()
+            del obj
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:
+                time.sleep(0.001)
+        assert _signals.received() == signal.SIGINT
+        assert len(_signals._received) == 1               # the redelivery is not a second signal
+    finally:
+        _signals.restore(previous)
+    assert "Exception ignored" not in capfd.readouterr().err
