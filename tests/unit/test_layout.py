@@ -140,3 +140,17 @@ def test_every_public_definition_has_a_docstring(tmp_path):
     (tmp_path / "pkg").mkdir()
     (tmp_path / "pkg" / "m.py").write_text('class A:\n    """A."""\n    def f(self):\n        return 1\n')
     assert _undocumented(tmp_path / "pkg") == ["pkg/m.py:A.f"]
+
+
+def test_ci_runs_the_readmes_test_commands():
+    # The README's quick start promises the command CI runs; both say the same.
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    ci = (root / ".ci" / "run").read_text(encoding="utf-8")
+    quick = re.search(r"\.venv/bin/python (-m pytest[^\n`]*)\n```", readme)
+    slow = re.search(r"`\.venv/bin/python (-m pytest[^`]*-m slow)`", readme)
+    assert quick and slow, "the README's test commands"
+    ci_lines = [line.strip() for line in ci.splitlines() if line.strip().startswith("python -m pytest")]
+    assert ci_lines == [f"python {quick.group(1).strip()}", f"python {slow.group(1).strip()}"]
