@@ -818,12 +818,18 @@ def figure_power(scenario: str, power: pd.DataFrame, alpha: float, *, runs: int 
 _METADATA = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer": None}}
 
 
+def _figure_paths(out_dir, name: str, formats) -> list[Path]:
+    out_dir = Path(out_dir)
+    if not isinstance(name, str) or not name or name in (".", "..") or Path(name).name != name or "\\" in name:
+        raise FdsimError(f"name must be a plain file name inside {out_dir}, got {name!r}")
+    return [out_dir / f"{name}.{fmt}" for fmt in formats]
+
+
 def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list[Path]:
     """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically;
     ``name`` is a plain file name (one that would leave ``out_dir`` is refused)."""
     out_dir = Path(out_dir)
-    if not isinstance(name, str) or not name or name in (".", "..") or Path(name).name != name or "\\" in name:
-        raise FdsimError(f"name must be a plain file name inside {out_dir}, got {name!r}")
+    _figure_paths(out_dir, name, formats)
     paths = []
     with rc_context(STYLE):
         # Lay the figure out once, at the output resolution, and keep that layout
@@ -838,3 +844,75 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list
             atomic_write_bytes(path, buf.getvalue())
             paths.append(path)
     return paths
+
+
+def _render_pickled(data: bytes, out_dir: str, name: str, formats) -> list[str]:
+    """In a worker process: unpickle a figure and write it by :func:`save_figure`."""
+    import pickle  # deferred: only the figure workers unpickle
+
+    return [str(p) for p in save_figure(pickle.loads(data), out_dir, name, formats)]
+
+
+def _ignore_interrupts() -> None:
+    # A Ctrl-C reaches the whole process group: the parent alone handles it (it
+    # cancels the figures not started and discards its staged results).
+    import signal  # deferred: the figure workers' initialiser
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class FigureWriter:
+    """Writes figures by :func:`save_figure`: in this process (``jobs = 1``), or
+    on ``jobs`` worker processes, which lay out and render while the caller goes
+    on (the next figure, the next scenario's simulation).
+
+    A figure travels to its worker pickled, so the bytes written are those
+    :func:`save_figure` writes here (a test holds them equal).  Use it as a
+    context manager: leaving it waits for every figure and raises the first
+    error; leaving it on an exception cancels the figures not yet started.
+    """
+
+    def __init__(self, jobs: int = 1):
+        self.jobs = max(1, int(jobs))
+        self._pool = None
+        self._pending: list = []
+
+    def save(self, fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list[Path]:
+        """Write ``fig`` (now, or on a worker); returns the paths it will have written."""
+        paths = _figure_paths(out_dir, name, formats)
+        if self.jobs == 1:
+            return save_figure(fig, out_dir, name, formats)
+        import pickle  # deferred: figures go to their workers pickled
+
+        if self._pool is None:
+            import multiprocessing  # deferred: worker processes only with jobs > 1
+            from concurrent.futures import ProcessPoolExecutor  # deferred: as above
+
+            self._pool = ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_ignore_interrupts)
+        data = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
+        self._pending.append(self._pool.submit(_render_pickled, data, str(out_dir), name, tuple(formats)))
+        return paths
+
+    def wait(self) -> None:
+        """Block until every figure submitted is written; raises the first worker's error."""
+        pending, self._pending = self._pending, []
+        for fut in pending:
+            fut.result()
+
+    def close(self, cancel: bool = False) -> None:
+        """Wait for the figures (or, with ``cancel``, drop those not started) and stop the workers."""
+        try:
+            if not cancel:
+                self.wait()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
+                self._pool = None
+            self._pending = []
+
+    def __enter__(self) -> "FigureWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(cancel=exc_type is not None)

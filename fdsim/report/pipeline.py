@@ -204,8 +204,12 @@ def check_mdf_file(path: Path, analysis) -> None:
 
 # ------------------------------------------------------------ figures
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
-                 disturbance: str = "uniform", seed: int | None = None) -> list[FigureFile]:
-    """Draw and write every figure of one scenario; returns what was written."""
+                 disturbance: str = "uniform", seed: int | None = None, writer=None) -> list[FigureFile]:
+    """Draw and write every figure of one scenario; returns what was written.
+
+    ``writer``: a :class:`fdsim.report.figures.FigureWriter` (its workers render
+    while this goes on; the files exist once it is closed), else each figure is
+    written here before the next is drawn."""
     from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
 
     s = sc.simulation
@@ -216,7 +220,7 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     written: list[FigureFile] = []
 
     def save(fig, name, caption):
-        png, pdf = pl.save_figure(fig, fig_dir, name)
+        png, pdf = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name)
         written.append(FigureFile(name, caption, png, pdf))
 
     units, fault_units = getattr(sc, "output_units", None), getattr(sc, "fault_units", None) or {}

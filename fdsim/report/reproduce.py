@@ -87,12 +87,14 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
-                       progress=None, command: str | None = None):
+                       progress=None, command: str | None = None, writer=None):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
     (the files of ``fdsim run``, by the same pipeline) and the figures.
 
     ``progress``: ``True``/``False``/``None`` (on a terminal only) for a bar,
-    or a callback ``progress(label, done, total)``.  Returns a
+    or a callback ``progress(label, done, total)``.  ``writer``: a
+    :class:`fdsim.report.figures.FigureWriter` that renders the figures on its
+    workers (they exist once it is closed); else they are written here.  Returns a
     :class:`fdsim.report.markdown.ScenarioResults`.
     """
     t0 = time.perf_counter() if t0 is None else t0
@@ -120,7 +122,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             write_csv(out / "power_own_mdf.csv", own)
             tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
-    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale)
+    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
     return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))
@@ -158,19 +160,27 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
     if confidence_set is not None:
         changes["confidence_set"] = FIELDS["confidence_set"][0](confidence_set, "confidence_set")
     loaded = [replace(load_scenario(p), **changes) for p in scenario_paths(scenarios)]
-    for sc in loaded:                          # every configuration checked before any work
-        reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
+    # every configuration checked before any work
+    configs = [reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)[0] for sc in loaded]
     names = [sc.name for sc in loaded]
     if len(set(names)) < len(names):
         raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "
                             f"their results would overwrite each other")
     # Every scenario folder and REPORT.md are staged and swapped in together at the end.
-    with result_sets(Path(out), [*names, "REPORT.md"]) as out_base:
+    from fdsim.report.figures import FigureWriter  # deferred: matplotlib, once the checks have passed
+
+    # The figures render on their own processes (as many as the study's threads)
+    # while the next scenario runs; all are written before the report.
+    with result_sets(Path(out), [*names, "REPORT.md"]) as out_base, \
+            FigureWriter(max(c.jobs for c in configs)) as writer:
         results = []
         try:
             for sc in loaded:
                 results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
-                                                  scale=scale, t0=t0, progress=progress, command=command))
+                                                  scale=scale, t0=t0, progress=progress, command=command,
+                                                  writer=writer))
+            writer.wait()
+            log(f"figures written ({sum(len(r.figures) for r in results)})", t0)
         except KeyboardInterrupt:
             done = ", ".join(r.scenario.name for r in results) or "none"
             raise Interrupted(f"interrupted; completed scenarios: {done}; REPORT.md was not written") from None

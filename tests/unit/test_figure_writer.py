@@ -1,0 +1,53 @@
+"""The figure writer of ``fdsim reproduce``: figures rendered on worker
+processes are the bytes :func:`save_figure` writes in this process."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pytest  # noqa: E402
+
+from fdsim.errors import FdsimError  # noqa: E402
+from fdsim.report import figures as pl  # noqa: E402
+
+
+def _figure(analysis):
+    fig, _ = pl.figure_mdf("vehicle", analysis, "actuator")
+    return fig
+
+
+def test_workers_write_the_same_bytes(tmp_path, vehicle_analysis):
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    pl.save_figure(_figure(vehicle_analysis), here, "mdf")
+    with pl.FigureWriter(jobs=2) as w:
+        paths = w.save(_figure(vehicle_analysis), there, "mdf")
+        assert paths == [there / "mdf.png", there / "mdf.pdf"]
+    for name in ("mdf.png", "mdf.pdf"):
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name
+
+
+def test_workers_write_another_figure_differently(tmp_path, vehicle_analysis):
+    # Negative control: the byte comparison above can fail.
+    with pl.FigureWriter(jobs=2) as w:
+        w.save(_figure(vehicle_analysis), tmp_path, "a")
+        w.save(pl.figure_mdf("vehicle", vehicle_analysis, "sensor")[0], tmp_path, "b")
+    assert (tmp_path / "a.png").read_bytes() != (tmp_path / "b.png").read_bytes()
+
+
+def test_a_bad_name_is_refused_before_any_work(tmp_path, vehicle_analysis):
+    with pl.FigureWriter(jobs=2) as w:
+        with pytest.raises(FdsimError, match="plain file name"):
+            w.save(_figure(vehicle_analysis), tmp_path, "../escape")
+        assert w._pool is None                       # no worker was started for it
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_leaving_on_an_error_writes_nothing_more(tmp_path, vehicle_analysis):
+    with pytest.raises(RuntimeError):
+        with pl.FigureWriter(jobs=2) as w:
+            w.save(_figure(vehicle_analysis), tmp_path, "first")
+            raise RuntimeError("the study failed")
+    assert w._pool is None
