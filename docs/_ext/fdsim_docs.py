@@ -448,8 +448,31 @@ def unique_citations(app, what, name, obj, options, lines) -> None:
         lines[i] = line
 
 
+#: Pages that must show at least one figure and one printed output once executed.
+EXECUTED_PAGES = ("concepts", "tutorials/")
+
+
+def check_executed_output(app, doctree, docname) -> None:
+    """A tutorial (or the concepts page) without a figure or without printed output
+    in its executed cells is a warning, hence an error under ``-W``."""
+    if not (docname == EXECUTED_PAGES[0] or docname.startswith(EXECUTED_PAGES[1])):
+        return
+    from docutils import nodes
+    from sphinx.util import logging
+
+    images = list(doctree.findall(nodes.image))
+    outputs = [n for n in doctree.findall(nodes.literal_block) if "output" in n.get("classes", [])
+               or "output" in " ".join(getattr(n.parent, "get", lambda *_: [])("classes", []))]
+    log = logging.getLogger(__name__)
+    if not images:
+        log.warning("%s: the executed page shows no figure", docname, location=docname)
+    if not outputs:
+        log.warning("%s: the executed page shows no printed output", docname, location=docname)
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", unique_citations)
+    app.connect("doctree-resolved", check_executed_output)
     # config-inited: before autosummary reads reference/api.rst at builder-inited
     app.connect("config-inited", lambda app, config: write_generated(Path(app.srcdir)))
     app.connect("missing-reference", _missing_reference)
