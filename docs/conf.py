@@ -61,7 +61,8 @@ nb_merge_streams = True
 
 html_theme = "furo"
 html_title = f"fdsim {release}"
-html_static_path = []
+html_static_path = ["_static"]
+html_css_files = ["fdsim.css"]
 templates_path = ["_templates"]
 
 # No intersphinx: the build must not need the network.

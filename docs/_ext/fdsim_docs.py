@@ -294,7 +294,7 @@ def _type_of(key: str, default) -> str:
 
 
 def _type_from_checks(checks: list[str]) -> str:
-    for word, kind in (("a table {radius", "zonotope"), ("a matrix or", "matrix or str"), ("x n", "matrix"),
+    for word, kind in (("a table {radius", "zonotope"), ("a safe folder name", "str"), ("a matrix or", "matrix or str"), ("x n", "matrix"),
                        ("a vector", "vector"), ("a string", "str"), ("a list of numbers", "number or array"),
                        ("list of", "list"), ("an integer", "int"),
                        ("a number", "float"), ("one of", "str"), ("a table", "table"), ("true or false", "bool")):
@@ -319,6 +319,8 @@ def scenario_schema() -> list[tuple[str, str, list[dict]]]:
         required = _required(doc, table, key)
         checks = _checks(doc, table, key)
         kind = _type_of(qualified, default) or _type_from_checks(checks)
+        if kind == "number or array" and "matrix" in MEANING.get(qualified, ""):
+            kind = "matrix"
         return dict(key=key, qualified=qualified, required=required,
                     default=None if required else default, type=kind.replace(" | None", ""),
                     checks=checks, meaning=MEANING.get(qualified, ""), study=qualified in toml_of_field)
@@ -461,8 +463,9 @@ def check_executed_output(app, doctree, docname) -> None:
     from sphinx.util import logging
 
     images = list(doctree.findall(nodes.image))
+    # printed text: a stream, or a value shown as text (not the text form of a figure)
     outputs = [n for n in doctree.findall(nodes.literal_block) if "output" in n.get("classes", [])
-               or "output" in " ".join(getattr(n.parent, "get", lambda *_: [])("classes", []))]
+               and ("stream" in n["classes"] or not n.astext().startswith("<Figure"))]
     log = logging.getLogger(__name__)
     if not images:
         log.warning("%s: the executed page shows no figure", docname, location=docname)

@@ -83,11 +83,11 @@ def test_every_scenario_key_is_on_the_scenario_page(gen):
 
 def test_the_paper_to_code_page_links_functions_and_existing_tests(gen):
     text = (DOCS / "paper-to-code.md").read_text(encoding="utf-8")
-    rows = [line for line in text.splitlines() if re.match(r"^\| \d+ \|", line)]
-    assert len(rows) >= 12
-    for row in rows:
-        assert re.search(r"\{py:(func|class|meth)\}`", row), row
-        assert re.search(r"`tests/[\w/]+\.py::[\w:]+`", row), row
+    items = re.findall(r"^\d+\. \*\*.*?(?=^\d+\. |^- |^#|\Z)", text, re.M | re.S)
+    assert len(items) >= 12
+    for item in items:
+        assert re.search(r"Code: .*\{py:(func|class|meth)\}`", item), item
+        assert re.search(r"Test: `tests/[\w/]+\.py::[\w:]+`", item), item
     named = re.findall(r"`(tests/[\w/]+\.py)::([\w:]+)`", text)
     assert len(named) >= 12
     for path, names in named:
