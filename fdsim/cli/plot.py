@@ -8,8 +8,7 @@ import math
 from fdsim.cli.main import _out_dir
 from fdsim.errors import SimulationError
 from fdsim.choices import DISTURBANCES
-from fdsim.study.io import FIGURE_FILES, MDF_FILES, output_dir, shown
-from fdsim.study.io import STUDY_FILES as IO_STUDY_FILES
+from fdsim.study.io import FIGURE_FILES, output_dir, shown
 
 #: Names of :mod:`fdsim.report.pipeline` that this module gives on first use
 #: (``fdsim plot --help`` loads no numerical module).
@@ -52,10 +51,9 @@ def cmd_plot(args) -> int:
     if args.disturbance not in DISTURBANCES:
         raise SimulationError(f"--disturbance must be one of {', '.join(DISTURBANCES)}, got {args.disturbance!r}")
     an = analyse_scenario(sc)
-    replaces = (*MDF_FILES, *IO_STUDY_FILES, "power_own_mdf.csv", *FIGURE_FILES) if args.recompute else \
-        ("power_own_mdf.csv", *FIGURE_FILES)
-    with output_dir(_out_dir(args, sc), replaces=replaces) as out:
-        tables = ensure_results(sc, an, out, recompute=args.recompute, runs=runs, jobs=jobs)
+    # Only what plot derives is replaced; the mdf and study files are written when missing, never replaced.
+    with output_dir(_out_dir(args, sc), replaces=("power_own_mdf.csv", *FIGURE_FILES)) as out:
+        tables = ensure_results(sc, an, out, runs=runs, jobs=jobs)
         files = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, disturbance=args.disturbance, seed=seed)
         for f in files:
             print(f"wrote {shown(f.png)} and {f.pdf.name}")
@@ -68,7 +66,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("plot", help="figures of a scenario (Figs. 1-7 style, coverage, power)",
                        description="The figures of a scenario from the result files of fdsim mdf and fdsim run, "
-                                   "computing what is missing or of another size than --runs.")
+                                   "computing what is missing; existing results are never replaced (fdsim run "
+                                   "recomputes them).")
     add_scenario_argument(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--scale", help="fault magnitude of the trajectories in MDF units (default: 1)")
@@ -76,9 +75,9 @@ def register(sub) -> None:
                    help=f"bounded disturbances of the trajectories, one of {','.join(DISTURBANCES)} "
                         f"(default: uniform)")
     p.add_argument("--seed", help="seed of the trajectories (default: the scenario's simulation.seed)")
-    p.add_argument("--runs", help="runs per configuration; existing results of another size are recomputed "
-                                  "(default: reuse the existing results, else the scenario's simulation.runs)")
+    p.add_argument("--runs", help="runs per configuration of a study computed because none exists; existing "
+                                  "results of another size are refused (default: the existing results, else the "
+                                  "scenario's simulation.runs)")
     p.add_argument("--jobs", help="worker threads when the study must be computed (default: the scenario's, else 2)")
     add_analysis_options(p)
-    p.add_argument("--recompute", action="store_true", help="recompute mdf.csv and the study even if present")
     p.set_defaults(func=cmd_plot)

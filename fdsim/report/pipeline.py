@@ -193,13 +193,13 @@ def check_mdf_file(path: Path, analysis) -> None:
     for f in analysis.faults:
         v = stored.get(f.label)
         if v is None:
-            raise FdsimError(f"{path} has no row for fault {f.label}; rerun fdsim mdf or use --recompute")
+            raise FdsimError(f"{path} has no row for fault {f.label}; rerun fdsim mdf, or give --out another folder")
         v = float(v)
         same = (math.isinf(v) and math.isinf(f.mdf)) or \
             (math.isfinite(v) and math.isfinite(f.mdf) and abs(v - f.mdf) <= MDF_RTOL * max(abs(f.mdf), 1e-300))
         if not same:
             raise FdsimError(f"{path}: MDF of {f.label} is {v:.6g} but the scenario gives {f.mdf:.6g}; the result "
-                             f"files are out of date (rerun fdsim mdf and fdsim run, or use --recompute)")
+                             f"files are out of date (rerun fdsim mdf and fdsim run, or give --out another folder)")
 
 
 # ------------------------------------------------------------ figures
@@ -272,49 +272,48 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     return written
 
 
-def ensure_results(sc, analysis, out: Path, *, recompute: bool = False, runs: int | None = None,
-                   jobs: int | None = None, power_runs: int | None = None, progress: bool | None = None) -> dict:
+def ensure_results(sc, analysis, out: Path, *, runs: int | None = None, jobs: int | None = None,
+                   power_runs: int | None = None, progress: bool | None = None) -> dict:
     """``mdf.csv`` and the study files in ``out``, computing what is missing.
 
-    Existing study files are reused only when they are of the size asked for:
-    with ``runs`` given and files of another number of runs per configuration,
-    the study is recomputed (and the reason logged), never silently reused.
-    ``mdf.csv`` must agree with the analysis (:func:`check_mdf_file`).
+    Results that exist are never replaced: a study of another size than
+    ``runs`` asks for, or for another alpha, or an incomplete set of study
+    files, stops with a one-line error that says which ``fdsim run`` command
+    recomputes them.  ``mdf.csv`` must agree with the analysis
+    (:func:`check_mdf_file`).
 
     Returns the tables :func:`draw_figures` takes.
     """
     out = Path(out)
     mdf_path = out / "mdf.csv"
-    if recompute or not mdf_path.is_file():
+    if not mdf_path.is_file():
         log(f"{sc.name}: writing {shown(mdf_path)}")
         write_mdf(sc, analysis, out)
     else:
         check_mdf_file(mdf_path, analysis)
-    tables = None if recompute else read_study_tables(out)
-    reason = "recomputing as asked" if recompute else f"results missing in {shown(out)}"
+    tables = read_study_tables(out)
+    how = (f"fdsim plot never replaces results: recompute them with fdsim run {sc.name}"
+           f"{f' --runs {runs}' if runs is not None else ''} --out {shown(out.parent)}, or give --out another folder")
     if tables is not None:
         check_study_tables(sc, out, tables)
         have = tables["summary"].get("runs")
-        same_alpha = tables["summary"].get("alpha") in (None, sc.alpha)
         if runs is not None and have != runs:
-            reason = f"the results in {out} have {have} runs per configuration, --runs asks for {runs}"
-            tables = None
-        elif not same_alpha:
-            reason = f"the results in {out} are for alpha = {tables['summary'].get('alpha')}, not {sc.alpha:g}"
-            tables = None
-        else:
-            log(f"{sc.name}: using the results in {out} ({have} runs per configuration; --runs N or "
-                f"--recompute to change)")
-    if tables is None:
+            raise FdsimError(f"{shown(out)} holds a study of {have} runs per configuration, --runs asks for {runs}; "
+                             f"{how}")
+        if tables["summary"].get("alpha") not in (None, sc.alpha):
+            raise FdsimError(f"{shown(out)} holds a study for alpha = {tables['summary'].get('alpha')}, not "
+                             f"{sc.alpha:g}; {how}")
+        log(f"{sc.name}: using the results in {shown(out)} ({have} runs per configuration)")
+    else:
+        partial = [name for name in RUN_FILES if (out / name).exists()]
+        if partial:
+            raise FdsimError(f"{shown(out)} holds an incomplete study ({', '.join(partial)}, without "
+                             f"{' or '.join(f for f in STUDY_FILES if not (out / f).is_file())}); {how}")
         cfg = config_from_kwargs(sc.config, runs=runs, jobs=jobs, power_runs=power_runs, estimator="mc",
                                  methods=available_methods(sc.comparison.methods))
         log(f"{sc.name}: running the Monte Carlo study ({cfg.runs} runs x {cfg.steps} steps, "
-            f"{', '.join(cfg.methods)}; {reason})")
+            f"{', '.join(cfg.methods)}; results missing in {shown(out)})")
         res = study_pipeline.run(sc, cfg, analysis=analysis, progress=progress, command=command_line())
-        # The whole run set is written again (the comparison with it), as by fdsim run.
-
-        for name in RUN_FILES:
-            (out / name).unlink(missing_ok=True)
         res.write_into(out)
         tables = read_study_tables(out)
     if tables.get("power_own_mdf") is None and len(tables["power"]):

@@ -86,28 +86,44 @@ def test_help_shows_every_default_and_every_choice():
     assert not bad, "; ".join(bad)
 
 
-def test_plot_recomputes_results_of_another_size(capsys, tmp_path):
+def _files(folder):
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_plot_never_replaces_a_study(capsys, tmp_path):
     rc, _, _ = _run(capsys, "run", "vehicle", "--runs", "64", "--steps", "30", "--no-power", "--methods",
                     "hybrid,bounded", "--out", str(tmp_path))
     assert rc == 0
-    assert (tmp_path / "vehicle" / "comparison.csv").is_file()
+    assert main(["mdf", "vehicle", "--out", str(tmp_path)]) == 0
     from fdsim.report.pipeline import ensure_results
 
     sc = fdsim.load_scenario("vehicle")
     an = fdsim.analyse(sc)
     out = tmp_path / "vehicle"
-    assert main(["mdf", "vehicle", "--out", str(tmp_path)]) == 0
     capsys.readouterr()
     tables = ensure_results(sc, an, out, runs=64, progress=False)        # the same size: reused
     err = capsys.readouterr().err
     assert tables["summary"]["runs"] == 64 and "using the results" in err and "64 runs" in err
-    tables = ensure_results(sc, an, out, runs=96, progress=False)        # another size: recomputed, and said so
-    err = capsys.readouterr().err
-    assert tables["summary"]["runs"] == 96 and "have 64 runs per configuration, --runs asks for 96" in err
-    assert json.loads((out / "summary.json").read_text())["runs"] == 96
-    # The comparison of the 64-run study does not stay beside the 96-run set.
-    # The comparison is recomputed with the study (one pipeline), never left from the earlier one.
-    assert pd.read_csv(out / "comparison.csv")["runs"].max() == 96
+    before = _files(out)
+    # Another size: refused, with the command that recomputes; nothing changed.
+    rc, _, err = _run(capsys, "plot", "vehicle", "--runs", "96", "--out", str(tmp_path))
+    assert rc == 2 and err.count("\n") == 1
+    assert "holds a study of 64 runs per configuration, --runs asks for 96" in err
+    assert "fdsim run vehicle --runs 96 --out" in err
+    assert _files(out) == before
+    # An incomplete study (summary.json gone) is refused too, not overwritten.
+    (out / "summary.json").unlink()
+    before = _files(out)
+    rc, _, err = _run(capsys, "plot", "vehicle", "--out", str(tmp_path))
+    assert rc == 2 and "incomplete study" in err and "summary.json" in err
+    assert _files(out) == before
+
+
+def test_plot_computes_a_missing_study(capsys, tmp_path):
+    # Negative control of the refusal: with nothing there, plot computes and writes the study.
+    rc, _, _ = _run(capsys, "plot", "vehicle", "--runs", "40", "--jobs", "1", "--out", str(tmp_path))
+    assert rc == 0
+    assert json.loads((tmp_path / "vehicle" / "summary.json").read_text())["runs"] == 40
 
 
 def test_bounded_power_is_on_its_own_mdf_scale():
