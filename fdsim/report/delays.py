@@ -22,9 +22,11 @@ def parse_delays(text) -> int:
     return v
 
 
-def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None):
+def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None,
+                    writer=None):
     """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf`` in ``figure_dir``,
-    default ``out``); returns the table."""
+    default ``out``, by ``writer`` if given: a :class:`fdsim.report.figures.FigureWriter`);
+    returns the table."""
 
     table = scenario_delay_mdf(sc, analysis, delays)
     frame = table.to_frame()
@@ -35,7 +37,8 @@ def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, f
 
         fdir = Path(out) if figure_dir is None else Path(figure_dir)
         fdir.mkdir(parents=True, exist_ok=True)
-        save_figure(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), fdir, "mdf_delay")
+        save = writer.save if writer is not None else save_figure
+        save(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), fdir, "mdf_delay")
     return table
 
 

@@ -105,7 +105,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
-    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures")
+    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures", writer=writer)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
     notes = [delay_note(delays, sc.name), *notes]
     size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
