@@ -332,6 +332,44 @@ def delay_summary(c, onset: int) -> dict:
                   "q10_delay": q(0.1), "q90_delay": q(0.9)}
 
 
+def miss_windows(alarms, runs: int, onset: int, alpha: float, level: float = 0.99) -> list[dict]:
+    """The windows of consecutive faulty steps (``k > onset``) at which a fault
+    is missed more often than ``alpha``, decisively: the lower end of the miss
+    rate's Clopper-Pearson interval exceeds ``alpha``.  The intervals are at level
+    ``1 - (1 - level) / n`` over the ``n`` faulty steps (Bonferroni), so a window
+    found is not an artefact of looking at many steps.
+
+    ``alarms[k - 1]`` counts the runs alarmed at step ``k``.  Each window: ``k_first``,
+    ``k_last``, ``d_first``, ``d_last`` (``d = k - onset``), ``steps`` and the largest
+    miss rate in it with its interval.  Theorem 5.3's MDF is a steady-state bound;
+    in the fault's transient the MDF within d steps (:mod:`fdsim.analysis.transient`)
+    is the one that applies, and a window found here is where it exceeds the
+    steady MDF."""
+    alarms = np.asarray(alarms, dtype=float)
+    n = alarms.size - onset
+    if n <= 0:
+        return []
+    step_level = 1.0 - (1.0 - level) / n
+    misses = runs - alarms[onset:]
+    lo, hi = clopper_pearson(misses, runs, step_level)
+    bad = np.atleast_1d(lo) > alpha
+    out = []
+    j = 0
+    while j < n:
+        if not bad[j]:
+            j += 1
+            continue
+        e = j
+        while e + 1 < n and bad[e + 1]:
+            e += 1
+        w = j + int(np.argmax(misses[j:e + 1]))
+        out.append({"k_first": onset + j + 1, "k_last": onset + e + 1, "d_first": j + 1, "d_last": e + 1,
+                    "steps": e - j + 1, "max_miss_rate": float(misses[w] / runs), "max_miss_ci_low": float(lo[w]),
+                    "max_miss_ci_high": float(hi[w]), "level": step_level})
+        j = e + 1
+    return out
+
+
 def isolation_summary(c) -> dict:
     """Isolation delay after the onset (in steps, >= 1): runs isolated, mean and median delay.
 

@@ -54,6 +54,7 @@ from fdsim.stats import (  # noqa: F401  (re-exported)
     Verdict,
     check_rate,
     clopper_pearson,
+    miss_windows,
     combine,
     delay_summary,
     isolation_summary,
@@ -99,6 +100,9 @@ class StudyResult:
     timing: dict = field(default_factory=dict)
     #: What the reader should know about the sampling (a cap too low to decide, a time budget reached).
     notes: list = field(default_factory=list)
+    #: Windows of the fault's transient where a fault at >= 1 x its steady MDF is missed more often
+    #: than alpha (:func:`fdsim.stats.miss_windows`): findings, not verdicts of the steady guarantee.
+    transient_misses: list = field(default_factory=list)
 
     def verdicts(self) -> list[dict]:
         """Every verdict that checks a guarantee (hybrid false alarms, with the
@@ -136,6 +140,7 @@ class StudyResult:
                 "verdict_counts": self.verdict_counts(),
                 "evaluation_step": o.steps, "false_alarm": fa, "any_alarm_note": ANY_ALARM_NOTE,
                 "faults": faults, "worst_vertex": self.worst_vertices,
+                "transient_misses": self.transient_misses, "transient_note": TRANSIENT_NOTE,
                 "skipped_faults": self.skipped_faults}
 
     def write(self, out_dir) -> list:
@@ -155,6 +160,10 @@ class StudyResult:
 
 
 _py = json_value
+#: What summary.json's transient_misses are.
+TRANSIENT_NOTE = ("windows of steps after the onset where a fault at >= 1 x its steady MDF is missed more often than "
+                  "alpha (the lower end of a Bonferroni interval over the faulty steps above alpha): the MDF of "
+                  "Theorem 5.3 is a steady-state bound, and in the fault's transient the MDF within d steps applies")
 FA_SUMMARY = ("method", "disturbance", "runs", "looks", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
               "runs_to_decide", "guaranteed", "headline", "vertices_per_group", "groups", "pooled_rate",
               "pooled_ci_low", "pooled_ci_high", "any_alarm_fraction")
@@ -208,6 +217,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     # Detectors per disturbance model (a chi-square test is moment-matched to each); same names and labels.
     per_model = {} if detectors is None else None
     notes: list[str] = []
+    transient_misses: list[dict] = []
 
     def dets_for(disturbance):
         if per_model is None:
@@ -347,6 +357,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             for d in dets:
                 c = res[d.name]
                 ms = miss(c)
+                if d.name in guaranteed and mag_mdf >= 1.0:
+                    transient_misses += [{"method": d.name, "disturbance": dist, "fault": spec.label,
+                                          "magnitude_mdf": mag_mdf, **w}
+                                         for w in miss_windows(c.alarms, c.runs, opts.onset, alpha, level)]
                 steps_frames.append(per_step_table(c, level, opts.onset, method=d.name, disturbance=dist,
                                                    fault=spec.label, magnitude=mag, magnitude_mdf=mag_mdf))
                 det_rows.append({
@@ -380,9 +394,16 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                     pow_rows.append({"method": d.name, "disturbance": dist, "fault": spec.label,
                                      "magnitude_mdf": mm, "magnitude": mm * m.mdf, "alarms": k, "runs": c.runs,
                                      "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
+    if transient_misses:
+        last = max(transient_misses, key=lambda w: w["k_last"])
+        notes.append(f"transient: in {len(transient_misses)} windows after the onset a fault at >= 1 x its steady "
+                     f"MDF is missed more often than alpha (summary.json transient_misses), the last at "
+                     f"k = {last['k_first']}..{last['k_last']} ({last['fault']}/{last['disturbance']}, miss rate up "
+                     f"to {last['max_miss_rate']:.4f}); the steady guarantee starts after the transient, where the "
+                     f"MDF within d steps falls to the steady MDF (fdsim mdf --delays)")
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
-                       pd.DataFrame(pow_rows), worst, skipped, notes=notes)
+                       pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)
 
 
 def _confusion_row(det, c, truth: str, dist: str, mag: float) -> dict:
