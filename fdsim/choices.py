@@ -23,3 +23,9 @@ CONFIDENCE_SETS = {
 }
 #: Fault kinds: columns of G (actuator) and of P (sensor).
 FAULT_KINDS = ("actuator", "sensor")
+#: Isolation rules of the set-based detectors, name -> what it is.  Every dispatch on
+#: the name and every "unknown isolation rule" message comes from this one dict.
+ISOLATIONS = {
+    "swept": "fault i is a candidate when r_k is in R + {lambda_i f : f >= f_i*}, any magnitude from its MDF on",
+    "at-mdf": "fault i is a candidate when r_k is in R + lambda_i f_i*, the faulty set (18b) at exactly its MDF",
+}

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from fdsim.cli.main import _out_dir, add_analysis_options, add_scenario_argument, load_scenario_args
+from fdsim.cli.main import _out_dir, add_analysis_options, add_isolation_option, add_scenario_argument, \
+    load_scenario_args
 from fdsim.errors import FdsimError, ScenarioError
 
 DETECT_FILES = ("detect",)
@@ -104,7 +105,7 @@ def cmd_detect(args) -> int:
     """``fdsim detect``: the detector run on a recorded log; writes the detections,
     the summary and the figure, prints the summary; 1 with ``--fail-on-alarm`` after an alarm."""
     from fdsim.analysis.core import analyse_scenario
-    from fdsim.model.config import _cli_float, _cli_int
+    from fdsim.model.config import FIELDS, _cli_float, _cli_int
     from fdsim.report.detect_figure import figure_detection
     from fdsim.report.figures import save_figure
     from fdsim.study.io import output_dir, shown, write_json
@@ -119,7 +120,9 @@ def cmd_detect(args) -> int:
             res = detect(sc, args.data, analysis=an, columns=_kv(args.columns, "--columns"), x0=_numbers(args.x0, "--x0"),
                          burn_in=None if args.burn_in is None else _cli_int(args.burn_in, "--burn-in"),
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
-                         missing=args.missing, command=command_line(), sink=writer.write)
+                         missing=args.missing, command=command_line(), sink=writer.write,
+                         isolation=None if args.isolation is None else FIELDS["isolation"][0](args.isolation,
+                                                                                             "--isolation"))
         write_json(out / "summary.json", res.summary)
         fig = figure_detection(res.detections, an.R,
                                title=f"{sc.name}: the log's residuals against R", burn_in=res.summary["burn_in"])
@@ -165,7 +168,8 @@ def register(sub) -> None:
 
     d = sub.add_parser("detect", help="run the detector on a recorded log",
                        description="The scenario's observer run on the logged inputs and outputs; each residual "
-                                   "checked against R, alarms isolated by the faulty sets at the MDFs.",
+                                   "checked against R, alarms isolated by the swept sets R + lambda_i [f_i*, inf) "
+                                   "(or, with --isolation at-mdf, by the faulty sets at the MDFs).",
                        epilog="exit status: 0 processed; 1 with --fail-on-alarm when an alarm was raised; 2 bad "
                               "input; 4 an internal error")
     add_scenario_argument(d)
@@ -183,4 +187,5 @@ def register(sub) -> None:
     d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     d.add_argument("--fail-on-alarm", action="store_true", help="exit with status 1 when an alarm was raised")
     add_analysis_options(d)
+    add_isolation_option(d)
     d.set_defaults(func=cmd_detect)

@@ -67,6 +67,16 @@ def add_analysis_options(p) -> None:
                         "analysis.confidence_set, else paper)")
 
 
+def add_isolation_option(p) -> None:
+    """``--isolation``: the isolation rule of the set-based detectors."""
+    from fdsim.choices import ISOLATIONS
+
+    p.add_argument("--isolation", metavar="{" + ",".join(ISOLATIONS) + "}",
+                   help="isolation rule: swept (a fault is a candidate at any magnitude from its MDF on) or "
+                        "at-mdf (only in its faulty set at exactly the MDF) (default: the scenario's "
+                        "simulation.isolation, else swept)")
+
+
 def analysis_overrides(args) -> dict:
     """``{"alpha": ..., "confidence_set": ...}`` from ``--alpha`` and
     ``--confidence-set`` (only those given), checked by the study configuration's checkers."""

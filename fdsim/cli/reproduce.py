@@ -13,7 +13,7 @@ def _command(args) -> str:
     """The command line, with scenario file names only and without the output
     folder (the report lives in it), so that the report names no local path."""
     parts = ["fdsim reproduce"]
-    for opt in ("runs", "power_runs", "jobs", "scale", "alpha", "confidence_set"):
+    for opt in ("runs", "power_runs", "jobs", "scale", "alpha", "confidence_set", "isolation"):
         v = getattr(args, opt, None)
         if v is not None:
             parts.append(f"--{opt.replace('_', '-')} {v}")
@@ -36,7 +36,7 @@ def cmd_reproduce(args) -> int:
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
     report, results = reproduce(args.scenarios, args.out or "results", runs=runs, power_runs=power_runs,
                                 jobs=jobs, scale=scale, progress=None, command=_command(args),
-                                design=args.design, **analysis_overrides(args))
+                                design=args.design, isolation=args.isolation, **analysis_overrides(args))
     print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                "paper_claim", "figures", "seconds"]))
     print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
@@ -48,7 +48,7 @@ def register(sub) -> None:
     """Add the ``reproduce`` sub-command to the sub-parsers ``sub``."""
     import argparse
 
-    from fdsim.cli.main import add_analysis_options
+    from fdsim.cli.main import add_analysis_options, add_isolation_option
     from fdsim.cli.run import EXIT_CODES_HELP
 
     p = sub.add_parser("reproduce", help="every result of the shipped scenarios, and REPORT.md",
@@ -62,6 +62,7 @@ def register(sub) -> None:
     p.add_argument("--scenarios", help="comma-separated scenario files or shipped names (default: every shipped "
                                        "scenario: manipulator, vehicle)")
     add_analysis_options(p)
+    add_isolation_option(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
     p.add_argument("--design", action="store_true",

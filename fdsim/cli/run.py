@@ -32,7 +32,7 @@ def _int(value: str, name: str, low: int, high: int | None = None) -> int:
 
 def add_run_options(p) -> None:
     """Add the scenario argument and the options of ``fdsim run`` to the parser ``p``."""
-    from fdsim.cli.main import add_analysis_options, add_scenario_argument
+    from fdsim.cli.main import add_analysis_options, add_isolation_option, add_scenario_argument
 
     add_scenario_argument(p)
     p.add_argument("--runs", help="runs per configuration, or 'auto': rounds of doubling size from 1000 runs "
@@ -58,6 +58,7 @@ def add_run_options(p) -> None:
                                        "else 1)")
     p.add_argument("--jobs", help="worker threads; results do not depend on it (default: the scenario's, else 2)")
     add_analysis_options(p)
+    add_isolation_option(p)
     p.add_argument("--no-power", action="store_true", help="skip the power curve")
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

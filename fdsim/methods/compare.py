@@ -234,11 +234,13 @@ def cached_bounded_analysis(sc, kappa: float) -> BoundedOnlyAnalysis:
         return per_model[key]
 
 
-def bounded_detector(bounded: BoundedOnlyAnalysis):
+def bounded_detector(bounded: BoundedOnlyAnalysis, isolation: str = "swept"):
     """SetDetector ``bounded``: alarm when ``r_k`` is not in ``R_b``; isolation by
-    the faulty sets ``R_b + lambda_i f_i,b*`` at its own MDFs."""
+    the rule ``isolation`` on its own sets: the swept sets
+    ``R_b + {lambda_i f : f >= f_i,b*}`` (``"swept"``) or the faulty sets
+    ``R_b + lambda_i f_i,b*`` at its own MDFs (``"at-mdf"``)."""
 
-    return SetDetector.from_sets("bounded", bounded.R, bounded.faults)
+    return SetDetector.from_sets("bounded", bounded.R, bounded.faults, isolation=isolation)
 
 
 # -------------------------------------------------------------- chi-square
@@ -567,7 +569,7 @@ def chi2_detector(model, alpha: float, variant: str = "chi2", disturbance: str =
 
 # ------------------------------------------------------------ builders
 def _build_bounded(sc, analysis, opts):
-    return bounded_detector(cached_bounded_analysis(sc, opts.kappa))
+    return bounded_detector(cached_bounded_analysis(sc, opts.kappa), opts.isolation)
 
 
 def _chi2_builder(variant):

@@ -18,10 +18,11 @@ from fdsim.simulation.detectors import SetDetector
 DETECTOR_BUILDERS: dict = stateless_builders()
 
 
-def hybrid_detector(analysis, healthy_set=None) -> SetDetector:
+def hybrid_detector(analysis, healthy_set=None, isolation: str = "swept") -> SetDetector:
     """The paper's set-based detector: healthy set R (Theorem 5.2) and one
-    faulty set per fault (Theorem 5.3)."""
-    return SetDetector.from_sets("hybrid", analysis.R, analysis.faults, healthy_set)
+    faulty set per fault (Theorem 5.3), isolating by the rule ``isolation``
+    (:data:`fdsim.choices.ISOLATIONS`)."""
+    return SetDetector.from_sets("hybrid", analysis.R, analysis.faults, healthy_set, isolation)
 
 
 def build_detectors(sc, analysis, opts, healthy_set=None, disturbance: str | None = None) -> list:
@@ -34,7 +35,7 @@ def build_detectors(sc, analysis, opts, healthy_set=None, disturbance: str | Non
     dets = []
     for m in opts.methods:
         if m == "hybrid":
-            dets.append(hybrid_detector(analysis, healthy_set))
+            dets.append(hybrid_detector(analysis, healthy_set, opts.isolation))
         elif m in DETECTOR_BUILDERS:
             dets.append(DETECTOR_BUILDERS[m](sc, analysis, opts))
         else:

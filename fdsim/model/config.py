@@ -24,7 +24,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
-from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, ESTIMATORS, INITS, METHODS, MODES
+from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, ESTIMATORS, INITS, ISOLATIONS, METHODS, MODES
 from fdsim.errors import ScenarioError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.truth import Truth
@@ -94,6 +94,10 @@ class StudyConfig:
         Seconds: under sequential sampling, no new round starts that would end past
         this time budget (``max_runs = "auto"``: up to :data:`BUDGET_MAX_RUNS` runs
         while it lasts; default 60 s).
+    isolation : str
+        The isolation rule of the set-based detectors (:data:`fdsim.choices.ISOLATIONS`):
+        ``swept`` (a fault is a candidate at any magnitude from its MDF on) or
+        ``at-mdf`` (only in the faulty set (18b) at exactly its MDF).
 
     Examples
     --------
@@ -129,6 +133,7 @@ class StudyConfig:
     confidence_set: str | None = None
     scheduler: str | None = None
     budget: float | None = None
+    isolation: str = "swept"
 
     # ------------------------------------------------------------ views
     @property
@@ -273,6 +278,7 @@ FIELDS: dict[str, tuple[Callable, str, str]] = {
                        "--confidence-set"),
     "scheduler": (_optional(_scheduler), "simulation.scheduler", "--scheduler"),
     "budget": (_optional(lambda v, n: as_float(v, n, low=0, low_open=True)), "simulation.budget", "--budget"),
+    "isolation": (lambda v, n: as_choice(v, n, tuple(ISOLATIONS)), "simulation.isolation", "--isolation"),
 }
 _TOML, _CLI, _PY = 1, 2, 0
 
@@ -415,7 +421,8 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
                               "disturbance": ("disturbances", lambda v, o: _cli_list(v)),
                               "methods": ("methods", lambda v, o: _cli_list(v)),
                               "init": ("init", text), "mode": ("mode", text), "estimator": ("estimator", text),
-                              "confidence_set": ("confidence_set", text), "scheduler": ("scheduler", text)}.items():
+                              "confidence_set": ("confidence_set", text), "scheduler": ("scheduler", text),
+                              "isolation": ("isolation", text)}.items():
         if g(attr) is not None:
             kw[fld] = conv(g(attr), FIELDS[fld][2])
     if g("dask"):

@@ -64,11 +64,13 @@ def scenario_paths(arg: str | None) -> list[Path]:
     return list(shipped_scenarios().values())
 
 
-def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = None, jobs: int | None = None):
+def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = None, jobs: int | None = None,
+                     isolation: str | None = None):
     """The study configuration ``fdsim reproduce`` runs for ``sc``, and the notes on
     how it differs from the scenario file's: the scenario's own settings under every
     disturbance model and with every available method, at most :data:`DEFAULT_RUNS`
-    runs per configuration unless ``runs`` says otherwise."""
+    runs per configuration unless ``runs`` says otherwise; ``isolation`` overrides the
+    scenario's isolation rule."""
 
     own = sc.config
     notes = []
@@ -88,13 +90,13 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
     if len(methods) < len(own.methods):
         notes.append("The comparison methods are not available in this installation: hybrid only.")
     cfg = config_from_kwargs(own, runs=runs, power_runs=power_runs, jobs=jobs, methods=methods,
-                             disturbances=DISTURBANCES)
+                             disturbances=DISTURBANCES, isolation=isolation)
     return cfg, notes
 
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
-                       progress=None, command: str | None = None):
+                       progress=None, command: str | None = None, isolation: str | None = None):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
     (the files of ``fdsim run``, by the same pipeline) and the figures.
 
@@ -105,7 +107,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     t0 = time.perf_counter() if t0 is None else t0
 
     start = time.perf_counter()
-    cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
+    cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs, isolation=isolation)
     an = analyse_scenario(sc)
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
@@ -136,13 +138,14 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
               power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
               progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
-              confidence_set: str | None = None, design: bool = False) -> tuple[Path, list]:
+              confidence_set: str | None = None, design: bool = False,
+              isolation: str | None = None) -> tuple[Path, list]:
     """Reproduce every result of the scenarios (default: the shipped ones) and
     write ``REPORT.md`` into ``out``.
 
     Every scenario is loaded and validated, and the output folder checked,
     before any work.  ``alpha`` and ``confidence_set`` override every
-    scenario's ``[analysis]``.  With ``design``, an observer gain is also
+    scenario's ``[analysis]``; ``isolation`` every scenario's isolation rule.  With ``design``, an observer gain is also
     designed for each scenario (:func:`fdsim.analysis.design.design_gain`, in
     ``<out>/<name>/design/``; several minutes).  Returns the report's path and
     the per-scenario results.
@@ -166,7 +169,7 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         changes["confidence_set"] = FIELDS["confidence_set"][0](confidence_set, "confidence_set")
     loaded = [replace(load_scenario(p), **changes) for p in scenario_paths(scenarios)]
     for sc in loaded:                          # every configuration checked before any work
-        reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
+        reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs, isolation=isolation)
     names = [sc.name for sc in loaded]
     if len(set(names)) < len(names):
         raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "
@@ -177,7 +180,8 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         try:
             for sc in loaded:
                 results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
-                                                  scale=scale, t0=t0, progress=progress, command=command))
+                                                  scale=scale, t0=t0, progress=progress, command=command,
+                                                  isolation=isolation))
         except KeyboardInterrupt:
             done = ", ".join(r.scenario.name for r in results) or "none"
             raise Interrupted(f"interrupted; completed scenarios: {done}; REPORT.md was not written") from None

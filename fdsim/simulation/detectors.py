@@ -11,33 +11,66 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdsim.choices import ISOLATIONS
+from fdsim.errors import SimulationError
 from fdsim.sets.membership import MembershipOracle
+from fdsim.sets.swept import SweptSetOracle
+
+
+def check_isolation(value, name: str = "isolation") -> str:
+    """An isolation rule among :data:`fdsim.choices.ISOLATIONS`."""
+    if value not in ISOLATIONS:
+        raise SimulationError(f"{name} must be one of {', '.join(ISOLATIONS)}, got {value!r}"[:300])
+    return value
 
 
 @dataclass(frozen=True, eq=False)
 class SetDetector:
     """Alarm when ``r_k`` is not in the healthy set ``R`` (Section 5); isolation by
-    membership of ``r_k`` in each faulty set ``R + lambda_i f_i*`` (18b).
+    the candidate faults of ``r_k``, by one of two rules (:data:`fdsim.choices.ISOLATIONS`):
 
-    Decision labels: 0 healthy; ``j`` the unique faulty set containing ``r``;
-    ``F + 1`` unknown (in none); ``F + 2`` ambiguous (in several).
+    ``"swept"`` (default)
+        Fault ``i`` is a candidate when ``r_k`` lies in the swept set
+        ``R + {lambda_i f : f >= f_i*}``, the union of the faulty sets (18b) of
+        every magnitude from the MDF on (:class:`fdsim.sets.swept.SweptSetOracle`).
+        One-sided: faults are non-negative (Section 4.2), as everywhere in fdsim.
+        A fault of any size above its MDF stays a candidate.
+    ``"at-mdf"``
+        Fault ``i`` is a candidate when ``r_k`` lies in ``R + lambda_i f_i*``, the
+        faulty set (18b) at exactly the MDF; a fault of another size is in none.
+
+    Decision labels: 0 healthy (``r`` in ``R``); ``j`` the unique candidate;
+    ``F + 1`` unknown (outside ``R``, no candidate); ``F + 2`` ambiguous (several).
     """
 
     name: str
     oracle: MembershipOracle
-    shifts: np.ndarray            # (F, n_y)
+    shifts: np.ndarray            # (F, n_y): lambda_i f_i*
     fault_labels: tuple[str, ...]
+    swept: tuple[SweptSetOracle, ...] = ()
+    isolation: str = "swept"
+
+    def __post_init__(self) -> None:
+        check_isolation(self.isolation)
+        if self.isolation == "swept" and len(self.swept) != len(self.fault_labels):
+            raise SimulationError(f"detector {self.name}: isolation \"swept\" needs one swept set per fault "
+                                  f"({len(self.fault_labels)}), got {len(self.swept)} (build it with from_sets)")
 
     @classmethod
-    def from_sets(cls, name: str, R, faults, healthy_set=None) -> "SetDetector":
+    def from_sets(cls, name: str, R, faults, healthy_set=None, isolation: str = "swept") -> "SetDetector":
         """``faults``: FaultMDF records; those with a finite, positive MDF get a faulty set."""
-        shifts, labels = [], []
+        isolation = check_isolation(isolation)
+        H = R if healthy_set is None else healthy_set
+        shifts, labels, swept = [], [], []
         for f in faults:
             if f.simulable:
                 shifts.append(f.direction * f.mdf)
                 labels.append(f.label)
-        oracle = MembershipOracle(R if healthy_set is None else healthy_set)
-        return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels))
+                if isolation == "swept":
+                    swept.append(SweptSetOracle.of(H, f.direction, f.mdf))
+        oracle = MembershipOracle(H)
+        return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels), tuple(swept),
+                   isolation)
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -53,15 +86,21 @@ class SetDetector:
         """Membership of the columns of ``r`` (n_y, n) in the healthy set; bool (n,)."""
         return self.oracle.contains(r)
 
+    def candidate(self, j: int, r: np.ndarray) -> np.ndarray:
+        """Whether fault ``j`` (0-based) is a candidate for each column of ``r``; bool (n,)."""
+        if self.isolation == "swept":
+            return self.swept[j].contains(r)
+        return self.oracle.contains_shifted(r, self.shifts[j])
+
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
-        """Label per run, int64 (n,): 0 inside the healthy set, ``j`` if only fault set
-        ``j`` holds the residual, ``F + 1`` (unknown) if none, ``F + 2`` (ambiguous) if several."""
+        """Label per run, int64 (n,): 0 inside the healthy set, ``j`` if fault ``j`` is the
+        only candidate, ``F + 1`` (unknown) if none is, ``F + 2`` (ambiguous) if several."""
         n = r.shape[1]
         F = self.shifts.shape[0]
         hits = np.zeros(n, dtype=np.int64)
         which = np.zeros(n, dtype=np.int64)
         for j in range(F):
-            inj = self.oracle.contains_shifted(r, self.shifts[j])
+            inj = self.candidate(j, r)
             hits += inj
             which[inj] = j + 1
         label = np.where(hits == 1, which, np.where(hits == 0, F + 1, F + 2))

@@ -183,6 +183,7 @@ def validate(
     confidence_set: str | None = None,
     jobs: int | None = None,
     scheduler: str | None = None,
+    isolation: str | None = None,
     config: StudyConfig | None = None,
     analysis: Any = None,
     progress: bool | None = True,
@@ -238,6 +239,9 @@ def validate(
     scheduler : str
         ``"local"`` (a local Dask cluster of ``jobs`` workers) or ``"tcp://host:port"``
         (needs ``fdsim[dask]``); default: local threads.
+    isolation : str
+        The isolation rule: ``swept`` (default; a fault is a candidate at any magnitude
+        from its MDF on) or ``at-mdf`` (only in its faulty set (18b) at exactly the MDF).
     config : StudyConfig, optional
         A whole configuration instead of (or under) the keywords above.
     analysis : Analysis, optional
@@ -272,5 +276,6 @@ def validate(
         base, runs=runs, max_runs=max_runs, seed=seed, disturbances=disturbances, steps=steps, onset=onset,
         init=init, mode=mode, magnitude=magnitude, level=level, methods=methods,
         kappa=kappa, power=power, power_runs=power_runs, truth=truth_of(truth, sc.model), estimator=estimator,
-        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler, budget=budget)
+        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler, budget=budget,
+        isolation=isolation)
     return run(sc, cfg, analysis=analysis, progress=progress)

@@ -1,6 +1,8 @@
 """The detector on recorded data: a log of a plant's inputs and outputs, the
 Luenberger observer (2) run on it, and every residual checked against the
-healthy set R (Theorem 5.2), with isolation by the faulty sets at the MDFs (18b).
+healthy set R (Theorem 5.2), with isolation by the swept sets
+``R + {lambda_i f : f >= f_i*}`` (or, with ``isolation="at-mdf"``, by the faulty
+sets at the MDFs (18b); see :class:`fdsim.simulation.detectors.SetDetector`).
 
 * :func:`simulate_log` writes one trajectory of the true plant (1) in the shape
   of such a log (``k``, ``u1..``, ``y1..``, then the true ``fault`` and
@@ -31,6 +33,7 @@ from fdsim import _jit
 from fdsim.analysis.core import analyse_scenario, with_analysis
 from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
+from fdsim.model.config import FIELDS
 from fdsim.model.scenario import as_scenario
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import _sqrt_factor
@@ -185,7 +188,10 @@ class Monitor:
 
     ``update(y, u)`` runs one step of the observer (2) and checks the residual
     ``r_k = y_k - C x_hat_k`` against R; an alarm needs ``r_k`` outside R after the
-    burn-in.  Isolation names the faults whose faulty set at the MDF holds ``r_k``.
+    burn-in.  Isolation names the candidate faults of ``r_k`` by the rule ``isolation``:
+    ``swept`` (default), the faults whose swept set ``R + {lambda_i f : f >= f_i*}``
+    holds ``r_k``; ``at-mdf``, those whose faulty set at exactly the MDF holds it (default:
+    the scenario's ``simulation.isolation``, else ``swept``).
 
     Examples
     --------
@@ -202,6 +208,7 @@ class Monitor:
     x0: Any = None
     burn_in: int | None = None
     analysis: Any = None
+    isolation: str | None = None
     k: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
@@ -211,7 +218,10 @@ class Monitor:
         if self.analysis is None:
             self.analysis = analyse_scenario(sc)
         check_analysis(self.analysis, sc)
-        self.detector = SetDetector.from_sets("hybrid", self.analysis.R, self.analysis.faults)
+        self.isolation = sc.config.isolation if self.isolation is None else \
+            FIELDS["isolation"][0](self.isolation, "isolation")
+        self.detector = SetDetector.from_sets("hybrid", self.analysis.R, self.analysis.faults,
+                                              isolation=self.isolation)
         self.burn_in = burn_in_steps(self.model) if self.burn_in is None else as_int(self.burn_in, "burn_in", low=0)
         self.x_hat = np.zeros(self.model.n_x) if self.x0 is None else \
             np.array(as_vector(self.x0, "x0", self.model.n_x), dtype=float)
@@ -259,7 +269,7 @@ class Monitor:
         """The detections table of a whole log (see :func:`detect`), continuing from this
         monitor's state (its estimate, its step count and what is left of its burn-in)."""
         res = detect(self.scenario, frame, x0=self.x_hat, burn_in=max(0, self.burn_in - self.k),
-                     analysis=self.analysis, **kw)
+                     analysis=self.analysis, isolation=self.isolation, **kw)
         self.x_hat = res.state
         self.k += len(res.detections)
         return res.detections
@@ -406,7 +416,7 @@ def _runs_of(steps: np.ndarray) -> list[list[int]]:
 def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set: str | None = None,
            columns: Mapping[str, str] | None = None, x0: Any = None, burn_in: int | None = None,
            e0_radius: float | None = None, missing: str = "error", analysis: Any = None,
-           command: str | None = None, sink: Any = None) -> Detection:
+           command: str | None = None, sink: Any = None, isolation: str | None = None) -> Detection:
     """Run the detector of ``system`` on a recorded log and return a :class:`Detection`.
 
     Parameters
@@ -431,6 +441,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         alarms, in order, at most ``2 * SHOWN_PER_CHUNK`` of them.
     missing : str
         ``error`` (default), ``skip`` (predict only at that step) or ``hold`` (the last sample).
+    isolation : str
+        ``swept`` (the default unless the scenario's ``simulation.isolation`` says otherwise): the candidates of an alarm are the faults whose swept set
+        ``R + {lambda_i f : f >= f_i*}`` holds the residual; ``at-mdf``: those whose
+        faulty set at exactly the MDF holds it.
 
     Examples
     --------
@@ -446,7 +460,8 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     if analysis is not None:
         check_analysis(analysis, sc)
     an = analysis if analysis is not None else analyse_scenario(sc)
-    det = SetDetector.from_sets("hybrid", an.R, an.faults)
+    isolation = sc.config.isolation if isolation is None else FIELDS["isolation"][0](isolation, "isolation")
+    det = SetDetector.from_sets("hybrid", an.R, an.faults, isolation=isolation)
     b = burn_in_steps(model, e0_radius, an.R) if burn_in is None else as_int(burn_in, "burn_in", low=0)
     x = np.zeros(model.n_x) if x0 is None else np.array(as_vector(x0, "x0", model.n_x), dtype=float)
     if isinstance(data, pd.DataFrame):
@@ -530,7 +545,7 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         isolated = str(counts[0][0]) if len(counts) == 1 or counts[0][1] > counts[1][1] else "ambiguous"
     summary = {"scenario": sc.name, "alpha": sc.alpha, "confidence_set": sc.confidence_set, "steps": int(info_all["rows"]),
                "first_alarm": first, "alarms": alarms, "alarm_steps": alarm_runs,
-               "isolated": isolated, "burn_in": b,
+               "isolated": isolated, "isolation": isolation, "burn_in": b,
                "burn_in_rule": ("given" if burn_in is not None else
                                 f"steps until rho(A - L C)^k < {BURN_IN_DECAY:g}, rho = {model.spectral_radius:.4g}"
                                 if e0_radius is None else

@@ -1,4 +1,5 @@
-"""Isolation (18b) pinned down against an independent recomputation.
+"""Isolation at the MDF (18b, ``isolation="at-mdf"``) pinned down against an
+independent recomputation (the swept rule is in ``test_swept_isolation.py``).
 
 The engine's tallies and the detector's decisions are recomputed from the
 recorded residuals with the zonotopes' own half-space test (not the fast
@@ -15,6 +16,7 @@ label name*, so that a detector that permutes its labels cannot pass:
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -89,12 +91,12 @@ def _check_against_recomputation(an, det, plan, n):
 
 @pytest.fixture(scope="module")
 def vehicle_setup(vehicle, vehicle_analysis):
-    return vehicle, vehicle_analysis, hybrid_detector(vehicle_analysis)
+    return vehicle, vehicle_analysis, hybrid_detector(vehicle_analysis, isolation="at-mdf")
 
 
 @pytest.fixture(scope="module")
 def manipulator_setup(manipulator, manip_analysis):
-    return manipulator, manip_analysis, hybrid_detector(manip_analysis)
+    return manipulator, manip_analysis, hybrid_detector(manip_analysis, isolation="at-mdf")
 
 
 @pytest.mark.parametrize("label, multiple", [("s1", 1.5), ("f1", 1.5), ("f2", 1.0)])
@@ -126,7 +128,7 @@ def test_recomputation_sees_rotated_labels(vehicle_setup):
     """Negative control: the recomputation tells a detector whose faulty sets
     carry each other's labels from the right one."""
     sc, an, det = vehicle_setup
-    rotated = SetDetector(det.name, det.oracle, det.shifts, det.fault_labels[1:] + det.fault_labels[:1])
+    rotated = replace(det, fault_labels=det.fault_labels[1:] + det.fault_labels[:1])
     f = an.faults[0]
     plan = make_plan(sc.model, an, steps=25, fault=FaultInjection(f.kind, f.index, f.mdf))
     with pytest.raises(AssertionError):
@@ -143,7 +145,8 @@ def test_one_dimensional_overlapping_faulty_sets_by_hand():
     """R = [-1, 1]; f1: R + 2.5 = [1.5, 3.5]; f2: R + 3 = [2, 4]; f3: R - 2.2 =
     [-3.2, -1.2].  f1 and f2 overlap on [2, 3.5]."""
     R = Zonotope(np.zeros(1), np.array([[1.0]]))
-    det = SetDetector.from_sets("h", R, [_fault("f1", 2.5), _fault("f2", 3.0), _fault("f3", -2.2)])
+    det = SetDetector.from_sets("h", R, [_fault("f1", 2.5), _fault("f2", 3.0), _fault("f3", -2.2)],
+                                isolation="at-mdf")
     cases = {0.0: "healthy", -1.0: "healthy", 1.2: "unknown", 1.7: "f1", 2.5: "ambiguous", 3.4: "ambiguous",
              3.8: "f2", 5.0: "unknown", -2.0: "f3", -1.1: "unknown", -3.5: "unknown"}
     r = np.array([list(cases)])
@@ -157,7 +160,7 @@ def test_healthy_set_takes_precedence_over_faulty_sets():
     """A faulty set below its MDF overlaps R: a residual in R is healthy even
     when it also lies in that faulty set (no alarm, no isolation)."""
     R = Zonotope(np.zeros(1), np.array([[1.0]]))
-    det = SetDetector.from_sets("h", R, [_fault("f1", 1.5)])          # [0.5, 2.5]
+    det = SetDetector.from_sets("h", R, [_fault("f1", 1.5)], isolation="at-mdf")          # [0.5, 2.5]
     r = np.array([[0.7, 1.0, 1.2, 2.6]])
     got = _named(det, det.decide(r, det.inside(r)))
     assert list(got) == ["healthy", "healthy", "f1", "unknown"]
@@ -170,7 +173,7 @@ def test_one_dimensional_engine_isolation(make_random_model):
     rng = np.random.default_rng(31)
     model = make_random_model(rng, 2, 1, rho=0.5, n_wz=2, n_vz=1, n_wg=2, n_vg=1, n_f=3, n_s=1)
     an = analyse(model, 0.05)
-    det = hybrid_detector(an)
+    det = hybrid_detector(an, isolation="at-mdf")
     mdf = {f.label: f for f in an.faults}
     sides = {lab: np.sign(f.direction[0]) for lab, f in mdf.items()}
     same = [a for a in sides if a != "f1" and sides[a] == sides["f1"]]
