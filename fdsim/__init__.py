@@ -40,6 +40,7 @@ _LAZY = {
     "Validation": "fdsim.study.result", "validate": "fdsim.study.pipeline", "run": "fdsim.study.pipeline",
     "design": "fdsim.analysis.design", "DesignOptions": "fdsim.analysis.design",
     "mdf_within": "fdsim.analysis.transient",
+    "isolability": "fdsim.analysis.isolability", "Isolability": "fdsim.analysis.isolability",
     "Monitor": "fdsim.study.recorded", "detect": "fdsim.study.recorded", "simulate_log": "fdsim.study.recorded", "StudyConfig": "fdsim.model.config", "config_from_kwargs": "fdsim.model.config", "Truth": "fdsim.model.truth",
     "Zonotope": "fdsim.sets.zonotope",
 }

@@ -113,3 +113,6 @@ BURN_IN_RTOL = 1e-3      # simulation/engine.py
 ADVERSARY_SAMPLES = 20_000
 ADVERSARY_SEED = 2024
 ADVERSARY_SAMPLED_MAX_ITER = 40
+#: Two fault directions whose angle has a sine below this (and a positive cosine)
+#: are parallel: no magnitude isolates one from the other (analysis/isolability.py).
+PARALLEL_SIN_ATOL = 1e-9

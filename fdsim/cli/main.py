@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fdsim import _signals
 from fdsim.errors import FdsimError, Interrupted
-from fdsim.study.io import MDF_FILES, inside, output_dir, shown_text
+from fdsim.study.io import ISOLABILITY_FILES, MDF_FILES, inside, output_dir, shown_text
 from fdsim.study.io import shown as shown_path
 
 
@@ -106,14 +106,19 @@ def load_scenario_args(args):
 
 
 def cmd_mdf(args) -> int:
-    """``fdsim mdf``: compute the MDF of every fault, write ``mdf.csv`` (and the delay MDFs with ``--delays``),
-    print the table or JSON; returns the exit status."""
+    """``fdsim mdf``: compute the MDF of every fault and the isolability matrix, write ``mdf.csv`` and
+    ``isolability.csv`` (and the delay MDFs with ``--delays``), print the table or JSON (a warning line for
+    every pair of faults that can never be isolated); returns the exit status."""
     from fdsim.analysis.core import analyse_scenario
+    from fdsim.analysis.isolability import isolability
+    from fdsim.report.tables import write_isolability
 
     sc = load_scenario_args(args)
     an = analyse_scenario(sc)
-    with output_dir(_out_dir(args, sc), replaces=MDF_FILES) as out:
+    iso = isolability(sc, analysis=an)
+    with output_dir(_out_dir(args, sc), replaces=(*MDF_FILES, *ISOLABILITY_FILES)) as out:
         rows = write_mdf(sc, an, out)
+        write_isolability(iso, out)
         delay_table = None
         if getattr(args, "delays", None) is not None:
             from fdsim.report.delays import parse_delays, write_delay_mdf
@@ -131,6 +136,9 @@ def cmd_mdf(args) -> int:
                 "confidence_probability": an.confidence.probability,
                 "faults": [{**r, "mdf": r["mdf"] if math.isfinite(r["mdf"]) else None,
                             "detectable": math.isfinite(r["mdf"])} for r in rows],
+                "isolability": [p.to_dict() for p in iso.pairs],
+                "isolation_magnitude": {f: (m if math.isfinite(m) else None)
+                                        for f, m in ((f, iso.isolation_magnitude(f)) for f in iso.mdf)},
             }
             if delay_table is not None:
                 from fdsim.report.delays import delay_json
@@ -157,7 +165,13 @@ def cmd_mdf(args) -> int:
               "the facet hit and the faulty set's centre are in mdf.csv)")
         if sc.reference_mdf:
             print(f"reference: {sc.reference_source} of the paper (not reproducible from the printed data; see README)")
-        print(f"wrote {shown_path(out / 'mdf.csv')}")
+        if iso.mdf:
+            parts = [f"{f} {m / iso.mdf[f]:.3g}" if math.isfinite(m) else f"{f} never"
+                     for f, m in ((f, iso.isolation_magnitude(f)) for f in iso.mdf)]
+            print(f"isolation magnitude, x MDF (above it the fault is isolated with probability >= 1 - alpha at "
+                  f"steady state): {', '.join(parts)}; "
+                  f"the pairs are in isolability.csv")
+        print(f"wrote {shown_path(out / 'mdf.csv')} and isolability.csv")
         if delay_table is not None:
             from fdsim.report.delays import delay_rows
 

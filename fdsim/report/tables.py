@@ -1,4 +1,4 @@
-"""Result tables as files: ``mdf.csv`` (the table of ``fdsim mdf``).
+"""Result tables as files: ``mdf.csv`` and ``isolability.csv`` (the tables of ``fdsim mdf``).
 
 The columns are described in ``docs/outputs.md``.
 """
@@ -11,7 +11,7 @@ import pandas as pd
 
 from fdsim.study.io import write_csv
 
-__all__ = ["mdf_rows", "mdf_frame", "write_mdf"]
+__all__ = ["mdf_rows", "mdf_frame", "write_mdf", "write_isolability"]
 
 
 def mdf_rows(scenario, analysis) -> list[dict]:
@@ -50,3 +50,14 @@ def write_mdf(scenario, analysis, out: Path) -> list[dict]:
     return rows
 
 
+
+
+def write_isolability(iso, out: Path) -> pd.DataFrame:
+    """Write ``out/isolability.csv``, the isolability matrix of ``fdsim mdf``
+    (:meth:`fdsim.analysis.isolability.Isolability.to_frame`, plus each fault's
+    isolation magnitude); returns the frame."""
+    frame = iso.to_frame()
+    frame["isolation_magnitude"] = [iso.isolation_magnitude(f) for f in frame["fault"]]
+    frame["isolation_magnitude_mdf"] = frame["isolation_magnitude"] / frame["fault"].map(iso.mdf)
+    write_csv(Path(out) / "isolability.csv", frame)
+    return frame

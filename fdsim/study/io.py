@@ -64,6 +64,8 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 #: A command replaces its own set whole (no stale file from an earlier run
 #: survives) and carries the other sets over unchanged.
 MDF_FILES = ("mdf.csv",)
+#: ``fdsim mdf`` also writes the isolability matrix (fdsim.analysis.isolability).
+ISOLABILITY_FILES = ("isolability.csv",)
 STUDY_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv",
                "summary.json", "comparison.csv", "comparison_per_step.csv")
 FIGURE_FILES = ("figures",)
