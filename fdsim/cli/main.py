@@ -115,7 +115,9 @@ def cmd_mdf(args) -> int:
 
     sc = load_scenario_args(args)
     an = analyse_scenario(sc)
-    iso = isolability(sc, analysis=an)
+    iso = isolability(sc, analysis=an, warn=False)
+    for line in iso.warnings():
+        print(f"fdsim: warning: {line}", file=sys.stderr)
     with output_dir(_out_dir(args, sc), replaces=(*MDF_FILES, *ISOLABILITY_FILES)) as out:
         rows = write_mdf(sc, an, out)
         write_isolability(iso, out)
