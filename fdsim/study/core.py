@@ -127,7 +127,7 @@ class StudyResult:
         o = self.options
         lk = o.looks
         return {"scenario": self.scenario, "alpha": self.alpha, "runs": o.runs, "steps": o.steps, "seed": o.seed,
-                "onset": o.onset, "init": o.init, "mode": o.mode, "level": o.level,
+                "onset": o.onset, "init": o.init, "mode": o.mode, "level": o.level, "isolation": o.isolation,
                 "sampling": {"mode": "auto" if lk.sequential else "fixed", "first_runs": lk.totals[0],
                              "max_runs": lk.totals[-1], "looks": list(lk.totals), "look_level": lk.look_level,
                              "error_spending": "Bonferroni over the looks", "budget_seconds": o.budget},
