@@ -234,6 +234,7 @@ class Claim:
     isolation: ClaimPart
     false_alarm: dict = field(default_factory=dict)
     own_mdf: tuple = ()
+    isolation_rule: str = "swept"     # the isolation rule of both detectors
 
     @property
     def parts(self) -> tuple[ClaimPart, ...]:
@@ -302,12 +303,13 @@ def _own_mdf(df: pd.DataFrame) -> tuple[dict, ...]:
 
 def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm: dict | None = None,
                 scenario: str = "", level: float = 0.99, disturbance: str = "",
-                mdf_rtol: float = MRPI_RTOL) -> Claim:
+                mdf_rtol: float = MRPI_RTOL, isolation: str = "swept") -> Claim:
     """The claim of Section 6.2 from the comparison table ``df`` (the columns
     of :data:`fdsim.methods.paired.COLUMNS`) and the two analyses.
 
     ``false_alarm``: method -> :class:`~fdsim.stats.RateCheck` of its steady
     false-alarm rate against alpha (otherwise taken from the table's columns).
+    ``isolation``: the isolation rule the detectors used (it words the explanation).
     """
     bo = {f.label: f.mdf for f in analysis_bounded.faults}
     mdf = combine_part("mdf", [check_mdf(f.label, f.mdf, bo.get(f.label, math.nan), mdf_rtol)
@@ -324,7 +326,7 @@ def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm
             runs = int(r["runs"])
             fa[m] = check_rate(int(round(float(r["steady_false_alarm_rate"]) * runs)), runs, alpha, level)
     return Claim(scenario, disturbance, float(analysis_bounded.kappa), alpha, float(level), mdf, det, iso, fa,
-                 _own_mdf(df))
+                 _own_mdf(df), isolation)
 
 
 # ------------------------------------------------------------------- words
@@ -360,7 +362,8 @@ def render_part(claim: Claim, p: ClaimPart) -> str:
     if slow:
         out += "; slower at " + ", ".join(
             f"{_where(c)} ({what} in {_pct(c.hybrid_fraction)} vs {_pct(c.bounded_fraction)} of runs)" for c in slow)
-        if p.name == "isolation" and all(c.magnitude_basis == "bounded_mdf" for c in slow):
+        if p.name == "isolation" and claim.isolation_rule == "at-mdf" and all(c.magnitude_basis == "bounded_mdf"
+                                                                          for c in slow):
             out += ": a fault of the bounded-only MDF's size lies beyond the hybrid faulty sets, which sit at " \
                    "the hybrid's own, smaller MDFs"
     und = [c for c in p.checks if c.undecided]

@@ -250,7 +250,7 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
     fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}
     res.claim = paper_claim(table, analysis, bnd, false_alarm=fa_checks, scenario=sc.name, level=level,
-                            disturbance=dist)
+                            disturbance=dist, isolation=opts.isolation)
     return res
 
 

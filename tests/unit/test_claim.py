@@ -152,7 +152,7 @@ def test_claim_from_table_bonferroni_and_counts():
 def test_rendering_one_line_per_part():
     t = _table({("f1", "hybrid_mdf"): (300, 0, 200, 0), ("f1", "bounded_mdf"): (100, 0, 0, 60)})
     h, b = _analyses({"f1": 0.2}, {"f1": 0.6})
-    c = cl.paper_claim(t, h, b, scenario="toy", level=0.99, disturbance="uniform")
+    c = cl.paper_claim(t, h, b, scenario="toy", level=0.99, disturbance="uniform", isolation="at-mdf")
     lines = cl.render_claim(c).splitlines()
     assert lines[0].startswith("Paper claim (Section 6.2) on toy, part by part (kappa = 3, alpha = 0.05")
     assert lines[1] == "  MDF smaller: holds (smaller for 1 of 1 faults; hybrid / bounded-only 0.333 to 0.333)"
@@ -163,6 +163,9 @@ def test_rendering_one_line_per_part():
                                "(isolated in 50% vs 50% of runs): a fault of the bounded-only MDF's size")
     assert cl.claim_summary(c) == "MDF smaller holds; detection faster holds; isolation faster violated"
     assert cl.claim_summary(None) == "-"
+    # Under the swept rule a fault of any size is in its swept set: that explanation does not apply.
+    swept = cl.render_claim(cl.paper_claim(t, h, b, scenario="toy", level=0.99, disturbance="uniform"))
+    assert "slower at f1 at the bounded MDF" in swept and "beyond the hybrid faulty sets" not in swept
 
 
 def test_claim_without_the_bounded_method_is_not_evaluated():
