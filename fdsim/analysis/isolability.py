@@ -221,6 +221,15 @@ def isolability(system, alpha: float | None = None, *, confidence_set: str | Non
     Returns
     -------
     Isolability
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> iso = fdsim.isolability(fdsim.load_scenario("vehicle"))
+    >>> round(iso.isolation_magnitude("s1") / iso.mdf["s1"], 2)        # s1 and s2 are 10 degrees apart
+    14.18
+    >>> iso.pair("s1", "s2").to_dict()["isolable"], iso.isolable_at("s1", 2 * iso.mdf["s1"])
+    (True, False)
     """
     an = analysis if analysis is not None else analyse(system, alpha, confidence_set)
     faults = [f for f in an.faults if f.simulable]

@@ -305,8 +305,9 @@ def test_bounded_only_has_no_guarantee(vehicle, vehicle_analysis):
 # ------------------------------------------------------ comparison table
 def test_comparison_table_and_claim(vehicle, vehicle_analysis):
     sc, an = vehicle, vehicle_analysis
+    # The at-MDF isolation rule (isolation = "at-mdf"); the swept rule is the next test.
     opts = options_from_scenario(sc, runs=1500, steps=40, power=False, disturbances=("uniform",),
-                                 methods=("hybrid", "bounded", "chi2"))
+                                 methods=("hybrid", "bounded", "chi2"), isolation="at-mdf")
     res = pp.run_comparison(sc, an, opts)
     t = res.table
     assert set(pp.COLUMNS) == set(t.columns)
@@ -359,6 +360,20 @@ def test_comparison_table_and_claim(vehicle, vehicle_analysis):
             "configurations)") in text
     assert "isolation faster: violated" in text and "slower at s2 at the bounded MDF" in text
     assert "does NOT hold" not in text
+
+
+def test_swept_isolation_at_the_bounded_mdf(vehicle, vehicle_analysis):
+    """Under the swept rule a fault of the bounded-only MDF's size stays in the hybrid's
+    swept sets: s2 there is no longer isolated later by the hybrid (at-MDF rule: the
+    previous test), and the explanation of the at-MDF rule is not given."""
+    opts = options_from_scenario(vehicle, runs=1500, steps=40, power=False, disturbances=("uniform",),
+                                 methods=("hybrid", "bounded"))
+    assert opts.isolation == "swept"
+    res = pp.run_comparison(vehicle, vehicle_analysis, opts)
+    iso = {(d.fault, d.magnitude_basis): d for d in res.claim.isolation.checks}
+    s2 = iso[("s2", "bounded_mdf")]
+    assert s2.verdict is Verdict.HOLDS and s2.earlier > s2.later, s2
+    assert "beyond the hybrid faulty sets" not in res.claim.statement
 
 
 def test_chi2_false_alarm_exceeds_alpha_under_the_worst_case(vehicle, vehicle_analysis):
