@@ -28,15 +28,17 @@ def cmd_reproduce(args) -> int:
     from fdsim.cli.main import analysis_overrides
     from fdsim.cli.plot import _positive_float
     from fdsim.cli.run import _int, exit_status
+    from fdsim.model.config import FIELDS
 
     t0 = time.perf_counter()
     runs = None if args.runs is None else _int(args.runs, "--runs", 1)
     power_runs = None if args.power_runs is None else _int(args.power_runs, "--power-runs", 1)
     jobs = None if args.jobs is None else _int(args.jobs, "--jobs", 1)
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
+    isolation = None if args.isolation is None else FIELDS["isolation"][0](args.isolation, "--isolation")
     report, results = reproduce(args.scenarios, args.out or "results", runs=runs, power_runs=power_runs,
                                 jobs=jobs, scale=scale, progress=None, command=_command(args),
-                                design=args.design, isolation=args.isolation, **analysis_overrides(args))
+                                design=args.design, isolation=isolation, **analysis_overrides(args))
     print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                "paper_claim", "figures", "seconds"]))
     print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
