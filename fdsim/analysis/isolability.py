@@ -138,7 +138,8 @@ class Isolability:
     def warnings(self) -> list[str]:
         """One line per pair that can never be isolated."""
         return [f"fault {p.fault} can never be isolated from {p.against}: their fault directions are parallel, so "
-                f"the faulty set of {p.fault} meets the swept set of {p.against} at every magnitude" for p in self.never_isolable]
+                f"the faulty set of {p.fault} meets the swept set of {p.against} at every magnitude"
+                for p in self.never_isolable]
 
     def to_frame(self) -> pd.DataFrame:
         """One row per ordered pair: ``fault``, ``against``, ``min_isolable_magnitude``

@@ -115,7 +115,8 @@ def test_threshold_by_separating_axis(name, request):
     assert len(pairs) >= (4 if name == "vehicle" else 12)
     for fi, fj, m in pairs:
         for x in (0.98, 0.5):
-            assert not disjoint_by_separating_axis(an.R, fi.direction, x * m, fj.direction, fj.mdf), (fi.label, fj.label, x)
+            assert not disjoint_by_separating_axis(an.R, fi.direction, x * m, fj.direction, fj.mdf), \
+                (fi.label, fj.label, x)
         for x in (1.02, 2.0, 50.0):
             assert disjoint_by_separating_axis(an.R, fi.direction, x * m, fj.direction, fj.mdf), (fi.label, fj.label, x)
     # Pairs at 0: disjoint for every positive magnitude.
@@ -124,7 +125,8 @@ def test_threshold_by_separating_axis(name, request):
     mdf = {f.label: f for f in an.faults}
     for p in zero:
         fi, fj = mdf[p.fault], mdf[p.against]
-        assert disjoint_by_separating_axis(an.R, fi.direction, 0.05 * fi.mdf, fj.direction, fj.mdf), (p.fault, p.against)
+        assert disjoint_by_separating_axis(an.R, fi.direction, 0.05 * fi.mdf, fj.direction, fj.mdf), \
+            (p.fault, p.against)
 
 
 @pytest.mark.parametrize("name", ["vehicle", "manipulator"])

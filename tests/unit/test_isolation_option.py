@@ -32,7 +32,7 @@ def test_one_checker_three_sources(tmp_path, capsys):
     assert err == ["fdsim: error: --isolation must be one of swept, at-mdf, got 'bogus'"]
     for cmd in (["reproduce", "--scenarios", "vehicle"], ["detect", "vehicle", str(tmp_path / "none.csv")]):
         assert main([*cmd, "--isolation", "bogus", "--out", str(tmp_path)]) == 2
-        assert capsys.readouterr().err.strip().splitlines()[-1] == "fdsim: error: --isolation must be one of swept, at-mdf, got 'bogus'"
+        assert capsys.readouterr().err.strip().splitlines()[-1] == err[0]
     assert config_from_kwargs().isolation == "swept"
     p.write_text(VEHICLE.replace('mode = "error"', 'mode = "error"\nisolation = "at-mdf"'), encoding="utf-8")
     sc = load_scenario(p)
