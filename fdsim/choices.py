@@ -34,3 +34,10 @@ DEFAULT_SCENARIOS = ("manipulator.toml", "vehicle.toml")
 DEFAULT_RUNS = 20_000
 #: Runs per point of the power curve: this fraction of the runs.
 POWER_FRACTION = 4
+
+#: Isolation rules of the set-based detectors, name -> what it is.  Every dispatch on
+#: the name and every "unknown isolation rule" message comes from this one dict.
+ISOLATIONS = {
+    "swept": "fault i is a candidate when r_k is in R + {lambda_i f : f >= f_i*}, any magnitude from its MDF on",
+    "at-mdf": "fault i is a candidate when r_k is in R + lambda_i f_i*, the faulty set (18b) at exactly its MDF",
+}

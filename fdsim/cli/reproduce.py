@@ -13,7 +13,7 @@ def _command(args) -> str:
     from fdsim.report.reproduce import scenario_paths
 
     parts = ["fdsim reproduce"]
-    for opt in ("runs", "power_runs", "jobs", "scale", "alpha", "confidence_set"):
+    for opt in ("runs", "power_runs", "jobs", "scale", "alpha", "confidence_set", "isolation"):
         v = getattr(args, opt, None)
         if v is not None:
             parts.append(f"--{opt.replace('_', '-')} {v}")
@@ -29,6 +29,7 @@ def cmd_reproduce(args) -> int:
     from fdsim.cli.plot import _positive_float
     from fdsim._format import format_table
     from fdsim.cli.run import _int, exit_status
+    from fdsim.model.config import FIELDS
     from fdsim.report.reproduce import reproduce, summary_rows
 
     t0 = time.perf_counter()
@@ -36,9 +37,10 @@ def cmd_reproduce(args) -> int:
     power_runs = None if args.power_runs is None else _int(args.power_runs, "--power-runs", 1)
     jobs = None if args.jobs is None else _int(args.jobs, "--jobs", 1)
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
+    isolation = None if args.isolation is None else FIELDS["isolation"][0](args.isolation, "--isolation")
     report, results = reproduce(args.scenarios, args.out or "results", runs=runs, power_runs=power_runs,
                                 jobs=jobs, scale=scale, progress=None, command=_command(args),
-                                design=args.design, **analysis_overrides(args))
+                                design=args.design, isolation=isolation, **analysis_overrides(args))
     print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                "paper_claim", "figures", "seconds"]))
     print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
@@ -50,7 +52,7 @@ def register(sub) -> None:
     """Add the ``reproduce`` sub-command to the sub-parsers ``sub``."""
     import argparse
 
-    from fdsim.cli.main import add_analysis_options
+    from fdsim.cli.main import add_analysis_options, add_isolation_option
     from fdsim.cli.run import EXIT_CODES_HELP
 
     p = sub.add_parser("reproduce", help="every result of the shipped scenarios, and REPORT.md",
@@ -64,6 +66,7 @@ def register(sub) -> None:
     p.add_argument("--scenarios", help="comma-separated scenario files or shipped names (default: every shipped "
                                        "scenario: manipulator, vehicle)")
     add_analysis_options(p)
+    add_isolation_option(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--strict", action="store_true", help="exit with status 3 when a verdict is inconclusive")
     p.add_argument("--design", action="store_true",

@@ -57,11 +57,13 @@ def scenario_paths(arg: str | None) -> list[Path]:
     return list(shipped_scenarios().values())
 
 
-def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = None, jobs: int | None = None):
+def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = None, jobs: int | None = None,
+                     isolation: str | None = None):
     """The study configuration ``fdsim reproduce`` runs for ``sc``, and the notes on
     how it differs from the scenario file's: the scenario's own settings under every
     disturbance model and with every available method, at most :data:`DEFAULT_RUNS`
-    runs per configuration unless ``runs`` says otherwise."""
+    runs per configuration unless ``runs`` says otherwise; ``isolation`` overrides the
+    scenario's isolation rule."""
 
     own = sc.config
     notes = []
@@ -81,13 +83,13 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
     if len(methods) < len(own.methods):
         notes.append("The comparison methods are not available in this installation: hybrid only.")
     cfg = config_from_kwargs(own, runs=runs, power_runs=power_runs, jobs=jobs, methods=methods,
-                             disturbances=DISTURBANCES)
+                             disturbances=DISTURBANCES, isolation=isolation)
     return cfg, notes
 
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
-                       progress=None, command: str | None = None, writer=None):
+                       progress=None, command: str | None = None, isolation: str | None = None, writer=None):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
     (the files of ``fdsim run``, by the same pipeline) and the figures.
 
@@ -100,7 +102,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     t0 = time.perf_counter() if t0 is None else t0
 
     start = time.perf_counter()
-    cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)
+    cfg, notes = reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs, isolation=isolation)
     an = analyse_scenario(sc)
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
@@ -131,13 +133,14 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
               power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
               progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
-              confidence_set: str | None = None, design: bool = False) -> tuple[Path, list]:
+              confidence_set: str | None = None, design: bool = False,
+              isolation: str | None = None) -> tuple[Path, list]:
     """Reproduce every result of the scenarios (default: the shipped ones) and
     write ``REPORT.md`` into ``out``.
 
     Every scenario is loaded and validated, and the output folder checked,
     before any work.  ``alpha`` and ``confidence_set`` override every
-    scenario's ``[analysis]``.  With ``design``, an observer gain is also
+    scenario's ``[analysis]``; ``isolation`` every scenario's isolation rule.  With ``design``, an observer gain is also
     designed for each scenario (:func:`fdsim.analysis.design.design_gain`, in
     ``<out>/<name>/design/``; several minutes).  Returns the report's path and
     the per-scenario results.
@@ -161,7 +164,8 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
         changes["confidence_set"] = FIELDS["confidence_set"][0](confidence_set, "confidence_set")
     loaded = [replace(load_scenario(p), **changes) for p in scenario_paths(scenarios)]
     # every configuration checked before any work
-    configs = [reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs)[0] for sc in loaded]
+    configs = [reproduce_config(sc, runs=runs, power_runs=power_runs, jobs=jobs, isolation=isolation)[0]
+               for sc in loaded]
     names = [sc.name for sc in loaded]
     if len(set(names)) < len(names):
         raise ScenarioError(f"--scenarios names two scenarios called {max(names, key=names.count)!r}; "
@@ -178,7 +182,7 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
             for sc in loaded:
                 results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
                                                   scale=scale, t0=t0, progress=progress, command=command,
-                                                  writer=writer))
+                                                  isolation=isolation, writer=writer))
             writer.wait()
             log(f"figures written ({sum(len(r.figures) for r in results)})", t0)
         except KeyboardInterrupt:

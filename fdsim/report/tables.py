@@ -1,4 +1,4 @@
-"""Result tables as files: ``mdf.csv`` (the table of ``fdsim mdf``).
+"""Result tables as files: ``mdf.csv`` and ``isolability.csv`` (the tables of ``fdsim mdf``).
 
 The columns are described in ``docs/outputs.md``.
 """
@@ -9,7 +9,7 @@ from pathlib import Path
 
 from fdsim.study.io import atomic_write_text, records_csv
 
-__all__ = ["mdf_rows", "mdf_records", "mdf_frame", "write_mdf"]
+__all__ = ["mdf_rows", "mdf_records", "mdf_frame", "write_mdf", "write_isolability"]
 
 
 def mdf_rows(scenario, analysis) -> list[dict]:
@@ -55,3 +55,20 @@ def write_mdf(scenario, analysis, out: Path) -> list[dict]:
     return rows
 
 
+
+
+def isolability_records(iso) -> list[dict]:
+    """The rows of ``isolability.csv``: :meth:`fdsim.analysis.isolability.Isolability.records`
+    with each fault's isolation magnitude, absolute and in units of its MDF."""
+    rows = []
+    for r in iso.records():
+        m = iso.isolation_magnitude(r["fault"])
+        rows.append({**r, "isolation_magnitude": m, "isolation_magnitude_mdf": m / iso.mdf[r["fault"]]})
+    return rows
+
+
+def write_isolability(iso, out: Path) -> list[dict]:
+    """Write ``out/isolability.csv``, the isolability matrix of ``fdsim mdf``; returns its rows."""
+    rows = isolability_records(iso)
+    atomic_write_text(Path(out) / "isolability.csv", records_csv(rows))
+    return rows
