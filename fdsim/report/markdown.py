@@ -40,6 +40,7 @@ class ScenarioResults:
     out_dir: Path
     seconds: float
     notes: list = field(default_factory=list)
+    isolability: object | None = None  # fdsim.analysis.isolability.Isolability
 
 
 # ------------------------------------------------------------------ links
@@ -326,6 +327,31 @@ def shows_paragraph(res: ScenarioResults) -> str:
     return "**What it shows.** " + " ".join(out)
 
 
+def isolability_table(res: ScenarioResults) -> str:
+    """One row per fault: its isolation magnitude (above it the swept-set rule
+    names it whenever the residual is in its faulty set) and the faults it can
+    never be told from."""
+    iso = res.isolability
+    rows = []
+    for fault, mdf in iso.mdf.items():
+        m = iso.isolation_magnitude(fault)
+        never = [p.against for p in iso.never_isolable if p.fault == fault]
+        rows.append({"fault": fault, "mdf": num(mdf), "m": num(m), "x": "never" if not math.isfinite(m) else
+                     num(m / mdf, 3), "never": ", ".join(never) or "none"})
+    return md_table(rows, [("fault", "fault"), ("mdf", "MDF"), ("m", "isolation magnitude"),
+                           ("x", "x MDF"), ("never", "never isolable from")])
+
+
+def transient_table(st) -> str:
+    """The windows after the onset where a fault at >= 1 x its steady MDF is missed
+    more often than alpha (:func:`fdsim.stats.miss_windows`)."""
+    rows = [{"fault": w["fault"], "dist": w["disturbance"], "k": f"{w['k_first']}..{w['k_last']}",
+             "d": f"{w['d_first']}..{w['d_last']}", "rate": num(w["max_miss_rate"], 4),
+             "ci": interval(w["max_miss_ci_low"], w["max_miss_ci_high"])} for w in st.transient_misses]
+    return md_table(rows, [("fault", "fault"), ("dist", "disturbance"), ("k", "steps k"),
+                           ("d", "d = k - onset"), ("rate", "largest miss rate"), ("ci", "its interval")])
+
+
 # ------------------------------------------------------------------ report
 def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
     """The Markdown section of one scenario; links are relative to ``report_dir``."""
@@ -338,10 +364,22 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
     t1 = table1_sentence(res)
     if t1:
         parts += [t1, ""]
+    if res.isolability is not None:
+        parts += ["### Isolability", "", isolability_table(res), "",
+                  "Above its isolation magnitude a fault is named by the swept-set rule whenever the residual is in "
+                  "its faulty set (probability >= 1 - alpha at steady state); below it, it may be called "
+                  "`ambiguous`. The pairwise matrix is in "
+                  f"[isolability.csv]({rel(res.out_dir / 'isolability.csv', report_dir)}).", ""]
     parts += [f"### False alarms (healthy runs, k = {st.options.steps})", "", false_alarm_table(st), ""]
     parts += ["### Detection (faults at their simulated magnitude)", "", detection_table(st), "",
               "Miss-rate verdicts apply to the hybrid method at >= 1 x its MDF; delays are in steps after the "
               "onset (1 = the first faulty step).", ""]
+    if getattr(st, "transient_misses", None):
+        parts += ["### Transient misses", "",
+                  "Windows after the onset where a fault at >= 1 x its steady MDF (hybrid) is missed more often "
+                  "than alpha, decisively (Clopper-Pearson, Bonferroni over the faulty steps). The MDF of Theorem "
+                  "5.3 is a steady-state bound: in these windows the MDF within d steps (the delay figure) is above "
+                  "it. Findings, not verdicts.", "", transient_table(st), ""]
     comp = res.comparison
     if comp is not None:
         t1c, t2c = comparison_tables(comp, st.options.methods)

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from fdsim import __version__
 from fdsim.analysis.core import analyse_scenario
+from fdsim.analysis.isolability import isolability
 from fdsim.errors import FdsimError, Interrupted, ScenarioError
 from fdsim.model.config import FIELDS, config_from_kwargs
 from fdsim.model.scenario import load_scenario
@@ -28,7 +29,7 @@ from fdsim.report.delays import delay_note, write_delay_mdf
 from fdsim.report.design import write_design
 from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
 from fdsim.report.pipeline import available_methods, draw_figures, own_mdf_power
-from fdsim.report.tables import write_mdf
+from fdsim.report.tables import write_isolability, write_mdf
 from fdsim.simulation.engine import DISTURBANCES
 from fdsim.study.io import result_sets, shown, write_csv
 from fdsim.study.pipeline import run
@@ -106,6 +107,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     an = analyse_scenario(sc)
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
+    iso = isolability(sc, analysis=an, warn=False)
+    write_isolability(iso, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
     delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures", writer=writer)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
@@ -127,7 +130,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
-    return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))
+    return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes),
+                           isolability=iso)
 
 
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
