@@ -39,7 +39,7 @@ _LAZY = {
     "System": "fdsim.model.system",
     "Validation": "fdsim.study.result", "validate": "fdsim.study.pipeline", "run": "fdsim.study.pipeline",
     "design": "fdsim.analysis.design", "DesignOptions": "fdsim.analysis.design",
-    "mdf_within": "fdsim.analysis.transient",
+    "mdf_within": "fdsim.analysis.transient", "mission": "fdsim.simulation.mission", "Mission": "fdsim.simulation.mission",
     "Monitor": "fdsim.study.recorded", "detect": "fdsim.study.recorded", "simulate_log": "fdsim.study.recorded", "StudyConfig": "fdsim.model.config", "config_from_kwargs": "fdsim.model.config", "Truth": "fdsim.model.truth",
     "Zonotope": "fdsim.sets.zonotope",
 }

@@ -372,3 +372,50 @@ def worst_vertex(c, directions: np.ndarray | None, level: float, bound: float, m
             # the headline: the worst group's rate, with a simultaneous interval for the largest one
             "max_rate": g.max_rate, "max_ci_low": g.max_ci_low, "max_ci_high": g.max_ci_high,
             "vertices_per_group": int(math.ceil(n_v / g.groups))}
+
+
+@dataclass(frozen=True)
+class ARL0:
+    """Mean steps to the first false alarm from windows censored at ``T`` steps.
+
+    Each run is observed until its first alarm or the end of the window; with a
+    constant per-step hazard ``p`` the first alarm is geometric, and the MLE
+    under censoring is ``p = alarms / exposure`` (``exposure``: the steps observed,
+    the censored runs counting ``T`` each), so ``arl0 = exposure / alarms``.  The
+    interval treats ``alarms`` as Poisson in ``exposure`` (the exact chi-square
+    interval, at ``level``): ``[2 S / chi2(1 - a/2; 2D + 2), 2 S / chi2(a/2; 2D)]``;
+    no alarm gives ``arl0 = inf`` and only the lower end (a lower bound).  The
+    hazard is constant for a stationary, weakly correlated residual; a persistence
+    rule cannot alarm in its first ``m - 1`` steps, which the estimate ignores.
+    """
+
+    arl0: float
+    ci_low: float
+    ci_high: float
+    alarms: int
+    exposure: int
+    censored: int
+    level: float
+
+
+def arl0_censored(first_alarm, level: float = 0.99) -> ARL0:
+    """:class:`ARL0` from the histogram of first alarms: ``first_alarm[j]`` runs with
+    their first alarm at step ``j + 1``, the last entry the runs without one (censored
+    at ``T = len(first_alarm) - 1``).
+
+    Examples
+    --------
+    >>> a = arl0_censored([10, 10, 80])        # T = 2: 20 alarms in 10 + 20 + 160 steps
+    >>> a.arl0, a.censored
+    (9.5, 80)
+    """
+    h = np.asarray(first_alarm, dtype=np.int64)
+    T = h.size - 1
+    alarms = int(h[:-1].sum())
+    exposure = int((np.arange(1, T + 1) * h[:-1]).sum() + T * h[-1])
+    a = 1.0 - level
+    hi_rate = _st.chi2.ppf(1.0 - a / 2, 2 * alarms + 2) / (2.0 * exposure)
+    lo_rate = _st.chi2.ppf(a / 2, 2 * alarms) / (2.0 * exposure) if alarms > 0 else 0.0
+    arl = exposure / alarms if alarms > 0 else math.inf
+    return ARL0(float(arl), float(1.0 / hi_rate), float(1.0 / lo_rate) if lo_rate > 0 else math.inf, alarms,
+                exposure, int(h[-1]), float(level))

@@ -13,6 +13,7 @@ from fdsim.analysis.gaussian import (
     CONFIDENCE_SETS,
     ConfidenceZonotope,
     GaussianSteadyState,
+    box_confidence,
     confidence_zonotope,
     steady_state,
 )
@@ -202,14 +203,36 @@ def analyse(
         R_g = Zonotope(conf.set.center, gaussian_scale * conf.set.generators)
         R = (R_z + R_g).compact()
         _check_finite(R.generators, "the healthy residual set R")
+    faults, count, used = fault_mdfs(model, R, mdf_method, max_facets)
+    return Analysis(model, alpha, confidence_set, mrpi, gss, conf, R_z, R_g, R, faults, count, used)
+
+
+def fault_mdfs(model, R: Zonotope, mdf_method: str = "auto", max_facets: int | None = None):
+    """Theorem 5.3 for every actuator and sensor fault against the healthy set ``R``:
+    ``(faults, facet_count, facets_used)``."""
     facets, count = (None, 0) if mdf_method == "lp" else difference_facets(R, max_facets)
     faults = []
     for kind in FAULT_KINDS:
         for i in range(1, model.n_faults[kind] + 1):
             d = fault_direction(model, kind, i)
             faults.append(compute_mdf(R, d, kind, i, facets=facets, method=mdf_method))
-    return Analysis(model, alpha, confidence_set, mrpi, gss, conf, R_z, R_g, R, tuple(faults),
-                    count, facets is not None)
+    return tuple(faults), count, facets is not None
+
+
+def with_radius(analysis: Analysis, radius: float, method: str, alpha: float | None = None,
+                mdf_method: str = "auto") -> Analysis:
+    """The same analysis with the Gaussian box of whitened half-width ``radius``:
+    ``R_g = <mu, radius S^T Lambda^{1/2}>`` (the shape of Theorem 5.1, (A.16)),
+    ``R = R_z ⊕ R_g`` (18a) and every MDF against it (Theorem 5.3).  ``method``
+    names the radius (``"horizon"``, ``"bonferroni"``, ...); ``alpha`` is the
+    per-step exit probability of the box, ``1 - (2 Phi(radius) - 1)^r``, unless given."""
+    g = analysis.gaussian
+    conf = box_confidence(g.mu, g.Q, float(radius), method, analysis.alpha)
+    a = 1.0 - conf.probability if alpha is None else alpha
+    R = (analysis.R_z + conf.set).compact()
+    faults, count, used = fault_mdfs(analysis.model, R, mdf_method)
+    return dataclasses.replace(analysis, alpha=float(a), confidence_set=method, confidence=conf, R_g=conf.set,
+                               R=R, faults=faults, facet_count=count, facets_used=used)
 
 
 def simulation_analysis(analysis, truth, rtol: float | None = None):

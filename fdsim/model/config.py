@@ -31,7 +31,7 @@ from fdsim.model.truth import Truth
 from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS, Looks
 
 __all__ = ["StudyConfig", "FIELDS", "config_from_tables", "config_from_args", "config_from_kwargs",
-           "check_alpha", "MAX_RUNS", "MAX_STEPS", "MAX_JOBS", "MAX_SEED", "MIN_ALPHA"]
+           "check_alpha", "check_horizon", "check_beta", "check_persistence", "MAX_RUNS", "MAX_STEPS", "MAX_JOBS", "MAX_SEED", "MIN_ALPHA"]
 
 #: Limits of the settings that size a run (and its memory).
 MAX_RUNS = 2**53            # counts stay exact integers in a float64 as well
@@ -129,6 +129,9 @@ class StudyConfig:
     confidence_set: str | None = None
     scheduler: str | None = None
     budget: float | None = None
+    horizon: int | None = None
+    beta: float | None = None
+    persistence: int | None = None
 
     # ------------------------------------------------------------ views
     @property
@@ -177,6 +180,12 @@ class StudyConfig:
         if self.max_runs is not None and self.max_runs < self.runs:
             raise ScenarioError(f"{nm('max_runs')} must be >= the first round's runs ({self.runs}), "
                                 f"got {self.max_runs}")
+        if self.horizon is None and (self.beta is not None or self.persistence is not None):
+            which = nm("beta") if self.beta is not None else nm("persistence")
+            raise ScenarioError(f"{which} needs {nm('horizon')} (the mission's length in steps), got no horizon")
+        if self.persistence is not None and self.horizon is not None and self.persistence > self.horizon:
+            raise ScenarioError(f"{nm('persistence')} must be an integer <= {nm('horizon')} ({self.horizon}), "
+                                f"got {self.persistence}")
         if self.max_runs == BUDGET_MAX_RUNS and self.budget is None:
             return replace(self, budget=DEFAULT_BUDGET).check(names)
         if self.estimator == "is":
@@ -239,6 +248,21 @@ def check_alpha(v, name: str = "alpha") -> float:
     return a
 
 
+def check_horizon(v, name: str = "horizon") -> int:
+    """A mission length: a positive integer number of steps."""
+    return as_int(v, name, low=1, high=MAX_STEPS)
+
+
+def check_beta(v, name: str = "beta") -> float:
+    """A bound on the probability of any false alarm in the window, in ``(0, 1)``."""
+    return check_alpha(v, name)
+
+
+def check_persistence(v, name: str = "persistence", horizon: int | None = None) -> int:
+    """Consecutive exits before an alarm: an integer in ``[1, horizon]``."""
+    return as_int(v, name, low=1, high=MAX_STEPS if horizon is None else horizon)
+
+
 def _truth(v, name):
     if not isinstance(v, Truth):
         raise ScenarioError(f"{name} must be a Truth (made from the model with the scenario), got {v!r}"[:300])
@@ -273,6 +297,9 @@ FIELDS: dict[str, tuple[Callable, str, str]] = {
                        "--confidence-set"),
     "scheduler": (_optional(_scheduler), "simulation.scheduler", "--scheduler"),
     "budget": (_optional(lambda v, n: as_float(v, n, low=0, low_open=True)), "simulation.budget", "--budget"),
+    "horizon": (_optional(check_horizon), "simulation.horizon", "--horizon"),
+    "beta": (_optional(check_beta), "simulation.beta", "--beta"),
+    "persistence": (_optional(check_persistence), "simulation.persistence", "--persistence"),
 }
 _TOML, _CLI, _PY = 1, 2, 0
 
@@ -411,6 +438,8 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
                               "onset": ("onset", _cli_int), "power_runs": ("power_runs", _cli_int),
                               "kappa": ("kappa", _cli_float), "magnitude": ("magnitude_scale", _cli_float),
                               "alpha": ("alpha", _cli_float), "level": ("level", _cli_float),
+                              "horizon": ("horizon", _cli_int), "beta": ("beta", _cli_float),
+                              "persistence": ("persistence", _cli_int),
                               "budget": ("budget", _cli_seconds),
                               "disturbance": ("disturbances", lambda v, o: _cli_list(v)),
                               "methods": ("methods", lambda v, o: _cli_list(v)),

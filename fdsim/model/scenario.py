@@ -36,7 +36,7 @@ _TABLES = {
     "analysis": ("alpha", "confidence_set", "mrpi_rtol", "mrpi_max_terms", "mdf_method"),
     "simulation": ("runs", "steps", "seed", "onset", "disturbance", "init", "mode", "magnitudes",
                    "u_ref", "jobs", "level", "max_runs", "magnitude", "power", "power_runs", "estimator",
-                   "scheduler"),
+                   "scheduler", "horizon", "beta", "persistence"),
     "comparison": ("methods", "kappa"),
     "reference": ("source", "mdf"),
     "units": ("outputs", "faults"),

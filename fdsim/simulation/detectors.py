@@ -27,9 +27,12 @@ class SetDetector:
     oracle: MembershipOracle
     shifts: np.ndarray            # (F, n_y)
     fault_labels: tuple[str, ...]
+    #: An alarm after this many consecutive exits of ``R`` (the engine keeps the run
+    #: lengths, :mod:`fdsim.simulation.mission`); 1: at every exit.
+    persistence: int = 1
 
     @classmethod
-    def from_sets(cls, name: str, R, faults, healthy_set=None) -> "SetDetector":
+    def from_sets(cls, name: str, R, faults, healthy_set=None, persistence: int = 1) -> "SetDetector":
         """``faults``: FaultMDF records; those with a finite, positive MDF get a faulty set."""
         shifts, labels = [], []
         for f in faults:
@@ -37,7 +40,7 @@ class SetDetector:
                 shifts.append(f.direction * f.mdf)
                 labels.append(f.label)
         oracle = MembershipOracle(R if healthy_set is None else healthy_set)
-        return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels))
+        return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels), int(persistence))
 
     @property
     def labels(self) -> tuple[str, ...]:

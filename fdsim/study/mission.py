@@ -1,0 +1,137 @@
+"""The mission check of a study: any false alarm within ``T`` steps against ``beta``.
+
+For each set of :func:`fdsim.simulation.mission.mission` (``per_step``,
+``bonferroni``, ``horizon`` and ``persistence_<m>``) and each bounded-disturbance
+model, healthy windows of ``T`` steps start from the stationary law (the bounded
+burn-in and the exact Gaussian start of the engine), all sets judged on the same
+residuals.  Under ``worst`` the adversary pushes ``r_z`` to the support of ``R_z``
+at every ``period``-th step of the window, for the periods of
+:func:`fdsim.simulation.mission.adversary_periods` (every step, every quarter
+window, the end), each period a group of runs; the verdict combines the pooled
+interval and the groups (:func:`fdsim.stats.check_groups`, :func:`fdsim.stats.combine`).
+
+The rate is the fraction of windows with at least one alarm, judged against
+``beta`` by :func:`fdsim.stats.check_rate`.  ``per_step`` carries no window
+guarantee (Theorem 5.2 is per step), so its verdict does not count.  ARL0 (the
+mean steps to the first false alarm) is the censored geometric MLE of
+:func:`fdsim.stats.arl0_censored`.
+
+Faulty windows: each fault at 1 x the MDF of each set, under the first
+disturbance model, ``onset`` healthy steps then ``T`` faulty ones; the fraction
+detected in the window, the delay, and the miss rate at the last step against
+``m alpha_rho`` (union bound over ``m`` steps), judged only when the last step is
+out of the fault's transient.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fdsim.simulation.detectors import SetDetector
+from fdsim.simulation.engine import FaultInjection, config_seed, fault_transient, make_plan, run
+from fdsim.simulation.mission import Mission, adversary_periods, mission, window_worst_plan
+from fdsim.stats import Verdict, arl0_censored, check_groups, check_rate, combine, delay_summary
+from fdsim.tolerances import TRANSIENT_RTOL
+
+#: The sets whose window verdict counts (``per_step`` has no window guarantee).
+NOT_GUARANTEED = ("per_step",)
+#: The keys of a row of ``summary.json``'s ``mission`` list.
+MISSION_KEYS = ("set", "disturbance", "T", "beta", "persistence", "radius", "runs", "alarms", "rate", "ci_low",
+                "ci_high", "level", "verdict", "guaranteed", "headline", "arl0", "arl0_ci_low", "arl0_ci_high")
+
+
+@dataclass
+class MissionStudy:
+    """The mission rows of a study (``rows``: healthy windows; ``detection``: faulty ones)."""
+
+    mission: Mission
+    rows: list = field(default_factory=list)
+    detection: list = field(default_factory=list)
+
+    def verdicts(self) -> list[dict]:
+        """The guaranteed window verdicts and the judged detection verdicts."""
+        out = [{"check": "any_false_alarm", "method": r["set"], "disturbance": r["disturbance"], "fault": "none",
+                "verdict": Verdict(r["verdict"]), "runs": r["runs"]} for r in self.rows if r["guaranteed"]]
+        out += [{"check": "mission_miss", "method": r["set"], "disturbance": r["disturbance"], "fault": r["fault"],
+                 "verdict": Verdict(r["verdict"]), "runs": r["runs"]} for r in self.detection if r["verdict"]]
+        return out
+
+    def summary(self) -> dict:
+        """``horizon``, ``mission`` and ``mission_detection`` of ``summary.json``."""
+        return {"horizon": self.mission.document(), "mission": [dict(r) for r in self.rows],
+                "mission_detection": [dict(r) for r in self.detection]}
+
+
+def detectors_of(mi: Mission) -> list[SetDetector]:
+    """One detector per set of ``mi``, named after it (persistence sets keep run lengths)."""
+    return [SetDetector.from_sets(name, an.R, an.faults, persistence=mi.guarantee(name)["persistence"])
+            for name, an in mi.sets.items()]
+
+
+def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | None = None) -> MissionStudy:
+    """The mission check of ``sc`` under ``cfg`` (``cfg.horizon`` steps, ``cfg.beta``)."""
+    T, beta = cfg.horizon, (0.05 if cfg.beta is None else cfg.beta)
+    if mi is None:
+        mi = mission(analysis.model, T, beta, cfg.persistence, seed=cfg.seed, analysis=analysis, jobs=cfg.jobs,
+                     level=cfg.level)
+    model = analysis.model
+    dets = detectors_of(mi)
+    out = MissionStudy(mi)
+    level = cfg.level
+    for dist in cfg.disturbances:
+        base = make_plan(model, analysis, steps=T, onset=0, disturbance=dist, init="stationary")
+        plans = ([(f"period {p}", window_worst_plan(base, model, analysis, p)) for p in adversary_periods(T)]
+                 if dist == "worst" else [("", base)])
+        parts = []
+        for label, plan in plans:
+            cb = (lambda n, lab=f"mission/{dist} {label}".strip(): progress(lab, n, cfg.runs)) if progress else None
+            parts.append(run(plan, dets, cfg.runs, config_seed(cfg.seed, "mission", T, dist, label), cfg.jobs, cb,
+                             isolate=False, client=client))
+        for d in dets:
+            counts = [p[d.name] for p in parts]
+            alarms = [int(c.first_alarm[:-1].sum()) for c in counts]
+            runs = [c.runs for c in counts]
+            pooled = check_rate(sum(alarms), sum(runs), beta, level)
+            hist = np.sum([c.first_alarm for c in counts], axis=0)
+            arl = arl0_censored(hist, level)
+            head = (pooled.rate, pooled.ci_low, pooled.ci_high)
+            verdict = pooled.verdict
+            if len(counts) > 1:
+                g = check_groups(alarms, runs, beta, level)
+                verdict = combine(pooled.verdict, g.verdict)
+                head = (g.max_rate, g.max_ci_low, g.max_ci_high)
+            out.rows.append({
+                "set": d.name, "disturbance": dist, "T": T, "beta": beta, "persistence": d.persistence,
+                "radius": mi.radius(d.name), "runs": sum(runs), "alarms": sum(alarms), "rate": head[0],
+                "ci_low": head[1], "ci_high": head[2], "level": level, "verdict": verdict.value,
+                "guaranteed": d.name not in NOT_GUARANTEED,
+                "headline": "pooled" if len(counts) == 1 else "worst adversary period",
+                "arl0": arl.arl0, "arl0_ci_low": arl.ci_low, "arl0_ci_high": arl.ci_high})
+    dist = cfg.disturbances[0]
+    f_runs = cfg.power_runs or max(200, cfg.runs // 4)
+    steps = cfg.onset + T
+    for d in dets:
+        an = mi.sets[d.name]
+        m = d.persistence
+        bound = min(1.0, m * float(an.alpha))
+        for f in an.faults:
+            if not f.simulable:
+                continue
+            inj = FaultInjection(f.kind, f.index, f.mdf)
+            plan = make_plan(model, an, steps=steps, onset=cfg.onset, disturbance=dist, init="stationary",
+                             fault=inj)
+            c = run(plan, [d], f_runs, config_seed(cfg.seed, "mission-fault", T, d.name, f.label, dist), cfg.jobs,
+                    isolate=False, client=client)[d.name]
+            transient = fault_transient(model, FaultInjection(f.kind, f.index, 1.0), steps, cfg.onset, f.direction)
+            miss = check_rate(c.runs - int(c.alarms[-1]), c.runs, bound, level)
+            judged = transient <= TRANSIENT_RTOL
+            ds = delay_summary(c, cfg.onset)
+            out.detection.append({
+                "set": d.name, "disturbance": dist, "fault": f.label, "T": T, "persistence": m,
+                "magnitude": f.mdf, "runs": c.runs, "detected_in_window": 1.0 - ds["never_detected_fraction"],
+                "mean_delay": ds["mean_delay"], "median_delay": ds["median_delay"], "miss_at_end": miss.rate,
+                "ci_low": miss.ci_low, "ci_high": miss.ci_high, "bound": bound, "transient_at_end": transient,
+                "verdict": miss.verdict.value if judged else None, "level": level})
+    return out
+
