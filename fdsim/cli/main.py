@@ -95,15 +95,40 @@ def load_scenario_args(args):
     return apply_analysis_options(load_scenario(args.scenario), args)
 
 
+def mission_settings(args) -> dict | None:
+    """``--horizon``, ``--beta`` and ``--persistence`` of ``fdsim mdf``, checked by the
+    study configuration's checkers (``None`` without ``--horizon``)."""
+    from fdsim.model.config import FIELDS, StudyConfig, _cli_float, _cli_int
+
+    given = {k: getattr(args, k, None) for k in ("horizon", "beta", "persistence")}
+    if all(v is None for v in given.values()):
+        return None
+    conv = {"horizon": _cli_int, "beta": _cli_float, "persistence": _cli_int}
+    values = {k: FIELDS[k][0](conv[k](v, FIELDS[k][2]), FIELDS[k][2]) for k, v in given.items() if v is not None}
+    StudyConfig(steps=101, onset=0, **values).check({k: FIELDS[k][2] for k in FIELDS})
+    return {"horizon": values["horizon"], "beta": values.get("beta", 0.05), "persistence": values.get("persistence")}
+
+
 def cmd_mdf(args) -> int:
     """``fdsim mdf``: compute the MDF of every fault, write ``mdf.csv`` (and the delay MDFs with ``--delays``),
     print the table or JSON; returns the exit status."""
     from fdsim.analysis.core import analyse_scenario
 
     sc = load_scenario_args(args)
+    horizon = mission_settings(args)
     an = analyse_scenario(sc)
+    mi = None
+    if horizon is not None:
+        from fdsim.simulation.mission import mission
+
+        mi = mission(an.model, horizon["horizon"], horizon["beta"], horizon["persistence"], analysis=an,
+                     seed=sc.config.seed)
     with output_dir(_out_dir(args, sc), replaces=MDF_FILES) as out:
         rows = write_mdf(sc, an, out)
+        if mi is not None:
+            from fdsim.study.io import write_csv
+
+            write_csv(out / "mdf_mission.csv", mi.to_frame())
         delay_table = None
         if getattr(args, "delays", None) is not None:
             from fdsim.report.delays import parse_delays, write_delay_mdf
@@ -122,6 +147,15 @@ def cmd_mdf(args) -> int:
                 "faults": [{**r, "mdf": r["mdf"] if math.isfinite(r["mdf"]) else None,
                             "detectable": math.isfinite(r["mdf"])} for r in rows],
             }
+            if mi is not None:
+                doc["horizon"] = mi.document()
+                table = mi.to_frame().set_index("fault")
+                for r in doc["faults"]:
+                    r["mdf_per_step"] = r["mdf"]
+                    for col in table.columns.drop(["kind", "index"]):
+                        v = float(table.at[r["fault"], col])
+                        r["mdf_horizon" if col == "mdf" else col] = v if math.isfinite(v) else None
+                    r["mdf"] = r["mdf_horizon"]
             if delay_table is not None:
                 from fdsim.report.delays import delay_json
 
@@ -148,6 +182,19 @@ def cmd_mdf(args) -> int:
         if sc.reference_mdf:
             print(f"reference: {sc.reference_source} of the paper (not reproducible from the printed data; see README)")
         print(f"wrote {shown_path(out / 'mdf.csv')}")
+        if mi is not None:
+            d = mi.document()
+            print(f"mission of T = {mi.T} steps, P(any false alarm) <= beta = {mi.beta:g}: whitened radius per step "
+                  f"{d['per_step_radius']:.4f} (Gaussian bound on P(any alarm in T) {d['per_step_any_alarm_bound']:.3f}"
+                  f"), Bonferroni {d['bonferroni_radius']:.4f}, horizon {d['set_radius']:.4f} (estimate "
+                  f"{d['radius']:.4f}, {d['confidence']:.0%} upper bound {d['radius_ci_high']:.4f} from "
+                  f"{d['samples']} Gaussian paths)")
+            for p in d.get("persistence", []):
+                print(f"persistence {p['m']}: radius {p['set_radius']:.4f}; a fault at >= its MDF is alarmed within "
+                      f"{p['m']} steps of the steady state with probability >= {p['detection_within_m']:.4f}")
+            frame = mi.to_frame()
+            print(format_table(frame.to_dict("records"), list(frame.columns.drop(["kind", "index"]))))
+            print(f"wrote {shown_path(out / 'mdf_mission.csv')}")
         if delay_table is not None:
             from fdsim.report.delays import delay_rows
 
@@ -181,6 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_analysis_options(m)
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--out", help="results folder (default: results/)")
+    m.add_argument("--horizon", help="also the sets of a mission of T steps with P(any false alarm) <= beta, and "
+                                     "their MDFs, in mdf_mission.csv (default: none)")
+    m.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
+    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T")
     m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset, in mdf_delay.csv (default: none)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)

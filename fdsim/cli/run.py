@@ -58,6 +58,7 @@ def add_run_options(p) -> None:
                                        "else 1)")
     p.add_argument("--jobs", help="worker threads; results do not depend on it (default: the scenario's, else 2)")
     add_analysis_options(p)
+    add_mission_options(p)
     p.add_argument("--no-power", action="store_true", help="skip the power curve")
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -75,6 +76,16 @@ def add_run_options(p) -> None:
     p.add_argument("--scheduler", help="run the simulation blocks on a running Dask cluster, tcp://host:port "
                                        "(default: none, local threads)")
     p.add_argument("--verbose", action="store_true", help="print the full tables after the verdicts")
+
+
+def add_mission_options(p) -> None:
+    """``--horizon``, ``--beta`` and ``--persistence``: the mission-level guarantee."""
+    p.add_argument("--horizon", help="mission length T in steps: also judge P(any false alarm within T steps) "
+                                     "<= beta for the per-step, Bonferroni, horizon and persistence sets "
+                                     "(default: the scenario's simulation.horizon, else none)")
+    p.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
+    p.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T "
+                                         "(default: none)")
 
 
 def config_from_cli(sc, args):

@@ -63,7 +63,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 #: The files of each result set a command writes into ``<out>/<scenario>/``.
 #: A command replaces its own set whole (no stale file from an earlier run
 #: survives) and carries the other sets over unchanged.
-MDF_FILES = ("mdf.csv",)
+MDF_FILES = ("mdf.csv", "mdf_mission.csv")
 STUDY_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv",
                "summary.json", "comparison.csv", "comparison_per_step.csv")
 FIGURE_FILES = ("figures",)

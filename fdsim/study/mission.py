@@ -50,12 +50,10 @@ class MissionStudy:
     detection: list = field(default_factory=list)
 
     def verdicts(self) -> list[dict]:
-        """The guaranteed window verdicts and the judged detection verdicts."""
-        out = [{"check": "any_false_alarm", "method": r["set"], "disturbance": r["disturbance"], "fault": "none",
-                "verdict": Verdict(r["verdict"]), "runs": r["runs"]} for r in self.rows if r["guaranteed"]]
-        out += [{"check": "mission_miss", "method": r["set"], "disturbance": r["disturbance"], "fault": r["fault"],
-                 "verdict": Verdict(r["verdict"]), "runs": r["runs"]} for r in self.detection if r["verdict"]]
-        return out
+        """The guaranteed window verdicts (the detection rows are reported, not counted:
+        their bound ``m alpha_rho`` is too small for a feasible number of runs to decide)."""
+        return [{"check": "any_false_alarm", "method": r["set"], "disturbance": r["disturbance"], "fault": "none",
+                 "verdict": Verdict(r["verdict"]), "runs": r["runs"]} for r in self.rows if r["guaranteed"]]
 
     def summary(self) -> dict:
         """``horizon``, ``mission`` and ``mission_detection`` of ``summary.json``."""

@@ -13,7 +13,10 @@ study goes through it: :func:`validate` (the Python API), ``fdsim run``,
    nominal model, the paired comparison (:func:`fdsim.methods.paired.run_comparison`);
    or, with ``estimator = "is"``, the importance-sampling study
    (:func:`fdsim.simulation.rare.rare_study`);
-5. the provenance.
+5. with a ``horizon``, the mission check: any false alarm within ``horizon``
+   steps against ``beta`` for the per-step, Bonferroni, horizon and persistence
+   sets (:func:`fdsim.study.mission.run_mission`);
+6. the provenance.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from fdsim.model.scenario import Scenario, as_scenario  # noqa: F401  (re-export
 from fdsim.model.truth import Truth, truth_from_table
 from fdsim.simulation.rare import rare_study
 from fdsim.study.core import run_study
+from fdsim.study.mission import run_mission
 from fdsim.study.progress import ProgressBar, study_runs
 from fdsim.study.provenance import provenance, system_sha256
 from fdsim.study.result import Validation
@@ -138,7 +142,7 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
         bar = ProgressBar(total, desc=sc.name, enabled=progress)
     else:
         bar = contextlib.nullcontext(progress)
-    study = comparison = rare = None
+    study = comparison = rare = mission = None
     t0 = time.perf_counter()
     with (contextlib.nullcontext(client) if client is not None else _client(cfg)) as cl, bar as prog:
         try:
@@ -149,6 +153,8 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
                     study = run_study(sc, an, cfg, progress=prog, client=cl)
                     if cfg.compare:
                         comparison = run_comparison(sc, an, cfg, progress=prog)
+                if cfg.horizon is not None:
+                    mission = run_mission(sc, an, cfg, client=cl)
         except KeyboardInterrupt:
             done = ", ".join(getattr(prog, "done_configs", None) or []) or "none"
             raise Interrupted(f"interrupted; completed configurations: {done}; no result file was written") from None
@@ -156,7 +162,7 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
     if study is not None:
         notes += study.notes
     prov = provenance(scenario_path=sc.path, model=sc.model, seed=cfg.seed, command=command)
-    return Validation(sc, an, cfg, study, comparison, rare, prov, seconds, tuple(notes))
+    return Validation(sc, an, cfg, study, comparison, rare, prov, seconds, tuple(notes), mission)
 
 
 def validate(
@@ -167,6 +173,9 @@ def validate(
     max_runs: int | str | None = None,
     budget: float | None = None,
     seed: int | None = None,
+    horizon: int | None = None,
+    beta: float | None = None,
+    persistence: int | None = None,
     disturbances: Sequence[str] | None = None,
     steps: int | None = None,
     onset: int | None = None,
@@ -233,6 +242,10 @@ def validate(
         false-alarm rate and of the miss rate at 1 x MDF, hybrid only).
     confidence_set : str
         How the Gaussian confidence set is built (``paper``; see :func:`fdsim.analyse`).
+    horizon, beta, persistence
+        The mission check: healthy windows of ``horizon`` steps judged against
+        ``P(any false alarm) <= beta`` (0.05) for the per-step, Bonferroni, horizon and
+        (with ``persistence = m``) ``m``-consecutive-exit sets (:func:`fdsim.mission`).
     jobs : int
         Worker threads (2); the results do not depend on it.
     scheduler : str
@@ -272,5 +285,6 @@ def validate(
         base, runs=runs, max_runs=max_runs, seed=seed, disturbances=disturbances, steps=steps, onset=onset,
         init=init, mode=mode, magnitude=magnitude, level=level, methods=methods,
         kappa=kappa, power=power, power_runs=power_runs, truth=truth_of(truth, sc.model), estimator=estimator,
-        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler, budget=budget)
+        alpha=alpha, confidence_set=confidence_set, jobs=jobs, scheduler=scheduler, budget=budget,
+        horizon=horizon, beta=beta, persistence=persistence)
     return run(sc, cfg, analysis=analysis, progress=progress)

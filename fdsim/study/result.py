@@ -172,6 +172,8 @@ class Validation:
     provenance: dict = field(default_factory=dict)
     seconds: float = 0.0
     notes: tuple[str, ...] = ()
+    #: The mission check (``horizon`` set): a :class:`fdsim.study.mission.MissionStudy`.
+    mission: Any = None
 
     @property
     def options(self):
@@ -212,22 +214,33 @@ class Validation:
     @property
     def verdicts(self) -> pd.DataFrame:
         """One row per verdict (see :func:`verdict_table`)."""
-        if self.rare is not None:
-            return _rare_verdicts(self.rare)
-        return verdict_table(self.study, self.comparison)
+        table = _rare_verdicts(self.rare) if self.rare is not None else verdict_table(self.study, self.comparison)
+        if self.mission is not None:
+            table = pd.concat([table, mission_verdicts(self.mission)], ignore_index=True)
+        return table
 
     def verdict_counts(self) -> dict[str, int]:
         """How many guaranteed verdicts hold, are violated, are inconclusive."""
-        return (self.rare or self.study).verdict_counts()
+        counts = dict((self.rare or self.study).verdict_counts())
+        for v in self.mission.verdicts() if self.mission is not None else ():
+            counts[v["verdict"].value] = counts.get(v["verdict"].value, 0) + 1
+        return counts
+
+    def _study_summary(self) -> dict:
+        doc = (self.rare or self.study).summary()
+        if self.mission is not None:
+            doc.update(self.mission.summary())
+            doc["verdict_counts"] = self.verdict_counts()
+        return doc
 
     def summary(self) -> dict:
         """The ``summary.json`` document, with the provenance."""
-        return {**(self.rare or self.study).summary(), "provenance": self.provenance}
+        return {**self._study_summary(), "provenance": self.provenance}
 
     def document(self) -> dict:
         """The JSON document of ``fdsim run --json``: :meth:`summary` and, with a
         comparison, its table, ``kappa`` and the paper's claim."""
-        doc = (self.rare or self.study).summary()
+        doc = self._study_summary()
         if self.comparison is not None:
             doc["kappa"] = self.config.kappa
             doc["comparison"] = comparison_records(self.comparison.table)
@@ -286,6 +299,22 @@ class Validation:
         est = "" if o.estimator == "mc" else ", importance sampling"
         return (f"Validation({self.scenario.name!r}, alpha={self.scenario.alpha:g}, {o.runs} runs x {o.steps} steps, "
                 f"disturbances {','.join(o.disturbances)}, methods {','.join(o.methods)}{est}; {verdicts})")
+
+
+def mission_verdicts(ms) -> pd.DataFrame:
+    """The verdict rows of the mission check: any false alarm within ``T`` steps
+    against ``beta`` per set and disturbance (the per-step set only set against
+    ``beta``: it has no window guarantee).  The faulty windows are reported in
+    ``mission_detection`` without entering the verdicts."""
+    rows = []
+    for r in ms.rows:
+        word = r["verdict"] if r["guaranteed"] else f"rate {_vs_alpha(r['ci_low'], r['ci_high'], r['beta'])}"
+        rows.append({"check": f"any false alarm in {r['T']} steps <= beta" if r["guaranteed"] else
+                     f"any false alarm in {r['T']} steps vs beta", "method": r["set"],
+                     "disturbance": r["disturbance"], "fault": "none", "rate": r["rate"], "ci_low": r["ci_low"],
+                     "ci_high": r["ci_high"], "level": r["level"], "bound": r["beta"], "verdict": word,
+                     "runs_to_decide": None})
+    return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
 def _rare_verdicts(rare) -> pd.DataFrame:
