@@ -43,9 +43,9 @@ def _matches(column: str, patterns: list[str]) -> bool:
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
     out = tmp_path_factory.mktemp("outputs")
-    assert main(["mdf", "vehicle", "--out", str(out)]) == 0
+    assert main(["mdf", "vehicle", "--out", str(out), "--horizon", "20", "--persistence", "2"]) == 0
     assert main(["run", "vehicle", "--runs", "200", "--steps", "30", "--methods", "hybrid,bounded,chi2",
-                 "--out", str(out)]) == 0
+                 "--horizon", "20", "--persistence", "2", "--out", str(out)]) == 0
     return out / "vehicle"
 
 
