@@ -331,15 +331,25 @@ def window_worst_tables(model, analysis, T: int, period: int, directions: np.nda
     if not targets or targets[-1] != T:
         targets.append(T)
     n_w = model.W_z.n_generators
-    tables = [_worst_case_tables(model, analysis, t, directions) for t in targets]
-    signs = np.empty((T, tables[0][0].shape[1], directions.shape[1]), dtype=np.int8)
+    H_W = analysis.mrpi.H_W
+    # The sign of d^T C A_cl^j H_W for each lag j: row i of a segment ending at target t
+    # (0-based, i < t - 1) has lag t - 2 - i, as in the engine's table for K = t.
+    lag = np.empty((T, H_W.shape[1], directions.shape[1]), dtype=np.int8)
+    M = model.C.copy()
+    for j in range(T):
+        lag[j] = np.where((M @ H_W).T @ directions >= 0, 1, -1)
+        M = M @ model.A_cl
+    direct = np.where((model.F_z @ model.V_z.generators).T @ directions >= 0, 1, -1)
+    signs = np.empty_like(lag)
     start = 0
     for i, t in enumerate(targets):
-        signs[start:t] = tables[i][0][start:t]
-        if i + 1 < len(targets):
-            signs[t - 1, :n_w] = tables[i + 1][0][t - 1, :n_w]
+        signs[start:t - 1] = lag[t - 2 - np.arange(start, t - 1)]
+        signs[t - 1, n_w:] = direct
+        signs[t - 1, :n_w] = lag[targets[i + 1] - 1 - t, :n_w] if i + 1 < len(targets) else 1
         start = t
-    return signs, tables[0][1]
+    # The initial bounded error: the support point for the first target (the engine's rule).
+    init = _worst_case_tables(model, analysis, targets[0], directions)[1]
+    return signs, init
 
 
 def window_worst_plan(plan, model, analysis, period: int):

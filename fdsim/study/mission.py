@@ -67,8 +67,11 @@ def detectors_of(mi: Mission) -> list[SetDetector]:
             for name, an in mi.sets.items()]
 
 
-def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | None = None) -> MissionStudy:
-    """The mission check of ``sc`` under ``cfg`` (``cfg.horizon`` steps, ``cfg.beta``)."""
+def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | None = None,
+                faults: bool = True) -> MissionStudy:
+    """The mission check of ``sc`` under ``cfg`` (``cfg.horizon`` steps, ``cfg.beta``);
+    ``mi``: the mission sets (default: :func:`fdsim.mission` of the analysis); ``faults``:
+    also the faulty windows."""
     T, beta = cfg.horizon, (0.05 if cfg.beta is None else cfg.beta)
     if mi is None:
         mi = mission(analysis.model, T, beta, cfg.persistence, seed=cfg.seed, analysis=analysis, jobs=cfg.jobs,
@@ -109,7 +112,7 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
     dist = cfg.disturbances[0]
     f_runs = cfg.power_runs or max(200, cfg.runs // 4)
     steps = cfg.onset + T
-    for d in dets:
+    for d in dets if faults else ():
         an = mi.sets[d.name]
         m = d.persistence
         bound = min(1.0, m * float(an.alpha))
