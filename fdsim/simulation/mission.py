@@ -54,7 +54,7 @@ from fdsim.simulation.engine import worst_case_directions
 
 #: Gaussian paths of the quantile estimate, and the confidence of its upper bound.
 DEFAULT_SAMPLES = 20_000
-DEFAULT_CONFIDENCE = 0.95
+DEFAULT_CONFIDENCE = 0.99
 
 
 # ------------------------------------------------------------ the Gaussian process alone

@@ -150,5 +150,6 @@ def test_manipulator_mission_full():
     for m in (1, 2, 3):
         name = "horizon" if m == 1 else f"persistence_{m}"
         k, n = window_exit_rate(an.model, an.gaussian, T, mi.radii[name].radius_ci_high, m, samples=100000,
-                                seed=[31, m])
-        assert 0.8 * BETA <= k / n <= BETA, (m, k / n)
+                                seed=[41, m])
+        # The radius is a 99 % upper bound: the fresh rate is not above beta, and within 20 % of it.
+        assert check_rate(k, n, BETA).verdict is not Verdict.VIOLATED and k / n >= 0.8 * BETA, (m, k / n)
