@@ -40,6 +40,8 @@ class ScenarioResults:
     out_dir: Path
     seconds: float
     notes: list = field(default_factory=list)
+    #: ``(MissionCurves, FigureFile)`` of the mission-level section, or ``None``.
+    mission: object = None
 
 
 # ------------------------------------------------------------------ links
@@ -412,7 +414,38 @@ def render_report(results: list[ScenarioResults], report_dir: Path, *, command: 
             "residual to the vertices of R_z. The bounded-only and chi-square detectors carry no such "
             "guarantee; their rates are reported for comparison.", ""]
     body = [scenario_section(r, report_dir) for r in results]
+    if any(r.mission is not None for r in results):
+        body.append(mission_section(results, report_dir))
     return "\n".join(head + body + [provenance_section(results, command)]).rstrip() + "\n"
+
+
+def mission_section(results: list[ScenarioResults], report_dir: Path) -> str:
+    """``## Mission-level false alarms``: the figure and the table at ``T = 100`` of each scenario."""
+    from fdsim.report.mission import mission_table  # deferred: matplotlib, only when the report has the section
+
+    parts = ["## Mission-level false alarms", "",
+             "Theorem 5.2 bounds the false-alarm probability at one step. Over a window of T steps, "
+             "r_k = r_z,k + r_g,k with r_z,k in R_z for every admissible bounded sequence, so "
+             "P(some r_k outside R_z + R_g) <= P(some r_g,k outside R_g): a bound of the stationary Gaussian "
+             "process alone. The sets below keep the box of Theorem 5.1 and change its whitened radius: "
+             "`per_step` (today's), `bonferroni` (exact box at alpha = beta / T), `horizon` (the 99 % upper "
+             "confidence bound of the 1 - beta quantile of the window maximum, capped at Bonferroni's) and "
+             "`persistence_<m>` (an alarm after m consecutive exits). The simulated rates are the fraction of "
+             "healthy windows (stationary start) with at least one alarm; `worst` is the window adversary "
+             "that pushes r_z to the support of R_z every step, every quarter window and at the end, each a "
+             "group of runs. ARL0: mean steps to the first false alarm, the censored geometric MLE with its "
+             "exact Poisson interval. `per_step` carries no window guarantee: its verdict is the negative "
+             "control.", ""]
+    for r in results:
+        if r.mission is None:
+            continue
+        curves, fig = r.mission
+        parts += [f"### {r.scenario.name}", "",
+                  f"![mission]({rel(fig.png, report_dir)})", "", f"{fig.caption} [PDF]({rel(fig.pdf, report_dir)})",
+                  "", f"T = 100, beta = {curves.beta:g}; {curves.runs} runs per disturbance (per adversary period "
+                  f"under worst), the Gaussian bound from {curves.samples} fresh Gaussian paths:", "",
+                  mission_table(curves, [f.label for f in r.analysis.faults]), ""]
+    return "\n".join(parts)
 
 
 def provenance_section(results: list[ScenarioResults], command: str) -> str:

@@ -91,7 +91,7 @@ def mission_curves(sc, analysis, *, Ts=MISSION_TS, sim_Ts=MISSION_SIM_TS, beta: 
 def figure_mission(curves: MissionCurves) -> Figure:
     """Left: ``P(any false alarm within T)`` against ``T`` (Gaussian bound as lines,
     simulated rates as points with intervals); right: MDF / per-step MDF against ``T``."""
-    fig = Figure(figsize=(WIDTH, 3.0), layout="constrained")
+    fig = Figure(figsize=(WIDTH, 3.4), layout="constrained")
     ax, bx = fig.subplots(1, 2)
     g, s = curves.gaussian, curves.simulated
     names = list(dict.fromkeys(g["set"]))
@@ -124,12 +124,13 @@ def figure_mission(curves: MissionCurves) -> Figure:
             Line2D([], [], color="0.3", marker="^", mfc="white", ls="none", ms=3.5,
                    label=f"simulated, worst ({curves.runs} runs per period)"),
             Line2D([], [], color="0.3", ls="-", label=f"Gaussian bound ({curves.samples} paths)")]
-    ax.legend(handles=keys, loc="lower right", fontsize=6.5)
+    fig.legend(handles=keys, loc="outside lower center", ncols=3, fontsize=6.5,
+               title="points and lines of the left panel; colours: the sets of the right panel", title_fontsize=6.5)
     bx.set_xscale("log")
     bx.set_xlabel("window length T (steps)")
-    bx.set_ylabel("MDF / per-step MDF (median over faults)")
+    bx.set_ylabel("MDF / per-step MDF")
     bx.grid(True, which="major")
-    bx.legend(loc="upper left", fontsize=6.5)
+    bx.legend(loc="upper left", fontsize=6.5, title="median over the faults", title_fontsize=6.5)
     return fig
 
 

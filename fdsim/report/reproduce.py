@@ -27,7 +27,7 @@ from fdsim.model.shipped import resolve_scenario, shipped_scenarios
 from fdsim.report.delays import delay_note, write_delay_mdf
 from fdsim.report.design import write_design
 from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
-from fdsim.report.pipeline import available_methods, draw_figures, own_mdf_power
+from fdsim.report.pipeline import FigureFile, available_methods, draw_figures, own_mdf_power
 from fdsim.report.tables import write_mdf
 from fdsim.simulation.engine import DISTURBANCES
 from fdsim.study.io import result_sets, shown, write_csv
@@ -128,9 +128,28 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale)
+    mission = reproduce_mission(sc, an, cfg, out / "figures", t0)
     seconds = time.perf_counter() - start
-    log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
-    return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))
+    log(f"{sc.name}: done in {seconds:.1f} s ({len(figures) + 1} figures)", t0)
+    return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes),
+                           mission)
+
+
+def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None):
+    """The mission-level trade-off of ``sc`` (:mod:`fdsim.report.mission`, sized to take
+    seconds): ``(curves, figure file)``."""
+    from fdsim.report.figures import save_figure  # deferred: matplotlib, only when figures are drawn
+    from fdsim.report.mission import MISSION_BETA, figure_mission, mission_curves  # deferred: matplotlib
+
+    t1 = time.perf_counter()
+    curves = mission_curves(sc, an, seed=cfg.seed, jobs=cfg.jobs, level=cfg.level)
+    png, pdf = save_figure(figure_mission(curves), fig_dir, "mission")
+    log(f"{sc.name}: mission-level false alarms at beta = {MISSION_BETA:g} ({time.perf_counter() - t1:.1f} s)", t0)
+    caption = (f"P(any false alarm within T) against T for the per-step, Bonferroni, horizon and persistence sets "
+               f"(beta = {MISSION_BETA:g}): the Gaussian bound as lines, the simulated rates under uniform and "
+               f"worst as points with {cfg.level:.0%} Clopper-Pearson intervals; right: each set's MDF over "
+               f"today's per-step MDF.")
+    return curves, FigureFile("mission", caption, png, pdf)
 
 
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
