@@ -148,14 +148,17 @@ def cmd_mdf(args) -> int:
                             "detectable": math.isfinite(r["mdf"])} for r in rows],
             }
             if mi is not None:
+                # Every field of a row describes the horizon set; the other sets' MDFs beside it.
+                from fdsim.report.tables import mdf_rows
+
                 doc["horizon"] = mi.document()
                 table = mi.to_frame().set_index("fault")
+                doc["faults"] = [{**r, "mdf": r["mdf"] if math.isfinite(r["mdf"]) else None,
+                                  "detectable": math.isfinite(r["mdf"])} for r in mdf_rows(sc, mi.horizon)]
                 for r in doc["faults"]:
-                    r["mdf_per_step"] = r["mdf"]
-                    for col in table.columns.drop(["kind", "index"]):
+                    for col in table.columns.drop(["kind", "index", "mdf"]):
                         v = float(table.at[r["fault"], col])
-                        r["mdf_horizon" if col == "mdf" else col] = v if math.isfinite(v) else None
-                    r["mdf"] = r["mdf_horizon"]
+                        r[col] = v if math.isfinite(v) else None
             if delay_table is not None:
                 from fdsim.report.delays import delay_json
 

@@ -203,3 +203,25 @@ def test_bad_mission_option_in_a_process_has_no_traceback(tmp_path):
                        capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip() == "fdsim: error: --horizon must be an integer >= 1, got -1"
+
+
+def test_mdf_json_has_the_horizon_block_and_the_rows_of_every_set(tmp_path, capsys):
+    import json
+
+    assert main(["mdf", "vehicle", "--json", "--out", str(tmp_path)]) == 0
+    today = {r["fault"]: r["mdf"] for r in json.loads(capsys.readouterr().out)["faults"]}
+    assert main(["mdf", "vehicle", "--json", "--horizon", "40", "--beta", "0.1", "--persistence", "3",
+                 "--out", str(tmp_path)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    h = doc["horizon"]
+    assert {"T", "beta", "radius", "radius_ci_high", "bonferroni_radius", "per_step_any_alarm_bound"} <= set(h)
+    assert (h["T"], h["beta"]) == (40, 0.1)
+    # The exact box at alpha = beta / T, by its formula (rank 2).
+    assert math.isclose(h["bonferroni_radius"], stats.norm.ppf(0.5 * (1 + (1 - 0.1 / 40) ** 0.5)), rel_tol=1e-12)
+    assert h["radius"] <= h["radius_ci_high"] and h["set_radius"] == min(h["radius_ci_high"], h["bonferroni_radius"])
+    assert 0 < h["per_step_any_alarm_bound"] < 1
+    for r in doc["faults"]:
+        assert r["mdf_per_step"] == today[r["fault"]]
+        assert r["mdf_persistence_3"] < r["mdf"] <= r["mdf_bonferroni"]
+        assert r["mdf_facets"] == r["mdf"]                      # the row describes the horizon set
+    assert (tmp_path / "vehicle" / "mdf_mission.csv").is_file()
