@@ -189,6 +189,15 @@ class Mission:
     maps the ``horizon`` and ``persistence_<m>`` sets to their :class:`HorizonRadius`.
     ``per_step_any_alarm_bound`` is the Gaussian bound on ``P(any alarm in T)`` for
     today's set, ``P(M_T > rho_today)``, with its Clopper-Pearson interval at ``level``.
+
+    Examples
+    --------
+    >>> import fdsim
+    >>> mi = fdsim.mission(fdsim.load_scenario("vehicle").system, T=50, beta=0.05, samples=4000)
+    >>> sorted(mi.sets)
+    ['bonferroni', 'horizon', 'per_step']
+    >>> mi.per_step_any_alarm_bound > 0.5       # today's set over 50 steps, Gaussian part alone
+    True
     """
 
     T: int
@@ -288,9 +297,13 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
     Examples
     --------
     >>> import fdsim
-    >>> mi = fdsim.mission(fdsim.load_scenario("vehicle").system, T=100, beta=0.05, samples=4000)
-    >>> mi.radius("horizon") < mi.bonferroni_radius
+    >>> mi = fdsim.mission(fdsim.load_scenario("vehicle").system, T=100, beta=0.05, persistence=2, samples=4000)
+    >>> mi.radius("horizon") <= mi.bonferroni_radius        # a nearly white residual: Bonferroni's
     True
+    >>> mi.radius("persistence_2") < mi.radius("horizon")   # two consecutive exits before an alarm
+    True
+    >>> list(mi.to_frame().columns)
+    ['fault', 'kind', 'index', 'mdf', 'mdf_bonferroni', 'mdf_per_step', 'mdf_persistence_2']
     """
     T = check_horizon(T, "T")
     beta = check_beta(beta, "beta")

@@ -13,7 +13,8 @@ matplotlib.use("Agg")
 PUBLIC = ("fdsim", "fdsim.model.system", "fdsim.model.shipped", "fdsim.model.scenario", "fdsim.analysis.core", "fdsim.study.result",
           "fdsim.study.progress", "fdsim.study.provenance", "fdsim.plot", "fdsim.report.terminal", "fdsim.report.reproduce",
           "fdsim.sets.zonotope", "fdsim.study.pipeline", "fdsim.model.config", "fdsim.model.truth",
-          "fdsim.study.recorded", "fdsim.analysis.design", "fdsim.analysis.transient")
+          "fdsim.study.recorded", "fdsim.analysis.design", "fdsim.analysis.transient",
+          "fdsim.simulation.mission")
 
 
 @pytest.mark.parametrize("name", PUBLIC)
