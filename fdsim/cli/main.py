@@ -234,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--horizon", help="also the sets of a mission of T steps with P(any false alarm) <= beta, and "
                                      "their MDFs, in mdf_mission.csv (default: none)")
     m.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
-    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T")
+    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T "
+                                         "(default: none)")
     m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset, in mdf_delay.csv (default: none)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)
