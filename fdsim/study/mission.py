@@ -3,8 +3,9 @@
 For each set of :func:`fdsim.simulation.mission.mission` (``per_step``,
 ``bonferroni``, ``horizon`` and ``persistence_<m>``) and each bounded-disturbance
 model, healthy windows of ``T`` steps start from the stationary law (the bounded
-burn-in and the exact Gaussian start of the engine), all sets judged on the same
-residuals.  Under ``worst`` the adversary pushes ``r_z`` to the support of ``R_z``
+burn-in and the exact Gaussian start of the engine; the mission check ignores
+``init`` and ``mode``), all sets judged on the same residuals; under a model
+mismatch (``truth``) the runs are drawn from the true model and the sets stay nominal.  Under ``worst`` the adversary pushes ``r_z`` to the support of ``R_z``
 at every ``period``-th step of the window, for the periods of
 :func:`fdsim.simulation.mission.adversary_periods` (every step, every quarter
 window, the end), each period a group of runs; the verdict combines the pooled
@@ -24,10 +25,12 @@ out of the fault's transient.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from fdsim.analysis.core import simulation_analysis
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import FaultInjection, config_seed, fault_transient, make_plan, run
 from fdsim.simulation.mission import Mission, adversary_periods, mission, window_worst_plan
@@ -76,13 +79,15 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
     if mi is None:
         mi = mission(analysis.model, T, beta, cfg.persistence, seed=cfg.seed, analysis=analysis, jobs=cfg.jobs,
                      level=cfg.level)
-    model = analysis.model
+    # Under a model mismatch the runs are drawn from the true model; the sets stay nominal.
+    sim = simulation_analysis(analysis, cfg.truth, sc.mrpi_rtol)
+    model = sim.model
     dets = detectors_of(mi)
     out = MissionStudy(mi)
     level = cfg.level
     for dist in cfg.disturbances:
-        base = make_plan(model, analysis, steps=T, onset=0, disturbance=dist, init="stationary")
-        plans = ([(f"period {p}", window_worst_plan(base, model, analysis, p)) for p in adversary_periods(T)]
+        base = make_plan(model, sim, steps=T, onset=0, disturbance=dist, init="stationary")
+        plans = ([(f"period {p}", window_worst_plan(base, model, sim, p)) for p in adversary_periods(T)]
                  if dist == "worst" else [("", base)])
         parts = []
         for label, plan in plans:
@@ -120,8 +125,9 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
             if not f.simulable:
                 continue
             inj = FaultInjection(f.kind, f.index, f.mdf)
-            plan = make_plan(model, an, steps=steps, onset=cfg.onset, disturbance=dist, init="stationary",
-                             fault=inj)
+            plan = make_plan(model, dataclasses.replace(an, model=sim.model, mrpi=sim.mrpi, gaussian=sim.gaussian,
+                                                        R_z=sim.R_z), steps=steps, onset=cfg.onset,
+                             disturbance=dist, init="stationary", fault=inj)
             c = run(plan, [d], f_runs, config_seed(cfg.seed, "mission-fault", T, d.name, f.label, dist), cfg.jobs,
                     isolate=False, client=client)[d.name]
             transient = fault_transient(model, FaultInjection(f.kind, f.index, 1.0), steps, cfg.onset, f.direction)

@@ -153,3 +153,16 @@ def test_manipulator_mission_full():
                                 seed=[41, m])
         # The radius is a 99 % upper bound: the fresh rate is not above beta, and within 20 % of it.
         assert check_rate(k, n, BETA).verdict is not Verdict.VIOLATED and k / n >= 0.8 * BETA, (m, k / n)
+
+
+def test_mission_verdicts_catch_a_model_mismatch():
+    # Negative control through the one pipeline: the Gaussian noise 4 times larger than the model's.
+    res = fdsim.validate(fdsim.load_scenario("vehicle"), runs=300, horizon=50, disturbances=("uniform",),
+                         methods=("hybrid",), power=False, progress=False, truth={"Q_v_scale": 4})
+    rows = {r["set"]: r for r in res.mission.rows}
+    assert rows["horizon"]["verdict"] == "violated" and rows["bonferroni"]["verdict"] == "violated"
+    assert res.verdict_counts()["violated"] >= 2
+    doc = res.summary()
+    assert [r["set"] for r in doc["mission"]] == ["per_step", "bonferroni", "horizon"]
+    assert set(doc["mission"][0]) >= {"set", "disturbance", "T", "beta", "rate", "ci_low", "ci_high", "verdict",
+                                      "arl0", "arl0_ci_low", "arl0_ci_high"}
