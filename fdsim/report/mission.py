@@ -99,8 +99,11 @@ def figure_mission(curves: MissionCurves) -> Figure:
     for name in names:
         d = g[g["set"] == name]
         col = SET_COLORS.get(name, OKABE_ITO["black"])
-        ax.plot(d["T"], d["gaussian_rate"], "-", color=col, lw=1.2, label=SET_LABELS.get(name, name))
-        bx.plot(d["T"], d["mdf_ratio"], "-o", color=col, ms=3, lw=1.2, label=SET_LABELS.get(name, name))
+        # Bonferroni dashed and on top: on a nearly white residual the horizon set is the Bonferroni set.
+        ls, z = ("--", 3) if name == "bonferroni" else ("-", 2)
+        ax.plot(d["T"], d["gaussian_rate"], ls=ls, color=col, lw=1.2, zorder=z, label=SET_LABELS.get(name, name))
+        bx.plot(d["T"], d["mdf_ratio"], ls=ls, marker="o", color=col, ms=3, lw=1.2, zorder=z,
+                label=SET_LABELS.get(name, name))
         for dist, mk in DIST_MARKERS.items():
             p = s[(s["set"] == name) & (s["disturbance"] == dist)] if len(s) else s
             if len(p) == 0:
