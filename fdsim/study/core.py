@@ -64,7 +64,7 @@ from fdsim.study.io import write_csv, write_json
 from fdsim.tolerances import TRANSIENT_RTOL
 
 ANY_ALARM_NOTE = ("fraction of runs with at least one alarm over the horizon; Theorem 5.2 bounds the "
-                  "per-step rate, not this")
+                  "per-step rate, not this (--horizon T judges it against beta, with sets made for it)")
 
 
 def options_from_scenario(sc, **overrides) -> StudyConfig:
