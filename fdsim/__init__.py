@@ -41,6 +41,7 @@ _LAZY = {
     "design": "fdsim.analysis.design", "DesignOptions": "fdsim.analysis.design",
     "mdf_within": "fdsim.analysis.transient",
     "isolability": "fdsim.analysis.isolability", "Isolability": "fdsim.analysis.isolability",
+    "mission": "fdsim.simulation.mission", "Mission": "fdsim.simulation.mission",
     "Monitor": "fdsim.study.recorded", "detect": "fdsim.study.recorded", "simulate_log": "fdsim.study.recorded", "StudyConfig": "fdsim.model.config", "config_from_kwargs": "fdsim.model.config", "Truth": "fdsim.model.truth",
     "Zonotope": "fdsim.sets.zonotope",
 }

@@ -105,6 +105,20 @@ def load_scenario_args(args):
     return apply_analysis_options(load_scenario(args.scenario), args)
 
 
+def mission_settings(args) -> dict | None:
+    """``--horizon``, ``--beta`` and ``--persistence`` of ``fdsim mdf``, checked by the
+    study configuration's checkers (``None`` without ``--horizon``)."""
+    from fdsim.model.config import FIELDS, StudyConfig, _cli_float, _cli_int
+
+    given = {k: getattr(args, k, None) for k in ("horizon", "beta", "persistence")}
+    if all(v is None for v in given.values()):
+        return None
+    conv = {"horizon": _cli_int, "beta": _cli_float, "persistence": _cli_int}
+    values = {k: FIELDS[k][0](conv[k](v, FIELDS[k][2]), FIELDS[k][2]) for k, v in given.items() if v is not None}
+    StudyConfig(steps=101, onset=0, **values).check({k: FIELDS[k][2] for k in FIELDS})
+    return {"horizon": values["horizon"], "beta": values.get("beta", 0.05), "persistence": values.get("persistence")}
+
+
 def cmd_mdf(args) -> int:
     """``fdsim mdf``: compute the MDF of every fault and the isolability matrix, write ``mdf.csv`` and
     ``isolability.csv`` (and the delay MDFs with ``--delays``), print the table or JSON (a warning line for
@@ -114,13 +128,24 @@ def cmd_mdf(args) -> int:
     from fdsim.analysis.isolability import isolability
     from fdsim.report.tables import write_isolability
 
+    horizon = mission_settings(args)
     an = analyse_scenario(sc)
     iso = isolability(sc, analysis=an, warn=False)
     for line in iso.warnings():
         print(f"fdsim: warning: {line}", file=sys.stderr)
+    mi = None
+    if horizon is not None:
+        from fdsim.simulation.mission import mission
+
+        mi = mission(an.model, horizon["horizon"], horizon["beta"], horizon["persistence"], analysis=an,
+                     seed=sc.config.seed)
     with output_dir(_out_dir(args, sc), replaces=(*MDF_FILES, *ISOLABILITY_FILES)) as out:
         rows = write_mdf(sc, an, out)
         write_isolability(iso, out)
+        if mi is not None:
+            from fdsim.study.io import write_csv
+
+            write_csv(out / "mdf_mission.csv", mi.to_frame())
         delay_table = None
         if getattr(args, "delays", None) is not None:
             from fdsim.report.delays import parse_delays, write_delay_mdf
@@ -142,6 +167,18 @@ def cmd_mdf(args) -> int:
                 "isolation_magnitude": {f: (m if math.isfinite(m) else None)
                                         for f, m in ((f, iso.isolation_magnitude(f)) for f in iso.mdf)},
             }
+            if mi is not None:
+                # Every field of a row describes the horizon set; the other sets' MDFs beside it.
+                from fdsim.report.tables import mdf_rows
+
+                doc["horizon"] = mi.document()
+                table = mi.to_frame().set_index("fault")
+                doc["faults"] = [{**r, "mdf": r["mdf"] if math.isfinite(r["mdf"]) else None,
+                                  "detectable": math.isfinite(r["mdf"])} for r in mdf_rows(sc, mi.horizon)]
+                for r in doc["faults"]:
+                    for col in table.columns.drop(["kind", "index", "mdf"]):
+                        v = float(table.at[r["fault"], col])
+                        r[col] = v if math.isfinite(v) else None
             if delay_table is not None:
                 from fdsim.report.delays import delay_json
 
@@ -174,6 +211,19 @@ def cmd_mdf(args) -> int:
                   f"steady state): {', '.join(parts)}; "
                   f"the pairs are in isolability.csv")
         print(f"wrote {shown_path(out / 'mdf.csv')} and isolability.csv")
+        if mi is not None:
+            d = mi.document()
+            print(f"mission of T = {mi.T} steps, P(any false alarm) <= beta = {mi.beta:g}: whitened radius per step "
+                  f"{d['per_step_radius']:.4f} (Gaussian bound on P(any alarm in T) {d['per_step_any_alarm_bound']:.3f}"
+                  f"), Bonferroni {d['bonferroni_radius']:.4f}, horizon {d['set_radius']:.4f} (estimate "
+                  f"{d['radius']:.4f}, {d['confidence']:.0%} upper bound {d['radius_ci_high']:.4f} from "
+                  f"{d['samples']} Gaussian paths)")
+            for p in d.get("persistence", []):
+                print(f"persistence {p['m']}: radius {p['set_radius']:.4f}; a fault at >= its MDF is alarmed within "
+                      f"{p['m']} steps of the steady state with probability >= {p['detection_within_m']:.4f}")
+            frame = mi.to_frame()
+            print(format_table(frame.to_dict("records"), list(frame.columns.drop(["kind", "index"]))))
+            print(f"wrote {shown_path(out / 'mdf_mission.csv')}")
         if delay_table is not None:
             from fdsim.report.delays import delay_rows
 
@@ -207,6 +257,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_analysis_options(m)
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.add_argument("--out", help="results folder (default: results/)")
+    m.add_argument("--horizon", help="also the sets of a mission of T steps with P(any false alarm) <= beta, and "
+                                     "their MDFs, in mdf_mission.csv (default: none)")
+    m.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
+    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T "
+                                         "(default: none)")
     m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset, in mdf_delay.csv (default: none)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)

@@ -49,6 +49,9 @@ class SetDetector:
     fault_labels: tuple[str, ...]
     swept: tuple[SweptSetOracle, ...] = ()
     isolation: str = "swept"
+    #: An alarm after this many consecutive exits of ``R`` (the engine keeps the run
+    #: lengths, :mod:`fdsim.simulation.mission`); 1: at every exit.
+    persistence: int = 1
 
     def __post_init__(self) -> None:
         check_isolation(self.isolation)
@@ -57,7 +60,8 @@ class SetDetector:
                                   f"({len(self.fault_labels)}), got {len(self.swept)} (build it with from_sets)")
 
     @classmethod
-    def from_sets(cls, name: str, R, faults, healthy_set=None, isolation: str = "swept") -> "SetDetector":
+    def from_sets(cls, name: str, R, faults, healthy_set=None, isolation: str = "swept",
+                  persistence: int = 1) -> "SetDetector":
         """``faults``: FaultMDF records; those with a finite, positive MDF get a faulty set."""
         isolation = check_isolation(isolation)
         H = R if healthy_set is None else healthy_set
@@ -70,7 +74,7 @@ class SetDetector:
                     swept.append(SweptSetOracle.of(H, f.direction, f.mdf))
         oracle = MembershipOracle(H)
         return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels), tuple(swept),
-                   isolation)
+                   isolation, int(persistence))
 
     @property
     def labels(self) -> tuple[str, ...]:
