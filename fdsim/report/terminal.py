@@ -118,7 +118,7 @@ def _claim_lines(comparison: Any) -> list[str]:
 def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.DataFrame, out_dir: Any,
                        seconds: float, comparison: Any = None, files: Iterable[Any] = (), verbose: bool = False,
                        tables: str = "", width: int = WIDTH, max_lines: int = MAX_LINES, size: str | None = None,
-                       notes: Iterable[str] = ()) -> str:
+                       notes: Iterable[str] = (), findings: Iterable[str] = ()) -> str:
     """The summary printed by ``fdsim run``.
 
     Parameters
@@ -139,6 +139,8 @@ def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.D
         How many runs (default ``"<opts.runs> runs"``).
     notes : iterable of str
         Lines printed under the header (a model mismatch, a skipped stage).
+    findings : iterable of str
+        Lines printed after the verdicts: what the study found that is not a verdict.
     width, max_lines : int
         The limits of the default summary.
 
@@ -160,17 +162,29 @@ def render_run_summary(*, scenario: str, opts: Any, alpha: float, verdicts: pd.D
             f"mode {opts.mode}, alpha {alpha:g} ({seconds:.1f} s)", *notes,
             f"Verdicts (rate [ci_low, ci_high] vs bound, {interval_words(opts)}):"]
     claim = _claim_lines(comparison)
+    findings = list(findings)
     n = len(list(files))
     tail = [f"wrote {n or 'the'} files to {out_dir}/ (columns: docs/outputs.md); --verbose prints the tables"]
-    budget = max_lines - len(head) - len(claim) - len(tail) - (1 if claim else 0)
+    budget = max_lines - len(head) - len(claim) - len(findings) - len(tail) - (1 if claim else 0)
     body = ["  " + x for x in verdict_lines(verdicts, None if verbose else budget)] or ["  (none)"]
     if len(body) > budget and not verbose:
         body = body[: budget - 1] + [f"  ... {len(body) - budget + 1} more verdicts: --verbose"]
-    lines = head + body + ([""] + ["  " + c for c in claim] if claim else []) + tail
+    lines = head + body + ([""] + ["  " + c for c in claim] if claim else []) + findings + tail
     text = "\n".join(clip(x, width) for x in lines)
     if verbose and tables:
         text += "\n\n" + tables
     return text
+
+
+def transient_lines(study) -> list[str]:
+    """One line on the study's transient misses (:func:`fdsim.stats.miss_windows`), or none."""
+    windows = getattr(study, "transient_misses", None) or []
+    if not windows:
+        return []
+    last = max(windows, key=lambda w: w["k_last"])
+    return [f"transient (not a verdict): {len(windows)} windows after the onset miss a fault at its steady MDF",
+            f"  more often than alpha; the last at k = {last['k_first']}..{last['k_last']} ({last['fault']}/"
+            f"{last['disturbance']}); see summary.json transient_misses and fdsim mdf --delays"]
 
 
 def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
@@ -264,4 +278,4 @@ def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: 
     return render_run_summary(scenario=res.scenario.name, opts=cfg, alpha=res.scenario.alpha,
                               verdicts=res.verdicts, out_dir=out_dir, seconds=res.seconds,
                               comparison=res.comparison, files=files, verbose=verbose, tables=tables, size=size,
-                              notes=res.notes)
+                              notes=res.notes, findings=transient_lines(res.study))

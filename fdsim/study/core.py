@@ -394,13 +394,6 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                     pow_rows.append({"method": d.name, "disturbance": dist, "fault": spec.label,
                                      "magnitude_mdf": mm, "magnitude": mm * m.mdf, "alarms": k, "runs": c.runs,
                                      "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
-    if transient_misses:
-        last = max(transient_misses, key=lambda w: w["k_last"])
-        notes.append(f"transient: in {len(transient_misses)} windows after the onset a fault at >= 1 x its steady "
-                     f"MDF is missed more often than alpha (summary.json transient_misses), the last at "
-                     f"k = {last['k_first']}..{last['k_last']} ({last['fault']}/{last['disturbance']}, miss rate up "
-                     f"to {last['max_miss_rate']:.4f}); the steady guarantee starts after the transient, where the "
-                     f"MDF within d steps falls to the steady MDF (fdsim mdf --delays)")
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)

@@ -52,7 +52,12 @@ def test_the_study_reports_the_vehicles_onset_window():
     f1 = [w for w in s["transient_misses"] if w["fault"] == "f1"]
     assert f1 and f1[0]["k_first"] == s["onset"] + 1 and f1[0]["d_first"] == 1
     assert all(w["k_last"] < s["steps"] for w in s["transient_misses"])     # the steady window is clear
-    assert any(n.startswith("transient:") for n in res.notes)
+    from fdsim.report.terminal import render_validation
+
+    text = render_validation(res, out_dir="out")
+    lines = text.splitlines()
+    at = next(i for i, x in enumerate(lines) if "transient (not a verdict)" in x)
+    assert at > next(i for i, x in enumerate(lines) if x.startswith("Verdicts"))     # after the verdicts
     assert res.study.verdict_counts()["violated"] == 0                      # findings, not verdicts
 
 
