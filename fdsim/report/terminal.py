@@ -182,9 +182,9 @@ def transient_lines(study) -> list[str]:
     if not windows:
         return []
     last = max(windows, key=lambda w: w["k_last"])
-    return [f"transient (not a verdict): {len(windows)} windows after the onset miss a fault at its steady MDF",
-            f"  more often than alpha; the last at k = {last['k_first']}..{last['k_last']} ({last['fault']}/"
-            f"{last['disturbance']}); see summary.json transient_misses and fdsim mdf --delays"]
+    # A window: a fault at >= 1 x its steady MDF missed more often than alpha, decisively.
+    return [f"transient misses (not verdicts): {len(windows)} windows, the last k = {last['k_first']}.."
+            f"{last['k_last']} ({last['fault']}/{last['disturbance']}), in summary.json"]
 
 
 def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
