@@ -56,7 +56,8 @@ def cmd_plot(args) -> int:
         ("power_own_mdf.csv", *FIGURE_FILES)
     with output_dir(_out_dir(args, sc), replaces=replaces) as out:
         tables = ensure_results(sc, an, out, recompute=args.recompute, runs=runs, jobs=jobs)
-        files = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, disturbance=args.disturbance, seed=seed)
+        files = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, disturbance=args.disturbance, seed=seed,
+                             width=args.width)
         for f in files:
             print(f"wrote {shown(f.png)} and {f.pdf.name}")
         return 0
@@ -75,6 +76,8 @@ def register(sub) -> None:
     p.add_argument("--disturbance", default="uniform",
                    help=f"bounded disturbances of the trajectories, one of {','.join(DISTURBANCES)} "
                         f"(default: uniform)")
+    p.add_argument("--width", default="double", choices=("single", "double"),
+                   help="figure width: single (3.5 in, one column) or double (7 in, the text width; default)")
     p.add_argument("--seed", help="seed of the trajectories (default: the scenario's simulation.seed)")
     p.add_argument("--runs", help="runs per configuration; existing results of another size are recomputed "
                                   "(default: reuse the existing results, else the scenario's simulation.runs)")

@@ -38,7 +38,7 @@ def cmd_reproduce(args) -> int:
     scale = 1.0 if args.scale is None else _positive_float(args.scale, "--scale")
     report, results = reproduce(args.scenarios, args.out or "results", runs=runs, power_runs=power_runs,
                                 jobs=jobs, scale=scale, progress=None, command=_command(args),
-                                design=args.design, **analysis_overrides(args))
+                                design=args.design, width=args.width, **analysis_overrides(args))
     print(format_table(summary_rows(results), ["scenario", "runs", "false_alarm", "max_upper", "miss_at_mdf",
                                                "paper_claim", "figures", "seconds"]))
     print(f"wrote {report} ({time.perf_counter() - t0:.0f} s)")
@@ -61,6 +61,8 @@ def register(sub) -> None:
     p.add_argument("--power-runs", help=f"runs per point of the power curve (default: runs / {POWER_FRACTION})")
     p.add_argument("--jobs", help="worker threads; results do not depend on it (default: the scenario's, else 2)")
     p.add_argument("--scale", help="fault magnitude of the figure trajectories in MDF units (default: 1)")
+    p.add_argument("--width", default="double", choices=("single", "double"),
+                   help="figure width: single (3.5 in, one column) or double (7 in, the text width; default)")
     p.add_argument("--scenarios", help="comma-separated scenario files or shipped names (default: every shipped "
                                        "scenario: manipulator, vehicle)")
     add_analysis_options(p)

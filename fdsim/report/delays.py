@@ -22,20 +22,22 @@ def parse_delays(text) -> int:
     return v
 
 
-def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None):
-    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf`` in ``figure_dir``,
-    default ``out``); returns the table."""
+def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None,
+                    width: str = "double"):
+    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf``/``.txt`` in
+    ``figure_dir``, default ``out``, ``width`` wide); returns the table."""
 
     table = scenario_delay_mdf(sc, analysis, delays)
     frame = table.to_frame()
     write_csv(Path(out) / "mdf_delay.csv", frame)
     if figure:
         from fdsim.report.figures import save_figure  # deferred: matplotlib, only when the figure is drawn
-        from fdsim.report.transient_figures import figure_delay_mdf  # deferred: matplotlib, as above
+        from fdsim.report.transient_figures import caption_delay_mdf, figure_delay_mdf  # deferred: as above
 
         fdir = Path(out) if figure_dir is None else Path(figure_dir)
         fdir.mkdir(parents=True, exist_ok=True)
-        save_figure(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), fdir, "mdf_delay")
+        fig = figure_delay_mdf(frame, fault_units=getattr(sc, "fault_units", None) or {}, width=width)
+        save_figure(fig, fdir, "mdf_delay", caption=caption_delay_mdf(frame, sc.name))
     return table
 
 

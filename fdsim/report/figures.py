@@ -56,6 +56,8 @@ __all__ = [
     "plot_zonotope", "plot_mdf_geometry", "plot_set_separation", "plot_fdi",
     "plot_healthy_coverage", "plot_detection_rate", "plot_power",
     "figure_mdf", "figure_separation", "figure_fdi", "figure_coverage", "figure_power",
+    "caption_mdf", "caption_separation", "caption_coverage", "caption_power",
+    "WIDTHS", "MAX_HEIGHT", "MIN_FONT", "DIMENSIONLESS", "figure_width", "dimensionless", "fault_unit",
     "save_figure",
 ]
 
@@ -87,11 +89,17 @@ METHOD_NAMES = {"hybrid": "hybrid (this method)", "bounded": "bounded-only", "ch
 SHORT_METHOD_NAMES = {"hybrid": "hybrid", "bounded": "bounded", "chi2": r"$\chi^2$"}
 TRAJECTORY_CMAP = "viridis"
 DPI = 300
-#: Column width of a two-column journal page, inches.
+#: Text width of a two-column journal page, inches (the ``double`` width).
 WIDTH = 7.0
+#: Figure widths, inches: one column of a two-column page, and the text width.
+WIDTHS = {"single": 3.5, "double": WIDTH}
+#: The tallest figure that fits a text block, inches.
+MAX_HEIGHT = 9.0
+#: The smallest font at print size, points (figures are drawn at their print size).
+MIN_FONT = 7.0
 STYLE = {
-    "font.size": 8, "axes.titlesize": 8.5, "axes.labelsize": 8, "legend.fontsize": 7.5,
-    "xtick.labelsize": 7, "ytick.labelsize": 7, "figure.titlesize": 9.5,
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7.5,
+    "xtick.labelsize": 7, "ytick.labelsize": 7, "figure.titlesize": 8.5,
     "axes.linewidth": 0.6, "lines.linewidth": 1.2, "grid.linewidth": 0.4, "grid.alpha": 0.35,
     "savefig.dpi": DPI, "pdf.fonttype": 42, "ps.fonttype": 42, "mathtext.fontset": "dejavusans",
     "legend.frameon": False,
@@ -99,6 +107,14 @@ STYLE = {
 
 
 # ------------------------------------------------------------------ helpers
+def figure_width(width="double") -> float:
+    """The width in inches of a figure ``single`` (one column) or ``double``
+    (the text width) wide."""
+    if isinstance(width, str) and width in WIDTHS:
+        return WIDTHS[width]
+    raise FdsimError(f"width must be one of {', '.join(WIDTHS)}, got {width!r}")
+
+
 def _axes(ax):
     if ax is None:
         import matplotlib.pyplot as plt  # deferred: matplotlib.pyplot picks its backend on first use
@@ -122,9 +138,31 @@ def _faulty_set_symbol(fault) -> str:
 
 
 def _unit_suffix(units, fault) -> str:
-    """`` [N]``: the fault's unit when declared (``units`` may map fault labels)."""
+    """`` N``: the fault's unit after a value, when declared (``units`` maps fault labels)."""
     u = units.get(fault.label, "") if isinstance(units, dict) else ""
-    return f" [{u}]" if u else ""
+    return rf"$\,${u}" if u else ""
+
+
+def _dir_symbol(kind: str) -> str:
+    """The paper's direction of a fault of ``kind``: ``\\bar{\\lambda}`` (actuator) or
+    ``\\bar{\\sigma}`` (sensor), Section 6."""
+    return r"\bar{\sigma}" if kind == "sensor" else r"\bar{\lambda}"
+
+
+def _mag_symbol(kind: str) -> str:
+    """``s`` for a sensor fault's magnitude, ``f`` for an actuator fault's."""
+    return "s" if kind == "sensor" else "f"
+
+
+def _shift_symbol(fault) -> str:
+    """``\\bar{\\lambda}_1 f_1^*`` / ``\\bar{\\sigma}_2 s_2^*``: the residual shift at the MDF, mathtext."""
+    i = fault.label[1:]
+    return rf"{_dir_symbol(fault.kind)}_{{{i}}} {_fault_symbol(fault.label)}^*"
+
+
+def fault_unit(fault_units, label: str) -> str:
+    """The declared unit of fault ``label`` (``""`` when none)."""
+    return fault_units.get(label, "") if isinstance(fault_units, dict) else ""
 
 
 def fault_title(fault) -> str:
@@ -238,8 +276,9 @@ class SeparationArtists:
     path: Line2D | None = None
     healthy_points: object | None = None
     faulty_points: object | None = None
-    mappable: object | None = None   # for a colour bar of k
+    mappable: object | None = None   # for a colour bar of d = k - onset
     pair: tuple[int, int] = (0, 1)
+    first_alarm: Line2D | None = None
 
 
 @dataclass
@@ -340,7 +379,7 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True, u
         ray, = ax.plot([], [], color=COLORS["direction"])
         arrow = ax.annotate("", xy=(0, 0), xytext=(0, 0))
         pt, = ax.plot([0], [0], "o", color=COLORS["point"], ms=3)
-        text = ax.text(0.5, 0.9, f"${sym}$ not detectable ($\\lambda = 0$)", transform=ax.transAxes,
+        text = ax.text(0.5, 0.9, f"${sym}$ not detectable (${_dir_symbol(fault.kind)} = 0$)", transform=ax.transAxes,
                        ha="center")
         _fit_limits(ax, verts)
     else:
@@ -348,13 +387,14 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True, u
         point2 = _pvec(point, pair)
         reach = 1.3 * point2
         ray, = ax.plot([0, reach[0]], [0, reach[1]], color=COLORS["direction"], lw=0.8, ls=(0, (4, 2)),
-                       label=r"$\bar{\lambda} f,\ f \geq 0$", zorder=3)
+                       label=rf"${_dir_symbol(fault.kind)} {_mag_symbol(fault.kind)},\ {_mag_symbol(fault.kind)} \geq 0$",
+                       zorder=3)
         arrow = ax.annotate("", xy=tuple(point2), xytext=(0.0, 0.0), zorder=4,
                             arrowprops=dict(arrowstyle="-|>", color=COLORS["direction"], lw=1.4,
                                             shrinkA=0, shrinkB=0, mutation_scale=9))
         ax.plot([0], [0], marker="+", color=COLORS["point"], ms=6, mew=0.9, ls="none", zorder=5)
         pt, = ax.plot([point2[0]], [point2[1]], "o", color=COLORS["point"], ms=4, zorder=6,
-                      label=rf"boundary point $\lambda {sym}^*$")
+                      label=rf"boundary point ${_shift_symbol(fault)}$")
         _fit_limits(ax, np.vstack([verts, reach[None, :], -0.15 * point2[None, :]]))
         ax.set_aspect("equal", adjustable="datalim")
         # The value goes in a corner of the axes, on a white box, so that it
@@ -369,15 +409,28 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True, u
     return MDFArtists(poly, arrow, ray, pt, text, point2, pair)
 
 
+#: At most this many faulty steps of a trajectory are marked (evenly thinned; the path is drawn whole).
+MAX_MARKED_STEPS = 60
+
+
+def _equal_aspect_if_sensible(ax, points: np.ndarray, ratio: float = 4.0) -> None:
+    """Equal scales on both axes unless the data are much longer one way than
+    the other (then the axes keep to the data instead)."""
+    span = np.ptp(np.asarray(points, dtype=float), axis=0)
+    if span.min() > 0 and span.max() / span.min() <= ratio:
+        ax.set_aspect("equal", adjustable="datalim")
+
+
 def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int = 10, pair=None,
                         cmap=TRAJECTORY_CMAP, steps: int | None = None, show_title=True,
-                        units=None) -> SeparationArtists:
+                        units=None, first_alarm: int | None = None) -> SeparationArtists:
     """Figs. 3, 4 and 6: the healthy set ``R`` (vermillion), the faulty set
     ``R + lambda f*`` at the MDF (blue, (18b)) and the arrow ``lambda f*``
     between their centres; over them, a residual trajectory ``r_k`` (rows of
     ``trajectory``, ``k = 1..K``): white circles for the healthy steps
-    ``k <= onset``, and triangles coloured by ``k`` after the fault (the colour
-    scale covers the faulty steps only)."""
+    ``k <= onset``, and triangles coloured by ``d = k - onset`` after the fault
+    (at most :data:`MAX_MARKED_STEPS` of them, evenly spaced, on the whole path).
+    ``first_alarm``: the step of the first alarm after the onset, ringed."""
     ax = _axes(ax)
     n_y = analysis.R.dim
     pair = default_pair(analysis, fault) if pair is None else tuple(pair)
@@ -406,17 +459,30 @@ def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int
             r = r[:steps]
         xy = r[:, list(pair)]
         k = np.arange(1, r.shape[0] + 1)
-        norm = mcolors.Normalize(vmin=onset + 1, vmax=max(int(k[-1]), onset + 2))
-        path, = ax.plot(xy[:, 0], xy[:, 1], color=COLORS["path"], lw=0.45, alpha=0.8, zorder=2)
+        d = k - onset                                       # steps after the fault
+        norm = mcolors.Normalize(vmin=1, vmax=max(int(d[-1]), 2))
+        path, = ax.plot(xy[:, 0], xy[:, 1], color=COLORS["path"], lw=0.4, alpha=0.7, zorder=2)
         h = k <= onset
-        hs = ax.scatter(xy[h, 0], xy[h, 1], color="white", marker="o", s=16,
-                        edgecolors="black", linewidths=0.6, zorder=6, label=rf"$r_k$, healthy ($k \leq {onset}$)")
-        fs = ax.scatter(xy[~h, 0], xy[~h, 1], c=k[~h], cmap=cmap, norm=norm, marker="^", s=9,
-                        edgecolors="none", zorder=5, label=rf"$r_k$, faulty ($k > {onset}$)")
+        hs = ax.scatter(xy[h, 0], xy[h, 1], color="white", marker="o", s=14,
+                        edgecolors="black", linewidths=0.5, zorder=6, label=rf"$r_k$, healthy ($k \leq {onset}$)")
+        faulty = np.flatnonzero(~h)
+        stride = max(1, math.ceil(faulty.size / MAX_MARKED_STEPS))
+        shown = faulty[::stride]
+        # A dark edge keeps the light end of the colour map visible in print.
+        fs = ax.scatter(xy[shown, 0], xy[shown, 1], c=d[shown], cmap=cmap, norm=norm, marker="^", s=16,
+                        edgecolors="0.15", linewidths=0.3, zorder=5,
+                        label=rf"$r_k$, faulty ($k > {onset}$)" + (f", every {stride}th" if stride > 1 else ""))
         out.path, out.healthy_points, out.faulty_points, out.mappable = path, hs, fs, fs
+        if first_alarm is not None and 1 <= first_alarm <= r.shape[0]:
+            p0 = xy[first_alarm - 1]
+            out.first_alarm, = ax.plot([p0[0]], [p0[1]], "o", ms=8, mfc="none", mec="black", mew=1.0, zorder=9,
+                                       label="first alarm")
+            ax.annotate(f"$k = {first_alarm}$", tuple(p0), xytext=(5, -9), textcoords="offset points",
+                        fontsize=7, zorder=9)
         pts.append(xy)
-    _fit_limits(ax, np.vstack(pts), pad=0.05)
-    ax.set_aspect("equal", adjustable="datalim")
+    allpts = np.vstack(pts)
+    _fit_limits(ax, allpts, pad=0.04)
+    _equal_aspect_if_sensible(ax, allpts)
     _label_axes(ax, pair, units)
     ax.grid(True)
     if show_title:
@@ -480,14 +546,16 @@ def plot_fdi(traces, ax=None, *, what: str = "detection", offsets=None) -> FDIAr
         ax.set_yticks([0, 1], ["no alarm", "alarm"])
         ax.set_ylim(-0.3, 1.3)
         ax.set_ylabel("detection")
+        dimensionless(ax.yaxis.label)
     else:
         labels = traces[0].labels
         ax.set_yticks(range(len(labels)), [f"${_fault_symbol(x)}$" if x[:1] in "fs" and x[1:].isdigit() else x
                                            for x in labels])
         ax.set_ylim(-0.5, len(labels) - 0.5)
         ax.set_ylabel("isolation")
+        dimensionless(ax.yaxis.label)
     ax.set_xlim(0, traces[0].steps + 1)
-    ax.set_xlabel("$k$")
+    _step_label(ax)
     ax.grid(True, axis="x")
     return out
 
@@ -508,6 +576,12 @@ def diagnosis_summary(traces, what: str) -> str:
     return ", ".join(parts)
 
 
+def _step_label(ax) -> None:
+    """The x axis of a quantity against the step index ``k`` (dimensionless)."""
+    ax.set_xlabel("step $k$")
+    dimensionless(ax.xaxis.label)
+
+
 def _lo(g: pd.DataFrame) -> np.ndarray:
     """Lower ends of the intervals (``ci_low``, or the older ``lo``)."""
     return (g["ci_low"] if "ci_low" in g else g["lo"]).to_numpy()
@@ -525,10 +599,14 @@ def _band(ax, k, rate, lo, hi, color, ls, label):
 
 
 def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, method: str = "hybrid",
-                          level: float | None = None) -> dict:
+                          level: float | None = None, show_alpha: bool = True) -> dict:
     """Per-step false-alarm rate ``P(r_k not in R)`` of healthy runs with its
     Clopper-Pearson band, one line per disturbance model, against ``alpha``
-    (Theorem 5.2 is a per-step bound).  Returns ``{disturbance: Line2D, "alpha": Line2D}``."""
+    (Theorem 5.2 is a per-step bound; ``show_alpha=False`` for a detector
+    without one).  The axis is zoomed on the rates before the last step: a
+    value above it (the adversary's jump at ``k = K``) is marked at the top
+    edge with its value.  Returns ``{disturbance: Line2D, "alpha": Line2D or None,
+    "off_scale": [Text]}``."""
     ax = _axes(ax)
     d = per_step[(per_step["method"] == method) & (per_step["fault"] == "none")]
     out = {}
@@ -537,23 +615,37 @@ def plot_healthy_coverage(per_step: pd.DataFrame, alpha: float, ax=None, *, meth
         out[dist] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), _lo(g), _hi(g),
                           DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"]), DISTURBANCE_STYLES.get(dist, "-"),
                           f"{dist}")
-    out["alpha"] = ax.axhline(alpha, color=COLORS["alpha"], ls="--", lw=0.9, label=rf"$\alpha = {alpha:g}$")
-    ax.set_xlabel("$k$")
-    ax.set_ylabel(r"false-alarm rate " + _alarm_symbol(method, "k"))
-    top = max(2.2 * alpha, float(_hi(d).max()) * 1.1 if len(d) else 0.0)
-    ax.set_ylim(0, top)
+    out["alpha"] = ax.axhline(alpha, color=COLORS["alpha"], ls="--", lw=0.9, label=rf"$\alpha = {alpha:g}$") \
+        if show_alpha else None
+    _step_label(ax)
+    ax.set_ylabel("false-alarm rate")
+    dimensionless(ax.yaxis.label)
+    out["off_scale"] = []
     if len(d):
-        ax.set_xlim(0, int(d["k"].max()) + 1)
+        K = int(d["k"].max())
+        body = d[d["k"] < K] if (d["k"] < K).any() else d
+        top = max(2.0 * alpha if show_alpha else 0.0, float(_hi(body).max()) * 1.15, 1e-3)
+        ax.set_ylim(0, top)
+        ax.set_xlim(0, K + 1)
+        for dist, g in d.groupby("disturbance", sort=False):
+            over = g[g["rate"] > top]
+            for _, row in over.iterrows():
+                color = DISTURBANCE_COLORS.get(dist, OKABE_ITO["black"])
+                ax.plot([row["k"]], [top], marker="^", ms=5, color=color, clip_on=False, zorder=7)
+                out["off_scale"].append(ax.annotate(
+                    f"{dist}: {row['rate']:.2g} at $k = {int(row['k'])}$", xy=(row["k"], top),
+                    xytext=(-6, -4 - 9 * len(out["off_scale"])), textcoords="offset points", ha="right",
+                    va="top", fontsize=7, color=color))
     ax.grid(True)
     if level is None and "level" in d and len(d):
         level = float(d["level"].iloc[0])          # the level the band was computed at
     band = f"{percent(level)} " if level is not None else ""
-    ax.set_title(f"healthy runs ({band}Clopper-Pearson band)")
+    ax.set_title(f"healthy runs ({band}Clopper-Pearson band)", loc="left")
     return out
 
 
 def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method: str = "hybrid",
-                        onset: int = 10, disturbances=None, faults=None) -> dict:
+                        onset: int = 10, disturbances=None, faults=None, show_alpha: bool = True) -> dict:
     """Per-step detection rate ``P(r_k not in R)`` of faulty runs (each fault at
     its simulated magnitude): one line per fault and disturbance model (with
     several faults, one colour per fault; with one, the colours of the
@@ -573,10 +665,11 @@ def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method
             FAULT_COLORS[names.index(fault) % len(FAULT_COLORS)]
         out[(fault, dist)] = _band(ax, g["k"].to_numpy(), g["rate"].to_numpy(), _lo(g),
                                    _hi(g), color, DISTURBANCE_STYLES.get(dist, "-"), dist if single else None)
-    out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9)
+    out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9) if show_alpha else None
     out["onset"] = ax.axvline(onset, color=COLORS["onset"], ls="-.", lw=0.8)
-    ax.set_xlabel("$k$")
+    _step_label(ax)
     ax.set_ylabel(r"detection rate " + _alarm_symbol(method, "k"))
+    dimensionless(ax.yaxis.label)
     ax.set_ylim(-0.02, 1.05)
     if len(d):
         ax.set_xlim(0, int(d["k"].max()) + 1)
@@ -586,32 +679,47 @@ def plot_detection_rate(per_step: pd.DataFrame, alpha: float, ax=None, *, method
                for i, f in enumerate(names)] if not single else []
     dists = list(dict.fromkeys(d["disturbance"]))
     handles += [Line2D([], [], color="0.3", ls=DISTURBANCE_STYLES.get(x, "-"), label=x) for x in dists]
-    handles += [Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9, label=r"$1 - \alpha$; onset")]
+    if show_alpha:
+        handles += [Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9, label=r"$1 - \alpha$; onset")]
     out["legend_handles"] = handles
     return out
 
 
-def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hybrid") -> dict:
+def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hybrid",
+               mdf_label: str = "hybrid MDF") -> dict:
     """Steady detection rate at ``k = K`` against the fault magnitude in units
-    of the (hybrid) MDF, one line per fault with Clopper-Pearson error bars;
-    the MDF (magnitude 1) and ``1 - alpha`` are marked."""
+    of the (hybrid) MDF, one line per fault (its own marker and line style)
+    with Clopper-Pearson error bars, the faults' points set slightly apart so
+    that the bars stay visible; the MDF (magnitude 1, labelled ``mdf_label``)
+    and ``1 - alpha`` are marked."""
     ax = _axes(ax)
     d = power[power["method"] == method]
     out = {}
     faults = list(dict.fromkeys(power["fault"]))
+    mags = np.unique(d["magnitude_mdf"].to_numpy(float)) if len(d) else np.array([1.0])
+    step = float(np.min(np.diff(mags))) if mags.size > 1 else 0.25
+    dodge = 0.12 * step
     for fault, g in d.groupby("fault", sort=False):
         g = g.sort_values("magnitude_mdf")
-        color = FAULT_COLORS[faults.index(fault) % len(FAULT_COLORS)]
-        x = g["magnitude_mdf"].to_numpy()
+        i = faults.index(fault)
+        color = FAULT_COLORS[i % len(FAULT_COLORS)]
+        x = g["magnitude_mdf"].to_numpy(float) + dodge * (i - (len(faults) - 1) / 2) / max(1, len(faults) - 1) * 2
         y = (g["rate"] if "rate" in g else g["detection_rate"]).to_numpy()
         err = np.vstack([y - _lo(g), _hi(g) - y])
-        out[fault] = ax.errorbar(x, y, yerr=np.clip(err, 0, None), color=color, marker="o", ms=3, lw=1.0,
-                                 capsize=2, elinewidth=0.7, label=f"${_fault_symbol(fault)}$")
-    out["mdf"] = ax.axvline(1.0, color=COLORS["direction"], ls=":", lw=1.1, label="hybrid MDF $f^*$")
+        out[fault] = ax.errorbar(x, y, yerr=np.clip(err, 0, None), color=color,
+                                 marker=POWER_MARKERS[i % len(POWER_MARKERS)], ms=3.5,
+                                 ls=POWER_STYLES[i % len(POWER_STYLES)], lw=1.0, capsize=2.5, elinewidth=0.9,
+                                 capthick=0.9, label=f"${_fault_symbol(fault)}$")
+    out["mdf"] = ax.axvline(1.0, color=COLORS["direction"], ls=":", lw=1.1, label=mdf_label)
+    ax.annotate(mdf_label, xy=(1.0, 0.03), xycoords=("data", "axes fraction"), xytext=(3, 0),
+                textcoords="offset points", rotation=90, ha="left", va="bottom", fontsize=7,
+                color=COLORS["direction"])
     out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9,
                                         label=rf"$1 - \alpha = {1 - alpha:g}$")
     ax.set_xlabel(r"fault magnitude $f / f^*$ (hybrid MDF units)")
+    dimensionless(ax.xaxis.label)
     ax.set_ylabel(r"steady detection rate " + _alarm_symbol(method, "K"))
+    dimensionless(ax.yaxis.label)
     ax.set_ylim(-0.02, 1.05)
     ax.set_xlim(left=0)
     ax.grid(True)
@@ -619,199 +727,308 @@ def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hyb
     return out
 
 
+POWER_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+POWER_STYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (3, 1)))
+
+
 # ----------------------------------------------------------- figure-level
-def _figure(width=WIDTH, height=3.0) -> Figure:
-    return Figure(figsize=(width, height), layout="constrained")
+def _figure(width="double", height=3.0) -> Figure:
+    """A constrained-layout figure ``width`` (``single``/``double``) wide and at
+    most :data:`MAX_HEIGHT` tall."""
+    return Figure(figsize=(figure_width(width), min(float(height), MAX_HEIGHT)), layout="constrained")
 
 
 def _faults_of(analysis, kind):
     return [f for f in analysis.faults if kind is None or f.kind == kind]
 
 
-def _ncols(n: int) -> int:
+def _ncols(n: int, width: str = "double") -> int:
+    """Columns of a grid of ``n`` panels: at single width the panels are
+    stacked (two columns from five panels on), at double width side by side."""
+    if width == "single":
+        return 1 if n <= 4 else 2
     return 1 if n == 1 else (2 if n in (2, 4) else 3)
 
 
+def _panel_height(width: str, nrows: int, extra: float, double: float, single: float) -> float:
+    """Figure height for ``nrows`` rows of panels and ``extra`` inches of legend,
+    capped at :data:`MAX_HEIGHT`."""
+    per = single if width == "single" else double
+    return min(MAX_HEIGHT, per * nrows + extra)
+
+
+def dimensionless(label) -> None:
+    """Declare an axis label (a :class:`matplotlib.text.Text`) dimensionless:
+    a ratio, a probability or a step index, so that it carries no unit."""
+    label.set_gid(DIMENSIONLESS)
+
+
+#: The ``gid`` of an axis label declared dimensionless.
+DIMENSIONLESS = "dimensionless"
+
+
+def _legend_cols(width: str, n: int, double: int) -> int:
+    return min(n, 1 if width == "single" else double) if n else 1
+
+
 def figure_mdf(scenario: str, analysis, kind: str | None = None, *, pairs=None, units=None,
-               fault_units=None) -> tuple[Figure, list[MDFArtists]]:
-    """Figs. 1, 2 and 5: one panel per fault (of ``kind``, or all)."""
+               fault_units=None, width: str = "double") -> tuple[Figure, list[MDFArtists]]:
+    """Figs. 1, 2 and 5: one panel per fault (of ``kind``, or all); no title
+    (the caption goes beside the figure, :func:`caption_mdf`)."""
     faults = _faults_of(analysis, kind)
     if not faults:
         raise ValueError(f"no {kind} faults")
-    ncols = _ncols(len(faults))
+    ncols = _ncols(len(faults), width)
+    nrows = math.ceil(len(faults) / ncols)
     with rc_context(STYLE):
-        fig = _figure(WIDTH, 2.6 * math.ceil(len(faults) / ncols) + 0.6)
+        fig = _figure(width, _panel_height(width, nrows, 0.7 if width == "double" else 0.9, 2.6, 2.2))
         arts = []
         for ax, f in zip(_panel_grid(fig, len(faults), ncols), faults):
             arts.append(plot_mdf_geometry(analysis, f, ax, pair=None if pairs is None else pairs.get(f.label),
                                           units=units, fault_units=fault_units))
-        what = "actuator and sensor faults" if kind is None else f"{kind} faults"
-        proj = ("\n2-D projections of sets in $\\mathbb{R}^{%d}$: a projected boundary point may lie inside the projected set"
-                % analysis.R.dim) if _is_projection(analysis.R.dim) else ""
-        fig.suptitle(f"{scenario}: computation of the MDF of {what}{proj}")
         h = [arts[0].set, arts[0].ray, arts[0].point]
-        names = [h[0].get_label(), r"ray $\bar{\lambda} f,\ f \geq 0$ (arrow: $\lambda f^*$)",
-                 r"boundary point $\lambda f^*$"]
-        fig.legend(h, names, loc="outside lower center", ncols=3)
+        k0 = faults[0].kind
+        lam, m = _dir_symbol(k0), _mag_symbol(k0)
+        names = [h[0].get_label(), rf"ray ${lam} {m},\ {m} \geq 0$ (arrow: ${lam} {m}^*$)",
+                 rf"boundary point ${lam} {m}^*$"]
+        fig.legend(h, names, loc="outside lower center", ncols=_legend_cols(width, 3, 3))
     return fig, arts
+
+
+def caption_mdf(analysis, kind: str) -> str:
+    """The caption of :func:`figure_mdf` for ``kind`` faults."""
+    lam, m = _dir_symbol(kind), _mag_symbol(kind)
+    sym = {r"\bar{\lambda}": "lambda", r"\bar{\sigma}": "sigma"}[lam]
+    proj = (f" The sets live in R^{analysis.R.dim}; each panel shows the 2-D projection onto the pair of outputs "
+            f"its title names, where a projected boundary point may lie inside the projected set."
+            if _is_projection(analysis.R.dim) else "")
+    return (f"MDF geometry of the {kind} faults (Figs. 1, 2, 5 style): the zonotope R ⊕ (−R), the ray "
+            f"{sym}_i {m}, {m} >= 0 along each fault's direction and the boundary point {sym}_i {m}_i* at the "
+            f"MDF {m}_i*, whose value is written in each panel.{proj}")
 
 
 def figure_separation(scenario: str, analysis, kind: str | None, trajectories: dict, *, onset: int = 10,
-                      pairs=None, magnitude_note: str = "", units=None) -> tuple[Figure, list[SeparationArtists]]:
+                      pairs=None, magnitude_note: str = "", units=None, first_alarms=None,
+                      width: str = "double") -> tuple[Figure, list[SeparationArtists]]:
     """Figs. 3, 4 and 6: one panel per fault, each with its own trajectory
-    (``trajectories[label]``, shape (K, n_y))."""
+    (``trajectories[label]``, shape (K, n_y)) and its first alarm
+    (``first_alarms[label]``, a step ``k``) ringed.  ``magnitude_note`` is
+    kept for the caption (:func:`caption_separation`); the figure has no title."""
     faults = _faults_of(analysis, kind)
     if not faults:
         raise ValueError(f"no {kind} faults")
-    ncols = _ncols(len(faults))
+    first_alarms = first_alarms or {}
+    ncols = _ncols(len(faults), width)
+    nrows = math.ceil(len(faults) / ncols)
     with rc_context(STYLE):
-        fig = _figure(WIDTH, 2.7 * math.ceil(len(faults) / ncols) + 0.8)
+        fig = _figure(width, _panel_height(width, nrows, 0.8 if width == "double" else 1.4, 2.7, 2.2))
         arts = []
         for ax, f in zip(_panel_grid(fig, len(faults), ncols), faults):
             arts.append(plot_set_separation(analysis, f, ax, trajectory=trajectories.get(f.label), onset=onset,
-                                            pair=None if pairs is None else pairs.get(f.label), units=units))
-        what = "actuator and sensor faults" if kind is None else f"{kind} faults"
-        proj = ("\n2-D projections of sets in $\\mathbb{R}^{%d}$: projected sets may overlap although the sets do not"
-                % analysis.R.dim) if _is_projection(analysis.R.dim) else ""
-        fig.suptitle(f"{scenario}: separation of residual sets and detection, {what}{proj}"
-                     + (f"\n{magnitude_note}" if magnitude_note else ""))
+                                            pair=None if pairs is None else pairs.get(f.label), units=units,
+                                            first_alarm=first_alarms.get(f.label)))
         mappable = next((a.mappable for a in arts if a.mappable is not None), None)
         if mappable is not None:
-            fig.colorbar(mappable, ax=fig.axes, label=f"$k$ after the fault ($k > {onset}$)", shrink=0.8, aspect=30,
-                         pad=0.01)
+            cb = fig.colorbar(mappable, ax=fig.axes, shrink=0.8, aspect=30, pad=0.01,
+                              location="right" if width == "double" else "bottom")
+            cb.set_label(rf"$d = k - {onset}$ [steps after the fault]")
         a = arts[0]
+        lam = _dir_symbol(faults[0].kind)
+        m = _mag_symbol(faults[0].kind)
         handles = [a.healthy_set,
                    Patch(facecolor=mcolors.to_rgba(COLORS["faulty"], 0.35), edgecolor=COLORS["faulty"],
-                         label=SET_NAMES["faulty"] + " at the MDF"),
-                   Line2D([], [], color=COLORS["direction"], lw=1.4, label=r"$\lambda f^*$ (between centres)")]
+                         label=rf"faulty set $\mathbf{{R}} \oplus {lam} {m}^*$ at the MDF"),
+                   Line2D([], [], color=COLORS["direction"], lw=1.4, label=rf"${lam} {m}^*$ (between centres)")]
         if a.healthy_points is not None:
-            handles += [a.healthy_points, a.faulty_points]
-        labels = [h.get_label() for h in handles]
+            handles += [a.healthy_points,
+                        Line2D([], [], marker="^", ls="none", color=mcolors.to_hex(mappable.cmap(0.6)),
+                               mec="0.15", mew=0.3, ms=5, label=rf"$r_k$, faulty ($k > {onset}$)")]
+        alarm = next((x.first_alarm for x in arts if x.first_alarm is not None), None)
+        if alarm is not None:
+            handles.append(alarm)
+        labels = [hh.get_label() for hh in handles]
         labels[0] = SET_NAMES["healthy"]
-        fig.legend(handles, labels, loc="outside lower center", ncols=3)
+        fig.legend(handles, labels, loc="outside lower center", ncols=_legend_cols(width, len(handles), 3))
     return fig, arts
 
 
-def figure_fdi(scenario: str, traces: dict, *, note: str = "") -> tuple[Figure, list[list[FDIArtists]]]:
+def caption_separation(analysis, kind: str, note: str = "", transient: str = "") -> str:
+    """The caption of :func:`figure_separation`: ``note`` says how the
+    trajectories were simulated, ``transient`` explains their path."""
+    proj = (f" Each panel is the 2-D projection onto the outputs its title names: projected sets may overlap "
+            f"although the sets in R^{analysis.R.dim} do not." if _is_projection(analysis.R.dim) else "")
+    return (f"Separation of the healthy set R and the faulty set at the MDF, {kind} faults (Figs. 3, 4, 6 style), "
+            f"with one residual trajectory per fault: circles before the fault, triangles after it coloured by the "
+            f"steps d since the fault, the first alarm ringed.{proj} {note} {transient}").strip()
+
+
+def figure_fdi(scenario: str, traces: dict, *, note: str = "", window: int = 50,
+               width: str = "double") -> tuple[Figure, list[list[FDIArtists]]]:
     """Fig. 7: for each fault (rows), detection and isolation (columns) against
-    ``k`` for every method in ``traces[label]`` (a list of :class:`DecisionTrace`)."""
+    ``k`` for every method in ``traces[label]`` (a list of :class:`DecisionTrace`),
+    over the ``window`` steps after the onset (and a few before)."""
     labels = list(traces)
     if not labels:
         raise ValueError("no decision traces to draw")
+    first = traces[labels[0]][0]
+    onset = first.onset
+    lo_k, hi_k = max(0, onset - 5), min(first.steps, onset + window)
     with rc_context(STYLE):
-        fig = _figure(WIDTH, 1.45 * len(labels) + 1.0)
+        fig = _figure(width, min(MAX_HEIGHT, (1.35 if width == "double" else 1.3) * len(labels)
+                                 + (1.0 if width == "double" else 1.6)))
         axes = fig.subplots(len(labels), 2, squeeze=False, sharex=True)
         arts = []
         for row, lab in zip(axes, labels):
             a = plot_fdi(traces[lab], row[0], what="detection")
             b = plot_fdi(traces[lab], row[1], what="isolation")
             sym = f"${_fault_symbol(lab)}$"
-            row[0].set_title(f"{sym} detection: " + diagnosis_summary(traces[lab], "detection"), loc="left")
-            row[1].set_title(f"{sym} isolated: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
+            if width == "double":
+                row[0].set_title(f"{sym} detection: " + diagnosis_summary(traces[lab], "detection"), loc="left")
+                row[1].set_title(f"{sym} isolated: " + diagnosis_summary(traces[lab], "isolation"), loc="left")
+            else:
+                row[0].set_title(f"{sym} detection", loc="left")
+                row[1].set_title(f"{sym} isolation", loc="left")
+            for ax in row:
+                ax.set_xlim(lo_k + 0.5, hi_k + 0.5)
             arts.append([a, b])
         for ax in axes[:-1].ravel():
             ax.set_xlabel("")
         methods = [t.method for t in traces[labels[0]]]
-        fig.suptitle(f"{scenario}: fault detection and isolation on one trajectory per fault"
-                     + (f"\n{note}" if note else ""))
-        first = arts[0][0]
-        handles = [first.traces[m] for m in methods]
+        f0 = arts[0][0]
+        handles = [f0.traces[m] for m in methods]
         handles += [Line2D([], [], color=COLORS["onset"], ls="--", lw=0.9, label="fault injected after $k = %d$"
-                           % traces[labels[0]][0].onset),
+                           % onset),
                     Line2D([], [], color="0.4", ls=":", lw=1.0, marker="o", ms=3,
-                           label="detection; isolation sustained from there on (shaded)")]
-        fig.legend(handles, [h.get_label() for h in handles], loc="outside lower center", ncols=3)
+                           label="detection; isolation sustained from there on (shaded)"),
+                    Line2D([], [], ls="none", label=r"unknown: alarm, $r_k$ in no faulty set"),
+                    Line2D([], [], ls="none", label=r"ambiguous: $r_k$ in several faulty sets")]
+        fig.legend(handles, [h.get_label() for h in handles], loc="outside lower center",
+                   ncols=_legend_cols(width, len(handles), 2), handlelength=2.0)
     return fig, arts
 
 
-def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, method: str = "hybrid",
-                    onset: int = 10, level: float | None = None, runs: int | None = None) -> tuple[Figure, dict]:
-    """Small multiples for one method: the healthy per-step alarm rate against
-    ``alpha`` (first panel, one line per disturbance model, the adversary's
-    target step ``k = K`` marked), then one panel per fault with its detection
-    rate per disturbance model after the onset (same colours and styles)."""
-    d = per_step[per_step["method"] == method]
-    faults = [f for f in dict.fromkeys(d["fault"]) if f != "none"]
-    n = 1 + len(faults)
-    ncols = min(n, 3)
-    nrows = math.ceil(n / ncols)
-    with rc_context(STYLE):
-        fig = _figure(WIDTH, 2.1 * nrows + 0.9)
-        axes = _panel_grid(fig, n, ncols)
-        left = axes[0]
-        a = plot_healthy_coverage(per_step, alpha, left, method=method, level=level)
-        dets = {}
-        for ax, f in zip(axes[1:], faults):
-            dets[f] = plot_detection_rate(per_step, alpha, ax, method=method, onset=onset, faults=(f,))
-            ax.set_title(f"fault ${_fault_symbol(f)}$" + _magnitude_note(d, f))
-            ax.set_ylabel("detection rate" if ax is axes[min(ncols, n - 1)] else "")
-        K = int(d["k"].max()) if len(d) else None
-        target = None
-        w = d[(d["disturbance"] == "worst") & (d["fault"] == "none")]
-        if K is not None and len(w):
-            # The adversary drives the bounded residual to a vertex of R_z at k = K: the jump there.
-            rate_K = float(w[w["k"] == K]["rate"].iloc[0]) if (w["k"] == K).any() else math.nan
-            lo_, hi_ = left.get_ylim()
-            if math.isfinite(rate_K) and rate_K > 0.9 * hi_:
-                left.set_ylim(lo_, 1.15 * rate_K)
-            target = left.axvline(K, color=DISTURBANCE_COLORS["worst"], ls=(0, (1, 1.5)), lw=0.9)
-            if math.isfinite(rate_K):
-                left.plot([K], [rate_K], marker="D", ms=3.5, color=DISTURBANCE_COLORS["worst"], zorder=6)
-            left.annotate(f"adversary's target $k = K$\nrate {rate_K:.3g} at $k = {K}$",
-                          xy=(K, left.get_ylim()[1] * 0.95), xytext=(-4, 0), textcoords="offset points",
-                          ha="right", va="top", fontsize=6.5, color=DISTURBANCE_COLORS["worst"])
-        dists = list(dict.fromkeys(d["disturbance"]))
-        handles = [Line2D([], [], color=DISTURBANCE_COLORS.get(x, "0.3"), ls=DISTURBANCE_STYLES.get(x, "-"),
-                          label=x) for x in dists]
-        handles += [Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9, label=r"$\alpha$ (healthy), "
-                           r"$1 - \alpha$ (faulty)"),
-                    Line2D([], [], color=COLORS["onset"], ls="-.", lw=0.8, label=f"fault after $k = {onset}$")]
-        fig.legend(handles=handles, loc="outside lower center", ncols=len(handles))
-        runs_note = f", {runs} runs per configuration" if runs else ""
-        fig.suptitle(f"{scenario}: coverage and detection, {_method_label(method)}{runs_note}")
-    return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target}
+def _has_alpha(method: str) -> bool:
+    """Whether the detector is set by a false-alarm rate alpha (the bounded-only
+    one, a +-kappa sigma enclosure, is not)."""
+    return method != "bounded"
 
 
-def _magnitude_note(d: pd.DataFrame, fault: str) -> str:
+def _magnitude_label(d: pd.DataFrame, fault: str, fault_units=None) -> str:
+    """``1 x MDF = 0.23 N``: the simulated magnitude of ``fault``."""
     g = d[d["fault"] == fault]
     if "magnitude" not in g or not len(g):
         return ""
     m = float(g["magnitude"].iloc[0])
-    return f", magnitude {m:.3g}"
+    mm = float(g["magnitude_mdf"].iloc[0]) if "magnitude_mdf" in g else 1.0
+    u = fault_unit(fault_units, fault)
+    return rf"${mm:g} \times \mathrm{{MDF}} = {m:.3g}$" + (rf"$\,${u}" if u else "")
+
+
+def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, method: str = "hybrid",
+                    onset: int = 10, level: float | None = None, runs: int | None = None, fault_units=None,
+                    width: str = "double") -> tuple[Figure, dict]:
+    """Small multiples for one method: the healthy per-step alarm rate against
+    ``alpha`` (the top panel, across the figure, one line per disturbance model,
+    zoomed on the rates: a value off the scale is written at the top edge; the
+    adversary's target step ``k = K`` is a dotted vertical line), then one panel
+    per fault with its detection rate per disturbance model after the onset."""
+    d = per_step[per_step["method"] == method]
+    faults = [f for f in dict.fromkeys(d["fault"]) if f != "none"]
+    nf = len(faults)
+    ncols = (1 if nf <= 1 else 2) if width == "single" else (1 if nf <= 1 else (2 if nf in (2, 4) else 3))
+    nrows = math.ceil(nf / ncols) if nf else 0
+    show_alpha = _has_alpha(method)
+    with rc_context(STYLE):
+        fig = _figure(width, _panel_height(width, 1 + nrows, 0.8 if width == "double" else 1.2, 2.0, 1.75))
+        gs = fig.add_gridspec(1 + nrows, ncols)
+        left = fig.add_subplot(gs[0, :])
+        axes = [left] + [fig.add_subplot(gs[1 + i // ncols, i % ncols]) for i in range(nf)]
+        a = plot_healthy_coverage(per_step, alpha, left, method=method, level=level, show_alpha=show_alpha)
+        dets = {}
+        for ax, f in zip(axes[1:], faults):
+            dets[f] = plot_detection_rate(per_step, alpha, ax, method=method, onset=onset, faults=(f,),
+                                          show_alpha=show_alpha)
+            ax.set_title(f"fault ${_fault_symbol(f)}$, " + _magnitude_label(d, f, fault_units), loc="left")
+            ax.set_ylabel("detection rate")
+            dimensionless(ax.yaxis.label)
+        K = int(d["k"].max()) if len(d) else None
+        target = None
+        w = d[(d["disturbance"] == "worst") & (d["fault"] == "none")]
+        if K is not None and len(w):
+            # The adversary drives the bounded residual to a vertex of R_z at k = K.
+            target = left.axvline(K, color="0.3", ls=(0, (1, 1.5)), lw=0.9)
+            left.annotate("adversary's target step", xy=(K, 1.0), xycoords=("data", "axes fraction"),
+                          xytext=(-3, -2), textcoords="offset points", ha="right", va="top", fontsize=7,
+                          color="0.3")
+        dists = list(dict.fromkeys(d["disturbance"]))
+        handles = [Line2D([], [], color=DISTURBANCE_COLORS.get(x, "0.3"), ls=DISTURBANCE_STYLES.get(x, "-"),
+                          label=f"{x} disturbances") for x in dists]
+        if show_alpha:
+            handles.append(Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9,
+                                  label=rf"$\alpha = {alpha:g}$ (healthy), $1 - \alpha$ (faulty)"))
+        handles.append(Line2D([], [], color=COLORS["onset"], ls="-.", lw=0.8, label=f"fault after $k = {onset}$"))
+        fig.legend(handles=handles, loc="outside lower center", ncols=_legend_cols(width, len(handles), 5))
+    return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target}
+
+
+def caption_coverage(method: str, runs: int | None = None, level: float | None = None) -> str:
+    """The caption of :func:`figure_coverage`."""
+    band = f"{percent(level)} " if level is not None else ""
+    alpha = ("against alpha " if _has_alpha(method) else "")
+    return (f"Coverage and detection, {_method_label(method).replace('$', '').replace(chr(92), '')} detector"
+            + (f", {runs} runs per configuration" if runs else "") + f". Top: the per-step false-alarm rate of "
+            f"healthy runs {alpha}per disturbance model, with {band}Clopper-Pearson bands, on a scale zoomed on the "
+            f"rates (a value above it is written at the top edge); the dotted line is the step k = K the worst-case "
+            f"adversary aims at. Below: one panel per fault, the detection rate after the fault at the simulated "
+            f"magnitude given in its title.")
 
 
 def figure_power(scenario: str, power: pd.DataFrame, alpha: float, *, runs: int | None = None,
-                 disturbance: str | None = None, own_mdf: pd.DataFrame | None = None) -> tuple[Figure, dict]:
+                 disturbance: str | None = None, own_mdf: pd.DataFrame | None = None,
+                 width: str = "double") -> tuple[Figure, dict]:
     """Power curves, one panel per method.  The hybrid and chi-square panels are
     in units of the hybrid MDF; a method with rows in ``own_mdf`` (the
     bounded-only one) is drawn on its own MDF scale instead, where its curve is
-    not flat at zero."""
+    not flat at zero.  Each panel's dotted line is the MDF of its own scale."""
     methods = list(dict.fromkeys(power["method"]))
     if not methods:
         raise ValueError("the power table is empty")
     own_methods = set(own_mdf["method"]) if own_mdf is not None and len(own_mdf) else set()
+    n = len(methods)
     with rc_context(STYLE):
-        fig = _figure(WIDTH if len(methods) > 1 else 3.6, 3.1)
-        axes = fig.subplots(1, len(methods), squeeze=False, sharey=True)[0]
+        if width == "single":
+            fig = _figure(width, min(MAX_HEIGHT, 2.0 * n + 0.9))
+            axes = fig.subplots(n, 1, squeeze=False, sharey=True)[:, 0]
+        else:
+            fig = _figure(width, 3.0)
+            axes = fig.subplots(1, n, squeeze=False, sharey=True)[0]
         arts = {}
         for ax, m in zip(axes, methods):
+            short = SHORT_METHOD_NAMES.get(m, m)
             if m in own_methods:
-                arts[m] = plot_power(own_mdf, alpha, ax, method=m)
-                arts[m]["mdf"].set_label(f"own MDF $f^*$ ({SHORT_METHOD_NAMES.get(m, m)})")
+                arts[m] = plot_power(own_mdf, alpha, ax, method=m, mdf_label=f"{short} MDF")
                 ax.set_xlabel(rf"$f\,/\,f^*_{{\mathrm{{{m}}}}}$ (its own MDF)")
             else:
-                arts[m] = plot_power(power, alpha, ax, method=m)
+                arts[m] = plot_power(power, alpha, ax, method=m, mdf_label="hybrid MDF")
                 ax.set_xlabel(r"$f\,/\,f^*_{\mathrm{hybrid}}$")
-        for ax in axes[1:]:
-            ax.set_ylabel("")
-        if len(methods) > 1:
-            axes[0].set_ylabel("steady detection rate at $k = K$")
+            dimensionless(ax.xaxis.label)
+            ax.set_ylabel("detection rate at $k = K$")
+            dimensionless(ax.yaxis.label)
         h, lab = axes[0].get_legend_handles_labels()
-        fig.legend(h, lab, loc="outside right center")
-        extra = ", ".join(x for x in [f"{runs} runs per point" if runs else "",
-                                      f"{disturbance} disturbances" if disturbance else ""] if x)
-        fig.suptitle(f"{scenario}: power curves" + (f" ({extra})" if extra else ""))
+        keep = [i for i, x in enumerate(lab) if "MDF" not in x]
+        fig.legend([h[i] for i in keep], [lab[i] for i in keep], loc="outside lower center",
+                   ncols=_legend_cols(width, len(keep), 8) if width == "double" else min(4, len(keep)))
     return fig, arts
+
+
+def caption_power(disturbance: str | None = None, runs: int | None = None) -> str:
+    """The caption of :func:`figure_power`."""
+    extra = ", ".join(x for x in [f"{disturbance} disturbances" if disturbance else "",
+                                  f"{runs} runs per point" if runs else ""] if x)
+    return ("Power curves: the steady detection rate at k = K against the fault magnitude, one panel per method, "
+            "with Clopper-Pearson error bars; the magnitude is in units of the hybrid MDF, and for the bounded-only "
+            "method in units of its own MDF; the dotted line in each panel marks the MDF of its scale"
+            + (f" ({extra})" if extra else "") + ".")
 
 
 #: Undated files, so that the same results give the same bytes.
@@ -825,9 +1042,18 @@ def _figure_paths(out_dir, name: str, formats) -> list[Path]:
     return [out_dir / f"{name}.{fmt}" for fmt in formats]
 
 
-def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list[Path]:
-    """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically;
-    ``name`` is a plain file name (one that would leave ``out_dir`` is refused)."""
+def _write_caption(out_dir: Path, name: str, caption: str) -> Path:
+    """``out_dir/name.txt``: the caption, one paragraph ending in a newline, atomically."""
+    path = out_dir / f"{name}.txt"
+    atomic_write_bytes(path, (" ".join(str(caption).split()) + "\n").encode("utf-8"))
+    return path
+
+
+def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption: str | None = None) -> list[Path]:
+    """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically,
+    and with ``caption`` its caption as ``name.txt`` (the figure itself carries
+    no title or caption sentence); ``name`` is a plain file name (one that would
+    leave ``out_dir`` is refused).  Returns the image paths, then the caption's."""
     out_dir = Path(out_dir)
     _figure_paths(out_dir, name, formats)
     paths = []
@@ -843,6 +1069,8 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list
             path = out_dir / f"{name}.{fmt}"
             atomic_write_bytes(path, buf.getvalue())
             paths.append(path)
+    if caption is not None:
+        paths.append(_write_caption(out_dir, name, caption))
     return paths
 
 
@@ -877,11 +1105,14 @@ class FigureWriter:
         self._pool = None
         self._pending: list = []
 
-    def save(self, fig: Figure, out_dir, name: str, formats=("png", "pdf")) -> list[Path]:
-        """Write ``fig`` (now, or on a worker); returns the paths it will have written."""
+    def save(self, fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption: str | None = None) -> list[Path]:
+        """Write ``fig`` (now, or on a worker) and its ``caption`` (``name.txt``, here);
+        returns the paths it will have written, as :func:`save_figure`."""
         paths = _figure_paths(out_dir, name, formats)
         if self.jobs == 1:
-            return save_figure(fig, out_dir, name, formats)
+            return save_figure(fig, out_dir, name, formats, caption)
+        if caption is not None:
+            paths.append(_write_caption(Path(out_dir), name, caption))
         import pickle  # deferred: figures go to their workers pickled
 
         if self._pool is None:

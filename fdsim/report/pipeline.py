@@ -203,15 +203,39 @@ def check_mdf_file(path: Path, analysis) -> None:
 
 
 # ------------------------------------------------------------ figures
+def _transient_note(sc) -> str:
+    """Why a residual trajectory wanders after the onset: the error dynamics
+    ``A - L C`` take the residual to its steady shift through their transient."""
+    try:
+        A, L, C = (np.asarray(getattr(sc.model, n), dtype=float) for n in ("A", "L", "C"))
+        poles = np.linalg.eigvals(A - L @ C)
+    except (AttributeError, ValueError, np.linalg.LinAlgError):
+        return ""
+    rho = float(np.max(np.abs(poles)))
+    slow = poles[np.abs(poles) >= rho - 1e-9]
+    if rho < 0.9:
+        return ""
+    kind = "complex" if np.any(np.abs(slow.imag) > 1e-9) else "real"
+    settle = math.ceil(math.log(0.05) / math.log(rho)) if 0 < rho < 1 else None
+    return (f"After the fault the residual does not jump to the faulty set: it follows the transient of the error "
+            f"dynamics A - LC, whose slowest poles are {kind} with |z| = {rho:.3f}, so it "
+            + ("swings through a wide loop" if kind == "complex" else "drifts")
+            + (f" and settles within about {settle} steps (5 %)." if settle else "."))
+
+
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
-                 disturbance: str = "uniform", seed: int | None = None, writer=None) -> list[FigureFile]:
-    """Draw and write every figure of one scenario; returns what was written.
+                 disturbance: str = "uniform", seed: int | None = None, writer=None,
+                 width: str = "double") -> list[FigureFile]:
+    """Draw and write every figure of one scenario, ``width`` (``single`` or
+    ``double``) wide, each with its caption beside it (``name.txt``); returns
+    what was written.
 
     ``writer``: a :class:`fdsim.report.figures.FigureWriter` (its workers render
     while this goes on; the files exist once it is closed), else each figure is
     written here before the next is drawn."""
     from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
 
+    pl.figure_width(width)
     s = sc.simulation
     summary = tables.get("summary", {}) or {}
     onset = int(summary.get("onset", s.onset))
@@ -220,16 +244,14 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     written: list[FigureFile] = []
 
     def save(fig, name, caption):
-        png, pdf = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name)
-        written.append(FigureFile(name, caption, png, pdf))
+        paths = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name, caption=caption)
+        written.append(FigureFile(name, caption, paths[0], paths[1]))
 
     units, fault_units = getattr(sc, "output_units", None), getattr(sc, "fault_units", None) or {}
     kinds = [k for k in ("actuator", "sensor") if any(f.kind == k for f in analysis.faults)]
-    proj = " (2-D projections)" if analysis.R.dim > 2 else ""
     for kind in kinds:
-        fig, _ = pl.figure_mdf(sc.name, analysis, kind, units=units, fault_units=fault_units)
-        save(fig, f"mdf_{kind}", f"MDF geometry of the {kind} faults: R ⊕ (−R), the direction lambda and the "
-                                 f"boundary point lambda f*{proj} (Figs. 1, 2, 5 style).")
+        fig, _ = pl.figure_mdf(sc.name, analysis, kind, units=units, fault_units=fault_units, width=width)
+        save(fig, f"mdf_{kind}", pl.caption_mdf(analysis, kind))
 
     detectors, methods = fdi_detectors(sc, analysis)
     trajectories, traces = {}, {}
@@ -240,35 +262,36 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
                              onset=onset)
         trajectories[f.label] = r
         traces[f.label] = decision_traces(detectors, r, f.label, onset)
+    first_alarms = {lab: next((t.detection_time for t in tr if t.method == "hybrid"), None)
+                    for lab, tr in traces.items()}
     note = (f"One seeded run per fault, {disturbance} bounded disturbances, fault {fdi_scale:g} x its MDF "
             f"after k = {onset}.")
+    transient = _transient_note(sc)
     for kind in kinds:
-        fig, _ = pl.figure_separation(sc.name, analysis, kind, trajectories, onset=onset, magnitude_note=note,
-                                      units=units)
-        save(fig, f"separation_{kind}", f"Healthy set R, faulty set at the MDF and a residual trajectory, {kind} "
-                                        f"faults{proj} (Figs. 3, 4, 6 style). {note}")
+        fig, _ = pl.figure_separation(sc.name, analysis, kind, trajectories, onset=onset, units=units,
+                                      first_alarms=first_alarms, width=width)
+        save(fig, f"separation_{kind}", pl.caption_separation(analysis, kind, note + " The first alarm is the "
+                                                              "hybrid detector's.", transient))
     if traces:
         missing = "" if "bounded" in methods else " The bounded-only method is unavailable: hybrid only."
-        fig, _ = pl.figure_fdi(sc.name, traces, note=note + missing)
+        fig, _ = pl.figure_fdi(sc.name, traces, width=width)
         save(fig, "fdi", f"Detection and isolation decisions against k on the trajectories of the separation "
-                         f"figures, {' vs '.join(methods)} (Fig. 7 style). {note}")
+                         f"figures, {' vs '.join(methods)} (Fig. 7 style), over the 50 steps after the fault. "
+                         f"Unknown: an alarm with r_k in no faulty set; ambiguous: r_k in several. {note}{missing}")
 
     per_step, power = tables["per_step"], tables["power"]
     # The level the per-step bands were computed at (per look under --runs auto).
     level = float(per_step["level"].iloc[0]) if "level" in per_step and len(per_step) else summary.get("level")
     for m in dict.fromkeys(per_step["method"]):
-        fig, _ = pl.figure_coverage(sc.name, per_step, sc.alpha, method=m, onset=onset, level=level, runs=runs)
-        save(fig, f"coverage_{m}", f"Per-step false-alarm rate of healthy runs against alpha, per disturbance "
-                                   f"model (the adversary targets k = K), and one panel per fault with the "
-                                   f"detection rate after the fault, {m} detector.")
+        fig, _ = pl.figure_coverage(sc.name, per_step, sc.alpha, method=m, onset=onset, level=level, runs=runs,
+                                    fault_units=fault_units, width=width)
+        save(fig, f"coverage_{m}", pl.caption_coverage(m, runs, level))
     if len(power):
         pdist = str(power["disturbance"].iloc[0])
         own = tables.get("power_own_mdf")
-        fig, _ = pl.figure_power(sc.name, power, sc.alpha, runs=int(power["runs"].iloc[0]), disturbance=pdist,
-                                 own_mdf=own)
-        save(fig, "power", f"Steady detection rate at k = K against the fault magnitude, one panel per method: "
-                           f"in units of the hybrid MDF, and for the bounded-only method of its own MDF "
-                           f"({pdist} disturbances).")
+        prun = int(power["runs"].iloc[0])
+        fig, _ = pl.figure_power(sc.name, power, sc.alpha, runs=prun, disturbance=pdist, own_mdf=own, width=width)
+        save(fig, "power", pl.caption_power(pdist, prun))
     return written
 
 

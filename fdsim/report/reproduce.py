@@ -87,7 +87,7 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
-                       progress=None, command: str | None = None, writer=None):
+                       progress=None, command: str | None = None, writer=None, width: str = "double"):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
     (the files of ``fdsim run``, by the same pipeline) and the figures.
 
@@ -105,7 +105,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     out = out_base / sc.name
     rows = write_mdf(sc, an, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
-    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures")
+    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures",
+                             width=width)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
     notes = [delay_note(delays, sc.name), *notes]
     size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
@@ -122,7 +123,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             write_csv(out / "power_own_mdf.csv", own)
             tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
-    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer)
+    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer, width=width)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
     return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))
@@ -131,12 +132,14 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
 def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs: int | None = None,
               power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
               progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
-              confidence_set: str | None = None, design: bool = False) -> tuple[Path, list]:
+              confidence_set: str | None = None, design: bool = False,
+              width: str = "double") -> tuple[Path, list]:
     """Reproduce every result of the scenarios (default: the shipped ones) and
     write ``REPORT.md`` into ``out``.
 
     Every scenario is loaded and validated, and the output folder checked,
-    before any work.  ``alpha`` and ``confidence_set`` override every
+    before any work.  ``width``: the figures' width, ``single`` (3.5 in) or
+    ``double`` (7 in).  ``alpha`` and ``confidence_set`` override every
     scenario's ``[analysis]``.  With ``design``, an observer gain is also
     designed for each scenario (:func:`fdsim.analysis.design.design_gain`, in
     ``<out>/<name>/design/``; several minutes).  Returns the report's path and
@@ -153,7 +156,9 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
 
     t0 = time.perf_counter()
 
+    from fdsim.report.figures import figure_width  # deferred: matplotlib, once the arguments are read
 
+    figure_width(width)                   # a bad width stops before any work
     changes = {}
     if alpha is not None:
         changes["alpha"] = FIELDS["alpha"][0](alpha, "alpha")
@@ -178,7 +183,7 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
             for sc in loaded:
                 results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
                                                   scale=scale, t0=t0, progress=progress, command=command,
-                                                  writer=writer))
+                                                  writer=writer, width=width))
             writer.wait()
             log(f"figures written ({sum(len(r.figures) for r in results)})", t0)
         except KeyboardInterrupt:

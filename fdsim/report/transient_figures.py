@@ -19,9 +19,9 @@ import pandas as pd
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 
-from fdsim.report.figures import FAULT_COLORS, STYLE, WIDTH
+from fdsim.report.figures import FAULT_COLORS, STYLE, dimensionless, figure_width
 
-__all__ = ["DelayArtists", "plot_delay_mdf", "figure_delay_mdf", "plot_tradeoff", "figure_tradeoff"]
+__all__ = ["DelayArtists", "plot_delay_mdf", "figure_delay_mdf", "caption_delay_mdf", "plot_tradeoff", "figure_tradeoff"]
 
 
 @dataclass
@@ -40,13 +40,33 @@ def _axes(ax):
     return ax
 
 
+#: Markers and line styles of the faults, so that curves differ without colour.
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (3, 1)))
+#: A log axis only when the values span more than this ratio.
+LOG_RANGE = 20.0
+
+
+def _fault_math(label: str) -> str:
+    return f"${label[0]}_{{{label[1:]}}}$" if label[1:].isdigit() else label
+
+
+def _scale_for(ax, values) -> None:
+    v = np.asarray([x for x in values if np.isfinite(x) and x > 0])
+    if v.size and v.max() / v.min() > LOG_RANGE:
+        ax.set_yscale("log")
+
+
 def plot_delay_mdf(frame: pd.DataFrame, ax=None, faults=None, relative: bool = False,
-                   legend: bool = True) -> DelayArtists:
-    """MDF_d against d for each fault (``relative``: divided by the steady MDF).
-    Infinite values (the fault not yet in the residual) are left out."""
+                   legend: bool = True, unit: str = "") -> DelayArtists:
+    """MDF_d against d for each fault (``relative``: divided by the steady MDF),
+    one colour, marker and line style per fault; a log axis only when the
+    values span more than :data:`LOG_RANGE`.  Infinite values (the fault not yet
+    in the residual) are left out.  ``unit``: the faults' unit, for the y label."""
     ax = _axes(ax)
     out = DelayArtists()
     labels = list(dict.fromkeys(frame["fault"])) if faults is None else list(faults)
+    shown = []
     for j, lab in enumerate(labels):
         sub = frame[frame["fault"] == lab].sort_values("d")
         y = sub["mdf_d"].to_numpy(float)
@@ -55,32 +75,60 @@ def plot_delay_mdf(frame: pd.DataFrame, ax=None, faults=None, relative: bool = F
             y = y / steady
         keep = np.isfinite(y)
         colour = FAULT_COLORS[j % len(FAULT_COLORS)]
-        marker = "o-" if len(sub) <= 40 else "-"
-        (line,) = ax.plot(sub["d"].to_numpy()[keep], y[keep], marker, ms=2.5, color=colour, label=lab)
+        x = sub["d"].to_numpy()[keep]
+        every = max(1, len(x) // 10)
+        (line,) = ax.plot(x, y[keep], color=colour, ls=LINESTYLES[j % len(LINESTYLES)], lw=1.1,
+                          marker=MARKERS[j % len(MARKERS)], ms=3.5, markevery=(j % every, every),
+                          label=_fault_math(lab))
         out.curves[lab] = line
-        out.steady[lab] = ax.axhline(1.0 if relative else steady, color=colour, ls="--", lw=0.8)
-    ax.set_yscale("log")
-    ax.set_xlabel("steps since the onset, d = k - onset")
-    ax.set_ylabel("MDF_d / steady MDF" if relative else "MDF_d")
+        out.steady[lab] = ax.axhline(1.0 if relative else steady, color=colour, ls=(0, (1, 2)), lw=0.8)
+        shown += list(y[keep]) + [1.0 if relative else steady]
+    _scale_for(ax, shown)
+    ax.set_xlabel(r"$d = k - k_0$ [steps after the onset $k_0$]")
+    if relative:
+        ax.set_ylabel(r"$\mathrm{MDF}_d\,/\,\mathrm{MDF}$")
+        dimensionless(ax.yaxis.label)
+    else:
+        ax.set_ylabel(r"$\mathrm{MDF}_d$" + (f" [{unit}]" if unit else ""))
+        if not unit:
+            dimensionless(ax.yaxis.label)
     ax.grid(True, which="both")
     if legend:
-        ax.legend(ncol=2)
+        ax.legend(ncols=2)
     return out
 
 
-def figure_delay_mdf(frame: pd.DataFrame, title: str = "") -> Figure:
-    """Absolute and relative MDF_d curves side by side."""
+def _common_unit(fault_units, labels) -> str:
+    units = {fault_units.get(lab, "") for lab in labels} if fault_units else {""}
+    return units.pop() if len(units) == 1 else ""
+
+
+def figure_delay_mdf(frame: pd.DataFrame, title: str = "", *, fault_units=None, width: str = "double") -> Figure:
+    """Absolute and relative MDF_d curves side by side (stacked at single width);
+    ``title`` is not drawn (it belongs in the caption, :func:`caption_delay_mdf`)."""
+    w = figure_width(width)
+    unit = _common_unit(fault_units, dict.fromkeys(frame["fault"])) if len(frame) else ""
     with rc_context(STYLE):
-        fig = Figure(figsize=(WIDTH, 2.8), layout="constrained")
-        a, b = fig.subplots(1, 2)
-        plot_delay_mdf(frame, ax=a)
+        if width == "single":
+            fig = Figure(figsize=(w, 5.2), layout="constrained")
+            a, b = fig.subplots(2, 1)
+        else:
+            fig = Figure(figsize=(w, 2.8), layout="constrained")
+            a, b = fig.subplots(1, 2)
+        plot_delay_mdf(frame, ax=a, unit=unit)
         plot_delay_mdf(frame, ax=b, relative=True, legend=False)
         sets = frame["sets"].iloc[0] if len(frame) else ""
-        a.set_title("MDF within d steps (dashed: steady MDF)")
-        b.set_title(f"relative to the steady MDF ({sets} sets)")
-        if title:
-            fig.suptitle(title)
+        a.set_title(r"$\mathrm{MDF}_d$ (dotted: steady MDF)", loc="left")
+        b.set_title(f"relative to the steady MDF ({sets} sets)", loc="left")
     return fig
+
+
+def caption_delay_mdf(frame: pd.DataFrame, scenario: str = "") -> str:
+    """The caption of :func:`figure_delay_mdf`."""
+    sets = frame["sets"].iloc[0] if len(frame) else ""
+    return ((f"{scenario}: " if scenario else "") + "the MDF within d steps of the onset, MDF_d with d = k - onset, "
+            f"per fault ({sets} sets): left its value, right relative to the steady MDF (dotted); values not yet "
+            "finite (the fault not yet in the residual) are left out.")
 
 
 def plot_tradeoff(frame: pd.DataFrame, ax=None, delay: int | None = None) -> dict:
@@ -89,29 +137,38 @@ def plot_tradeoff(frame: pd.DataFrame, ax=None, delay: int | None = None) -> dic
     ax = _axes(ax)
     col = "mdf_ratio" if delay is None else f"mdf_d{delay}_ratio"
     lines = {}
+    vals = []
     for j, lab in enumerate(dict.fromkeys(frame["fault"])):
         sub = frame[frame["fault"] == lab].sort_values("rho_max")
-        (lines[lab],) = ax.plot(sub["rho_max"], sub[col], "o-", ms=3, color=FAULT_COLORS[j % len(FAULT_COLORS)],
-                                label=lab)
+        (lines[lab],) = ax.plot(sub["rho_max"], sub[col], marker=MARKERS[j % len(MARKERS)],
+                                ls=LINESTYLES[j % len(LINESTYLES)], ms=3.5, color=FAULT_COLORS[j % len(FAULT_COLORS)],
+                                label=_fault_math(lab))
+        vals += list(sub[col].to_numpy(float))
     ax.axhline(1.0, color="0.4", lw=0.8, ls=":")
-    ax.set_xlabel("bound on rho(A - LC)")
-    ax.set_ylabel("steady MDF / MDF(L0)" if delay is None else f"MDF_d / MDF_d(L0), d = {delay}")
-    ax.set_yscale("log")
+    ax.set_xlabel(r"bound on $\rho(A - LC)$")
+    dimensionless(ax.xaxis.label)
+    ax.set_ylabel(r"$\mathrm{MDF}\,/\,\mathrm{MDF}(L_0)$" if delay is None
+                  else rf"$\mathrm{{MDF}}_{{{delay}}}\,/\,\mathrm{{MDF}}_{{{delay}}}(L_0)$")
+    dimensionless(ax.yaxis.label)
+    _scale_for(ax, vals + [1.0])
     ax.grid(True, which="both")
-    ax.legend(ncol=2)
+    ax.legend(ncols=2)
     return lines
 
 
-def figure_tradeoff(frame: pd.DataFrame, delay: int = 5, title: str = "") -> Figure:
+def figure_tradeoff(frame: pd.DataFrame, delay: int = 5, title: str = "", *, width: str = "double") -> Figure:
     """Two panels of the design trade-off: the steady MDF and the MDF within ``delay``
-    steps of the designed gain."""
+    steps of the designed gain (``title`` is not drawn: it is the caption's)."""
+    w = figure_width(width)
     with rc_context(STYLE):
-        fig = Figure(figsize=(WIDTH, 2.8), layout="constrained")
-        a, b = fig.subplots(1, 2)
+        if width == "single":
+            fig = Figure(figsize=(w, 5.2), layout="constrained")
+            a, b = fig.subplots(2, 1)
+        else:
+            fig = Figure(figsize=(w, 2.8), layout="constrained")
+            a, b = fig.subplots(1, 2)
         plot_tradeoff(frame, ax=a)
         plot_tradeoff(frame, ax=b, delay=delay)
-        a.set_title("steady MDF of the designed gain")
-        b.set_title(f"MDF within {delay} steps of the designed gain")
-        if title:
-            fig.suptitle(title)
+        a.set_title("steady MDF of the designed gain", loc="left")
+        b.set_title(f"MDF within {delay} steps of the designed gain", loc="left")
     return fig

@@ -84,13 +84,24 @@ def test_separation_draws_both_sets_and_arrow_between_centres(case):
     np.testing.assert_allclose(art.arrow.xy, f.faulty_set.center)
     np.testing.assert_allclose(np.subtract(art.arrow.xy, art.arrow.xyann), f.direction * f.mdf, rtol=1e-9,
                                atol=1e-12)
-    # Healthy circles k = 1..10, faulty triangles after, coloured by k.
+    # Healthy circles k = 1..10, faulty triangles after, coloured by d = k - onset.
     np.testing.assert_allclose(art.healthy_points.get_offsets(), r[:10])
     np.testing.assert_allclose(art.faulty_points.get_offsets(), r[10:])
     # One colour scale, over the faulty steps only: the healthy points carry no colour value.
     assert art.healthy_points.get_array() is None
-    np.testing.assert_array_equal(art.faulty_points.get_array(), np.arange(11, 41))
-    assert art.faulty_points.norm.vmin == 11 and art.faulty_points.norm.vmax == 40
+    np.testing.assert_array_equal(art.faulty_points.get_array(), np.arange(1, 31))
+    assert art.faulty_points.norm.vmin == 1 and art.faulty_points.norm.vmax == 30
+
+
+def test_separation_thins_long_trajectories_and_rings_the_first_alarm(case):
+    sc, an = case
+    f = next(x for x in an.faults if np.isfinite(x.mdf))
+    r = fault_trajectory(sc, an, f, steps=300, onset=10, seed=5)
+    art = pl.plot_set_separation(an, f, _ax(), trajectory=r, onset=10, first_alarm=14)
+    stride = int(np.ceil(290 / pl.MAX_MARKED_STEPS))
+    np.testing.assert_allclose(art.faulty_points.get_offsets(), r[10::stride][:, list(art.pair)])
+    np.testing.assert_allclose(art.path.get_xydata(), r[:, list(art.pair)])      # the path stays whole
+    np.testing.assert_allclose(art.first_alarm.get_xydata(), r[13:14, list(art.pair)])
 
 
 def test_palette_is_okabe_ito(case):
@@ -127,7 +138,9 @@ def test_projections_when_more_than_two_outputs(three_outputs):
         sep = pl.plot_set_separation(an, f, _ax())
         np.testing.assert_array_equal(_open(sep.faulty_set), (M @ f.faulty_set).vertices_2d())
     fig, _ = pl.figure_mdf("random", an)
-    assert "projections" in fig.get_suptitle()
+    assert not fig.get_suptitle()                      # the projection is said in the caption instead
+    assert "2-D projection" in pl.caption_mdf(an, "actuator")
+    assert "2-D projection" in pl.caption_separation(an, "actuator")
 
 
 def _pair(R, direction):
@@ -227,7 +240,8 @@ def test_fdi_axes_mark_the_injection_step(vehicle, vehicle_traces):
         vertical = [ln for ln in ax.lines if len(ln.get_xdata()) == 2
                     and np.allclose(ln.get_xdata(), [onset, onset]) and ln.get_linestyle() == "--"]
         assert len(vertical) == 1, ax.get_title()
-        assert ax.get_xlabel() in ("$k$", "")
+        assert ax.get_xlabel() in ("step $k$", "")
+        assert ax.get_xlim() == (max(0, onset - 5) + 0.5, onset + 50 + 0.5)     # the 50 steps after the onset
     for (a, b), lab in zip(arts, traces):
         assert a.onset.get_xdata()[0] == onset and b.onset.get_xdata()[0] == onset
         for tr in traces[lab]:
@@ -266,12 +280,14 @@ def test_coverage_lines_band_and_alpha():
     ps = _per_step()
     ax = _ax()
     out = pl.plot_healthy_coverage(ps, 0.05, ax)
-    assert set(out) == {"uniform", "worst", "alpha"}
+    assert set(out) == {"uniform", "worst", "alpha", "off_scale"}
+    assert out["off_scale"] == []                                      # every rate within the zoomed axis
     np.testing.assert_allclose(out["alpha"].get_ydata(), [0.05, 0.05])
     np.testing.assert_allclose(out["worst"].get_ydata(), 0.03)
     np.testing.assert_array_equal(out["worst"].get_xdata(), np.arange(1, 31))
     assert len(ax.collections) == 2                                    # one band per disturbance
-    assert ax.get_xlabel() == "$k$"
+    assert ax.get_xlabel() == "step $k$"
+    assert ax.get_ylim()[1] == pytest.approx(0.1)                      # zoomed: 2 alpha, not 1
     det = pl.plot_detection_rate(ps, 0.05, _ax(), onset=10)
     np.testing.assert_allclose(det["one_minus_alpha"].get_ydata(), [0.95, 0.95])
     np.testing.assert_allclose(det["onset"].get_xdata(), [10, 10])
@@ -284,7 +300,12 @@ def test_power_marks_mdf_and_one_minus_alpha():
     out = pl.plot_power(power, 0.05, _ax())
     np.testing.assert_allclose(out["mdf"].get_xdata(), [1.0, 1.0])
     np.testing.assert_allclose(out["one_minus_alpha"].get_ydata(), [0.95, 0.95])
-    np.testing.assert_allclose(out["f1"].lines[0].get_xdata(), [0.5, 1.0, 1.5])
+    # Each fault's points are set a little apart (at most 12 % of the spacing) so that the bars stay visible.
+    x1, x2 = out["f1"].lines[0].get_xdata(), out["s1"].lines[0].get_xdata()
+    np.testing.assert_allclose(x1, [0.5, 1.0, 1.5], atol=0.12 * 0.5 + 1e-12)
+    np.testing.assert_allclose(x2, [0.5, 1.0, 1.5], atol=0.12 * 0.5 + 1e-12)
+    assert np.all(x2 - x1 > 0.05)
+    assert out["f1"].lines[0].get_marker() != out["s1"].lines[0].get_marker()      # not told apart by colour alone
 
 
 # ----------------------------------------------------------- files
