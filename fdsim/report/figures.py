@@ -413,14 +413,6 @@ def plot_mdf_geometry(analysis, fault, ax=None, *, pair=None, show_title=True, u
 MAX_MARKED_STEPS = 60
 
 
-def _equal_aspect_if_sensible(ax, points: np.ndarray, ratio: float = 4.0) -> None:
-    """Equal scales on both axes unless the data are much longer one way than
-    the other (then the axes keep to the data instead)."""
-    span = np.ptp(np.asarray(points, dtype=float), axis=0)
-    if span.min() > 0 and span.max() / span.min() <= ratio:
-        ax.set_aspect("equal", adjustable="datalim")
-
-
 def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int = 10, pair=None,
                         cmap=TRAJECTORY_CMAP, steps: int | None = None, show_title=True,
                         units=None, first_alarm: int | None = None) -> SeparationArtists:
@@ -477,12 +469,12 @@ def plot_set_separation(analysis, fault, ax=None, *, trajectory=None, onset: int
             p0 = xy[first_alarm - 1]
             out.first_alarm, = ax.plot([p0[0]], [p0[1]], "o", ms=8, mfc="none", mec="black", mew=1.0, zorder=9,
                                        label="first alarm")
-            ax.annotate(f"$k = {first_alarm}$", tuple(p0), xytext=(5, -9), textcoords="offset points",
-                        fontsize=7, zorder=9)
+            ax.annotate(f"$k = {first_alarm}$", tuple(p0), xytext=(7, 5), textcoords="offset points",
+                        fontsize=7, zorder=9, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
         pts.append(xy)
-    allpts = np.vstack(pts)
-    _fit_limits(ax, allpts, pad=0.04)
-    _equal_aspect_if_sensible(ax, allpts)
+    # The axes keep to the data (no equal aspect: it would widen one axis far
+    # beyond the sets and the trajectory, and the outputs may differ in unit).
+    _fit_limits(ax, np.vstack(pts), pad=0.04)
     _label_axes(ax, pair, units)
     ax.grid(True)
     if show_title:
@@ -948,7 +940,9 @@ def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, meth
         for ax, f in zip(axes[1:], faults):
             dets[f] = plot_detection_rate(per_step, alpha, ax, method=method, onset=onset, faults=(f,),
                                           show_alpha=show_alpha)
-            ax.set_title(f"fault ${_fault_symbol(f)}$, " + _magnitude_label(d, f, fault_units), loc="left")
+            ax.set_title("")
+            sep = "\n" if width == "single" else ", "
+            ax.set_title(f"fault ${_fault_symbol(f)}${sep}" + _magnitude_label(d, f, fault_units), loc="left")
             ax.set_ylabel("detection rate")
             dimensionless(ax.yaxis.label)
         K = int(d["k"].max()) if len(d) else None
@@ -967,7 +961,7 @@ def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, meth
             handles.append(Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9,
                                   label=rf"$\alpha = {alpha:g}$ (healthy), $1 - \alpha$ (faulty)"))
         handles.append(Line2D([], [], color=COLORS["onset"], ls="-.", lw=0.8, label=f"fault after $k = {onset}$"))
-        fig.legend(handles=handles, loc="outside lower center", ncols=_legend_cols(width, len(handles), 5))
+        fig.legend(handles=handles, loc="outside lower center", ncols=_legend_cols(width, len(handles), 3))
     return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target}
 
 

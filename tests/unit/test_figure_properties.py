@@ -1,0 +1,259 @@
+"""Every figure the report draws is fit for a journal page.
+
+One checker, :func:`problems`, looks at a :class:`matplotlib.figure.Figure`
+as a reviewer would: no suptitle (the caption goes beside the figure), a
+width of one column (3.5 in) or of the text (7 in) and at most 9 in tall, no
+text under 7 pt at print size, every text inside the figure, no empty axes,
+and a unit in brackets on every axis label (or the label declared
+dimensionless).  It runs over every figure of both shipped scenarios at both
+widths; negative controls show that it fails figures with each fault.
+"""
+from __future__ import annotations
+
+import re
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
+from matplotlib.collections import Collection  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.text import Text  # noqa: E402
+
+from fdsim.analysis.transient import scenario_delay_mdf  # noqa: E402
+from fdsim.report import figures as pl  # noqa: E402
+from fdsim.report import transient_figures as tf  # noqa: E402
+from fdsim.report.pipeline import draw_figures  # noqa: E402
+
+UNIT = re.compile(r"\[[^\]]+\]")
+TOL = 1e-6
+
+
+def _has_data(artist) -> bool:
+    if not artist.get_visible():
+        return False
+    if hasattr(artist, "get_xydata"):                       # Line2D
+        return len(artist.get_xydata()) > 0
+    if isinstance(artist, Collection):
+        return len(artist.get_offsets()) > 0 or len(artist.get_paths()) > 0
+    return True                                             # patches, images
+
+
+def problems(fig: Figure) -> list[str]:
+    """What keeps ``fig`` from a journal page (empty when nothing)."""
+    out = []
+    st = fig._suptitle
+    if st is not None and st.get_text().strip():
+        out.append(f"suptitle {st.get_text()!r}")
+    w, h = fig.get_size_inches()
+    if not any(abs(w - x) < TOL for x in pl.WIDTHS.values()):
+        out.append(f"width {w:g} in")
+    if h > pl.MAX_HEIGHT + TOL:
+        out.append(f"height {h:g} in")
+    if not hasattr(fig.canvas, "get_renderer"):
+        FigureCanvasAgg(fig)
+    fig.canvas.draw()                                       # lays out and creates the tick labels, at 100 dpi
+    renderer = fig.canvas.get_renderer()
+    box = fig.bbox
+    ticks = {id(t) for ax in fig.axes for axis in (ax.xaxis, ax.yaxis)
+             for tick in axis.get_major_ticks() + axis.get_minor_ticks() for t in (tick.label1, tick.label2)}
+    for t in fig.findobj(Text):
+        if not t.get_visible() or not t.get_text().strip():
+            continue
+        if t.get_fontsize() < pl.MIN_FONT - TOL:
+            out.append(f"{t.get_fontsize():g} pt text {t.get_text()!r}")
+        if id(t) not in ticks:             # tick labels are placed by matplotlib, only where drawn
+            e = t.get_window_extent(renderer)
+            if e.x0 < box.x0 - 2 or e.x1 > box.x1 + 2 or e.y0 < box.y0 - 2 or e.y1 > box.y1 + 2:
+                out.append(f"text outside the figure {t.get_text()!r}")
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        colorbar = hasattr(ax, "_colorbar")
+        artists = ax.lines + ax.collections + ax.patches + ax.images
+        if not any(_has_data(a) for a in artists):
+            out.append(f"empty axes {ax.get_title()!r}")
+        labels = [ax.xaxis.label, ax.yaxis.label]
+        if not colorbar and not ax.yaxis.label.get_text().strip():
+            out.append(f"no y label on {ax.get_title(loc='left') or ax.get_title()!r}")
+        for lab in labels:
+            text = lab.get_text()
+            if text.strip() and not UNIT.search(text) and lab.get_gid() != pl.DIMENSIONLESS:
+                out.append(f"no unit in the axis label {text!r}")
+    return out
+
+
+# ------------------------------------------------------------ the report's figures
+class Capture:
+    """A figure writer that keeps the figures instead of writing them."""
+
+    def __init__(self):
+        self.figures = {}
+        self.captions = {}
+
+    def save(self, fig, out_dir, name, formats=("png", "pdf"), caption=None):
+        self.figures[name] = fig
+        self.captions[name] = caption
+        return [out_dir / f"{name}.{f}" for f in formats] + [out_dir / f"{name}.txt"]
+
+
+def _tables(sc, an):
+    """Result tables of the shape ``fdsim run`` writes, with made-up rates."""
+    steps, onset = sc.simulation.steps, sc.simulation.onset
+    labels = [f.label for f in an.faults]
+    k = np.arange(1, steps + 1)
+    rows = []
+    for m in ("hybrid", "bounded", "chi2"):
+        for dist, base in (("uniform", 0.005), ("vertex", 0.01), ("worst", 0.02)):
+            for fault in ["none", *labels]:
+                mdf = next((f.mdf for f in an.faults if f.label == fault), 0.0)
+                rate = np.full(steps, base) if fault == "none" else np.where(k > onset + 3, 0.99, base)
+                if fault == "none" and dist == "worst":
+                    rate = rate.copy()
+                    rate[-1] = 0.4                          # the adversary's jump at k = K
+                rows.append(pd.DataFrame({"method": m, "disturbance": dist, "fault": fault, "k": k, "rate": rate,
+                                          "ci_low": rate * 0.5, "ci_high": np.minimum(1, rate * 1.5 + 0.002),
+                                          "magnitude": mdf, "magnitude_mdf": 1.0 if fault != "none" else 0.0,
+                                          "level": 0.99}))
+    per_step = pd.concat(rows, ignore_index=True)
+    mags = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0]
+    power = pd.DataFrame([{"method": m, "disturbance": "uniform", "fault": f, "magnitude_mdf": x,
+                           "rate": min(1.0, x), "ci_low": max(0.0, x - 0.1), "ci_high": min(1.0, x + 0.1),
+                           "runs": 100, "level": 0.99} for m in ("hybrid", "bounded", "chi2") for f in labels
+                          for x in mags])
+    own = power[power["method"] == "bounded"].assign(mdf=1.0)
+    summary = {"onset": onset, "steps": steps, "runs": 100, "level": 0.99}
+    return {"per_step": per_step, "power": power, "summary": summary, "power_own_mdf": own}
+
+
+_CACHE: dict = {}
+
+
+def _report_figures(sc, an, width):
+    key = (sc.name, width)
+    if key not in _CACHE:
+        cap = Capture()
+        draw_figures(sc, an, _tables(sc, an), pl.Path("unused"), writer=cap, width=width)
+        frame = scenario_delay_mdf(sc, an, 20).to_frame()
+        cap.figures["mdf_delay"] = tf.figure_delay_mdf(frame, fault_units=sc.fault_units, width=width)
+        labels = [f.label for f in an.faults]
+        trade = pd.DataFrame([{"fault": f, "rho_max": r, "mdf_ratio": 1 + r, "mdf_d5_ratio": 2 - r}
+                              for f in labels for r in (0.5, 0.7, 0.9)])
+        cap.figures["tradeoff"] = tf.figure_tradeoff(trade, width=width)
+        _CACHE[key] = cap
+    return _CACHE[key]
+
+
+NAMES = ("mdf_actuator", "mdf_sensor", "separation_actuator", "separation_sensor", "fdi", "coverage_hybrid",
+         "coverage_bounded", "coverage_chi2", "power", "mdf_delay", "tradeoff")
+
+
+@pytest.mark.parametrize("width", ["double", "single"])
+@pytest.mark.parametrize("scenario", ["vehicle", "manipulator"])
+def test_every_report_figure_is_fit_for_a_journal(scenario, width, request):
+    sc = request.getfixturevalue(scenario)
+    an = request.getfixturevalue("vehicle_analysis" if scenario == "vehicle" else "manip_analysis")
+    cap = _report_figures(sc, an, width)
+    assert set(cap.figures) == set(NAMES)                   # every figure the report draws is checked
+    found = {name: problems(fig) for name, fig in cap.figures.items()}
+    assert {n: p for n, p in found.items() if p} == {}
+    for name, fig in cap.figures.items():
+        assert fig.get_size_inches()[0] == pytest.approx(pl.WIDTHS[width]), name
+
+
+@pytest.mark.parametrize("scenario", ["vehicle", "manipulator"])
+def test_every_report_figure_has_a_caption(scenario, request):
+    sc = request.getfixturevalue(scenario)
+    an = request.getfixturevalue("vehicle_analysis" if scenario == "vehicle" else "manip_analysis")
+    cap = _report_figures(sc, an, "double")
+    drawn = {n for n in cap.captions}
+    assert drawn == set(NAMES) - {"mdf_delay", "tradeoff"}
+    for name, text in cap.captions.items():
+        assert text and text.strip().endswith("."), name
+
+
+def test_shipped_scenarios_declare_units(vehicle, manipulator, vehicle_analysis, manip_analysis):
+    for sc, an in ((vehicle, vehicle_analysis), (manipulator, manip_analysis)):
+        assert sc.output_units is not None and all(sc.output_units)
+        assert set(sc.fault_units) == {f.label for f in an.faults}
+
+
+def test_the_manipulator_caption_explains_its_loop(manipulator, manip_analysis):
+    cap = _report_figures(manipulator, manip_analysis, "double")
+    assert "complex" in cap.captions["separation_actuator"] and "loop" in cap.captions["separation_actuator"]
+
+
+def test_sensor_faults_are_written_sigma_s(vehicle_analysis):
+    fig, arts = pl.figure_mdf("vehicle", vehicle_analysis, "sensor")
+    legend = " ".join(t.get_text() for t in fig.legends[0].get_texts())
+    assert r"\bar{\sigma}" in legend and r"\lambda" not in legend
+    fig, _ = pl.figure_mdf("vehicle", vehicle_analysis, "actuator")
+    assert r"\bar{\lambda}" in " ".join(t.get_text() for t in fig.legends[0].get_texts())
+
+
+def test_separation_colour_bar_counts_steps_after_the_fault(vehicle, vehicle_analysis):
+    cap = _report_figures(vehicle, vehicle_analysis, "double")
+    fig = cap.figures["separation_actuator"]
+    cbar = next(ax for ax in fig.axes if hasattr(ax, "_colorbar"))._colorbar
+    onset = vehicle.simulation.onset
+    assert cbar.norm.vmin == 1 and cbar.norm.vmax == vehicle.simulation.steps - onset
+    assert f"k - {onset}" in cbar.ax.get_ylabel()
+
+
+def test_coverage_without_alpha_draws_no_alpha_line(vehicle, vehicle_analysis):
+    per_step = _tables(vehicle, vehicle_analysis)["per_step"]
+    _, out = pl.figure_coverage("vehicle", per_step, 0.05, method="bounded")
+    assert out["healthy"]["alpha"] is None
+    assert all(d["one_minus_alpha"] is None for d in out["detection"].values())
+    _, out = pl.figure_coverage("vehicle", per_step, 0.05, method="hybrid")
+    assert out["healthy"]["alpha"] is not None
+    # The adversary's target is a vertical line, not in the rate legend; its jump is written off the scale.
+    assert np.allclose(out["target"].get_xdata(), vehicle.simulation.steps)
+    assert [t.get_text() for t in out["healthy"]["off_scale"]] == [f"worst: 0.4 at $k = {vehicle.simulation.steps}$"]
+    fig = out["axes"][0].figure
+    assert not any("target" in t.get_text() for t in fig.legends[0].get_texts())
+
+
+def test_coverage_titles_give_the_magnitude_in_mdf_units(vehicle, vehicle_analysis):
+    per_step = _tables(vehicle, vehicle_analysis)["per_step"]
+    _, out = pl.figure_coverage("vehicle", per_step, 0.05, fault_units=vehicle.fault_units)
+    f = vehicle_analysis.faults[0]
+    title = out["axes"][1].get_title(loc="left")
+    assert rf"1 \times \mathrm{{MDF}} = {f.mdf:.3g}" in title and "a.u." in title
+    assert "magnitude" not in title
+
+
+# ------------------------------------------------------------ negative controls
+def _good():
+    fig = Figure(figsize=(7.0, 3.0), layout="constrained")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1])
+    ax.set_xlabel("$r_1$ [rad]")
+    ax.set_ylabel("rate")
+    pl.dimensionless(ax.yaxis.label)
+    return fig, ax
+
+
+def test_the_checker_passes_a_good_figure():
+    assert problems(_good()[0]) == []
+
+
+@pytest.mark.parametrize("spoil, expected", [
+    (lambda fig, ax: fig.suptitle("a title"), "suptitle"),
+    (lambda fig, ax: ax.set_xlabel("$r_1$ [rad]", fontsize=6), "6 pt text"),
+    (lambda fig, ax: ax.text(0.5, 0.5, "note", fontsize=6.5), "6.5 pt text"),
+    (lambda fig, ax: ax.set_xlabel("$r_1$"), "no unit"),
+    (lambda fig, ax: ax.set_ylabel(""), "no y label"),
+    (lambda fig, ax: fig.add_subplot(2, 2, 4).set_ylabel("x [m]"), "empty axes"),
+    (lambda fig, ax: fig.set_size_inches(6.0, 3.0), "width 6"),
+    (lambda fig, ax: fig.set_size_inches(7.0, 9.5), "height 9.5"),
+    (lambda fig, ax: fig.text(1.05, 0.5, "outside"), "text outside the figure"),
+])
+def test_the_checker_fails_a_spoilt_figure(spoil, expected):
+    fig, ax = _good()
+    spoil(fig, ax)
+    assert any(p.startswith(expected) for p in problems(fig)), problems(fig)
