@@ -43,7 +43,15 @@ def _units(obj: Any):
     return getattr(model, "output_units", None), getattr(model, "fault_units", {}) or {}
 
 
-def coverage(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
+def _fault_units(res: Any) -> dict:
+    """The fault units of a validation's system (none for a bare study result)."""
+    try:
+        return _units(res)[1]
+    except SimulationError:
+        return {}
+
+
+def coverage(res: Any, ax: Any = None, *, method: str = "hybrid", width: str = "double") -> Figure:
     """Per-step false-alarm rate of healthy runs against ``alpha`` and, one
     small panel per fault, the detection rate after the fault.
 
@@ -55,6 +63,8 @@ def coverage(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
         Draw only the healthy panel on these axes.
     method : str
         The detector (``hybrid`` by default).
+    width : str
+        ``single`` (3.5 in, one column) or ``double`` (7 in, the text width).
 
     Returns
     -------
@@ -75,13 +85,13 @@ def coverage(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
         ax.legend(loc="upper right")
         return ax.figure
     fig, _ = _fig.figure_coverage(name, per_step, alpha, method=method, onset=opts.onset, level=opts.level,
-                                  runs=opts.runs)
+                                  runs=opts.runs, fault_units=_fault_units(res), width=width)
     return fig
 
 
-def power(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
+def power(res: Any, ax: Any = None, *, method: str = "hybrid", width: str = "double") -> Figure:
     """Steady detection rate at ``k = K`` against the fault magnitude (the power
-    curve; needs ``fdsim.validate(..., power=True)``).
+    curve; needs ``fdsim.validate(..., power=True)``), ``width`` ``single`` or ``double``.
 
     Examples
     --------
@@ -98,11 +108,12 @@ def power(res: Any, ax: Any = None, *, method: str = "hybrid") -> Figure:
         _fig.plot_power(pw, alpha, ax, method=method)
         return ax.figure
     fig, _ = _fig.figure_power(name, pw, alpha, runs=int(pw["runs"].iloc[0]),
-                               disturbance=str(pw["disturbance"].iloc[0]))
+                               disturbance=str(pw["disturbance"].iloc[0]), width=width)
     return fig
 
 
-def mdf(analysis: Any, ax: Any = None, *, kind: str | None = None, fault: str | None = None) -> Figure:
+def mdf(analysis: Any, ax: Any = None, *, kind: str | None = None, fault: str | None = None,
+        width: str = "double") -> Figure:
     """The MDF geometry (Figs. 1, 2, 5): the set ``R ⊕ (-R)``, each fault's
     direction and the boundary point at its MDF.
 
@@ -116,6 +127,8 @@ def mdf(analysis: Any, ax: Any = None, *, kind: str | None = None, fault: str | 
         ``actuator`` or ``sensor``: only those faults.
     fault : str, optional
         The label of the fault drawn on ``ax``.
+    width : str
+        ``single`` (3.5 in, one column) or ``double`` (7 in, the text width).
 
     Examples
     --------
@@ -130,16 +143,18 @@ def mdf(analysis: Any, ax: Any = None, *, kind: str | None = None, fault: str | 
         f = next((x for x in an.faults if fault in (None, x.label)), None)
         if f is None:
             raise KeyError(f"no fault {fault!r}")
-        _fig.plot_mdf_geometry(an, f, ax, units=out_units)
+        _fig.plot_mdf_geometry(an, f, ax, units=out_units, fault_units=fault_units)
         return ax.figure
-    fig, _ = _fig.figure_mdf(getattr(an.model, "name", ""), an, kind, units=out_units)
+    fig, _ = _fig.figure_mdf(getattr(an.model, "name", ""), an, kind, units=out_units, fault_units=fault_units,
+                             width=width)
     return fig
 
 
 def separation(analysis: Any, ax: Any = None, *, kind: str | None = None, fault: str | None = None,
-               trajectories: dict | None = None, onset: int = 10) -> Figure:
+               trajectories: dict | None = None, onset: int = 10, width: str = "double") -> Figure:
     """Healthy set ``R`` and the faulty set at the MDF (Figs. 3, 4, 6), with a
-    residual trajectory per fault when ``trajectories`` (label -> (K, n_y)) is given.
+    residual trajectory per fault when ``trajectories`` (label -> (K, n_y)) is given,
+    ``width`` ``single`` or ``double``.
 
     Examples
     --------
@@ -158,12 +173,13 @@ def separation(analysis: Any, ax: Any = None, *, kind: str | None = None, fault:
         _fig.plot_set_separation(an, f, ax, trajectory=trajectories.get(f.label), onset=onset, units=out_units)
         return ax.figure
     fig, _ = _fig.figure_separation(getattr(an.model, "name", ""), an, kind, trajectories, onset=onset,
-                                    units=out_units)
+                                    units=out_units, width=width)
     return fig
 
 
-def save(fig: Figure, folder: str | Path, name: str) -> list[Path]:
-    """Write ``fig`` as ``folder/name.png`` (300 dpi) and ``.pdf``; returns both paths.
+def save(fig: Figure, folder: str | Path, name: str, caption: str | None = None) -> list[Path]:
+    """Write ``fig`` as ``folder/name.png`` (300 dpi) and ``.pdf`` (and, given
+    ``caption``, that as ``name.txt``); returns the paths.
 
     Examples
     --------
@@ -172,4 +188,4 @@ def save(fig: Figure, folder: str | Path, name: str) -> list[Path]:
     >>> [p.suffix for p in fdsim.plot.save(fdsim.plot.mdf(an, kind="sensor"), tempfile.mkdtemp(), "mdf")]
     ['.png', '.pdf']
     """
-    return _fig.save_figure(fig, folder, name)
+    return _fig.save_figure(fig, folder, name, caption=caption)

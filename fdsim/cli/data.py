@@ -105,7 +105,7 @@ def cmd_detect(args) -> int:
     the summary and the figure, prints the summary; 1 with ``--fail-on-alarm`` after an alarm."""
     from fdsim.analysis.core import analyse_scenario
     from fdsim.model.config import _cli_float, _cli_int
-    from fdsim.report.detect_figure import figure_detection
+    from fdsim.report.detect_figure import caption_detection, figure_detection
     from fdsim.report.figures import save_figure
     from fdsim.study.io import output_dir, shown, write_json
     from fdsim.study.provenance import command_line
@@ -121,9 +121,9 @@ def cmd_detect(args) -> int:
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
                          missing=args.missing, command=command_line(), sink=writer.write)
         write_json(out / "summary.json", res.summary)
-        fig = figure_detection(res.detections, an.R,
-                               title=f"{sc.name}: the log's residuals against R", burn_in=res.summary["burn_in"])
-        save_figure(fig, out / "figures", "detect")
+        title = f"{sc.name}: the log's residuals against R"
+        fig = figure_detection(res.detections, an.R, burn_in=res.summary["burn_in"], units=sc.output_units)
+        save_figure(fig, out / "figures", "detect", caption=caption_detection(title, res.summary["burn_in"]))
         s = res.summary
         if args.json:
             print(json.dumps(s, indent=2))

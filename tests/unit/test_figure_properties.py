@@ -25,7 +25,10 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
 from fdsim.analysis.transient import scenario_delay_mdf  # noqa: E402
+from fdsim.cli.main import main  # noqa: E402
+from fdsim.errors import FdsimError  # noqa: E402
 from fdsim.report import figures as pl  # noqa: E402
+from fdsim.report.detect_figure import figure_detection  # noqa: E402
 from fdsim.report import transient_figures as tf  # noqa: E402
 from fdsim.report.pipeline import draw_figures  # noqa: E402
 
@@ -257,3 +260,45 @@ def test_the_checker_fails_a_spoilt_figure(spoil, expected):
     fig, ax = _good()
     spoil(fig, ax)
     assert any(p.startswith(expected) for p in problems(fig)), problems(fig)
+
+
+@pytest.mark.parametrize("width", ["double", "single"])
+@pytest.mark.parametrize("scenario", ["vehicle", "manipulator"])
+def test_the_detect_figure_is_fit_for_a_journal(scenario, width, request):
+    sc = request.getfixturevalue(scenario)
+    an = request.getfixturevalue("vehicle_analysis" if scenario == "vehicle" else "manip_analysis")
+    rng = np.random.default_rng(0)
+    lo, hi = an.R.interval_hull()
+    r = rng.uniform(1.5 * np.asarray(lo), 1.5 * np.asarray(hi), size=(200, 2))
+    det = pd.DataFrame({"k": np.arange(1, 201), "r1": r[:, 0], "r2": r[:, 1],
+                        "alarm": ~an.R.contains(r.T)})
+    fig = figure_detection(det, an.R, title="unused", units=sc.output_units, width=width)
+    assert problems(fig) == []
+
+
+@pytest.mark.parametrize("command", ["plot", "reproduce"])
+def test_a_bad_width_is_one_line_and_exit_2(command, capsys, tmp_path):
+    argv = [command, "vehicle"] if command == "plot" else [command, "--scenarios", "vehicle"]
+    rc = main([*argv, "--width", "double2", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1
+    assert "--width" in err and "double2" in err and "single" in err and "double" in err
+    assert not any(tmp_path.iterdir())                       # nothing was computed
+
+
+def test_a_bad_width_is_refused_by_the_library(vehicle_analysis):
+    with pytest.raises(FdsimError, match=r"^width must be one of single, double, got 'wide'$"):
+        pl.figure_mdf("vehicle", vehicle_analysis, "actuator", width="wide")
+
+
+def test_save_figure_writes_the_caption_beside_the_figure(tmp_path, vehicle_analysis):
+    fig, _ = pl.figure_mdf("vehicle", vehicle_analysis, "actuator")
+    paths = pl.save_figure(fig, tmp_path, "mdf", caption="The MDF   geometry.\nOf the vehicle.")
+    assert [p.name for p in paths] == ["mdf.png", "mdf.pdf", "mdf.txt"]
+    assert (tmp_path / "mdf.txt").read_text(encoding="utf-8") == "The MDF geometry. Of the vehicle.\n"
+    other = tmp_path / "other"
+    other.mkdir()
+    fig, _ = pl.figure_mdf("vehicle", vehicle_analysis, "actuator")
+    assert [p.name for p in pl.save_figure(fig, other, "mdf")] == ["mdf.png", "mdf.pdf"]
+    assert not (other / "mdf.txt").exists()                  # no caption, no file

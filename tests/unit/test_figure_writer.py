@@ -29,6 +29,19 @@ def test_workers_write_the_same_bytes(tmp_path, vehicle_analysis):
         assert (there / name).read_bytes() == (here / name).read_bytes(), name
 
 
+def test_workers_write_the_caption_as_save_figure_does(tmp_path, vehicle_analysis):
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    pl.save_figure(_figure(vehicle_analysis), here, "mdf", caption="The MDF geometry.")
+    with pl.FigureWriter(jobs=2) as w:
+        paths = w.save(_figure(vehicle_analysis), there, "mdf", caption="The MDF geometry.")
+        assert paths == [there / "mdf.png", there / "mdf.pdf", there / "mdf.txt"]
+    for name in ("mdf.png", "mdf.pdf", "mdf.txt"):
+        assert (there / name).read_bytes() == (here / name).read_bytes(), name
+    assert (there / "mdf.txt").read_text(encoding="utf-8") == "The MDF geometry.\n"
+
+
 def test_workers_write_another_figure_differently(tmp_path, vehicle_analysis):
     # Negative control: the byte comparison above can fail.
     with pl.FigureWriter(jobs=2) as w:
