@@ -252,7 +252,7 @@ def test_fdi_axes_mark_the_injection_step(vehicle, vehicle_traces):
                 assert line.get_xdata()[0] == tr.detection_time
             k, y = a.traces[tr.method].get_data()
             np.testing.assert_array_equal(k, np.arange(1, tr.steps + 1))
-    assert axes[-1].get_xlabel() == "$k$"
+    assert axes[-1].get_xlabel() == "step $k$"
     assert set(methods) <= {"hybrid", "bounded"}
 
 
