@@ -271,7 +271,7 @@ def test_the_detect_figure_is_fit_for_a_journal(scenario, width, request):
     lo, hi = an.R.interval_hull()
     r = rng.uniform(1.5 * np.asarray(lo), 1.5 * np.asarray(hi), size=(200, 2))
     det = pd.DataFrame({"k": np.arange(1, 201), "r1": r[:, 0], "r2": r[:, 1],
-                        "alarm": ~an.R.contains(r.T)})
+                        "alarm": ~np.asarray(an.R.contains(r), dtype=bool)})
     fig = figure_detection(det, an.R, title="unused", units=sc.output_units, width=width)
     assert problems(fig) == []
 
