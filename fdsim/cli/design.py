@@ -108,8 +108,10 @@ def cmd_design(args) -> int:
 
             tr = tradeoff(sc, rho_bounds, opts)
             write_csv(out / "tradeoff.csv", tr)
-            save_figure(figure_tradeoff(tr, title=f"{sc.name}: steady MDF against speed of detection"), out,
-                        "tradeoff")
+            save_figure(figure_tradeoff(tr), out, "tradeoff",
+                        caption=f"{sc.name}: steady MDF against speed of detection. The steady MDF (left) and the "
+                                f"MDF within 5 steps (right) of the gain designed under each bound on rho(A - LC), "
+                                f"relative to those of the scenario's gain L0.")
         seconds = time.perf_counter() - t0
         if args.json:
             print(json.dumps(res.summary() | {"seconds_total": seconds}, indent=2))

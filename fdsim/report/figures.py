@@ -707,7 +707,7 @@ def plot_power(power: pd.DataFrame, alpha: float, ax=None, *, method: str = "hyb
                 textcoords="offset points", rotation=90, ha="left", va="bottom", fontsize=7,
                 color=COLORS["direction"])
     out["one_minus_alpha"] = ax.axhline(1 - alpha, color=COLORS["alpha"], ls="--", lw=0.9,
-                                        label=rf"$1 - \alpha = {1 - alpha:g}$")
+                                        label=rf"$1 - \alpha = {1 - alpha:g}$") if _has_alpha(method) else None
     ax.set_xlabel(r"fault magnitude $f / f^*$ (hybrid MDF units)")
     dimensionless(ax.xaxis.label)
     ax.set_ylabel(r"steady detection rate " + _alarm_symbol(method, "K"))
@@ -1021,7 +1021,8 @@ def caption_power(disturbance: str | None = None, runs: int | None = None) -> st
                                   f"{runs} runs per point" if runs else ""] if x)
     return ("Power curves: the steady detection rate at k = K against the fault magnitude, one panel per method, "
             "with Clopper-Pearson error bars; the magnitude is in units of the hybrid MDF, and for the bounded-only "
-            "method in units of its own MDF; the dotted line in each panel marks the MDF of its scale"
+            "method in units of its own MDF; the dotted line in each panel marks the MDF of its scale, the dashed one "
+            "1 - alpha (not for the bounded-only method, which has no alpha)"
             + (f" ({extra})" if extra else "") + ".")
 
 

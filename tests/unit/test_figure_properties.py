@@ -302,3 +302,12 @@ def test_save_figure_writes_the_caption_beside_the_figure(tmp_path, vehicle_anal
     fig, _ = pl.figure_mdf("vehicle", vehicle_analysis, "actuator")
     assert [p.name for p in pl.save_figure(fig, other, "mdf")] == ["mdf.png", "mdf.pdf"]
     assert not (other / "mdf.txt").exists()                  # no caption, no file
+
+
+def test_each_power_panel_marks_its_own_mdf(vehicle, vehicle_analysis):
+    t = _tables(vehicle, vehicle_analysis)
+    _, arts = pl.figure_power("vehicle", t["power"], 0.05, own_mdf=t["power_own_mdf"])
+    assert arts["hybrid"]["mdf"].get_label() == "hybrid MDF"
+    assert arts["bounded"]["mdf"].get_label() == "bounded MDF"      # the middle panel: its own MDF
+    assert arts["bounded"]["one_minus_alpha"] is None                # no alpha of its own
+    assert arts["chi2"]["one_minus_alpha"] is not None
