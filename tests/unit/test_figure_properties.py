@@ -311,3 +311,21 @@ def test_each_power_panel_marks_its_own_mdf(vehicle, vehicle_analysis):
     assert arts["bounded"]["mdf"].get_label() == "bounded MDF"      # the middle panel: its own MDF
     assert arts["bounded"]["one_minus_alpha"] is None                # no alpha of its own
     assert arts["chi2"]["one_minus_alpha"] is not None
+
+
+def _delay_frame(peak):
+    d = np.arange(1, 21)
+    rows = [{"fault": f, "d": int(x), "mdf_d": s * (1 + (peak - 1) * np.exp(-(x - 1))), "steady_mdf": s,
+             "sets": "steady"} for f, s in (("f1", 0.2), ("s1", 0.3)) for x in d]
+    return pd.DataFrame(rows)
+
+
+def test_mdf_delay_axis_is_linear_unless_the_range_is_wide():
+    fig = tf.figure_delay_mdf(_delay_frame(2.0), fault_units={"f1": "N", "s1": "N"})
+    a, b = fig.axes
+    assert a.get_yscale() == "linear" and b.get_yscale() == "linear"
+    assert a.get_ylabel() == r"$\mathrm{MDF}_d$ [N]"
+    lines = [a.get_lines()[0], a.get_lines()[2]]                      # the two curves (each with its steady line)
+    assert lines[0].get_marker() != lines[1].get_marker() and lines[0].get_linestyle() != lines[1].get_linestyle()
+    fig = tf.figure_delay_mdf(_delay_frame(100.0))
+    assert fig.axes[0].get_yscale() == "log"
