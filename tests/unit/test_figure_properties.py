@@ -10,6 +10,7 @@ widths; negative controls show that it fails figures with each fault.
 """
 from __future__ import annotations
 
+import pickle
 import re
 
 import matplotlib
@@ -166,6 +167,7 @@ def test_every_report_figure_is_fit_for_a_journal(scenario, width, request):
     assert {n: p for n, p in found.items() if p} == {}
     for name, fig in cap.figures.items():
         assert fig.get_size_inches()[0] == pytest.approx(pl.WIDTHS[width]), name
+        pickle.dumps(fig)                                   # the figure workers receive them pickled
 
 
 @pytest.mark.parametrize("scenario", ["vehicle", "manipulator"])
