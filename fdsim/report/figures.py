@@ -9,7 +9,16 @@ imports it.  Two layers:
 * figure-level functions (``figure_*``) lay out one publication figure from an
   :class:`~fdsim.analysis.Analysis` and the result tables of a study.  They
   build :class:`matplotlib.figure.Figure` objects directly (no pyplot state), and
-  :func:`save_figure` writes each one as PNG (300 dpi) and PDF.
+  :func:`save_figure` writes each one as PNG (300 dpi) and PDF, with its caption
+  (``caption_*``) beside it as ``name.txt``.
+
+A figure carries no title or caption sentence of its own; it is drawn at its
+print size, one column (``width="single"``, 3.5 in) or the text width
+(``"double"``, 7 in) wide, at most :data:`MAX_HEIGHT` tall, with no text under
+:data:`MIN_FONT` points; at single width the panels are stacked, not shrunk.
+Every axis label carries a unit in brackets (from the scenario's ``[units]``)
+or is declared dimensionless (:func:`dimensionless`).  The scenario name that
+the figure-level functions take is kept for their callers; it is not drawn.
 
 Colours come from the Okabe-Ito palette, which stays distinguishable under the
 common forms of colour blindness: the healthy set ``R`` is vermillion, the
