@@ -66,5 +66,6 @@ def delay_note(table, name: str) -> str:
         v, st = float(table.mdf(lab)[D - 1]), table.steady[lab]
         parts.append(f"{lab} {v:.4g}" + (f" ({v / st:.3f} x steady)" if math.isfinite(v) and st > 0 else ""))
     return (f"MDF within d = 1..{D} steps of the onset ({table.sets} sets): [mdf_delay.csv]({name}/mdf_delay.csv), "
-            f"figure [png]({name}/figures/mdf_delay.png), [pdf]({name}/figures/mdf_delay.pdf); at d = {D}: "
+            f"figure [png]({name}/figures/mdf_delay.png), [pdf]({name}/figures/mdf_delay.pdf), "
+            f"[caption]({name}/figures/mdf_delay.txt); at d = {D}: "
             + ", ".join(parts) + ".")

@@ -867,7 +867,8 @@ def figure_fdi(scenario: str, traces: dict, *, note: str = "", window: int = 50,
                width: str = "double") -> tuple[Figure, list[list[FDIArtists]]]:
     """Fig. 7: for each fault (rows), detection and isolation (columns) against
     ``k`` for every method in ``traces[label]`` (a list of :class:`DecisionTrace`),
-    over the ``window`` steps after the onset (and a few before)."""
+    over the ``window`` steps after the onset (and a few before).  ``note`` is
+    kept for callers; it belongs in the caption and is not drawn."""
     labels = list(traces)
     if not labels:
         raise ValueError("no decision traces to draw")

@@ -354,7 +354,8 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
         parts += ["### Comparison", "", "_The comparison methods are not available in this installation._", ""]
     parts += ["### Figures", ""]
     for f in res.figures:
-        parts += [f"**{f.name}** — {f.caption} [PDF]({rel(f.pdf, report_dir)})", "",
+        parts += [f"**{f.name}** — {f.caption} [PDF]({rel(f.pdf, report_dir)}) "
+                  f"[caption]({rel(f.png.with_suffix('.txt'), report_dir)})", "",
                   f"![{f.name}]({rel(f.png, report_dir)})", ""]
     files = sorted(p for p in res.out_dir.iterdir() if p.is_file() and p.suffix in (".csv", ".json"))
     if files:

@@ -62,6 +62,8 @@ def test_report_exists_and_links_only_to_existing_files(reproduced):
         for fig in FIGURES:
             assert f"{name}/figures/{fig}.png" in links
             assert f"{name}/figures/{fig}.pdf" in links
+            assert f"{name}/figures/{fig}.txt" in links             # the caption, beside the figure
+            assert (reproduced / name / "figures" / f"{fig}.txt").read_text(encoding="utf-8").strip()
     # Every figure written is linked.
     written = {p.relative_to(reproduced).as_posix() for p in reproduced.glob("*/figures/*.*")}
     assert written <= set(links)
