@@ -134,6 +134,8 @@ def test_load_scenario_by_name_or_path():
 
 def test_scenario_units_table(tmp_path):
     text = fdsim.load_scenario("vehicle").path.read_text()
+    text = text.split("\n[units]")[0]                 # the shipped file's own table, replaced below
+    assert "[units]" not in text
     p = tmp_path / "v.toml"
     p.write_text(text + '\n[units]\noutputs = ["m", "rad"]\nfaults = { f1 = "N", s2 = "rad" }\n')
     sc = fdsim.load_scenario(p)
