@@ -23,22 +23,23 @@ def parse_delays(text) -> int:
 
 
 def write_delay_mdf(sc, analysis, out: Path, delays: int, figure: bool = True, figure_dir: Path | None = None,
-                    writer=None):
-    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf`` in ``figure_dir``,
-    default ``out``, by ``writer`` if given: a :class:`fdsim.report.figures.FigureWriter`);
-    returns the table."""
+                    writer=None, width: str = "double"):
+    """Write ``out/mdf_delay.csv`` (and ``mdf_delay.png``/``.pdf``/``.txt`` in
+    ``figure_dir``, default ``out``, ``width`` wide, by ``writer`` if given: a
+    :class:`fdsim.report.figures.FigureWriter`); returns the table."""
 
     table = scenario_delay_mdf(sc, analysis, delays)
     frame = table.to_frame()
     write_csv(Path(out) / "mdf_delay.csv", frame)
     if figure:
         from fdsim.report.figures import save_figure  # deferred: matplotlib, only when the figure is drawn
-        from fdsim.report.transient_figures import figure_delay_mdf  # deferred: matplotlib, as above
+        from fdsim.report.transient_figures import caption_delay_mdf, figure_delay_mdf  # deferred: as above
 
         fdir = Path(out) if figure_dir is None else Path(figure_dir)
         fdir.mkdir(parents=True, exist_ok=True)
+        fig = figure_delay_mdf(frame, fault_units=getattr(sc, "fault_units", None) or {}, width=width)
         save = writer.save if writer is not None else save_figure
-        save(figure_delay_mdf(frame, f"{sc.name}: MDF within d steps of the onset"), fdir, "mdf_delay")
+        save(fig, fdir, "mdf_delay", caption=caption_delay_mdf(frame, sc.name))
     return table
 
 
@@ -67,5 +68,6 @@ def delay_note(table, name: str) -> str:
         v, st = float(table.mdf(lab)[D - 1]), table.steady[lab]
         parts.append(f"{lab} {v:.4g}" + (f" ({v / st:.3f} x steady)" if math.isfinite(v) and st > 0 else ""))
     return (f"MDF within d = 1..{D} steps of the onset ({table.sets} sets): [mdf_delay.csv]({name}/mdf_delay.csv), "
-            f"figure [png]({name}/figures/mdf_delay.png), [pdf]({name}/figures/mdf_delay.pdf); at d = {D}: "
+            f"figure [png]({name}/figures/mdf_delay.png), [pdf]({name}/figures/mdf_delay.pdf), "
+            f"[caption]({name}/figures/mdf_delay.txt); at d = {D}: "
             + ", ".join(parts) + ".")

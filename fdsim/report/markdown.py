@@ -394,7 +394,8 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
         parts += ["### Comparison", "", "_The comparison methods are not available in this installation._", ""]
     parts += ["### Figures", ""]
     for f in res.figures:
-        parts += [f"**{f.name}** — {f.caption} [PDF]({rel(f.pdf, report_dir)})", "",
+        parts += [f"**{f.name}** — {f.caption} [PDF]({rel(f.pdf, report_dir)}) "
+                  f"[caption]({rel(f.png.with_suffix('.txt'), report_dir)})", "",
                   f"![{f.name}]({rel(f.png, report_dir)})", ""]
     files = sorted(p for p in res.out_dir.iterdir() if p.is_file() and p.suffix in (".csv", ".json"))
     if files:
@@ -479,7 +480,8 @@ def mission_section(results: list[ScenarioResults], report_dir: Path) -> str:
             continue
         curves, fig = r.mission
         parts += [f"### {r.scenario.name}", "",
-                  f"![mission]({rel(fig.png, report_dir)})", "", f"{fig.caption} [PDF]({rel(fig.pdf, report_dir)})",
+                  f"![mission]({rel(fig.png, report_dir)})", "", f"{fig.caption} [PDF]({rel(fig.pdf, report_dir)}), "
+                  f"[caption]({rel(fig.png.with_suffix('.txt'), report_dir)})",
                   "", f"T = 100, beta = {curves.beta:g}; {curves.runs} runs per disturbance (per adversary period "
                   f"under worst), the Gaussian bound from {curves.samples} fresh Gaussian paths:", "",
                   mission_table(curves, [f.label for f in r.analysis.faults]), ""]

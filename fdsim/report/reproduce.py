@@ -90,7 +90,8 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
 
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
-                       progress=None, command: str | None = None, isolation: str | None = None, writer=None):
+                       progress=None, command: str | None = None, isolation: str | None = None, writer=None,
+                       width: str = "double"):
     """Everything for one scenario: ``mdf.csv``, the study and the comparison
     (the files of ``fdsim run``, by the same pipeline) and the figures.
 
@@ -110,7 +111,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     iso = isolability(sc, analysis=an, warn=False)
     write_isolability(iso, out)
     log(f"{sc.name}: MDF of {len(rows)} faults -> {shown(out / 'mdf.csv')}", t0)
-    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures", writer=writer)
+    delays = write_delay_mdf(sc, an, out, max(1, cfg.steps - cfg.onset), figure_dir=out / "figures", writer=writer,
+                             width=width)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
     notes = [delay_note(delays, sc.name), *notes]
     size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
@@ -127,7 +129,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             write_csv(out / "power_own_mdf.csv", own)
             tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
-    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer)
+    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer, width=width)
     mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures) + 1} figures)", t0)
@@ -143,12 +145,13 @@ def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, write
 
     t1 = time.perf_counter()
     curves = mission_curves(sc, an, seed=cfg.seed, jobs=cfg.jobs, level=cfg.level)
-    png, pdf = (writer.save if writer is not None else save_figure)(figure_mission(curves), fig_dir, "mission")
     log(f"{sc.name}: mission-level false alarms at beta = {MISSION_BETA:g} ({time.perf_counter() - t1:.1f} s)", t0)
     caption = (f"P(any false alarm within T) against T for the per-step, Bonferroni, horizon and persistence sets "
                f"(beta = {MISSION_BETA:g}): the Gaussian bound as lines, the simulated rates under uniform and "
                f"worst as points with {cfg.level:.0%} Clopper-Pearson intervals; right: each set's MDF over "
                f"today's per-step MDF.")
+    png, pdf = (writer.save if writer is not None else save_figure)(figure_mission(curves), fig_dir, "mission",
+                                                                    caption=caption)[:2]
     return curves, FigureFile("mission", caption, png, pdf)
 
 
@@ -156,12 +159,13 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
               power_runs: int | None = None, jobs: int | None = None, scale: float = 1.0,
               progress: bool | None = None, command: str = "fdsim reproduce", alpha: float | None = None,
               confidence_set: str | None = None, design: bool = False,
-              isolation: str | None = None) -> tuple[Path, list]:
+              isolation: str | None = None, width: str = "double") -> tuple[Path, list]:
     """Reproduce every result of the scenarios (default: the shipped ones) and
     write ``REPORT.md`` into ``out``.
 
     Every scenario is loaded and validated, and the output folder checked,
-    before any work.  ``alpha`` and ``confidence_set`` override every
+    before any work.  ``width``: the figures' width, ``single`` (3.5 in) or
+    ``double`` (7 in).  ``alpha`` and ``confidence_set`` override every
     scenario's ``[analysis]``; ``isolation`` every scenario's isolation rule.  With ``design``, an observer gain is also
     designed for each scenario (:func:`fdsim.analysis.design.design_gain`, in
     ``<out>/<name>/design/``; several minutes).  Returns the report's path and
@@ -178,7 +182,9 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
 
     t0 = time.perf_counter()
 
+    from fdsim.report.figures import figure_width  # deferred: matplotlib, once the arguments are read
 
+    figure_width(width)                   # a bad width stops before any work
     changes = {}
     if alpha is not None:
         changes["alpha"] = FIELDS["alpha"][0](alpha, "alpha")
@@ -204,7 +210,7 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
             for sc in loaded:
                 results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
                                                   scale=scale, t0=t0, progress=progress, command=command,
-                                                  isolation=isolation, writer=writer))
+                                                  isolation=isolation, writer=writer, width=width))
             writer.wait()
             log(f"figures written ({sum(len(r.figures) for r in results)})", t0)
         except KeyboardInterrupt:
