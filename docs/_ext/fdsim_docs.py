@@ -169,7 +169,7 @@ MEANING = {
     "simulation.power": "whether to simulate the power curve",
     "simulation.power_runs": "runs per point of the power curve", "simulation.estimator": "plain Monte Carlo or importance sampling",
     "simulation.scheduler": "\"local\" (a local Dask cluster) or a Dask scheduler address",
-    "comparison.methods": "detectors compared with the hybrid one", "comparison.kappa": "the bounded-only method's enclosure, +-kappa sigma",
+    "comparison.methods": "detectors compared with the hybrid one", "comparison.kappa": "the bounded-only method's enclosure, +-kappa sigma", "comparison.paper_claim": "true when the paper states its comparison claim for this system (judged), else measured only",
     "reference.source": "where the published values come from", "reference.mdf": "published MDFs, `{f1 = ..., s1 = ...}`",
     "units.outputs": "one unit per output, for the figures", "units.faults": "units of the faults, `{f1 = \"...\"}`",
     "initial.E_0": "bounded part of the initial error (with simulation.init = \"given\")",

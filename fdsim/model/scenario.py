@@ -37,7 +37,7 @@ _TABLES = {
     "simulation": ("runs", "steps", "seed", "onset", "disturbance", "init", "mode", "magnitudes",
                    "u_ref", "jobs", "level", "max_runs", "magnitude", "power", "power_runs", "estimator",
                    "scheduler", "isolation"),
-    "comparison": ("methods", "kappa"),
+    "comparison": ("methods", "kappa", "paper_claim"),
     "reference": ("source", "mdf"),
     "units": ("outputs", "faults"),
     "initial": ("E_0", "mean", "covariance"),
@@ -93,6 +93,9 @@ class Scenario:
     initial: object = None
     output_units: tuple[str, ...] | None = None
     fault_units: dict[str, str] = field(default_factory=dict)
+    #: ``[comparison] paper_claim``: the paper states its comparison claim (Section 6.2)
+    #: for this system; otherwise the comparison is measured and reported, not judged.
+    paper_claim: bool = False
 
     @property
     def simulation(self) -> StudyConfig:
@@ -274,11 +277,16 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     nm = check_name(doc.get("name", name))
     ana, sim, cmp_ = (_table(doc, k) for k in ("analysis", "simulation", "comparison"))
     model = _model(doc)
+    claimed = cmp_.get("paper_claim", False)
+    if not isinstance(claimed, bool):
+        raise ScenarioError(f"comparison.paper_claim must be true or false, got {claimed!r}"[:300])
+    cmp_ = {k: v for k, v in cmp_.items() if k != "paper_claim"}
     settings = _study(sim, cmp_, truth_from_table(doc.get("truth"), model), model)
     return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
                     **_analysis(ana), config=settings,
                     faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
-                    path=path, **_units(doc, model), initial=_initial(doc, model, settings.init))
+                    path=path, **_units(doc, model), initial=_initial(doc, model, settings.init),
+                    paper_claim=claimed)
 
 
 def _initial(doc: dict, model: Model, init: str):
