@@ -25,8 +25,9 @@ detects faster" follows from the MDFs alone.  This module adds:
     The detection rate of each method interpolated (linearly in
     ``log10`` of the false-alarm rate) at a common false-alarm rate.
 
-The sweep sizes are fixed (:data:`ROC_RUNS`, independent of ``--runs``) so
-that ``fdsim reproduce`` spends seconds on it.
+The sweep sizes are fixed (:data:`FAIR_RUNS`, :data:`ROC_RUNS`,
+:data:`ROC_HEALTHY_RUNS`; a study of fewer runs uses its own size) so that
+``fdsim reproduce`` spends seconds on them at its default of 20000 runs.
 
 References
 ----------
@@ -190,8 +191,8 @@ def common_rows(sc, analysis, opts, fa_rates: dict, runs: int = FAIR_RUNS,
 def fair_table(sc, analysis, opts, comp_table: pd.DataFrame, runs: int = FAIR_RUNS) -> pd.DataFrame:
     """:func:`own_mdf_rows` then :func:`common_rows`, one table."""
     fa = {m: float(g["steady_false_alarm_rate"].iloc[0]) for m, g in comp_table.groupby("method", sort=False)}
-    parts = [own_mdf_rows(comp_table), common_rows(sc, analysis, opts, fa, runs)]
-    return pd.concat([p for p in parts if len(p)], ignore_index=True)
+    parts = [p for p in (own_mdf_rows(comp_table), common_rows(sc, analysis, opts, fa, runs)) if len(p)]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=list(FAIR_COLUMNS))
 
 
 # ---------------------------------------------------------------- ROC
@@ -319,8 +320,9 @@ def run_fair(sc, analysis, opts, comparison, false_alarm: pd.DataFrame | None = 
     disturbance model and settings); ``false_alarm``: the study's false-alarm
     table, for the chi-square rate under ``worst``."""
     opts = replace(opts, kappa=check_kappa(opts.kappa), disturbances=(comparison.disturbance,))
-    table = fair_table(sc, analysis, opts, comparison.table, fair_runs)
+    n = int(opts.runs)                    # a smaller study runs smaller sweeps (never larger than asked)
+    table = fair_table(sc, analysis, opts, comparison.table, min(n, fair_runs))
     methods = tuple(m for m in ("hybrid", "bounded", "chi2") if m in set(comparison.table["method"]))
-    roc = roc_sweep(sc, analysis, opts, roc_runs, methods)
+    roc = roc_sweep(sc, analysis, opts, min(n, roc_runs), methods, healthy_runs=min(n, ROC_HEALTHY_RUNS))
     return FairComparison(table, roc, comparison.disturbance, float(sc.alpha), float(opts.kappa), float(opts.level),
                           COMMON_FACTOR, bool(getattr(sc, "paper_claim", False)), chi2_under_worst(false_alarm))

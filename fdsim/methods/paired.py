@@ -124,6 +124,8 @@ class ComparisonResult:
     disturbance: str
     alpha: float
     claim: Claim | None = None
+    #: The fair comparison (:class:`fdsim.methods.fair.FairComparison`), when it was run.
+    fair: object = None
 
 
 def comparison_detectors(sc, analysis, opts, variants: bool = True) -> list:

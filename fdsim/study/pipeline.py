@@ -25,6 +25,7 @@ from typing import Any
 
 from fdsim.analysis.core import analyse_scenario
 from fdsim.errors import Interrupted, SimulationError, step
+from fdsim.methods.fair import run_fair
 from fdsim.methods.paired import run_comparison
 from fdsim.model.config import StudyConfig, config_from_kwargs
 from fdsim.model.scenario import Scenario, as_scenario  # noqa: F401  (re-exported)
@@ -149,6 +150,7 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
                     study = run_study(sc, an, cfg, progress=prog, client=cl)
                     if cfg.compare:
                         comparison = run_comparison(sc, an, cfg, progress=prog)
+                        comparison.fair = run_fair(sc, an, cfg, comparison, study.false_alarm)
         except KeyboardInterrupt:
             done = ", ".join(getattr(prog, "done_configs", None) or []) or "none"
             raise Interrupted(f"interrupted; completed configurations: {done}; no result file was written") from None

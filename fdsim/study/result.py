@@ -110,7 +110,7 @@ def _vs_alpha(lo: float, hi: float, alpha: float) -> str:
 #: Every file of a run's result set (Monte Carlo or importance sampling): a new
 #: run replaces the whole set, so that no file of an earlier run is left beside it.
 RUN_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv", "summary.json",
-             "comparison.csv", "comparison_per_step.csv", "power_own_mdf.csv", "false_alarm_is.csv", "miss_is.csv")
+             "comparison.csv", "comparison_per_step.csv", "fair_comparison.csv", "roc.csv", "power_own_mdf.csv", "false_alarm_is.csv", "miss_is.csv")
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,6 +238,10 @@ class Validation:
         if self.comparison is not None:
             out["comparison.csv"] = self.comparison.table
             out["comparison_per_step.csv"] = self.comparison.per_step
+            fair = getattr(self.comparison, "fair", None)
+            if fair is not None:
+                out["fair_comparison.csv"] = fair.table
+                out["roc.csv"] = fair.roc
         return out
 
     def write_into(self, folder: str | Path) -> list[Path]:
