@@ -235,6 +235,9 @@ class Claim:
     false_alarm: dict = field(default_factory=dict)
     own_mdf: tuple = ()
     isolation_rule: str = "swept"     # the isolation rule of both detectors
+    #: The paper states the claim for this system (``[comparison] paper_claim``; Section 6.2
+    #: states it for Case II, the vehicle).  Otherwise the parts are measured, not judged.
+    claimed: bool = True
 
     @property
     def parts(self) -> tuple[ClaimPart, ...]:
@@ -254,7 +257,8 @@ class Claim:
     def as_dict(self) -> dict:
         """JSON-ready form: the verdicts, every check and the rendered text."""
         return {"scenario": self.scenario, "disturbance": self.disturbance, "kappa": self.kappa,
-                "alpha": self.alpha, "level": self.level, "verdict": self.verdict.value,
+                "alpha": self.alpha, "level": self.level, "claimed_by_paper": self.claimed,
+                "verdict": self.verdict.value,
                 "parts": {p.name: p.as_dict() for p in self.parts},
                 "false_alarm": {m: c.as_dict() for m, c in self.false_alarm.items()},
                 "own_mdf": [dict(o) for o in self.own_mdf], "statement": render_claim(self)}
@@ -303,13 +307,14 @@ def _own_mdf(df: pd.DataFrame) -> tuple[dict, ...]:
 
 def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm: dict | None = None,
                 scenario: str = "", level: float = 0.99, disturbance: str = "",
-                mdf_rtol: float = MRPI_RTOL, isolation: str = "swept") -> Claim:
+                mdf_rtol: float = MRPI_RTOL, isolation: str = "swept", claimed: bool = True) -> Claim:
     """The claim of Section 6.2 from the comparison table ``df`` (the columns
     of :data:`fdsim.methods.paired.COLUMNS`) and the two analyses.
 
     ``false_alarm``: method -> :class:`~fdsim.stats.RateCheck` of its steady
     false-alarm rate against alpha (otherwise taken from the table's columns).
     ``isolation``: the isolation rule the detectors used (it words the explanation).
+    ``claimed``: whether the paper states the claim for this system (it words the verdicts).
     """
     bo = {f.label: f.mdf for f in analysis_bounded.faults}
     mdf = combine_part("mdf", [check_mdf(f.label, f.mdf, bo.get(f.label, math.nan), mdf_rtol)
@@ -326,7 +331,7 @@ def paper_claim(df: pd.DataFrame, analysis_hybrid, analysis_bounded, false_alarm
             runs = int(r["runs"])
             fa[m] = check_rate(int(round(float(r["steady_false_alarm_rate"]) * runs)), runs, alpha, level)
     return Claim(scenario, disturbance, float(analysis_bounded.kappa), alpha, float(level), mdf, det, iso, fa,
-                 _own_mdf(df), isolation)
+                 _own_mdf(df), isolation, bool(claimed))
 
 
 # ------------------------------------------------------------------- words
@@ -381,6 +386,10 @@ def render_claim(claim: Claim) -> str:
     dist = f", disturbance {claim.disturbance}" if claim.disturbance else ""
     lines = [f"Paper claim (Section 6.2){on}, part by part (kappa = {claim.kappa:g}, alpha = {claim.alpha:g}{dist}; "
              f"paired sign tests at joint level {claim.level:g} per part):"]
+    if not claim.claimed:
+        lines[0] = (f"Paper claim (Section 6.2){on}: {NOT_CLAIMED} (it is stated for Case II, the vehicle); "
+                    f"measured part by part all the same (kappa = {claim.kappa:g}, alpha = {claim.alpha:g}{dist}; "
+                    f"paired sign tests at joint level {claim.level:g} per part):")
     lines += [f"  {render_part(claim, p)}" for p in claim.parts]
     if claim.own_mdf:
         lines.append("  each method at its own MDF (unpaired, not judged): mean detection delay hybrid vs "
@@ -397,4 +406,9 @@ def claim_summary(claim: Claim | None) -> str:
     """One line for overview tables: each part's verdict."""
     if claim is None:
         return "-"
-    return "; ".join(f"{PART_TITLES[p.name]} {p.verdict.value}" for p in claim.parts)
+    parts = "; ".join(f"{PART_TITLES[p.name]} {p.verdict.value}" for p in claim.parts)
+    return parts if claim.claimed else f"{NOT_CLAIMED} (measured: {parts})"
+
+
+#: How a claim the paper does not make for a system is worded.
+NOT_CLAIMED = "not claimed by the paper"

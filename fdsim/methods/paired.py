@@ -252,7 +252,8 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
     fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}
     res.claim = paper_claim(table, analysis, bnd, false_alarm=fa_checks, scenario=sc.name, level=level,
-                            disturbance=dist, isolation=opts.isolation)
+                            disturbance=dist, isolation=opts.isolation,
+                            claimed=bool(getattr(sc, "paper_claim", False)))
     return res
 
 

@@ -107,6 +107,9 @@ def _claim_lines(comparison: Any) -> list[str]:
     parts = getattr(claim, "parts", None)
     if parts is not None and not isinstance(claim, dict):
         # the parts are verdict rows already (fdsim.study.result.verdict_table); here the whole claim
+        if not getattr(claim, "claimed", True):
+            return [f"{'not claimed':<13} the paper's comparison claim: not claimed by the paper for this system; "
+                    f"measured {str(getattr(claim.verdict, 'value', claim.verdict))} (comparison.csv; --verbose)"]
         return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<13} the paper's comparison claim, all parts "
                 f"(comparison.csv; --verbose)"]
     if isinstance(claim, dict) and "holds" in claim:

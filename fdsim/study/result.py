@@ -69,11 +69,14 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
         if word not in ("not judged", ""):
             rows.append(_rate_row("miss <= alpha at the MDF", det, i, study.alpha, word))
     claim = getattr(comparison, "claim", None)
+    claimed = bool(getattr(claim, "claimed", True))
     for p in getattr(claim, "parts", None) or []:
-        rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":
-                     getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
-                     "ci_high": math.nan, "level": level, "bound": math.nan,
-                     "verdict": _verdict_word(p.verdict), "runs_to_decide": None})
+        # A part the paper does not claim for this system is measured, not judged.
+        word = _verdict_word(p.verdict)
+        rows.append({"check": f"comparison: {p.name}" + ("" if claimed else f" (measured {word})"), "method": "",
+                     "disturbance": getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan,
+                     "ci_low": math.nan, "ci_high": math.nan, "level": level, "bound": math.nan,
+                     "verdict": word if claimed else "not claimed", "runs_to_decide": None})
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
