@@ -15,6 +15,7 @@ from pathlib import Path
 
 from fdsim._format import number, percent
 from fdsim.methods.claim import claim_summary, render_claim
+from fdsim.report.fair_markdown import fair_headline, fair_section
 from fdsim.stats import combine, interval_level, interval_words
 from fdsim.study.io import atomic_write_text
 from fdsim.study.provenance import file_sha256, provenance, system_sha256
@@ -319,6 +320,8 @@ def shows_paragraph(res: ScenarioResults) -> str:
         if ratios:
             out.append(f"The hybrid MDFs are {_span(ratios)} times the bounded-only ones.")
         out.append(f"Paper claim (Section 6.2), part by part: {claim_summary(c)}.")
+        if fair_headline(res):
+            out.append(fair_headline(res))
     ratios = [r["ratio"] for r in res.mdf_rows if r.get("ratio") is not None]
     if ratios:
         out.append(f"The computed MDFs are {_span(ratios)} times those of {sc.reference_source or 'the reference'}, "
@@ -347,6 +350,7 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
         t1c, t2c = comparison_tables(comp, st.options.methods)
         parts += ["### Comparison with the bounded-only method (Fig. 8 style)", "", t1c, "", t2c, "",
                   "```", render_claim(comp.claim) if comp.claim is not None else "", "```", ""]
+        parts += fair_section(res, rel(res.out_dir / "roc.csv", report_dir))
         if any(m not in st.options.methods for m in dict.fromkeys(comp.table["method"])):
             parts += ["The chi-square variants (Kalman gain, Gaussian terms only) are in "
                       f"[comparison.csv]({rel(res.out_dir / 'comparison.csv', report_dir)}).", ""]

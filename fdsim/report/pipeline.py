@@ -203,6 +203,22 @@ def check_mdf_file(path: Path, analysis) -> None:
 
 
 # ------------------------------------------------------------ figures
+def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None) -> list[FigureFile]:
+    """The figures of the fair comparison (:mod:`fdsim.report.comparison_figures`)
+    of one scenario, written as :func:`draw_figures` writes its own."""
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
+    from fdsim.report.comparison_figures import draw_comparison_figures  # deferred: matplotlib, as above
+
+    written: list[FigureFile] = []
+
+    def save(fig, name, caption):
+        png, pdf = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name)
+        written.append(FigureFile(name, caption, png, pdf))
+
+    draw_comparison_figures(sc, analysis, comparison, fig_dir, save)
+    return written
+
+
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
                  disturbance: str = "uniform", seed: int | None = None, writer=None) -> list[FigureFile]:
     """Draw and write every figure of one scenario; returns what was written.

@@ -27,7 +27,7 @@ from fdsim.model.shipped import resolve_scenario, shipped_scenarios
 from fdsim.report.delays import delay_note, write_delay_mdf
 from fdsim.report.design import write_design
 from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
-from fdsim.report.pipeline import available_methods, draw_figures, own_mdf_power
+from fdsim.report.pipeline import available_methods, draw_fair_figures, draw_figures, own_mdf_power
 from fdsim.report.tables import write_mdf
 from fdsim.simulation.engine import DISTURBANCES
 from fdsim.study.io import result_sets, shown, write_csv
@@ -125,6 +125,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
             tables["power_own_mdf"] = own
     log(f"{sc.name}: figures", t0)
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer)
+    if res.comparison is not None:
+        figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures)} figures)", t0)
     return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes))

@@ -1,0 +1,164 @@
+"""Figures of the fair comparison (Section 6.2, Fig. 8): the healthy sets ``R``
+and ``R_b`` overlaid, the MDF and detection delay of each method per fault,
+and the detection rate against the false-alarm rate of each method
+(:mod:`fdsim.methods.fair`).  Plotting only; the numbers come from the tables."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from fdsim.report.figures import METHOD_COLORS, WIDTH, plot_zonotope, projector
+
+_NAMES = {"hybrid": "hybrid", "bounded": "bounded-only", "chi2": r"$\chi^2$"}
+_BASIS_STYLE = {"half_hybrid_mdf": "-", "hybrid_mdf": "--"}
+_BASIS_NAME = {"half_hybrid_mdf": "0.5 x hybrid MDF", "hybrid_mdf": "1 x hybrid MDF"}
+FONT = 7.5                      # every text >= 7 pt
+
+
+def _unit(units, j: int) -> str:
+    u = units[j] if units is not None and j < len(units) else ""
+    return f" [{u}]" if u else " [output units]"
+
+
+def _pairs(n_y: int) -> list[tuple[int, int]]:
+    """The planes shown: (1, 2) in the plane, else consecutive output pairs (at most 3)."""
+    if n_y == 2:
+        return [(0, 1)]
+    return [(i, i + 1) for i in range(min(3, n_y - 1))]
+
+
+def figure_sets(analysis, bounded, units=None) -> Figure:
+    """``R = R_z + R_g`` (18a) of the hybrid method over the bounded-only ``R_b``,
+    with ``R_z`` (8) inside; 2-D projections when ``n_y > 2``."""
+    pairs = _pairs(analysis.R.dim)
+    fig = Figure(figsize=(WIDTH, 3.0 if len(pairs) == 1 else 2.6), layout="constrained")
+    axes = fig.subplots(1, len(pairs), squeeze=False)[0]
+    for ax, pair in zip(axes, pairs):
+        P = projector(analysis.R.dim, pair)
+        plot_zonotope(P @ bounded.R, ax, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
+        plot_zonotope(P @ analysis.R, ax, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
+        plot_zonotope(P @ analysis.R_z, ax, color="#555555", alpha=0.0, zorder=3, linestyle=":")
+        ax.autoscale_view()
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"$r_{pair[0] + 1}$" + _unit(units, pair[0]), fontsize=FONT)
+        ax.set_ylabel(f"$r_{pair[1] + 1}$" + _unit(units, pair[1]), fontsize=FONT)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, linewidth=0.4, alpha=0.35)
+    handles = [Patch(facecolor=METHOD_COLORS["bounded"], alpha=0.4, edgecolor=METHOD_COLORS["bounded"],
+                     label=rf"bounded-only $\mathbf{{R}}_b$ ($\kappa$ = {bounded.kappa:g})"),
+               Patch(facecolor=METHOD_COLORS["hybrid"], alpha=0.5, edgecolor=METHOD_COLORS["hybrid"],
+                     label=rf"hybrid $\mathbf{{R}} = \mathbf{{R}}_z \oplus \mathbf{{R}}_g$ ($\alpha$ = {analysis.alpha:g})"),
+               Line2D([], [], color="#555555", linestyle=":", label=r"bounded part $\mathbf{R}_z$")]
+    axes[-1].legend(handles=handles, fontsize=FONT, loc="best")
+    return fig
+
+
+def figure_mdf_delay(fair_table, faults) -> Figure:
+    """Fig. 8 style: each fault's MDF per set-based method (log scale) and the
+    mean detection delay of each method at its own MDF (chi-square at the hybrid MDF)."""
+    t = fair_table[fair_table["magnitude_basis"] != "common"]
+    labels = [f.label for f in faults]
+    fig = Figure(figsize=(WIDTH, 2.8), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    x = np.arange(len(labels))
+    methods = [m for m in ("hybrid", "bounded", "chi2") if m in set(t["method"])]
+    w = 0.8 / max(len(methods), 1)
+    for j, m in enumerate(methods):
+        g = t[t["method"] == m].set_index("fault")
+        off = (j - (len(methods) - 1) / 2) * w
+        if m != "chi2":
+            mdf = [float(g.loc[lab, "method_mdf"]) if lab in g.index else math.nan for lab in labels]
+            ax1.bar(x + off, mdf, w, color=METHOD_COLORS[m], label=_NAMES[m])
+        d = [float(g.loc[lab, "mean_detection_delay"]) if lab in g.index else math.nan for lab in labels]
+        ax2.bar(x + off, d, w, color=METHOD_COLORS[m],
+                label=_NAMES[m] + (" (at the hybrid MDF)" if m == "chi2" else " (at its own MDF)"))
+    ax1.set_yscale("log")
+    ax1.set_ylabel("MDF [fault units]", fontsize=FONT)
+    ax2.set_ylabel("mean detection delay [steps]", fontsize=FONT)
+    for ax in (ax1, ax2):
+        ax.set_xticks(x)
+        ax.set_xticklabels(labels, fontsize=7)
+        ax.set_xlabel("fault", fontsize=FONT)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, axis="y", linewidth=0.4, alpha=0.35)
+        ax.legend(fontsize=7, loc="best")
+    return fig
+
+
+def figure_roc(roc, faults, alpha: float) -> Figure:
+    """Detection rate at k = K against the steady false-alarm rate (log axis) of
+    every threshold, one curve per method, one panel per fault: solid at 0.5 x
+    the hybrid MDF, dashed at 1 x; the nominal threshold of each method marked.
+    Points with no false alarm in the healthy runs cannot sit on a log axis and
+    are left out."""
+    labels = [f.label for f in faults if f.label in set(roc["fault"])]
+    n = len(labels)
+    ncols = 2 if n in (2, 4) else min(3, n)
+    nrows = max(1, math.ceil(n / ncols))
+    fig = Figure(figsize=(WIDTH, 2.2 * nrows + 0.5), layout="constrained")
+    axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    for ax in axes[n:]:
+        fig.delaxes(ax)
+    lo = 0.5 / max(int(roc["healthy_runs"].max()), 1)
+    for ax, lab in zip(axes, labels):
+        g = roc[roc["fault"] == lab]
+        for (m, basis), c in g.groupby(["method", "magnitude_basis"], sort=False):
+            if basis not in _BASIS_STYLE:
+                continue
+            c = c[c["false_alarm_rate"] > 0].sort_values("false_alarm_rate")
+            ax.plot(c["false_alarm_rate"], c["detection_rate"], _BASIS_STYLE[basis], color=METHOD_COLORS[m],
+                    marker=".", markersize=3, linewidth=1.0)
+            nom = c[c["nominal"]]
+            ax.plot(nom["false_alarm_rate"], nom["detection_rate"], "o", color=METHOD_COLORS[m], markersize=4.5,
+                    markerfacecolor="white")
+        ax.axvline(alpha, color="#555555", linewidth=0.6, linestyle=":")
+        ax.set_xscale("log")
+        ax.set_xlim(lo, 1.0)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_title(lab, fontsize=FONT)
+        ax.set_xlabel("false-alarm rate at k = K [per step]", fontsize=FONT)
+        ax.set_ylabel("detection rate at k = K", fontsize=FONT)
+        ax.tick_params(labelsize=7)
+        ax.grid(True, linewidth=0.4, alpha=0.35)
+    handles = [Line2D([], [], color=METHOD_COLORS[m], label=_NAMES[m]) for m in ("hybrid", "bounded", "chi2")
+               if m in set(roc["method"])]
+    handles += [Line2D([], [], color="black", linestyle=s, label=_BASIS_NAME[b]) for b, s in _BASIS_STYLE.items()]
+    handles += [Line2D([], [], color="black", marker="o", markerfacecolor="white", linestyle="none",
+                       label="nominal threshold"),
+                Line2D([], [], color="#555555", linestyle=":", label=rf"$\alpha$ = {alpha:g}")]
+    axes[0].legend(handles=handles, fontsize=7, loc="lower right")
+    return fig
+
+
+def draw_comparison_figures(sc, analysis, comparison, fig_dir, save) -> list:
+    """Draw the three figures of the fair comparison; ``save(fig, name, caption)``
+    writes one (the callback of :func:`fdsim.report.pipeline.draw_figures`'s
+    kind).  Returns the names drawn."""
+    fair = getattr(comparison, "fair", None)
+    if comparison is None or fair is None:
+        return []
+    units = getattr(sc, "output_units", None)
+    proj = " (2-D projections)" if analysis.R.dim > 2 else ""
+    done = []
+    save(figure_sets(analysis, comparison.bounded, units), "sets_hybrid_bounded",
+         f"The hybrid healthy set R = R_z + R_g over the bounded-only R_b (kappa = {comparison.bounded.kappa:g}), "
+         f"with R_z dotted{proj}: R_b encloses every Gaussian input in its +-kappa sigma box, which is why its "
+         f"MDFs are larger.")
+    done.append("sets_hybrid_bounded")
+    if len(fair.table):
+        save(figure_mdf_delay(fair.table, analysis.faults), "mdf_delay_by_method",
+             "Fig. 8 style: each fault's MDF per set-based method (log scale), and the mean detection delay of "
+             "each method with the fault at its own MDF (the chi-square test, which has no MDF, at the hybrid MDF).")
+        done.append("mdf_delay_by_method")
+    if len(fair.roc):
+        save(figure_roc(fair.roc, analysis.faults, fair.alpha), "roc",
+             f"Detection rate against false-alarm rate at k = K as each threshold is swept (hybrid alpha, "
+             f"bounded-only kappa, chi-square alpha; common random numbers, `{fair.disturbance}` disturbances), "
+             f"with each fault at 0.5 x (solid) and 1 x (dashed) its hybrid MDF; open circles: nominal thresholds; "
+             f"points without a false alarm are not drawn.")
+        done.append("roc")
+    return done
