@@ -24,36 +24,50 @@ def _unit(units, j: int) -> str:
     return f" [{u}]" if u else " [output units]"
 
 
-def _pairs(n_y: int) -> list[tuple[int, int]]:
-    """The planes shown: (1, 2) in the plane, else consecutive output pairs (at most 3)."""
-    if n_y == 2:
-        return [(0, 1)]
-    return [(i, i + 1) for i in range(min(3, n_y - 1))]
-
-
 def figure_sets(analysis, bounded, units=None) -> Figure:
-    """``R = R_z + R_g`` (18a) of the hybrid method over the bounded-only ``R_b``,
-    with ``R_z`` (8) inside; 2-D projections when ``n_y > 2``."""
-    pairs = _pairs(analysis.R.dim)
-    fig = Figure(figsize=(WIDTH, 3.0 if len(pairs) == 1 else 2.6), layout="constrained")
-    axes = fig.subplots(1, len(pairs), squeeze=False)[0]
-    for ax, pair in zip(axes, pairs):
-        P = projector(analysis.R.dim, pair)
-        plot_zonotope(P @ bounded.R, ax, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
-        plot_zonotope(P @ analysis.R, ax, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
-        plot_zonotope(P @ analysis.R_z, ax, color="#555555", alpha=0.0, zorder=3, linestyle=":")
+    """Left: ``R = R_z + R_g`` (18a) of the hybrid method over the bounded-only
+    ``R_b``, with ``R_z`` (8) dotted.  Right: the difference sets
+    ``R + (-R)`` and ``R_b + (-R_b)`` with each fault's boundary points
+    ``lambda_i f_i*`` (filled) and ``lambda_i f_i,b*`` (open): the MDF is where the
+    fault's shift leaves the difference set (Theorem 5.3).  2-D projections
+    onto (r1, r2) when ``n_y > 2``."""
+    n_y = analysis.R.dim
+    pair = (0, 1)
+    P = projector(n_y, pair)
+    fig = Figure(figsize=(WIDTH, 3.3), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
+    plot_zonotope(P @ bounded.R, ax1, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
+    plot_zonotope(P @ analysis.R, ax1, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
+    plot_zonotope(P @ analysis.R_z, ax1, color="#555555", alpha=0.0, zorder=3, linestyle=":")
+    plot_zonotope(P @ (bounded.R + (-bounded.R)), ax2, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
+    plot_zonotope(P @ (analysis.R + (-analysis.R)), ax2, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
+    bo = {f.label: f for f in bounded.faults}
+    for f in analysis.faults:
+        if not (math.isfinite(f.mdf) and f.label in bo and math.isfinite(bo[f.label].mdf)):
+            continue
+        h, b = P @ (f.direction * f.mdf), P @ (bo[f.label].direction * bo[f.label].mdf)
+        ax2.plot([0, b[0]], [0, b[1]], color="#555555", linewidth=0.5, zorder=3)
+        ax2.plot(*h, "o", color=METHOD_COLORS["hybrid"], markersize=4, zorder=4)
+        ax2.plot(*b, "o", color=METHOD_COLORS["bounded"], markerfacecolor="white", markersize=4, zorder=4)
+        ax2.annotate(f.label, b, textcoords="offset points", xytext=(3, 3), fontsize=7)
+    note = " (projection)" if n_y > 2 else ""
+    for ax, what in ((ax1, "r"), (ax2, r"\Delta r")):
         ax.autoscale_view()
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel(f"$r_{pair[0] + 1}$" + _unit(units, pair[0]), fontsize=FONT)
-        ax.set_ylabel(f"$r_{pair[1] + 1}$" + _unit(units, pair[1]), fontsize=FONT)
+        ax.set_xlabel(f"${what}_{pair[0] + 1}$" + _unit(units, pair[0]) + note, fontsize=FONT)
+        ax.set_ylabel(f"${what}_{pair[1] + 1}$" + _unit(units, pair[1]), fontsize=FONT)
         ax.tick_params(labelsize=7)
         ax.grid(True, linewidth=0.4, alpha=0.35)
     handles = [Patch(facecolor=METHOD_COLORS["bounded"], alpha=0.4, edgecolor=METHOD_COLORS["bounded"],
-                     label=rf"bounded-only $\mathbf{{R}}_b$ ($\kappa$ = {bounded.kappa:g})"),
+                     label=rf"bounded-only $\mathbf{{R}}_b$ ($\kappa$ = {bounded.kappa:g}) and $\mathbf{{R}}_b \oplus (-\mathbf{{R}}_b)$"),
                Patch(facecolor=METHOD_COLORS["hybrid"], alpha=0.5, edgecolor=METHOD_COLORS["hybrid"],
-                     label=rf"hybrid $\mathbf{{R}} = \mathbf{{R}}_z \oplus \mathbf{{R}}_g$ ($\alpha$ = {analysis.alpha:g})"),
-               Line2D([], [], color="#555555", linestyle=":", label=r"bounded part $\mathbf{R}_z$")]
-    axes[-1].legend(handles=handles, fontsize=FONT, loc="best")
+                     label=rf"hybrid $\mathbf{{R}} = \mathbf{{R}}_z \oplus \mathbf{{R}}_g$ ($\alpha$ = {analysis.alpha:g}) and $\mathbf{{R}} \oplus (-\mathbf{{R}})$"),
+               Line2D([], [], color="#555555", linestyle=":", label=r"bounded part $\mathbf{R}_z$"),
+               Line2D([], [], color=METHOD_COLORS["hybrid"], marker="o", linestyle="none",
+                      label=r"$\lambda_i f_i^*$ (hybrid MDF)"),
+               Line2D([], [], color=METHOD_COLORS["bounded"], marker="o", markerfacecolor="white", linestyle="none",
+                      label=r"$\lambda_i f_{i,b}^*$ (bounded-only MDF)")]
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=2)
     return fig
 
 
@@ -85,7 +99,7 @@ def figure_mdf_delay(fair_table, faults) -> Figure:
         ax.set_xlabel("fault", fontsize=FONT)
         ax.tick_params(labelsize=7)
         ax.grid(True, axis="y", linewidth=0.4, alpha=0.35)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(methods), frameon=False)
     return fig
 
 
@@ -109,7 +123,8 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
         for (m, basis), c in g.groupby(["method", "magnitude_basis"], sort=False):
             if basis not in _BASIS_STYLE:
                 continue
-            c = c[c["false_alarm_rate"] > 0].sort_values("false_alarm_rate")
+            # in the order of the threshold, from the strictest to the loosest
+            c = c[c["false_alarm_rate"] > 0].sort_values("value", ascending=m != "bounded")
             ax.plot(c["false_alarm_rate"], c["detection_rate"], _BASIS_STYLE[basis], color=METHOD_COLORS[m],
                     marker=".", markersize=3, linewidth=1.0)
             nom = c[c["nominal"]]
@@ -130,7 +145,7 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
     handles += [Line2D([], [], color="black", marker="o", markerfacecolor="white", linestyle="none",
                        label="nominal threshold"),
                 Line2D([], [], color="#555555", linestyle=":", label=rf"$\alpha$ = {alpha:g}")]
-    axes[0].legend(handles=handles, fontsize=7, loc="lower right")
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=len(handles))
     return fig
 
 
@@ -145,9 +160,10 @@ def draw_comparison_figures(sc, analysis, comparison, fig_dir, save) -> list:
     proj = " (2-D projections)" if analysis.R.dim > 2 else ""
     done = []
     save(figure_sets(analysis, comparison.bounded, units), "sets_hybrid_bounded",
-         f"The hybrid healthy set R = R_z + R_g over the bounded-only R_b (kappa = {comparison.bounded.kappa:g}), "
-         f"with R_z dotted{proj}: R_b encloses every Gaussian input in its +-kappa sigma box, which is why its "
-         f"MDFs are larger.")
+         f"Left: the hybrid healthy set R = R_z + R_g over the bounded-only R_b (kappa = "
+         f"{comparison.bounded.kappa:g}), R_z dotted; right: R + (-R) over R_b + (-R_b) with each fault's "
+         f"boundary point at the hybrid (filled) and the bounded-only (open) MDF{proj}. R_b encloses every "
+         f"Gaussian input in its +-kappa sigma box, so its difference set, and each MDF, is larger.")
     done.append("sets_hybrid_bounded")
     if len(fair.table):
         save(figure_mdf_delay(fair.table, analysis.faults), "mdf_delay_by_method",
