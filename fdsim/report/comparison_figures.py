@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import NullFormatter
 
 from fdsim.report.figures import METHOD_COLORS, WIDTH, plot_zonotope, projector
 
@@ -89,17 +90,22 @@ def figure_mdf_delay(fair_table, faults) -> Figure:
             ax1.bar(x + off, mdf, w, color=METHOD_COLORS[m], label=_NAMES[m])
         d = [float(g.loc[lab, "mean_detection_delay"]) if lab in g.index else math.nan for lab in labels]
         ax2.bar(x + off, d, w, color=METHOD_COLORS[m],
-                label=_NAMES[m] + (" (at the hybrid MDF)" if m == "chi2" else " (at its own MDF)"))
-    ax1.set_yscale("log")
+                label=_NAMES[m] + (" (no MDF: at the hybrid MDF)" if m == "chi2" else ""))
+    vals = t.loc[t["method"] != "chi2", "method_mdf"].astype(float)
+    vals = vals[np.isfinite(vals) & (vals > 0)]
+    if len(vals) and vals.max() / vals.min() > 20:
+        ax1.set_yscale("log")
+        ax1.yaxis.set_minor_formatter(NullFormatter())
     ax1.set_ylabel("MDF [fault units]", fontsize=FONT)
-    ax2.set_ylabel("mean detection delay [steps]", fontsize=FONT)
+    ax2.set_ylabel("mean detection delay at own MDF [steps]", fontsize=FONT)
     for ax in (ax1, ax2):
         ax.set_xticks(x)
         ax.set_xticklabels(labels, fontsize=7)
         ax.set_xlabel("fault", fontsize=FONT)
         ax.tick_params(labelsize=7)
         ax.grid(True, axis="y", linewidth=0.4, alpha=0.35)
-        ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(methods), frameon=False)
+    handles, names = ax2.get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=7, loc="outside lower center", ncol=len(names))
     return fig
 
 
