@@ -273,30 +273,38 @@ def monotone(curve: pd.DataFrame, column: str, increasing_in_fa: bool = True) ->
     return bool(all(hi[j] >= np.max(lo[:j + 1]) for j in range(len(c))))
 
 
+#: A common false-alarm rate at which :func:`matched_table` always reads the curves.
+MATCHED_RATE = 0.01
+
+
 def matched_table(roc: pd.DataFrame, rates=None) -> pd.DataFrame:
     """Detection rate of each method at each common false-alarm rate in
-    ``rates`` (default: the hybrid's measured nominal rate and alpha), by
-    linear interpolation in ``log10`` of the false-alarm rate along the curve;
-    NaN outside a curve's measured range (false-alarm rates of 0 are left out)."""
+    ``rates`` (default: the hybrid's measured nominal rate, :data:`MATCHED_RATE`
+    and alpha), by linear interpolation in ``log10`` of the false-alarm rate
+    along the curve; where thresholds tie at one false-alarm rate, the best
+    detection rate among them.  NaN outside a curve's measured range (false-alarm
+    rates of 0 are left out: they have no logarithm)."""
+    cols = ["fault", "magnitude_basis", "false_alarm_rate", "method", "detection_rate"]
     if not len(roc):
-        return pd.DataFrame(columns=["fault", "magnitude_basis", "false_alarm_rate", "method", "detection_rate"])
+        return pd.DataFrame(columns=cols)
     if rates is None:
         h = roc[(roc["method"] == "hybrid") & roc["nominal"]]
-        alpha = float(roc[roc["method"] == "chi2"]["value"][roc["nominal"]].iloc[0]) if (
-            (roc["method"] == "chi2") & roc["nominal"]).any() else math.nan
-        rates = sorted({float(h["false_alarm_rate"].iloc[0])} | ({alpha} if math.isfinite(alpha) else set())) \
-            if len(h) else [alpha]
+        alpha = roc.loc[(roc["method"] == "chi2") & roc["nominal"], "value"]
+        rates = {MATCHED_RATE} | {float(v) for v in alpha.iloc[:1]}
+        if len(h) and float(h["false_alarm_rate"].iloc[0]) > 0:
+            rates.add(float(h["false_alarm_rate"].iloc[0]))
+        rates = sorted(rates)
     rows = []
     for (fault, basis), g in roc.groupby(["fault", "magnitude_basis"], sort=False):
         for target in rates:
             for m, c in g.groupby("method", sort=False):
-                c = c[c["false_alarm_rate"] > 0].sort_values("false_alarm_rate")
-                x, y = np.log10(c["false_alarm_rate"].to_numpy()), c["detection_rate"].to_numpy()
+                c = c[c["false_alarm_rate"] > 0].groupby("false_alarm_rate")["detection_rate"].max()
+                x, y = np.log10(c.index.to_numpy(dtype=float)), c.to_numpy(dtype=float)
                 t = math.log10(target) if target > 0 else -math.inf
                 v = float(np.interp(t, x, y)) if len(x) and x[0] <= t <= x[-1] else math.nan
                 rows.append({"fault": fault, "magnitude_basis": basis, "false_alarm_rate": float(target),
                              "method": m, "detection_rate": v})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=cols)
 
 
 # -------------------------------------------------------------- entry

@@ -49,24 +49,25 @@ def own_mdf_table(fair) -> str:
 
 
 def matched_rows(fair, bases=("half_hybrid_mdf", "hybrid_mdf")) -> list[dict]:
-    """One row per fault, magnitude and common false-alarm rate: each method's interpolated detection rate."""
+    """One row per fault and common false-alarm rate: each method's interpolated
+    detection rate with the fault at each magnitude of ``bases``."""
     m = fair.matched()
+    m = m[m["magnitude_basis"].isin(bases)]
     rows = []
-    for (fault, basis, rate), g in m.groupby(["fault", "magnitude_basis", "false_alarm_rate"], sort=False):
-        if basis not in bases:
-            continue
-        row = {"fault": fault, "at": _BASIS[basis], "fa": _num(rate, 3)}
+    for (fault, rate), g in m.groupby(["fault", "false_alarm_rate"], sort=False):
+        row = {"fault": fault, "fa": _num(rate, 3)}
         for _, r in g.iterrows():
-            row[r["method"]] = _num(r["detection_rate"], 3)
+            row[f"{r['method']}@{r['magnitude_basis']}"] = _num(r["detection_rate"], 3)
         rows.append(row)
     return rows
 
 
-def matched_table(fair) -> str:
+def matched_table(fair, bases=("half_hybrid_mdf", "hybrid_mdf")) -> str:
     """The detection rates at matched false-alarm rates (linear in log10 of the rate along each swept curve)."""
     methods = [m for m in _TITLES if m in set(fair.roc["method"])]
-    return _table(matched_rows(fair), [("fault", "fault"), ("at", "fault at"), ("fa", "false-alarm rate"),
-                                       *[(m, f"{_TITLES[m]} detection rate") for m in methods]])
+    cols = [("fault", "fault"), ("fa", "false-alarm rate")]
+    cols += [(f"{m}@{b}", f"{_TITLES[m]}, {_BASIS[b]}") for b in bases for m in methods]
+    return _table(matched_rows(fair, bases), cols)
 
 
 def worst_sentence(fair, false_alarm) -> str:
@@ -80,8 +81,9 @@ def worst_sentence(fair, false_alarm) -> str:
     h = false_alarm[(false_alarm["method"] == "hybrid") & (false_alarm["disturbance"] == "worst")]
     if len(h):
         r = h.iloc[0]
-        text += (f"; the hybrid detector's is {_num(r['rate'], 3)} {_interval(r['ci_low'], r['ci_high'])}, within "
-                 f"the bound of Theorem 5.2, which holds for every admissible bounded disturbance")
+        text += f"; the hybrid detector's is {_num(r['rate'], 3)} {_interval(r['ci_low'], r['ci_high'])}"
+        if float(r["ci_high"]) <= fair.alpha:
+            text += ", within the bound of Theorem 5.2, which holds for every admissible bounded disturbance"
     return text + ". The chi-square test is matched to random disturbances and has no such guarantee."
 
 
@@ -110,7 +112,8 @@ def fair_section(res, roc_link: str = "roc.csv") -> list[str]:
                 f"faulty runs per point, `{fair.disturbance}` disturbances "
                 f"([roc.csv]({roc_link})). The detection rate at k = K of each method is "
                 f"read off its curve (linear in log10 of the false-alarm rate) at the hybrid detector's measured "
-                f"nominal rate and at alpha; `-` where a curve does not reach that rate.", "",
+                f"nominal rate, at 0.01 and at alpha, with each fault at 0.5 x and 1 x its hybrid MDF; `-` where a "
+                f"curve does not reach that rate (a rate of 0 in the healthy runs has no logarithm).", "",
                 matched_table(fair), ""]
     w = worst_sentence(fair, res.study.false_alarm)
     if w:
