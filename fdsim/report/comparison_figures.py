@@ -151,7 +151,7 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
     handles += [Line2D([], [], color="black", marker="o", markerfacecolor="white", linestyle="none",
                        label="nominal threshold"),
                 Line2D([], [], color="#555555", linestyle=":", label=rf"$\alpha$ = {alpha:g}")]
-    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=len(handles))
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=4)
     return fig
 
 
