@@ -43,8 +43,13 @@ import numpy as np
 import pandas as pd
 
 from fdsim.analysis.gaussian import confidence_zonotope
-from fdsim.methods.compare import (Chi2Detector, cached_bounded_analysis, check_kappa,
-                                   residual_moments, CHI2_MATCHED_MODEL)
+from fdsim.methods.compare import (
+    CHI2_MATCHED_MODEL,
+    Chi2Detector,
+    cached_bounded_analysis,
+    check_kappa,
+    residual_moments,
+)
 from fdsim.methods.paired import comparison_detectors, run_paired
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import FaultInjection, config_seed, make_plan
@@ -122,7 +127,7 @@ def own_mdf_rows(comp_table: pd.DataFrame, basis_of: dict | None = None) -> pd.D
 
 def _row(r, own: bool, note: str, level: float = 0.99) -> dict:
     runs = int(r["runs"])
-    k = int(round(float(r["steady_detection_rate"]) * runs))
+    k = round(float(r["steady_detection_rate"]) * runs)
     lo, hi = clopper_pearson(k, runs, level)
     mdf = float(r["mdf"])
     return {"fault": r["fault"], "kind": r["kind"], "index": int(r["index"]), "method": r["method"],
@@ -130,7 +135,8 @@ def _row(r, own: bool, note: str, level: float = 0.99) -> dict:
             "method_mdf": mdf, "magnitude_over_method_mdf": float(r["magnitude"]) / mdf if mdf > 0 else math.nan,
             "disturbance": r["disturbance"], "runs": runs, "steady_detection_rate": float(r["steady_detection_rate"]),
             "detection_ci_low": float(lo), "detection_ci_high": float(hi),
-            "detected_fraction": float(r["detected_fraction"]), "mean_detection_delay": float(r["mean_detection_delay"]),
+            "detected_fraction": float(r["detected_fraction"]),
+            "mean_detection_delay": float(r["mean_detection_delay"]),
             "median_detection_delay": float(r["median_detection_delay"]),
             "isolated_fraction": float(r["isolated_fraction"]),
             "mean_isolation_delay": float(r["mean_isolation_delay"]),
@@ -256,7 +262,8 @@ def roc_sweep(sc, analysis, opts, runs: int = ROC_RUNS, methods=("hybrid", "boun
                 h, x = healthy[d.name], det[d.name]
                 rows.append({"method": m, "parameter": par, "value": val, "nominal": nom, "disturbance": dist,
                              "fault": f.label, "kind": f.kind, "magnitude_basis": basis, "magnitude": mag,
-                             "runs": runs, "healthy_runs": healthy_runs, "false_alarm_rate": h["rate"], "false_alarm_ci_low": float(h["lo"]),
+                             "runs": runs, "healthy_runs": healthy_runs, "false_alarm_rate": h["rate"],
+                             "false_alarm_ci_low": float(h["lo"]),
                              "false_alarm_ci_high": float(h["upper"]), "detection_rate": x["rate"],
                              "detection_ci_low": float(x["lo"]), "detection_ci_high": float(x["upper"])})
     return pd.DataFrame(rows, columns=list(ROC_COLUMNS))

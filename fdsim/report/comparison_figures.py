@@ -60,9 +60,11 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
         ax.tick_params(labelsize=7)
         ax.grid(True, linewidth=0.4, alpha=0.35)
     handles = [Patch(facecolor=METHOD_COLORS["bounded"], alpha=0.4, edgecolor=METHOD_COLORS["bounded"],
-                     label=rf"bounded-only $\mathbf{{R}}_b$ ($\kappa$ = {bounded.kappa:g}) and $\mathbf{{R}}_b \oplus (-\mathbf{{R}}_b)$"),
+                     label=(rf"bounded-only $\mathbf{{R}}_b$ ($\kappa$ = {bounded.kappa:g}) and "
+                            r"$\mathbf{R}_b \oplus (-\mathbf{R}_b)$")),
                Patch(facecolor=METHOD_COLORS["hybrid"], alpha=0.5, edgecolor=METHOD_COLORS["hybrid"],
-                     label=rf"hybrid $\mathbf{{R}} = \mathbf{{R}}_z \oplus \mathbf{{R}}_g$ ($\alpha$ = {analysis.alpha:g}) and $\mathbf{{R}} \oplus (-\mathbf{{R}})$"),
+                     label=(rf"hybrid $\mathbf{{R}} = \mathbf{{R}}_z \oplus \mathbf{{R}}_g$ ($\alpha$ = "
+                            rf"{analysis.alpha:g}) and $\mathbf{{R}} \oplus (-\mathbf{{R}})$")),
                Line2D([], [], color="#555555", linestyle=":", label=r"bounded part $\mathbf{R}_z$"),
                Line2D([], [], color=METHOD_COLORS["hybrid"], marker="o", linestyle="none",
                       label=r"$\lambda_i f_i^*$ (hybrid MDF)"),

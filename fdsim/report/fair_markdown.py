@@ -37,7 +37,8 @@ def own_mdf_table(fair) -> str:
               ("hybrid MDF (no MDF of its own)" if r["magnitude_basis"] == "hybrid_mdf" else
                f"common: {fair.common_factor:g} x the larger MDF"))
         rows.append({"fault": r["fault"], "method": _TITLES[r["method"]], "at": at, "mag": _num(r["magnitude"]),
-                     "rate": f"{_num(r['steady_detection_rate'])} {_interval(r['detection_ci_low'], r['detection_ci_high'])}",
+                     "rate": (f"{_num(r['steady_detection_rate'])} "
+                              f"{_interval(r['detection_ci_low'], r['detection_ci_high'])}"),
                      "mean": _num(r["mean_detection_delay"], 3), "median": _num(r["median_detection_delay"], 3),
                      "iso": _num(r["isolated_fraction"], 3), "iso_delay": _num(r["mean_isolation_delay"], 3),
                      "fa": _num(r["steady_false_alarm_rate"], 3), "runs": str(int(r["runs"]))})
@@ -97,23 +98,23 @@ def fair_section(res, roc_link: str = "roc.csv") -> list[str]:
     claim = ("The paper states its comparison claim for this system (Section 6.2, Case II)." if fair.paper_claim else
              "The paper does not claim the comparison for this system (its claim is for Case II, the vehicle); "
              "the measurement is shown all the same.")
-    runs = sorted(set(int(v) for v in fair.roc["runs"])) if len(fair.roc) else []
-    hruns = sorted(set(int(v) for v in fair.roc["healthy_runs"])) if len(fair.roc) else []
+    runs = sorted({int(v) for v in fair.roc["runs"]}) if len(fair.roc) else []
+    hruns = sorted({int(v) for v in fair.roc["healthy_runs"]}) if len(fair.roc) else []
     out = ["#### Each method at its own MDF, and all at a common magnitude", "",
-           f"At the hybrid MDF the bounded-only detector can hardly fire (its healthy set R_b is larger), so the "
+           (f"At the hybrid MDF the bounded-only detector can hardly fire (its healthy set R_b is larger), so the "
            f"paired rows above favour the hybrid method by construction. Here each method is at its own MDF (the "
            f"chi-square test has no MDF of its own: it is at the hybrid MDF), and every method at a common "
-           f"magnitude, {fair.common_factor:g} x the larger of the two MDFs (paired runs). {claim}", "",
+           f"magnitude, {fair.common_factor:g} x the larger of the two MDFs (paired runs). {claim}"), "",
            own_mdf_table(fair), ""]
     if len(fair.roc):
         out += ["#### At matched false-alarm rates", "",
-                f"Each detector's threshold swept on common random numbers (hybrid: alpha of R_g; bounded-only: "
+                (f"Each detector's threshold swept on common random numbers (hybrid: alpha of R_g; bounded-only: "
                 f"kappa; chi-square: alpha), {'/'.join(map(str, hruns))} healthy and {'/'.join(map(str, runs))} "
                 f"faulty runs per point, `{fair.disturbance}` disturbances "
                 f"([roc.csv]({roc_link})). The detection rate at k = K of each method is "
                 f"read off its curve (linear in log10 of the false-alarm rate) at the hybrid detector's measured "
                 f"nominal rate, at 0.01 and at alpha, with each fault at 0.5 x and 1 x its hybrid MDF; `-` where a "
-                f"curve does not reach that rate (a rate of 0 in the healthy runs has no logarithm).", "",
+                f"curve does not reach that rate (a rate of 0 in the healthy runs has no logarithm)."), "",
                 matched_table(fair), ""]
     w = worst_sentence(fair, res.study.false_alarm)
     if w:
