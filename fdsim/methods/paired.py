@@ -124,6 +124,8 @@ class ComparisonResult:
     disturbance: str
     alpha: float
     claim: Claim | None = None
+    #: The fair comparison (:class:`fdsim.methods.fair.FairComparison`), when it was run.
+    fair: object = None
 
 
 def comparison_detectors(sc, analysis, opts, variants: bool = True) -> list:
@@ -250,7 +252,8 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
     fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}
     res.claim = paper_claim(table, analysis, bnd, false_alarm=fa_checks, scenario=sc.name, level=level,
-                            disturbance=dist, isolation=opts.isolation)
+                            disturbance=dist, isolation=opts.isolation,
+                            claimed=bool(getattr(sc, "paper_claim", False)))
     return res
 
 

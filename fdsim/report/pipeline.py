@@ -223,6 +223,22 @@ def _transient_note(sc) -> str:
             + (f" and settles within about {settle} steps (5 %)." if settle else "."))
 
 
+def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None) -> list[FigureFile]:
+    """The figures of the fair comparison (:mod:`fdsim.report.comparison_figures`)
+    of one scenario, written as :func:`draw_figures` writes its own."""
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
+    from fdsim.report.comparison_figures import draw_comparison_figures  # deferred: matplotlib, as above
+
+    written: list[FigureFile] = []
+
+    def save(fig, name, caption):
+        png, pdf = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name, caption=caption)[:2]
+        written.append(FigureFile(name, caption, png, pdf))
+
+    draw_comparison_figures(sc, analysis, comparison, fig_dir, save)
+    return written
+
+
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
                  disturbance: str = "uniform", seed: int | None = None, writer=None,
                  width: str = "double") -> list[FigureFile]:

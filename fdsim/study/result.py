@@ -69,11 +69,14 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
         if word not in ("not judged", ""):
             rows.append(_rate_row("miss <= alpha at the MDF", det, i, study.alpha, word))
     claim = getattr(comparison, "claim", None)
+    claimed = bool(getattr(claim, "claimed", True))
     for p in getattr(claim, "parts", None) or []:
-        rows.append({"check": f"comparison: {p.name}", "method": "", "disturbance":
-                     getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan, "ci_low": math.nan,
-                     "ci_high": math.nan, "level": level, "bound": math.nan,
-                     "verdict": _verdict_word(p.verdict), "runs_to_decide": None})
+        # A part the paper does not claim for this system is measured, not judged.
+        word = _verdict_word(p.verdict)
+        rows.append({"check": f"comparison: {p.name}" + ("" if claimed else f" (measured {word})"), "method": "",
+                     "disturbance": getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan,
+                     "ci_low": math.nan, "ci_high": math.nan, "level": level, "bound": math.nan,
+                     "verdict": word if claimed else "not claimed", "runs_to_decide": None})
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
@@ -110,7 +113,7 @@ def _vs_alpha(lo: float, hi: float, alpha: float) -> str:
 #: Every file of a run's result set (Monte Carlo or importance sampling): a new
 #: run replaces the whole set, so that no file of an earlier run is left beside it.
 RUN_FILES = ("per_step.csv", "false_alarm.csv", "detection.csv", "confusion.csv", "power.csv", "summary.json",
-             "comparison.csv", "comparison_per_step.csv", "power_own_mdf.csv", "false_alarm_is.csv", "miss_is.csv")
+             "comparison.csv", "comparison_per_step.csv", "fair_comparison.csv", "roc.csv", "power_own_mdf.csv", "false_alarm_is.csv", "miss_is.csv")
 
 
 @dataclass(frozen=True, eq=False)
@@ -251,6 +254,10 @@ class Validation:
         if self.comparison is not None:
             out["comparison.csv"] = self.comparison.table
             out["comparison_per_step.csv"] = self.comparison.per_step
+            fair = getattr(self.comparison, "fair", None)
+            if fair is not None:
+                out["fair_comparison.csv"] = fair.table
+                out["roc.csv"] = fair.roc
         return out
 
     def write_into(self, folder: str | Path) -> list[Path]:
