@@ -240,7 +240,7 @@ def test_texts_and_figures_state_the_per_look_level():
                              "rate": 0.01, "ci_low": 0.0, "ci_high": 0.02, "level": lk.look_level})
     fig, ax = plt.subplots()
     plot_healthy_coverage(per_step, 0.05, ax)
-    assert ax.get_title() == "healthy runs (99.875% Clopper-Pearson band)"
+    assert ax.get_title(loc="left") == "healthy runs (99.875% Clopper-Pearson band)"
     plt.close(fig)
 
 
