@@ -192,6 +192,8 @@ def min_isolable_magnitude(R, lam_i, lam_j, g_min: float) -> float:
     res = _programme(G, lam_i, lam_j, g_min)
     if res.status == 3:          # unbounded: parallel beyond the tolerance (cannot happen otherwise)
         return math.inf
+    if res.status == 2:          # infeasible: the line lambda_i R meets no swept set of j (n_y >= 3), never overlapping
+        return 0.0
     if res.status != 0:
         raise FdsimError(f"isolability: the linear programme failed ({res.message})")
     return max(0.0, float(res.x[0]))

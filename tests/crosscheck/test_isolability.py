@@ -70,6 +70,19 @@ def disjoint_by_separating_axis(R: Zonotope, lam_i, f, lam_j, g_min) -> bool:
     return bool(np.any(usable & (top_p < bottom_s - 1e-9 * scale)))
 
 
+def test_a_line_that_misses_the_swept_set_is_isolable_at_once():
+    """In three outputs the line lambda_i f can miss the swept set of j altogether:
+    R = [-1, 1]^3, lambda_i = e1, lambda_j = e3 with MDF 3.  R - R = [-2, 2]^3 and the
+    third coordinate of lambda_i f - lambda_j g is -g <= -3: never in it, so m_ij = 0,
+    and no magnitude gives a witness point."""
+    R = Zonotope(np.zeros(3), np.eye(3))
+    li, lj = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    assert min_isolable_magnitude(R, li, lj, 3.0) == 0.0
+    assert all(overlap_witness(R, li, lj, 3.0, f) is None for f in (0.0, 1.0, 10.0))
+    # Negative control: with the MDF of j at 1, lambda_j g reaches the box and they overlap near f = 0.
+    assert min_isolable_magnitude(R, li, lj, 1.0) == pytest.approx(2.0, abs=1e-9)
+
+
 def test_square_by_hand():
     """R = [-1, 1]^2, lambda_i = (1, 0) (MDF 2), lambda_j = (1, 1) (MDF 2).  R - R = [-2, 2]^2:
     (f - g, -g) in it with g >= 2 forces g = 2 and f <= 4, so m_ij = 4; (f - g, f) with
