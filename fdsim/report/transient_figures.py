@@ -103,18 +103,22 @@ def _common_unit(fault_units, labels) -> str:
     return units.pop() if len(units) == 1 else ""
 
 
+def _two_panels(width: str):
+    """A figure of two panels: side by side at double width, stacked at single width."""
+    w = figure_width(width)
+    if width == "single":
+        fig = Figure(figsize=(w, 5.2), layout="constrained")
+        return (fig, *fig.subplots(2, 1))
+    fig = Figure(figsize=(w, 2.8), layout="constrained")
+    return (fig, *fig.subplots(1, 2))
+
+
 def figure_delay_mdf(frame: pd.DataFrame, title: str = "", *, fault_units=None, width: str = "double") -> Figure:
     """Absolute and relative MDF_d curves side by side (stacked at single width);
     ``title`` is not drawn (it belongs in the caption, :func:`caption_delay_mdf`)."""
-    w = figure_width(width)
     unit = _common_unit(fault_units, dict.fromkeys(frame["fault"])) if len(frame) else ""
     with rc_context(STYLE):
-        if width == "single":
-            fig = Figure(figsize=(w, 5.2), layout="constrained")
-            a, b = fig.subplots(2, 1)
-        else:
-            fig = Figure(figsize=(w, 2.8), layout="constrained")
-            a, b = fig.subplots(1, 2)
+        fig, a, b = _two_panels(width)
         plot_delay_mdf(frame, ax=a, unit=unit)
         plot_delay_mdf(frame, ax=b, relative=True, legend=False)
         sets = frame["sets"].iloc[0] if len(frame) else ""
@@ -159,14 +163,8 @@ def plot_tradeoff(frame: pd.DataFrame, ax=None, delay: int | None = None) -> dic
 def figure_tradeoff(frame: pd.DataFrame, delay: int = 5, title: str = "", *, width: str = "double") -> Figure:
     """Two panels of the design trade-off: the steady MDF and the MDF within ``delay``
     steps of the designed gain (``title`` is not drawn: it is the caption's)."""
-    w = figure_width(width)
     with rc_context(STYLE):
-        if width == "single":
-            fig = Figure(figsize=(w, 5.2), layout="constrained")
-            a, b = fig.subplots(2, 1)
-        else:
-            fig = Figure(figsize=(w, 2.8), layout="constrained")
-            a, b = fig.subplots(1, 2)
+        fig, a, b = _two_panels(width)
         plot_tradeoff(frame, ax=a)
         plot_tradeoff(frame, ax=b, delay=delay)
         a.set_title("steady MDF of the designed gain", loc="left")
