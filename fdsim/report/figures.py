@@ -361,7 +361,12 @@ def plot_zonotope(Z: Zonotope, ax=None, *, pair=(0, 1), color=COLORS["healthy"],
     fc = mcolors.to_rgba(color, alpha)
     poly = Polygon(verts, closed=True, facecolor=fc, edgecolor=color, linewidth=0.9, label=label,
                    zorder=zorder, **kwargs)
-    ax.add_patch(poly)
+    # Not ``add_patch``: its limit update walks the path edge by edge in Python, about
+    # a second for the 6000-vertex healthy set of the manipulator.  The extent of a
+    # polygon is that of its vertices, so they set the data limits directly.
+    ax.add_artist(poly)
+    ax.update_datalim(verts)
+    ax.autoscale_view()
     return poly
 
 

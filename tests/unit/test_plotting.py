@@ -58,6 +58,17 @@ def test_polygon_vertices_are_the_zonotope_vertices(case):
     np.testing.assert_array_equal(_open(poly), an.R.vertices_2d())
 
 
+def test_polygon_is_a_patch_of_the_axes_and_inside_the_view(case):
+    _, an = case
+    ax = _ax()
+    poly = pl.plot_zonotope(an.R, ax)
+    assert poly in ax.patches and poly.get_clip_box() is not None          # clipped to the axes, as add_patch does
+    lo, hi = an.R.vertices_2d().min(axis=0), an.R.vertices_2d().max(axis=0)
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert x0 <= lo[0] and x1 >= hi[0] and y0 <= lo[1] and y1 >= hi[1]
+    np.testing.assert_allclose(ax.dataLim.get_points(), [lo, hi])     # the data limits are the set's extent
+
+
 def test_mdf_geometry_draws_h_tilde_and_arrow_to_lambda_f_star(case):
     _, an = case
     D = Zonotope(np.zeros(2), 2.0 * an.R.generators)                     # <0, H~> = R + (-R)
