@@ -226,12 +226,15 @@ def fault_mdfs(model, R: Zonotope, mdf_method: str = "auto", max_facets: int | N
 
 
 def with_radius(analysis: Analysis, radius: float, method: str, alpha: float | None = None,
-                mdf_method: str = "auto") -> Analysis:
+                mdf_method: str = "facets") -> Analysis:
     """The same analysis with the Gaussian box of whitened half-width ``radius``:
     ``R_g = <mu, radius S^T Lambda^{1/2}>`` (the shape of Theorem 5.1, (A.16)),
     ``R = R_z ⊕ R_g`` (18a) and every MDF against it (Theorem 5.3).  ``method``
     names the radius (``"horizon"``, ``"bonferroni"``, ...); ``alpha`` is the
-    per-step exit probability of the box, ``1 - (2 Phi(radius) - 1)^r``, unless given."""
+    per-step exit probability of the box, ``1 - (2 Phi(radius) - 1)^r``, unless given.
+    ``mdf_method``: ``facets`` by default, the exact facet enumeration of Theorem 5.3
+    without the LP cross-check of :func:`analyse` (the radius sweeps of the mission and
+    comparison studies call this dozens of times); the LP where the facets are too many."""
     g = analysis.gaussian
     conf = box_confidence(g.mu, g.Q, float(radius), method, analysis.alpha)
     a = 1.0 - conf.probability if alpha is None else alpha

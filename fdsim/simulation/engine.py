@@ -40,6 +40,7 @@ Bounded disturbance models (``xi`` are the generator coefficients of ``W_z`` and
 from __future__ import annotations
 
 import itertools
+import weakref
 import zlib
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
@@ -85,14 +86,27 @@ def _sqrt_factor(Q: np.ndarray) -> np.ndarray:
     return V[:, keep] * np.sqrt(lam[keep])
 
 
+_BURN_IN: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
 def burn_in_steps(model, rtol: float = BURN_IN_RTOL, cap: int = 5000) -> int:
-    """Smallest ``B`` with ``||C A_cl^B||_2 <= rtol ||C||_2`` (bounded burn-in length)."""
-    M = model.C.copy()
-    ref = np.linalg.norm(model.C, 2)
+    """Smallest ``B`` with ``||C A_cl^B||_2 <= rtol ||C||_2`` (bounded burn-in length).
+
+    Kept per model (immutable): every plan of a study asks for it, and a slowly
+    decaying observer takes hundreds of 2-norms."""
+    per = _BURN_IN.setdefault(model, {})
+    if (rtol, cap) not in per:
+        per[(rtol, cap)] = _burn_in_steps(model.C, model.A_cl, rtol, cap)
+    return per[(rtol, cap)]
+
+
+def _burn_in_steps(C: np.ndarray, A_cl: np.ndarray, rtol: float, cap: int) -> int:
+    M = C.copy()
+    ref = np.linalg.norm(C, 2)
     for b in range(cap):
         if np.linalg.norm(M, 2) <= rtol * ref:
             return b
-        M = M @ model.A_cl
+        M = M @ A_cl
     return cap
 
 
