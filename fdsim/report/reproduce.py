@@ -37,6 +37,11 @@ from fdsim.study.pipeline import run
 from fdsim.choices import DEFAULT_RUNS, DEFAULT_SCENARIOS, POWER_FRACTION  # noqa: E402, F401  (re-exported)
 
 
+#: Gaussian windows per horizon of the mission figure, at least (the horizon radius is an
+#: order statistic of them at beta = 0.05).
+MISSION_MIN_SAMPLES = 1000
+
+
 def log(msg: str, t0: float | None = None) -> None:
     """Print ``msg`` to standard error."""
     stamp = f"[{time.perf_counter() - t0:6.1f} s] " if t0 is not None else ""
@@ -141,12 +146,18 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
 
 def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, writer=None):
     """The mission-level trade-off of ``sc`` (:mod:`fdsim.report.mission`, sized to take
-    seconds): ``(curves, figure file)``."""
+    seconds): ``(curves, figure file)``.  A study smaller than the default runs a
+    smaller one too: at most its own runs per simulated window and twice as many
+    Gaussian windows per horizon, never more than :mod:`fdsim.report.mission` asks."""
     from fdsim.report.figures import save_figure  # deferred: matplotlib, only when figures are drawn
-    from fdsim.report.mission import MISSION_BETA, figure_mission, mission_curves  # deferred: matplotlib
+    from fdsim.report.mission import (MISSION_BETA, MISSION_RUNS, MISSION_SAMPLES,  # deferred: matplotlib
+                                      figure_mission, mission_curves)
 
     t1 = time.perf_counter()
-    curves = mission_curves(sc, an, seed=cfg.seed, jobs=cfg.jobs, level=cfg.level)
+    runs = int(cfg.max_runs if cfg.sequential else cfg.runs)
+    curves = mission_curves(sc, an, seed=cfg.seed, jobs=cfg.jobs, level=cfg.level,
+                            samples=min(MISSION_SAMPLES, max(MISSION_MIN_SAMPLES, 2 * runs)),
+                            runs=min(MISSION_RUNS, runs))
     log(f"{sc.name}: mission-level false alarms at beta = {MISSION_BETA:g} ({time.perf_counter() - t1:.1f} s)", t0)
     caption = (f"P(any false alarm within T) against T for the per-step, Bonferroni, horizon and persistence sets "
                f"(beta = {MISSION_BETA:g}): the Gaussian bound as lines, the simulated rates under uniform and "

@@ -252,3 +252,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     assert rc == 2
     assert err.startswith("fdsim: error: ") and message in err and err.count("\n") == 1
     assert not (tmp_path / "REPORT.md").exists()
+
+
+def test_a_small_reproduction_runs_a_small_mission_study(reproduced):
+    # 512 runs per configuration: the mission figure uses at most the study's runs per
+    # window and twice as many Gaussian paths (1024), not the default sizes.
+    from fdsim.report.mission import MISSION_RUNS, MISSION_SAMPLES
+
+    text = (reproduced / "REPORT.md").read_text(encoding="utf-8")
+    want = f"{min(MISSION_RUNS, 512)} runs per disturbance"
+    assert text.count(want) == 2, want
+    assert text.count("the Gaussian bound from 1024 fresh Gaussian paths") == 2
+    assert MISSION_SAMPLES > 1024                   # so the line above shows the scaling, not the default
