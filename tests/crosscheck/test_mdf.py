@@ -159,3 +159,17 @@ def test_cli_has_no_reference_for_vehicle(capsys, tmp_path):
     for row in doc["faults"]:
         assert "reference" in row and "ratio" in row
         assert row["reference"] is None and row["ratio"] is None
+
+
+def test_a_radius_sweep_gives_the_lp_checked_mdfs_at_the_analysis_radius(an):
+    # with_radius takes the facet MDFs alone; at the analysis's own radius they are the
+    # MDFs the analysis cross-checked against the LP.
+    from fdsim.analysis.core import with_radius
+
+    same = with_radius(an, an.confidence.radius, "paper", alpha=an.alpha)
+    for f, g in zip(an.faults, same.faults):
+        assert g.method in ("facets", "none", "degenerate")
+        if np.isfinite(f.mdf):
+            assert g.mdf == pytest.approx(f.mdf, rel=1e-9, abs=1e-12)
+    wider = with_radius(an, 1.5 * an.confidence.radius, "wider")        # control: a larger set, larger MDFs
+    assert all(g.mdf > f.mdf for f, g in zip(an.faults, wider.faults) if np.isfinite(f.mdf) and f.mdf > 0)

@@ -15,14 +15,16 @@ from fdsim.study.result import RUN_FILES
 
 VEHICLE = Path("scenarios/vehicle.toml").read_text(encoding="utf-8")
 
-#: setting -> (changes to the vehicle file, whether reproduce runs it)
+#: setting -> (changes to the vehicle file, what reproduce does with it: "same" files,
+#: "refused", or None: not run, because another setting covers its path (a hybrid-only
+#: reproduction is that of "truth" and "runs-auto"; each reproduction renders every figure).
 SETTINGS = {
-    "hybrid": ({"methods": '["hybrid"]'}, True),
-    "three-methods": ({}, True),
-    "truth": ({"methods": '["hybrid"]', "truth": "Q_v_scale = 4"}, True),
-    "runs-auto": ({"methods": '["hybrid"]', "runs": '"auto"\nmax_runs = 2000'}, True),
+    "hybrid": ({"methods": '["hybrid"]'}, None),
+    "three-methods": ({}, "same"),
+    "truth": ({"methods": '["hybrid"]', "truth": "Q_v_scale = 4"}, "same"),
+    "runs-auto": ({"methods": '["hybrid"]', "runs": '"auto"\nmax_runs = 2000'}, "same"),
     "estimator-is": ({"methods": '["hybrid"]', "estimator": True, "disturbance": '["uniform"]', "runs": "3000"},
-                     False),
+                     "refused"),
 }
 
 
@@ -79,12 +81,12 @@ def test_validate_run_and_reproduce_write_the_same_files(tmp_path, capsys, setti
         assert "Q_v x4" in json.loads(api["summary.json"])["truth"]["description"]
     if setting == "runs-auto":
         assert json.loads(api["summary.json"])["sampling"]["mode"] == "auto"
-    if with_reproduce:
+    if with_reproduce == "same":
         assert cli.main(["reproduce", "--scenarios", str(path), "--out", str(tmp_path / "rep")]) in (0, 1)
         rep = run_set(tmp_path / "rep" / name)
         rep.pop("power_own_mdf.csv", None)           # the report's addition to the run set
         assert set(rep) == set(api) and rep == api
-    else:
+    elif with_reproduce == "refused":
         capsys.readouterr()
         assert cli.main(["reproduce", "--scenarios", str(path), "--out", str(tmp_path / "rep")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
