@@ -42,6 +42,7 @@ _LAZY = {
     "mdf_within": "fdsim.analysis.transient",
     "isolability": "fdsim.analysis.isolability", "Isolability": "fdsim.analysis.isolability",
     "mission": "fdsim.simulation.mission", "Mission": "fdsim.simulation.mission",
+    "Persistence": "fdsim.model.persistence",
     "Monitor": "fdsim.study.recorded", "detect": "fdsim.study.recorded", "simulate_log": "fdsim.study.recorded", "StudyConfig": "fdsim.model.config", "config_from_kwargs": "fdsim.model.config", "Truth": "fdsim.model.truth",
     "Zonotope": "fdsim.sets.zonotope",
 }

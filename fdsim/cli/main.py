@@ -108,12 +108,12 @@ def load_scenario_args(args):
 def mission_settings(args) -> dict | None:
     """``--horizon``, ``--beta`` and ``--persistence`` of ``fdsim mdf``, checked by the
     study configuration's checkers (``None`` without ``--horizon``)."""
-    from fdsim.model.config import FIELDS, StudyConfig, _cli_float, _cli_int
+    from fdsim.model.config import FIELDS, StudyConfig, _cli_float, _cli_int, _cli_persistence
 
     given = {k: getattr(args, k, None) for k in ("horizon", "beta", "persistence")}
     if all(v is None for v in given.values()):
         return None
-    conv = {"horizon": _cli_int, "beta": _cli_float, "persistence": _cli_int}
+    conv = {"horizon": _cli_int, "beta": _cli_float, "persistence": _cli_persistence}
     values = {k: FIELDS[k][0](conv[k](v, FIELDS[k][2]), FIELDS[k][2]) for k, v in given.items() if v is not None}
     StudyConfig(steps=101, onset=0, **values).check({k: FIELDS[k][2] for k in FIELDS})
     return {"horizon": values["horizon"], "beta": values.get("beta", 0.05), "persistence": values.get("persistence")}
@@ -219,8 +219,12 @@ def cmd_mdf(args) -> int:
                   f"{d['radius']:.4f}, {d['confidence']:.0%} upper bound {d['radius_ci_high']:.4f} from "
                   f"{d['samples']} Gaussian paths)")
             for p in d.get("persistence", []):
-                print(f"persistence {p['m']}: radius {p['set_radius']:.4f}; a fault at >= its MDF is alarmed within "
-                      f"{p['m']} steps of the steady state with probability >= {p['detection_within_m']:.4f}")
+                rule = f"{p['m']} consecutive" if p["n"] == p["m"] else f"{p['m']} of {p['n']}"
+                within_n = "" if p["n"] == p["m"] else (f", within {p['n']} steps with probability >= "
+                                                        f"{p['detection_within_n']:.4f}")
+                print(f"persistence {rule}: radius {p['set_radius']:.4f}; a fault at >= its MDF is alarmed within "
+                      f"{p['m']} steps of the steady state with probability >= {p['detection_within_m']:.4f}"
+                      f"{within_n}; an alarm comes >= {p['delay_floor']} steps after the first exit")
             frame = mi.to_frame()
             print(format_table(frame.to_dict("records"), list(frame.columns.drop(["kind", "index"]))))
             print(f"wrote {shown_path(out / 'mdf_mission.csv')}")
@@ -260,8 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--horizon", help="also the sets of a mission of T steps with P(any false alarm) <= beta, and "
                                      "their MDFs, in mdf_mission.csv (default: none)")
     m.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
-    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T "
-                                         "(default: none)")
+    m.add_argument("--persistence", help="also the set of an alarm after m consecutive exits (m, 1 <= m <= T) "
+                                         "or after m of the last n (m/n, n <= T) (default: none)")
     m.add_argument("--delays", help="also the MDF within d = 1..DELAYS steps of the onset, in mdf_delay.csv (default: none)")
     m.set_defaults(func=cmd_mdf)
     _extend_parser(sub)

@@ -85,7 +85,8 @@ def add_mission_options(p) -> None:
                                      "<= beta for the per-step, Bonferroni, horizon and persistence sets "
                                      "(default: the scenario's simulation.horizon, else none)")
     p.add_argument("--beta", help="bound on P(any false alarm within T steps), in (0, 1) (default: 0.05)")
-    p.add_argument("--persistence", help="also the set of an alarm after m consecutive exits, 1 <= m <= T "
+    p.add_argument("--persistence", help="also the set of an alarm after m consecutive exits (m, 1 <= m <= T) "
+                                         "or after m of the last n (m/n, n <= T) "
                                          "(default: none)")
 
 

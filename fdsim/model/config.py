@@ -27,6 +27,7 @@ from typing import Any
 from fdsim.choices import CONFIDENCE_SETS, DISTURBANCES, ESTIMATORS, INITS, ISOLATIONS, METHODS, MODES
 from fdsim.errors import ScenarioError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
+from fdsim.model.persistence import Persistence
 from fdsim.model.truth import Truth
 from fdsim.stats import AUTO_FIRST_RUNS, AUTO_MAX_RUNS, Looks
 
@@ -136,7 +137,7 @@ class StudyConfig:
     isolation: str = "swept"
     horizon: int | None = None
     beta: float | None = None
-    persistence: int | None = None
+    persistence: Persistence | None = None
 
     # ------------------------------------------------------------ views
     @property
@@ -188,8 +189,9 @@ class StudyConfig:
         if self.horizon is None and (self.beta is not None or self.persistence is not None):
             which = nm("beta") if self.beta is not None else nm("persistence")
             raise ScenarioError(f"{which} needs {nm('horizon')} (the mission's length in steps), got no horizon")
-        if self.persistence is not None and self.horizon is not None and self.persistence > self.horizon:
-            raise ScenarioError(f"{nm('persistence')} must be an integer <= {nm('horizon')} ({self.horizon}), "
+        if self.persistence is not None and self.horizon is not None and self.persistence.n > self.horizon:
+            what = "an integer" if self.persistence.consecutive else "m/n with n"
+            raise ScenarioError(f"{nm('persistence')} must be {what} <= {nm('horizon')} ({self.horizon}), "
                                 f"got {self.persistence}")
         if self.max_runs == BUDGET_MAX_RUNS and self.budget is None:
             return replace(self, budget=DEFAULT_BUDGET).check(names)
@@ -263,9 +265,10 @@ def check_beta(v, name: str = "beta") -> float:
     return check_alpha(v, name)
 
 
-def check_persistence(v, name: str = "persistence", horizon: int | None = None) -> int:
-    """Consecutive exits before an alarm: an integer in ``[1, horizon]``."""
-    return as_int(v, name, low=1, high=MAX_STEPS if horizon is None else horizon)
+def check_persistence(v, name: str = "persistence", horizon: int | None = None) -> Persistence:
+    """The alarm rule: ``m`` consecutive exits (an integer) or ``m`` of the last ``n``
+    (``"m/n"``, ``(m, n)``), ``n`` at most ``horizon`` (:class:`fdsim.model.persistence.Persistence`)."""
+    return Persistence.of(v, name, horizon)
 
 
 def _truth(v, name):
@@ -410,6 +413,16 @@ def _cli_int(text, option):
         raise ScenarioError(f"{option} must be an integer, got {text!r}"[:300]) from None
 
 
+def _cli_persistence(text, option):
+    """``m`` (an integer) or ``m/n`` (checked by :func:`check_persistence`)."""
+    t = str(text).strip()
+    if "/" in t:
+        return t
+    if not t.isdigit():
+        raise ScenarioError(f"{option} must be m or m/n (an alarm after m of the last n exits), got {text!r}"[:300])
+    return int(t)
+
+
 def _cli_float(text, option):
     try:
         return float(str(text).strip())
@@ -445,7 +458,7 @@ def config_from_args(base: StudyConfig, args, truth=None) -> StudyConfig:
                               "kappa": ("kappa", _cli_float), "magnitude": ("magnitude_scale", _cli_float),
                               "alpha": ("alpha", _cli_float), "level": ("level", _cli_float),
                               "horizon": ("horizon", _cli_int), "beta": ("beta", _cli_float),
-                              "persistence": ("persistence", _cli_int),
+                              "persistence": ("persistence", _cli_persistence),
                               "budget": ("budget", _cli_seconds),
                               "disturbance": ("disturbances", lambda v, o: _cli_list(v)),
                               "methods": ("methods", lambda v, o: _cli_list(v)),

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from fdsim.model.config import config_from_kwargs
+from fdsim.model.persistence import Persistence
 from fdsim.report.figures import OKABE_ITO, WIDTH
 from fdsim.simulation.engine import config_seed
 from fdsim.simulation.mission import mission, window_sample
@@ -61,14 +62,14 @@ def mission_curves(sc, analysis, *, Ts=MISSION_TS, sim_Ts=MISSION_SIM_TS, beta: 
     """The curves of :func:`figure_mission` (module docstring)."""
     g_rows, s_rows, table = [], [], []
     for T in Ts:
-        ms = tuple(m for m in persistence if m <= T)
+        ms = tuple(p for p in (Persistence.of(m) for m in persistence) if p.n <= T)
         mi = mission(analysis.model, T, beta, ms, seed=seed, samples=samples, analysis=analysis, jobs=jobs)
         base = np.array([f.mdf for f in mi.sets["per_step"].faults if f.simulable])
         # One fresh Gaussian sample per T (independent of the calibration's) for every set.
         fresh = window_sample(analysis.model, analysis.gaussian, T, samples, config_seed(seed, "mission-figure", T),
-                              (1, *ms), jobs)
+                              (Persistence(), *ms), jobs)
         for name, an in mi.sets.items():
-            m = mi.guarantee(name)["persistence"]
+            m = mi.rule(name)
             k, n = int(np.count_nonzero(fresh[m] > mi.radius(name))), samples
             lo, hi = clopper_pearson(k, n, level)
             ratio = np.array([f.mdf for f in an.faults if f.simulable]) / base

@@ -13,6 +13,7 @@ import numpy as np
 
 from fdsim.choices import ISOLATIONS
 from fdsim.errors import SimulationError
+from fdsim.model.persistence import Persistence
 from fdsim.sets.membership import MembershipOracle
 from fdsim.sets.swept import SweptSetOracle
 
@@ -49,20 +50,23 @@ class SetDetector:
     fault_labels: tuple[str, ...]
     swept: tuple[SweptSetOracle, ...] = ()
     isolation: str = "swept"
-    #: An alarm after this many consecutive exits of ``R`` (the engine keeps the run
-    #: lengths, :mod:`fdsim.simulation.mission`); 1: at every exit.
-    persistence: int = 1
+    #: The alarm rule: ``m`` of the last ``n`` steps outside ``R``
+    #: (:class:`fdsim.model.persistence.Persistence`; the engine keeps the exits of the
+    #: last ``n`` steps, :mod:`fdsim.simulation.mission`); the default: at every exit.
+    persistence: Persistence = Persistence()
 
     def __post_init__(self) -> None:
         check_isolation(self.isolation)
+        object.__setattr__(self, "persistence", Persistence.of(self.persistence))
         if self.isolation == "swept" and len(self.swept) != len(self.fault_labels):
             raise SimulationError(f"detector {self.name}: isolation \"swept\" needs one swept set per fault "
                                   f"({len(self.fault_labels)}), got {len(self.swept)} (build it with from_sets)")
 
     @classmethod
     def from_sets(cls, name: str, R, faults, healthy_set=None, isolation: str = "swept",
-                  persistence: int = 1) -> "SetDetector":
-        """``faults``: FaultMDF records; those with a finite, positive MDF get a faulty set."""
+                  persistence=1) -> "SetDetector":
+        """``faults``: FaultMDF records; those with a finite, positive MDF get a faulty set;
+        ``persistence``: ``m`` (consecutive exits), ``"m/n"`` or a :class:`Persistence`."""
         isolation = check_isolation(isolation)
         H = R if healthy_set is None else healthy_set
         shifts, labels, swept = [], [], []
@@ -74,7 +78,7 @@ class SetDetector:
                     swept.append(SweptSetOracle.of(H, f.direction, f.mdf))
         oracle = MembershipOracle(H)
         return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels), tuple(swept),
-                   isolation, int(persistence))
+                   isolation, Persistence.of(persistence))
 
     @property
     def labels(self) -> tuple[str, ...]:

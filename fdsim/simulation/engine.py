@@ -54,6 +54,7 @@ from fdsim import tolerances as tol
 from fdsim.analysis.transient import bounded_residual_sets
 from fdsim.choices import DISTURBANCES, INITS, MODES  # noqa: F401  (re-exported)
 from fdsim.errors import SimulationError
+from fdsim.model.persistence import Persistence
 from fdsim.simulation.adversary import faulty_target, healthy_target
 from fdsim.simulation.budget import check_run_memory, run_memory
 from fdsim.tolerances import BURN_IN_RTOL
@@ -473,9 +474,9 @@ class _Tracker:
         self.d, self.plan, self.vert, self.n = detector, plan, vert, n
         # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
         self.time_varying = getattr(detector, "time_varying", False)
-        # Persistence m > 1: "inside" until m consecutive exits (run lengths per run).
-        self.persistence = int(getattr(detector, "persistence", 1))
-        self.streak = np.zeros(n, dtype=np.int64) if self.persistence > 1 else None
+        # Persistence: "inside" until m of the last n steps were exits (fdsim.model.persistence).
+        rule = Persistence.of(getattr(detector, "persistence", 1))
+        self.alarm_state = rule.start(n) if rule.n > 1 else None
         K, onset = plan.steps, plan.onset
         labels = detector.labels
         self.c = Counts.zeros(K, onset, len(labels), plan.n_vertices)
@@ -507,9 +508,8 @@ class _Tracker:
         alarm/detection/isolation and, at the last step, the final decision."""
         plan, c = self.plan, self.c
         inside = self.d.inside_at(k, r) if self.time_varying else self.d.inside(r)
-        if self.streak is not None:
-            self.streak = np.where(inside, 0, self.streak + 1)
-            inside = self.streak < self.persistence
+        if self.alarm_state is not None:
+            inside = ~self.alarm_state.update(~inside)
         c.alarms[k] += self.n - self._first("alarm", c.first_alarm, k, inside)
         faulty = plan.fault is not None and k >= plan.onset
         if faulty:

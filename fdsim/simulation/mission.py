@@ -19,7 +19,15 @@ of ``Q`` (A.16), and only its whitened half-width ``rho`` changes:
 * ``persistence_<m>``: an alarm after ``m`` consecutive exits; the same argument
   bounds its window probability by ``P(M_T,m > rho)``, with
   ``M_T,m = max_j min_{i < m} max_axis |u_j+i|`` (some run of ``m`` consecutive
-  Gaussian exits), and ``rho_T,m`` is its ``1 - beta`` quantile.
+  Gaussian exits), and ``rho_T,m`` is its ``1 - beta`` quantile;
+* ``persistence_<m>of<n>``: an alarm once ``m`` of the last ``n`` steps were exits
+  (:class:`fdsim.model.persistence.Persistence`); every ``n``-step stretch holds at
+  most as many exits of ``R`` as of ``R_g``, so the window probability is at most
+  ``P(M_T,m/n > rho)``, ``M_T,m/n = max_k`` of the ``m``-th largest
+  ``max_axis |u_j|`` over the ``n`` steps ending at ``k``.
+  The alarms of every detector come from one rule,
+  :meth:`fdsim.model.persistence.AlarmState.update`, in the engine and in
+  :func:`window_exit_rate` alike.
 
 The quantiles are estimated by simulating the Gaussian process alone, in the
 engine's blocks and seeds (the same numbers whatever the number of workers),
@@ -33,7 +41,13 @@ Detection (Theorem 5.3): a fault at or above the MDF of a set keeps the steady
 residual in ``R^{a,i}`` (disjoint from ``R``) with probability ``>= 1 - alpha_rho``
 per step, ``alpha_rho = 1 - (2 Phi(rho) - 1)^r``; by the union bound it leaves ``R``
 at ``m`` consecutive steps, and so raises a persistence alarm within ``m`` steps of
-the steady state, with probability ``>= 1 - m alpha_rho``.
+the steady state, with probability ``>= 1 - m alpha_rho`` (an ``m``-of-``n`` rule too:
+``m`` exits in a row are ``m`` of the last ``n``).  An ``m``-of-``n`` rule misses
+the fault over its first ``n`` steady steps only with ``n - m + 1`` misses among
+them; by Markov's inequality on the number of misses (mean ``<= n alpha_rho``) it
+alarms within ``n`` steps with probability ``>= 1 - n alpha_rho / (n - m + 1)``.
+The delay cost: an alarm needs ``m`` exits, so it comes at least ``m - 1`` steps
+after the first exit (:attr:`fdsim.model.persistence.Persistence.delay_floor`).
 """
 from __future__ import annotations
 
@@ -49,6 +63,7 @@ from fdsim.analysis.gaussian import confidence_radius
 from fdsim.errors import SimulationError
 from fdsim.model.checks import as_int
 from fdsim.model.config import check_beta, check_horizon, check_persistence
+from fdsim.model.persistence import Persistence
 from fdsim.simulation.engine import _sqrt_factor, _worst_case_tables, block_seeds, config_seed, map_blocks
 from fdsim.simulation.engine import worst_case_directions
 
@@ -65,14 +80,11 @@ def _whitening(Q: np.ndarray) -> np.ndarray:
     return (V[:, keep] / np.sqrt(lam[keep])).T
 
 
-def window_statistic(s: np.ndarray, m: int = 1) -> np.ndarray:
-    """``max_j min_{i < m} s[j + i]`` over the window (axis 0): the smallest radius
-    at which no run of ``m`` consecutive steps has ``s > radius``.  ``m = 1``: the maximum."""
-    T = s.shape[0]
-    run = s[: T - m + 1]
-    for i in range(1, m):
-        run = np.minimum(run, s[i: T - m + 1 + i])
-    return run.max(axis=0)
+def window_statistic(s: np.ndarray, m=1) -> np.ndarray:
+    """The smallest radius at which the rule ``m`` (an integer: ``m`` consecutive
+    exits, ``max_j min_{i < m} s[j + i]``; or ``"m/n"``, a :class:`Persistence`) raises
+    no alarm over the window (axis 0).  ``m = 1``: the maximum."""
+    return Persistence.of(m).window_statistic(s)
 
 
 def gaussian_sup_norms(model, gss, T: int, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -98,15 +110,17 @@ def gaussian_sup_norms(model, gss, T: int, n: int, rng: np.random.Generator) -> 
     return out
 
 
-def window_sample(model, gss, T: int, samples: int, seed, persistences=(1,), jobs: int = 2) -> dict[int, np.ndarray]:
-    """``{m: M_T,m}`` of ``samples`` Gaussian paths, in the engine's blocks (the
-    numbers do not depend on ``jobs``)."""
+def window_sample(model, gss, T: int, samples: int, seed, persistences=(1,), jobs: int = 2) -> dict:
+    """``{m: M_T,m}`` of ``samples`` Gaussian paths for each rule ``m`` of ``persistences``
+    (an integer, ``"m/n"`` or a :class:`Persistence`; the keys as given), in the engine's
+    blocks (the numbers do not depend on ``jobs``)."""
     blocks = block_seeds(seed, samples)
     parts: dict[int, list] = {}
+    rules = {m: Persistence.of(m) for m in persistences}
 
     def one(ss, first, n):
         s = gaussian_sup_norms(model, gss, T, n, np.random.Generator(np.random.SFC64(ss)))
-        return first, {m: window_statistic(s, m) for m in persistences}
+        return first, {m: rule.window_statistic(s) for m, rule in rules.items()}
 
     def keep(res):
         parts[res[0]] = res[1]
@@ -133,6 +147,7 @@ def order_statistic_bound(x: np.ndarray, p: float, confidence: float) -> tuple[f
 class HorizonRadius:
     """The whitened half-width of ``R_g`` that keeps ``P(alarm in T steps) <= beta``.
 
+    ``persistence`` is the alarm rule (:class:`fdsim.model.persistence.Persistence`).
     ``radius`` is the estimated ``1 - beta`` quantile of ``M_T,m``; ``radius_ci_high``
     its upper confidence bound at ``confidence`` (order statistic ``order`` of
     ``samples``), the radius the set uses.  ``exit_rate`` is the fraction of the
@@ -141,7 +156,7 @@ class HorizonRadius:
 
     T: int
     beta: float
-    persistence: int
+    persistence: Persistence
     radius: float
     radius_ci_high: float
     confidence: float
@@ -151,16 +166,18 @@ class HorizonRadius:
     seed: tuple
 
 
-def horizon_radius(model, gss, T: int, beta: float, persistence: int = 1, *, samples: int = DEFAULT_SAMPLES,
+def horizon_radius(model, gss, T: int, beta: float, persistence=1, *, samples: int = DEFAULT_SAMPLES,
                    seed: int = 0, confidence: float = DEFAULT_CONFIDENCE, jobs: int = 2,
                    sample: np.ndarray | None = None) -> HorizonRadius:
-    """:class:`HorizonRadius` for a window of ``T`` steps and ``persistence`` consecutive
-    exits (a given ``sample`` of ``M_T,m`` is used instead of a new one)."""
+    """:class:`HorizonRadius` for a window of ``T`` steps and the alarm rule ``persistence``
+    (``m`` consecutive exits, or ``"m/n"``; a given ``sample`` of ``M_T,m`` is used
+    instead of a new one)."""
+    rule = Persistence.of(persistence, "persistence", T)
     key = config_seed(seed, "gaussian-window", T)
     if sample is None:
-        sample = window_sample(model, gss, T, samples, key, (persistence,), jobs)[persistence]
+        sample = window_sample(model, gss, T, samples, key, (rule,), jobs)[rule]
     est, hi, j = order_statistic_bound(sample, 1.0 - beta, confidence)
-    return HorizonRadius(T, beta, persistence, est, hi, confidence, int(sample.size), j,
+    return HorizonRadius(T, beta, rule, est, hi, confidence, int(sample.size), j,
                          float(np.mean(sample > hi)), tuple(key))
 
 
@@ -169,12 +186,26 @@ def bonferroni_radius(T: int, beta: float, rank: int) -> float:
     return confidence_radius(beta / T, rank, rank, "exact-box")
 
 
-def window_exit_rate(model, gss, T: int, radius: float, persistence: int = 1, *, samples: int, seed,
+def window_exit_rate(model, gss, T: int, radius: float, persistence=1, *, samples: int, seed,
                      jobs: int = 2) -> tuple[int, int]:
-    """``(exits, samples)``: Gaussian paths of ``T`` steps with a run of ``persistence``
-    consecutive exits of the box of half-width ``radius`` (a fresh sample from ``seed``)."""
-    x = window_sample(model, gss, T, samples, seed, (persistence,), jobs)[persistence]
-    return int(np.count_nonzero(x > radius)), int(x.size)
+    """``(alarms, samples)``: Gaussian paths of ``T`` steps on which the alarm rule
+    ``persistence`` (``m`` consecutive exits, or ``"m/n"``), applied to the exits of the
+    box of half-width ``radius``, raises an alarm (a fresh sample from ``seed``).  The
+    alarms come from the detectors' own rule (:meth:`Persistence.alarms`), not from the
+    window statistic that calibrates the radius."""
+    rule = Persistence.of(persistence, "persistence", T)
+    blocks = block_seeds(seed, samples)
+    hits: dict[int, int] = {}
+
+    def one(ss, first, n):
+        s = gaussian_sup_norms(model, gss, T, n, np.random.Generator(np.random.SFC64(ss)))
+        return first, int(np.count_nonzero(rule.alarms(s > radius).any(axis=0)))
+
+    def keep(res):
+        hits[res[0]] = res[1]
+
+    map_blocks(one, blocks, jobs, keep)
+    return int(sum(hits.values())), int(samples)
 
 
 # ------------------------------------------------------------ the mission analysis
@@ -182,7 +213,8 @@ def window_exit_rate(model, gss, T: int, radius: float, persistence: int = 1, *,
 class Mission:
     """The sets of a mission of ``T`` steps with ``P(any false alarm) <= beta``, and their MDFs.
 
-    ``sets`` maps ``per_step``, ``bonferroni``, ``horizon`` and ``persistence_<m>`` to an
+    ``sets`` maps ``per_step``, ``bonferroni``, ``horizon`` and ``persistence_<m>``
+    (``persistence_<m>of<n>`` for an ``m``-of-``n`` rule) to an
     :class:`fdsim.Analysis` with that radius (same ``R_z``, same box shape; the horizon
     and persistence sets take the smaller of their simulated bound and Bonferroni's
     radius, both sound); ``radii``
@@ -202,7 +234,7 @@ class Mission:
 
     T: int
     beta: float
-    persistence: tuple[int, ...]
+    persistence: tuple[Persistence, ...]
     sets: dict
     radii: dict
     bonferroni_radius: float
@@ -220,23 +252,30 @@ class Mission:
         """The whitened half-width of the set ``name``."""
         return float(self.sets[name].confidence.radius)
 
+    def rule(self, name: str) -> Persistence:
+        """The alarm rule of the set ``name`` (an alarm at every exit but for the persistence sets)."""
+        return next((p for p in self.persistence if p.name == name), Persistence())
+
     def guarantee(self, name: str) -> dict:
-        """What the set ``name`` promises: its window false-alarm bound and its
-        detection bound within ``m`` steps of the steady state, ``1 - m alpha_rho``."""
-        m = int(name.rsplit("_", 1)[1]) if name.startswith("persistence_") else 1
+        """What the set ``name`` promises: its detection bound within ``m`` steps of the
+        steady state, ``1 - m alpha_rho``, within ``n`` steps, ``1 - n alpha_rho / (n - m + 1)``
+        (Markov on the misses), and the delay floor ``m - 1`` (module docstring)."""
+        p = self.rule(name)
         a = float(self.sets[name].alpha)
-        return {"set": name, "persistence": m, "per_step_alpha": a, "detection_within_m": max(0.0, 1.0 - m * a)}
+        return {"set": name, "persistence": p.m, "persistence_n": p.n, "rule": str(p), "per_step_alpha": a,
+                "detection_within_m": max(0.0, 1.0 - p.m * a),
+                "detection_within_n": max(0.0, 1.0 - p.n * a / (p.n - p.m + 1)), "delay_floor": p.delay_floor}
 
     def to_frame(self) -> pd.DataFrame:
         """One row per fault: ``mdf`` under the horizon set, ``mdf_bonferroni``,
-        ``mdf_per_step`` and ``mdf_persistence_<m>``."""
+        ``mdf_per_step`` and ``mdf_persistence_<m>`` (``mdf_persistence_<m>of<n>``)."""
         rows = []
         for i, f in enumerate(self.horizon.faults):
             row = {"fault": f.label, "kind": f.kind, "index": f.index, "mdf": f.mdf,
                    "mdf_bonferroni": self.sets["bonferroni"].faults[i].mdf,
                    "mdf_per_step": self.sets["per_step"].faults[i].mdf}
-            for m in self.persistence:
-                row[f"mdf_persistence_{m}"] = self.sets[f"persistence_{m}"].faults[i].mdf
+            for p in self.persistence:
+                row[f"mdf_{p.name}"] = self.sets[p.name].faults[i].mdf
             rows.append(row)
         return pd.DataFrame(rows)
 
@@ -251,10 +290,10 @@ class Mission:
                "per_step_any_alarm_bound": self.per_step_any_alarm_bound,
                "per_step_any_alarm_ci": list(self.per_step_bound_ci)}
         if self.persistence:
-            doc["persistence"] = [{"m": m, "radius": self.radii[f"persistence_{m}"].radius,
-                                   "radius_ci_high": self.radii[f"persistence_{m}"].radius_ci_high,
-                                   "set_radius": self.radius(f"persistence_{m}"),
-                                   **self.guarantee(f"persistence_{m}")} for m in self.persistence]
+            doc["persistence"] = [{"m": p.m, "n": p.n, "radius": self.radii[p.name].radius,
+                                   "radius_ci_high": self.radii[p.name].radius_ci_high,
+                                   "set_radius": self.radius(p.name),
+                                   **self.guarantee(p.name)} for p in self.persistence]
         return doc
 
     def __repr__(self) -> str:
@@ -263,11 +302,12 @@ class Mission:
                 f"P(any alarm, per-step set) <= {self.per_step_any_alarm_bound:.3g})")
 
 
-def _persistences(persistence, T: int, name: str = "persistence") -> tuple[int, ...]:
+def _persistences(persistence, T: int, name: str = "persistence") -> tuple[Persistence, ...]:
     if persistence is None:
         return ()
+    # A list or tuple is several rules ((2, 3): two and three consecutive); "2/3" is one.
     items = persistence if isinstance(persistence, (list, tuple)) else (persistence,)
-    return tuple(sorted({check_persistence(m, name, T) for m in items}))
+    return tuple(sorted({check_persistence(m, name, T) for m in items}, key=lambda p: (p.m, p.n)))
 
 
 def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed: int = 0,
@@ -283,8 +323,9 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
         Window length in steps (after the burn-in: the error is stationary).
     beta : float
         Bound on the probability of at least one false alarm in the window.
-    persistence : int or sequence of int, optional
-        Also the sets of an alarm after ``m`` consecutive exits, ``1 <= m <= T``.
+    persistence : int, str, Persistence or a list of them, optional
+        Also the sets of an alarm after ``m`` consecutive exits (an integer, ``1 <= m <= T``)
+        or after ``m`` of the last ``n`` exits (``"m/n"`` or ``Persistence(m, n)``, ``n <= T``).
     seed, samples, confidence
         The Gaussian sample of the quantiles and the confidence of their upper bound.
     level : float
@@ -312,19 +353,19 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
     an = analysis if analysis is not None else analyse(system)
     model, gss = an.model, an.gaussian
     key = config_seed(seed, "gaussian-window", T)
-    sample = window_sample(model, gss, T, samples, key, (1, *ms), jobs)
+    sample = window_sample(model, gss, T, samples, key, (Persistence(), *ms), jobs)
     rank = an.confidence.rank
     sets = {"per_step": an}
     radii = {}
     c_bonf = bonferroni_radius(T, beta, rank)
     sets["bonferroni"] = with_radius(an, c_bonf, "bonferroni", alpha=beta / T)
-    for name, m in (("horizon", 1), *((f"persistence_{m}", m) for m in ms)):
+    for name, m in (("horizon", Persistence()), *((p.name, p) for p in ms)):
         h = horizon_radius(model, gss, T, beta, m, seed=seed, confidence=confidence, sample=sample[m])
         radii[name] = dataclasses.replace(h, seed=tuple(key))
         # Both radii are sound, so the smaller is: on a nearly white residual the
         # sampled bound can exceed Bonferroni's by its sampling margin.
         sets[name] = with_radius(an, min(h.radius_ci_high, c_bonf), name)
-    k = int(np.count_nonzero(sample[1] > an.confidence.radius))
+    k = int(np.count_nonzero(sample[Persistence()] > an.confidence.radius))
     lo, hi = (stats.beta.ppf((1 - level) / 2, k, samples - k + 1) if k > 0 else 0.0,
               stats.beta.ppf(1 - (1 - level) / 2, k + 1, samples - k) if k < samples else 1.0)
     return Mission(T, beta, ms, sets, radii, c_bonf, k / samples, (float(lo), float(hi)), level, samples)

@@ -1,7 +1,7 @@
 """The mission check of a study: any false alarm within ``T`` steps against ``beta``.
 
 For each set of :func:`fdsim.simulation.mission.mission` (``per_step``,
-``bonferroni``, ``horizon`` and ``persistence_<m>``) and each bounded-disturbance
+``bonferroni``, ``horizon``, ``persistence_<m>`` and ``persistence_<m>of<n>``) and each bounded-disturbance
 model, healthy windows of ``T`` steps start from the stationary law (the bounded
 burn-in and the exact Gaussian start of the engine; the mission check ignores
 ``init`` and ``mode``), all sets judged on the same residuals; under a model
@@ -20,7 +20,8 @@ mean steps to the first false alarm) is the censored geometric MLE of
 Faulty windows: each fault at 1 x the MDF of each set, under the first
 disturbance model, ``onset`` healthy steps then ``T`` faulty ones; the fraction
 detected in the window, the delay, and the miss rate at the last step against
-``m alpha_rho`` (union bound over ``m`` steps), judged only when the last step is
+``m alpha_rho`` (union bound over ``m`` steps; for ``m`` of ``n`` also
+``n alpha_rho / (n - m + 1)``, the smaller counts), judged only when the last step is
 out of the fault's transient.
 """
 from __future__ import annotations
@@ -40,7 +41,7 @@ from fdsim.tolerances import TRANSIENT_RTOL
 #: The sets whose window verdict counts (``per_step`` has no window guarantee).
 NOT_GUARANTEED = ("per_step",)
 #: The keys of a row of ``summary.json``'s ``mission`` list.
-MISSION_KEYS = ("set", "disturbance", "T", "beta", "persistence", "radius", "runs", "alarms", "rate", "ci_low",
+MISSION_KEYS = ("set", "disturbance", "T", "beta", "persistence", "persistence_n", "radius", "runs", "alarms", "rate", "ci_low",
                 "ci_high", "level", "verdict", "guaranteed", "headline", "arl0", "arl0_ci_low", "arl0_ci_high")
 
 
@@ -65,8 +66,8 @@ class MissionStudy:
 
 
 def detectors_of(mi: Mission) -> list[SetDetector]:
-    """One detector per set of ``mi``, named after it (persistence sets keep run lengths)."""
-    return [SetDetector.from_sets(name, an.R, an.faults, persistence=mi.guarantee(name)["persistence"])
+    """One detector per set of ``mi``, named after it, with its alarm rule."""
+    return [SetDetector.from_sets(name, an.R, an.faults, persistence=mi.rule(name))
             for name, an in mi.sets.items()]
 
 
@@ -108,7 +109,8 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
                 verdict = combine(pooled.verdict, g.verdict)
                 head = (g.max_rate, g.max_ci_low, g.max_ci_high)
             out.rows.append({
-                "set": d.name, "disturbance": dist, "T": T, "beta": beta, "persistence": d.persistence,
+                "set": d.name, "disturbance": dist, "T": T, "beta": beta, "persistence": d.persistence.m,
+                "persistence_n": d.persistence.n,
                 "radius": mi.radius(d.name), "runs": sum(runs), "alarms": sum(alarms), "rate": head[0],
                 "ci_low": head[1], "ci_high": head[2], "level": level, "verdict": verdict.value,
                 "guaranteed": d.name not in NOT_GUARANTEED,
@@ -119,8 +121,10 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
     steps = cfg.onset + T
     for d in dets if faults else ():
         an = mi.sets[d.name]
-        m = d.persistence
-        bound = min(1.0, m * float(an.alpha))
+        m, n = d.persistence.m, d.persistence.n
+        # Not in alarm at the last step: a miss among its last m steps (union bound, m alpha),
+        # and n - m + 1 misses among its last n (Markov, n alpha / (n - m + 1)).
+        bound = min(1.0, m * float(an.alpha), n * float(an.alpha) / (n - m + 1))
         for f in an.faults:
             if not f.simulable:
                 continue
@@ -136,6 +140,7 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
             ds = delay_summary(c, cfg.onset)
             out.detection.append({
                 "set": d.name, "disturbance": dist, "fault": f.label, "T": T, "persistence": m,
+                "persistence_n": d.persistence.n, "delay_floor": d.persistence.delay_floor,
                 "magnitude": f.mdf, "runs": c.runs, "detected_in_window": 1.0 - ds["never_detected_fraction"],
                 "mean_delay": ds["mean_delay"], "median_delay": ds["median_delay"], "miss_at_end": miss.rate,
                 "ci_low": miss.ci_low, "ci_high": miss.ci_high, "bound": bound, "transient_at_end": transient,
