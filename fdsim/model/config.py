@@ -193,6 +193,11 @@ class StudyConfig:
             what = "an integer" if self.persistence.consecutive else "m/n with n"
             raise ScenarioError(f"{nm('persistence')} must be {what} <= {nm('horizon')} ({self.horizon}), "
                                 f"got {self.persistence}")
+        if self.horizon is not None and self.init != "stationary":
+            # The window bound is for the stationary Gaussian error and r_z in R_z at every
+            # step; from another start neither holds in the transient (fdsim.simulation.mission).
+            raise ScenarioError(f"{nm('init')} must be stationary with {nm('horizon')} (the mission's window "
+                                f"bound is for the stationary error), got {self.init!r}")
         if self.max_runs == BUDGET_MAX_RUNS and self.budget is None:
             return replace(self, budget=DEFAULT_BUDGET).check(names)
         if self.estimator == "is":

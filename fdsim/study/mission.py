@@ -3,8 +3,11 @@
 For each set of :func:`fdsim.simulation.mission.mission` (``per_step``,
 ``bonferroni``, ``horizon``, ``persistence_<m>`` and ``persistence_<m>of<n>``) and each bounded-disturbance
 model, healthy windows of ``T`` steps start from the stationary law (the bounded
-burn-in and the exact Gaussian start of the engine; the mission check ignores
-``init`` and ``mode``), all sets judged on the same residuals; under a model
+burn-in and the exact Gaussian start of the engine; the configuration refuses an
+``init`` other than ``stationary`` with a horizon, whose window bound is for the
+stationary error), all sets judged on the same residuals, in the study's ``mode``
+(``plant``: plant and observer propagated apart, with the scenario's feedback and
+``u_ref``, as the per-step study does); under a model
 mismatch (``truth``) the runs are drawn from the true model and the sets stay nominal.  Under ``worst`` the adversary pushes ``r_z`` to the support of ``R_z``
 at every ``period``-th step of the window, for the periods of
 :func:`fdsim.simulation.mission.adversary_periods` (every step, every quarter
@@ -86,8 +89,12 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
     dets = detectors_of(mi)
     out = MissionStudy(mi)
     level = cfg.level
+    # The start and mode of the per-step study (fdsim.study.core.run_study); init is
+    # "stationary" (StudyConfig.check refuses another with a horizon).
+    mode = {"init": cfg.init, "mode": cfg.mode, "feedback": sc.model.K if cfg.mode == "plant" else None,
+            "u_ref": None if cfg.u_ref is None else np.array(cfg.u_ref)}
     for dist in cfg.disturbances:
-        base = make_plan(model, sim, steps=T, onset=0, disturbance=dist, init="stationary")
+        base = make_plan(model, sim, steps=T, onset=0, disturbance=dist, **mode)
         plans = ([(f"period {p}", window_worst_plan(base, model, sim, p)) for p in adversary_periods(T)]
                  if dist == "worst" else [("", base)])
         parts = []
@@ -131,7 +138,7 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
             inj = FaultInjection(f.kind, f.index, f.mdf)
             plan = make_plan(model, dataclasses.replace(an, model=sim.model, mrpi=sim.mrpi, gaussian=sim.gaussian,
                                                         R_z=sim.R_z), steps=steps, onset=cfg.onset,
-                             disturbance=dist, init="stationary", fault=inj)
+                             disturbance=dist, fault=inj, **mode)
             c = run(plan, [d], f_runs, config_seed(cfg.seed, "mission-fault", T, d.name, f.label, dist), cfg.jobs,
                     isolate=False, client=client)[d.name]
             transient = fault_transient(model, FaultInjection(f.kind, f.index, 1.0), steps, cfg.onset, f.direction)
