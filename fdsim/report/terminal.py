@@ -21,7 +21,7 @@ from fdsim.methods.paired import format_comparison
 from fdsim.stats import interval_words
 
 __all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "render_validation", "clip",
-           "verdict_text", "summary_tables", "format_rare"]
+           "verdict_text", "summary_tables", "format_rare", "format_mission_rows"]
 
 WIDTH = 100
 MAX_LINES = 40
@@ -264,6 +264,23 @@ def format_rare(res) -> str:
     return "\n".join(lines)
 
 
+def format_mission_rows(ms) -> str:
+    """The healthy-window rows of a mission check as a table (the importance-sampling
+    path; the Monte Carlo path prints them among the verdicts)."""
+    rows = ms.rows
+    if not rows:
+        return ""
+    r0 = rows[0]
+    est = "importance sampling" if r0.get("estimator") == "is" else "Monte Carlo"
+    cols = ["set", "disturbance", "rate", "ci_low", "ci_high", "verdict", "runs", "headline"]
+    if r0.get("estimator") == "is":
+        cols.insert(7, "ess_alarm")
+    shown = [{**r, "verdict": r["verdict"] if r["guaranteed"] else f"{r['verdict']} (no window guarantee)"}
+             for r in rows]
+    return "\n".join([f"Any false alarm within T = {r0['T']} steps by {est} (beta = {r0['beta']:g}, "
+                      f"{r0['level']:.0%} interval):", format_table(shown, cols)])
+
+
 def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: bool = False) -> str:
     """The terminal summary of a :class:`~fdsim.study.result.Validation` (``fdsim run``):
     the verdicts first; ``verbose`` adds the full tables."""
@@ -271,6 +288,7 @@ def render_validation(res, *, out_dir: Any, files: Iterable[Any] = (), verbose: 
     if res.rare is not None:
         return "\n".join([f"scenario {res.scenario.name}: {cfg.runs} importance-sampled runs x {cfg.steps} steps "
                           f"per configuration, seed {cfg.seed} ({res.seconds:.1f} s)", format_rare(res.rare),
+                          *([format_mission_rows(res.mission)] if res.mission is not None else []),
                           f"wrote {out_dir}/"])
     tables = ""
     if verbose:

@@ -34,8 +34,10 @@ engine's blocks and seeds (the same numbers whatever the number of workers),
 and the radius used is a one-sided upper confidence bound: the order statistic
 ``X_(j)`` with ``j - 1 = F^{-1}_Bin(n, 1 - beta)(confidence)``, for which
 ``P(X_(j) >= q_{1-beta}) >= confidence``.  The set is then sound (window
-probability ``<= beta``) with that confidence.  Plain Monte Carlo only: a very
-small ``beta`` needs ``n`` of order ``1 / beta``; no importance sampling.
+probability ``<= beta``) with that confidence.  The quantile is plain Monte Carlo
+on the Gaussian part alone (cheap): a small ``beta`` takes ``n`` of order ``50 / beta``
+paths by default.  The check of the full residual at small ``beta`` is by importance
+sampling (:mod:`fdsim.simulation.mission_rare`).
 
 Detection (Theorem 5.3): a fault at or above the MDF of a set keeps the steady
 residual in ``R^{a,i}`` (disjoint from ``R``) with probability ``>= 1 - alpha_rho``
@@ -52,6 +54,7 @@ after the first exit (:attr:`fdsim.model.persistence.Persistence.delay_floor`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,8 +70,10 @@ from fdsim.model.persistence import Persistence
 from fdsim.simulation.engine import _sqrt_factor, _worst_case_tables, block_seeds, config_seed, map_blocks
 from fdsim.simulation.engine import worst_case_directions
 
-#: Gaussian paths of the quantile estimate, and the confidence of its upper bound.
+#: Gaussian paths of the quantile estimate (at least, and per unit of 1 / beta), and the
+#: confidence of its upper bound.
 DEFAULT_SAMPLES = 20_000
+SAMPLES_PER_INVERSE_BETA = 50
 DEFAULT_CONFIDENCE = 0.99
 
 
@@ -311,7 +316,7 @@ def _persistences(persistence, T: int, name: str = "persistence") -> tuple[Persi
 
 
 def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed: int = 0,
-            samples: int = DEFAULT_SAMPLES, confidence: float = DEFAULT_CONFIDENCE, level: float = 0.99,
+            samples: int | None = None, confidence: float = DEFAULT_CONFIDENCE, level: float = 0.99,
             analysis=None, jobs: int = 2) -> Mission:
     """The mission-level sets of ``system``: ``P(any false alarm within T steps) <= beta``.
 
@@ -327,7 +332,9 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
         Also the sets of an alarm after ``m`` consecutive exits (an integer, ``1 <= m <= T``)
         or after ``m`` of the last ``n`` exits (``"m/n"`` or ``Persistence(m, n)``, ``n <= T``).
     seed, samples, confidence
-        The Gaussian sample of the quantiles and the confidence of their upper bound.
+        The Gaussian sample of the quantiles (default: the larger of :data:`DEFAULT_SAMPLES`
+        and ``50 / beta``, about 50 paths beyond the quantile) and the confidence of their
+        upper bound.
     level : float
         Level of the interval of ``per_step_any_alarm_bound``.
 
@@ -349,7 +356,8 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
     T = check_horizon(T, "T")
     beta = check_beta(beta, "beta")
     ms = _persistences(persistence, T)
-    samples = as_int(samples, "samples", low=1)
+    samples = (max(DEFAULT_SAMPLES, int(math.ceil(SAMPLES_PER_INVERSE_BETA / beta))) if samples is None else
+               as_int(samples, "samples", low=1))
     an = analysis if analysis is not None else analyse(system)
     model, gss = an.model, an.gaussian
     key = config_seed(seed, "gaussian-window", T)

@@ -38,6 +38,7 @@ from fdsim.analysis.core import simulation_analysis
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import FaultInjection, config_seed, fault_transient, make_plan, run
 from fdsim.simulation.mission import Mission, adversary_periods, mission, window_worst_plan
+from fdsim.simulation.mission_rare import estimate_window_alarm
 from fdsim.stats import Verdict, arl0_censored, check_groups, check_rate, combine, delay_summary
 from fdsim.tolerances import TRANSIENT_RTOL
 
@@ -74,6 +75,41 @@ def detectors_of(mi: Mission) -> list[SetDetector]:
             for name, an in mi.sets.items()]
 
 
+def _is_rows(mi: Mission, dets, plans, cfg, T: int, beta: float, dist: str, progress, client) -> list[dict]:
+    """The healthy-window rows of one disturbance model by importance sampling
+    (:func:`fdsim.simulation.mission_rare.estimate_window_alarm`), one estimate per
+    adversary period, each at level ``1 - (1 - level) / periods`` (Bonferroni): the
+    headline is the period with the highest upper bound; any period violated makes the
+    row violated, all holding make it hold."""
+    level = cfg.level
+    lev = 1.0 - (1.0 - level) / len(plans)
+    rows = []
+    for d in dets:
+        ests = []
+        for label, plan in plans:
+            lab = f"mission/{dist} {label} {d.name} (is)".replace("  ", " ")
+            cb = (lambda n, lab=lab: progress(lab, n, cfg.runs)) if progress else None
+            ests.append(estimate_window_alarm(plan, d, cfg.runs, config_seed(cfg.seed, "mission-is", T, dist, label,
+                                                                               d.name),
+                                              analysis=mi.sets[d.name], beta=beta, level=lev, jobs=cfg.jobs,
+                                              client=client, progress=cb))
+        head = max(ests, key=lambda e: e.ci_high)
+        vs = {e.verdict for e in ests}
+        verdict = (Verdict.VIOLATED if Verdict.VIOLATED in vs else
+                   Verdict.HOLDS if vs == {Verdict.HOLDS} else Verdict.INCONCLUSIVE)
+        rows.append({
+            "set": d.name, "disturbance": dist, "T": T, "beta": beta, "persistence": d.persistence.m,
+            "persistence_n": d.persistence.n, "estimator": "is", "radius": mi.radius(d.name),
+            "runs": sum(e.runs for e in ests), "alarms": sum(e.alarm_runs for e in ests), "rate": head.rate,
+            "ci_low": head.ci_low, "ci_high": head.ci_high, "level": level, "verdict": verdict.value,
+            "guaranteed": d.name not in NOT_GUARANTEED,
+            "headline": "pooled" if len(ests) == 1 else "worst adversary period",
+            "arl0": None, "arl0_ci_low": None, "arl0_ci_high": None,
+            "ess": head.ess, "ess_alarm": head.ess_alarm, "weight_bound": head.weight_bound,
+            "interval": head.interval, "notes": "; ".join(head.notes)})
+    return rows
+
+
 def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | None = None,
                 faults: bool = True) -> MissionStudy:
     """The mission check of ``sc`` under ``cfg`` (``cfg.horizon`` steps, ``cfg.beta``);
@@ -97,6 +133,9 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
         base = make_plan(model, sim, steps=T, onset=0, disturbance=dist, **mode)
         plans = ([(f"period {p}", window_worst_plan(base, model, sim, p)) for p in adversary_periods(T)]
                  if dist == "worst" else [("", base)])
+        if cfg.estimator == "is":
+            out.rows += _is_rows(mi, dets, plans, cfg, T, beta, dist, progress, client)
+            continue
         parts = []
         for label, plan in plans:
             cb = (lambda n, lab=f"mission/{dist} {label}".strip(): progress(lab, n, cfg.runs)) if progress else None
@@ -117,7 +156,7 @@ def run_mission(sc, analysis, cfg, progress=None, client=None, mi: Mission | Non
                 head = (g.max_rate, g.max_ci_low, g.max_ci_high)
             out.rows.append({
                 "set": d.name, "disturbance": dist, "T": T, "beta": beta, "persistence": d.persistence.m,
-                "persistence_n": d.persistence.n,
+                "persistence_n": d.persistence.n, "estimator": "mc",
                 "radius": mi.radius(d.name), "runs": sum(runs), "alarms": sum(alarms), "rate": head[0],
                 "ci_low": head[1], "ci_high": head[2], "level": level, "verdict": verdict.value,
                 "guaranteed": d.name not in NOT_GUARANTEED,
