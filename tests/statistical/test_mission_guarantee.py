@@ -166,3 +166,20 @@ def test_mission_verdicts_catch_a_model_mismatch():
     assert [r["set"] for r in doc["mission"]] == ["per_step", "bonferroni", "horizon"]
     assert set(doc["mission"][0]) >= {"set", "disturbance", "T", "beta", "rate", "ci_low", "ci_high", "verdict",
                                       "arl0", "arl0_ci_low", "arl0_ci_high"}
+
+
+@pytest.mark.slow
+def test_manipulator_small_beta_by_importance_sampling():
+    # T = 100, beta = 1e-4 under the window adversary: importance sampling decides, plain
+    # Monte Carlo at the same runs cannot; today's per-step set is violated.
+    sc = fdsim.load_scenario("manipulator")
+    an = fdsim.analyse(sc)
+    mi = fdsim.mission(an.model, T=T, beta=1e-4, analysis=an, seed=2)
+    rows = {}
+    for est in ("is", "mc"):
+        cfg = config_from_kwargs(runs=4000, horizon=T, beta=1e-4, seed=9, disturbances=("worst",), estimator=est)
+        rows[est] = {r["set"]: r for r in run_mission(sc, an, cfg, mi=mi, faults=False).rows}
+    for s in ("bonferroni", "horizon"):
+        assert rows["is"][s]["verdict"] == "holds", rows["is"][s]
+        assert rows["mc"][s]["verdict"] == "inconclusive", rows["mc"][s]
+    assert rows["is"]["per_step"]["verdict"] == "violated"
