@@ -72,7 +72,7 @@ Scope
 The steady false-alarm rate at the evaluation step ``K`` of the hybrid set
 detector, healthy runs, ``init = "stationary"``, ``mode = "error"``.  Not
 covered: the per-step rates before ``K``, the any-alarm-over-the-horizon
-fraction, the miss rate of faulty runs, the comparison detectors (their
+fraction (for a mission window see :mod:`fdsim.simulation.mission_rare`), the miss rate of faulty runs, the comparison detectors (their
 healthy sets are not ``R_z ⊕ R_g``, so the weight bound does not apply), plant
 mode and the zero start (whose Gaussian part at ``K`` is not ``N(mu, Q)``).
 

@@ -20,6 +20,11 @@ guarantee (Theorem 5.2 is per step), so its verdict does not count.  ARL0 (the
 mean steps to the first false alarm) is the censored geometric MLE of
 :func:`fdsim.stats.arl0_censored`.
 
+With ``estimator = "is"`` the healthy windows are importance-sampled
+(:func:`fdsim.simulation.mission_rare.estimate_window_alarm`, for a small ``beta``):
+one estimate per adversary period at level ``1 - (1 - level) / periods``, the
+empirical-Bernstein interval, the effective sample sizes; no ARL0.
+
 Faulty windows: each fault at 1 x the MDF of each set, under the first
 disturbance model, ``onset`` healthy steps then ``T`` faulty ones; the fraction
 detected in the window, the delay, and the miss rate at the last step against
@@ -45,7 +50,7 @@ from fdsim.tolerances import TRANSIENT_RTOL
 #: The sets whose window verdict counts (``per_step`` has no window guarantee).
 NOT_GUARANTEED = ("per_step",)
 #: The keys of a row of ``summary.json``'s ``mission`` list.
-MISSION_KEYS = ("set", "disturbance", "T", "beta", "persistence", "persistence_n", "radius", "runs", "alarms", "rate", "ci_low",
+MISSION_KEYS = ("set", "disturbance", "T", "beta", "persistence", "persistence_n", "estimator", "radius", "runs", "alarms", "rate", "ci_low",
                 "ci_high", "level", "verdict", "guaranteed", "headline", "arl0", "arl0_ci_low", "arl0_ci_high")
 
 
