@@ -105,7 +105,7 @@ def cmd_detect(args) -> int:
     """``fdsim detect``: the detector run on a recorded log; writes the detections,
     the summary and the figure, prints the summary; 1 with ``--fail-on-alarm`` after an alarm."""
     from fdsim.analysis.core import analyse_scenario
-    from fdsim.model.config import FIELDS, _cli_float, _cli_int
+    from fdsim.model.config import FIELDS, _cli_float, _cli_int, _cli_persistence, check_persistence
     from fdsim.report.detect_figure import caption_detection, figure_detection
     from fdsim.report.figures import save_figure
     from fdsim.study.io import output_dir, shown, write_json
@@ -113,6 +113,8 @@ def cmd_detect(args) -> int:
     from fdsim.study.recorded import detect
 
     sc = load_scenario_args(args)
+    rule = None if args.persistence is None else check_persistence(
+        _cli_persistence(args.persistence, "--persistence"), "--persistence")
     with output_dir(_out_dir(args, sc) / "detect", replaces=None) as out:
         an = analyse_scenario(sc)               # once, for the detector and the figure
         writer = DetectionsWriter(out / "detections.csv")
@@ -122,7 +124,8 @@ def cmd_detect(args) -> int:
                          e0_radius=None if args.e0_radius is None else _cli_float(args.e0_radius, "--e0-radius"),
                          missing=args.missing, command=command_line(), sink=writer.write,
                          isolation=None if args.isolation is None else FIELDS["isolation"][0](args.isolation,
-                                                                                             "--isolation"))
+                                                                                             "--isolation"),
+                         persistence=rule)
         write_json(out / "summary.json", res.summary)
         title = f"{sc.name}: the log's residuals against R"
         fig = figure_detection(res.detections, an.R, burn_in=res.summary["burn_in"], units=sc.output_units)
@@ -186,6 +189,8 @@ def register(sub) -> None:
     d.add_argument("--out", help="results folder (default: results/; the files go to <out>/<scenario>/detect/)")
     d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     d.add_argument("--fail-on-alarm", action="store_true", help="exit with status 1 when an alarm was raised")
+    d.add_argument("--persistence", help="the alarm rule: m (an alarm after m consecutive exits of R) or m/n (m of "
+                                         "the last n) (default: 1, every exit)")
     add_analysis_options(d)
     add_isolation_option(d)
     d.set_defaults(func=cmd_detect)

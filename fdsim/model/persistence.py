@@ -4,8 +4,9 @@
 (an alarm at every exit).  One function decides the alarms,
 :meth:`AlarmState.update` (a count of the exits in a ring buffer of the last ``n``
 steps, per run); the simulation engine's tallies, the Gaussian check of a mission
-set (:func:`fdsim.simulation.mission.window_exit_rate`) and :meth:`Persistence.alarms`
-all call it.  :meth:`Persistence.window_statistic` is its radius-free form, for the
+set (:func:`fdsim.simulation.mission.window_exit_rate`), :meth:`Persistence.alarms`
+and the detector on recorded data (:func:`fdsim.detect`, :class:`fdsim.Monitor`, through
+:meth:`AlarmState.feed`) all call it.  :meth:`Persistence.window_statistic` is its radius-free form, for the
 quantile of a mission set: the smallest radius at which a window of ``T`` steps
 raises no alarm, ``max_k`` of the ``m``-th largest exit statistic among the ``n``
 steps ending at ``k``.
@@ -54,11 +55,13 @@ class Persistence:
         ``n`` at most ``horizon`` when given."""
         if isinstance(value, Persistence):
             m, n, text = value.m, value.n, str(value)
-        elif isinstance(value, str) and "/" in value:
+        elif isinstance(value, str):
             got = _TEXT.match(value)
             if got is None:
                 raise ScenarioError(f"{name} must be m or m/n (an alarm after m of the last n exits), "
                                     f"got {value!r}"[:300])
+            if got.group(2) is None:
+                return cls.of(int(got.group(1)), name, horizon)
             m, n, text = int(got.group(1)), int(got.group(2)), value.strip()
         elif isinstance(value, (tuple, list)) and len(value) == 2:
             m, n = as_int(value[0], f"{name} m", low=1), as_int(value[1], f"{name} n", low=1)
@@ -135,6 +138,14 @@ class AlarmState:
         self.buffer = np.zeros((rule.n, runs), dtype=bool)
         self.count = np.zeros(runs, dtype=np.int64)
         self.at = 0
+
+    def feed(self, exits: np.ndarray) -> np.ndarray:
+        """The alarms of one run over consecutive steps (``exits`` 1-D, in time order),
+        continuing from this state (a recorded log read in chunks): :meth:`update` step by step."""
+        exits = np.asarray(exits, dtype=bool)
+        if self.n == 1:
+            return exits.copy()
+        return np.fromiter((self.update(e[None])[0] for e in exits), dtype=bool, count=exits.size)
 
     def update(self, exits: np.ndarray) -> np.ndarray:
         """The alarms (bool, per run) after a step whose exits of ``R`` are ``exits``."""

@@ -33,7 +33,7 @@ from fdsim import _jit
 from fdsim.analysis.core import analyse_scenario, with_analysis
 from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
-from fdsim.model.config import FIELDS
+from fdsim.model.config import FIELDS, check_persistence
 from fdsim.model.scenario import as_scenario
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import _sqrt_factor
@@ -187,8 +187,9 @@ class Monitor:
     """The detector of ``system`` applied one sample at a time (a live plant, a notebook).
 
     ``update(y, u)`` runs one step of the observer (2) and checks the residual
-    ``r_k = y_k - C x_hat_k`` against R; an alarm needs ``r_k`` outside R after the
-    burn-in.  Isolation names the candidate faults of ``r_k`` by the rule ``isolation``:
+    ``r_k = y_k - C x_hat_k`` against R; an exit is ``r_k`` outside R after the
+    burn-in, and an alarm needs ``persistence`` of them: ``m`` consecutive exits, or
+    ``"m/n"``, ``m`` of the last ``n`` (:class:`fdsim.Persistence`; default: every exit).  Isolation names the candidate faults of ``r_k`` by the rule ``isolation``:
     ``swept`` (default), the faults whose swept set ``R + {lambda_i f : f >= f_i*}``
     holds ``r_k``; ``at-mdf``, those whose faulty set at exactly the MDF holds it (default:
     the scenario's ``simulation.isolation``, else ``swept``).
@@ -209,6 +210,7 @@ class Monitor:
     burn_in: int | None = None
     analysis: Any = None
     isolation: str | None = None
+    persistence: Any = None
     k: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
@@ -221,7 +223,11 @@ class Monitor:
         self.isolation = sc.config.isolation if self.isolation is None else \
             FIELDS["isolation"][0](self.isolation, "isolation")
         self.detector = SetDetector.from_sets("hybrid", self.analysis.R, self.analysis.faults,
-                                              isolation=self.isolation)
+                                              isolation=self.isolation,
+                                              persistence=1 if self.persistence is None else
+                                              check_persistence(self.persistence))
+        self.persistence = self.detector.persistence
+        self.alarm_state = self.persistence.start(1)
         self.burn_in = burn_in_steps(self.model) if self.burn_in is None else as_int(self.burn_in, "burn_in", low=0)
         self.x_hat = np.zeros(self.model.n_x) if self.x0 is None else \
             np.array(as_vector(self.x0, "x0", self.model.n_x), dtype=float)
@@ -251,9 +257,11 @@ class Monitor:
         return a
 
     def predict(self, u=None) -> None:
-        """A step without a measurement (``--missing skip``): the estimate is propagated, nothing checked."""
+        """A step without a measurement (``--missing skip``): the estimate is propagated, nothing
+        checked (the step counts as no exit for the alarm rule)."""
         u = None if u is None else np.asarray(u, dtype=float)
         self._step(np.zeros(self.model.n_y), u, skip=True)
+        self.alarm_state.feed(np.zeros(1, bool))
 
     def update(self, y, u=None) -> dict:
         """One sample: ``{"k", "residual", "inside", "alarm", "candidates"}``."""
@@ -261,7 +269,7 @@ class Monitor:
         u = None if u is None else self._sample(u, "u", self.model.B.shape[1])
         r = self._step(y, u)
         inside = bool(self.detector.inside(r[:, None])[0])
-        alarm = (not inside) and self.k > self.burn_in
+        alarm = bool(self.alarm_state.feed(np.array([(not inside) and self.k > self.burn_in]))[0])
         cand = _candidate_labels(self.detector, r[:, None], np.array([inside]))[0] if alarm else ""
         return {"k": self.k, "residual": r, "inside": inside, "alarm": alarm, "candidates": cand}
 
@@ -269,7 +277,8 @@ class Monitor:
         """The detections table of a whole log (see :func:`detect`), continuing from this
         monitor's state (its estimate, its step count and what is left of its burn-in)."""
         res = detect(self.scenario, frame, x0=self.x_hat, burn_in=max(0, self.burn_in - self.k),
-                     analysis=self.analysis, isolation=self.isolation, **kw)
+                     analysis=self.analysis, isolation=self.isolation, persistence=self.persistence,
+                     alarm_state=self.alarm_state, **kw)
         self.x_hat = res.state
         self.k += len(res.detections)
         return res.detections
@@ -388,6 +397,8 @@ class Detection:
     summary: dict
     #: The observer's estimate after the last sample (to continue from).
     state: np.ndarray = None
+    #: The alarm rule's memory after the last sample (:class:`fdsim.model.persistence.AlarmState`).
+    alarm_state: Any = None
 
     def files(self) -> dict[str, Any]:
         """``detections.csv`` and ``summary.json``."""
@@ -416,7 +427,8 @@ def _runs_of(steps: np.ndarray) -> list[list[int]]:
 def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set: str | None = None,
            columns: Mapping[str, str] | None = None, x0: Any = None, burn_in: int | None = None,
            e0_radius: float | None = None, missing: str = "error", analysis: Any = None,
-           command: str | None = None, sink: Any = None, isolation: str | None = None) -> Detection:
+           command: str | None = None, sink: Any = None, isolation: str | None = None,
+           persistence: Any = None, alarm_state: Any = None) -> Detection:
     """Run the detector of ``system`` on a recorded log and return a :class:`Detection`.
 
     Parameters
@@ -445,6 +457,12 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         ``swept`` (the default unless the scenario's ``simulation.isolation`` says otherwise): the candidates of an alarm are the faults whose swept set
         ``R + {lambda_i f : f >= f_i*}`` holds the residual; ``at-mdf``: those whose
         faulty set at exactly the MDF holds it.
+    persistence : int, str or Persistence, optional
+        The alarm rule: ``m`` consecutive exits of R, or ``"m/n"``, ``m`` of the last ``n``
+        (default: every exit).  The ``inside`` column stays the membership of each residual;
+        ``alarm`` is the rule's (:meth:`fdsim.model.persistence.AlarmState.feed`).
+    alarm_state : AlarmState, optional
+        The rule's memory to continue from (:meth:`Monitor.run`); default: no exit yet.
 
     Examples
     --------
@@ -461,7 +479,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         check_analysis(analysis, sc)
     an = analysis if analysis is not None else analyse_scenario(sc)
     isolation = sc.config.isolation if isolation is None else FIELDS["isolation"][0](isolation, "isolation")
-    det = SetDetector.from_sets("hybrid", an.R, an.faults, isolation=isolation)
+    det = SetDetector.from_sets("hybrid", an.R, an.faults, isolation=isolation,
+                                persistence=1 if persistence is None else check_persistence(persistence))
+    rule = det.persistence
+    state = rule.start(1) if alarm_state is None else alarm_state
     b = burn_in_steps(model, e0_radius, an.R) if burn_in is None else as_int(burn_in, "burn_in", low=0)
     x = np.zeros(model.n_x) if x0 is None else np.array(as_vector(x0, "x0", model.n_x), dtype=float)
     if isinstance(data, pd.DataFrame):
@@ -498,7 +519,7 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
             inside = det.inside(np.ascontiguousarray(R.T))
             inside[skip] = True
             step = info_all["rows"] + np.arange(1, len(chunk) + 1)      # steps since the observer started
-            alarm = ~inside & (step > b)
+            alarm = state.feed(~inside & (step > b))          # the alarm rule (fdsim.model.persistence)
             cand = np.full(len(chunk), "", dtype=object)
             if alarm.any():
                 cand[alarm] = _candidate_labels(det, np.ascontiguousarray(R[alarm].T),
@@ -545,7 +566,7 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
         isolated = str(counts[0][0]) if len(counts) == 1 or counts[0][1] > counts[1][1] else "ambiguous"
     summary = {"scenario": sc.name, "alpha": sc.alpha, "confidence_set": sc.confidence_set, "steps": int(info_all["rows"]),
                "first_alarm": first, "alarms": alarms, "alarm_steps": alarm_runs,
-               "isolated": isolated, "isolation": isolation, "burn_in": b,
+               "isolated": isolated, "isolation": isolation, "persistence": str(rule), "burn_in": b,
                "burn_in_rule": ("given" if burn_in is not None else
                                 f"steps until rho(A - L C)^k < {BURN_IN_DECAY:g}, rho = {model.spectral_radius:.4g}"
                                 if e0_radius is None else
@@ -553,4 +574,4 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
                                 f"than {BURN_IN_FRACTION:g} of R's smallest half-width"),
                "missing": info_all["missing"], "missing_rule": missing, "extra_columns": info_all["extra_columns"],
                "provenance": provenance(scenario_path=sc.path, model=model, command=command)}
-    return Detection(sc, detections, summary, x)
+    return Detection(sc, detections, summary, x, state)

@@ -190,3 +190,38 @@ def test_m_of_n_from_the_config_and_the_cli(tmp_path, capsys):
 def test_rule_names_are_unique_per_rule():
     names = {Persistence(m, n).name for m, n in itertools.product(range(1, 5), repeat=2) if m <= n}
     assert len(names) == 10
+
+
+def test_detect_and_monitor_apply_the_rule_to_a_recorded_log(tmp_path, capsys):
+    sc = fdsim.load_scenario("vehicle")
+    # A fault at half its MDF: exits come and go, so the rule matters.
+    log = fdsim.simulate_log(sc, steps=400, fault="s1", magnitude=0.6, fault_onset=50, seed=4)
+    plain = fdsim.detect(sc, log)
+    res = fdsim.detect(sc, log, persistence="2/3")
+    d = res.detections
+    exits = (~d["inside"].to_numpy()) & (d["k"].to_numpy() > res.summary["burn_in"])
+    assert np.array_equal(plain.detections["alarm"].to_numpy(), exits)
+    want = loop_alarms(exits[:, None], 2, 3)[:, 0]
+    assert np.array_equal(d["alarm"].to_numpy(), want)
+    # The first alarm needs a second exit; an alarm stays raised while 2 of the last 3 steps exited.
+    assert res.summary["first_alarm"] > plain.summary["first_alarm"] and res.summary["persistence"] == "2/3"
+    assert want.sum() != exits.sum() and (want & ~exits).any()
+    assert (d["candidates"].to_numpy()[want] != "").all() and (d["candidates"].to_numpy()[~want] == "").all()
+    # The streaming monitor, and a monitor that hands over to a batch run midway: the same alarms.
+    mon = fdsim.Monitor(sc, persistence="2/3")
+    y = log[["y1", "y2"]].to_numpy()
+    u = log[["u1"]].to_numpy()
+    stream = [mon.update(y[i], u[i])["alarm"] for i in range(len(log))]
+    assert stream == want.tolist()
+    half = fdsim.Monitor(sc, persistence="2/3")
+    first = [half.update(y[i], u[i])["alarm"] for i in range(137)]
+    rest = half.run(log.iloc[137:].reset_index(drop=True).drop(columns="k"))
+    assert first + rest["alarm"].tolist() == want.tolist()
+    with pytest.raises(ScenarioError, match=r"^persistence must be m or m/n"):
+        fdsim.Monitor(sc, persistence="two")
+    path = tmp_path / "log.csv"
+    log.to_csv(path, index=False)
+    assert main(["detect", "vehicle", str(path), "--persistence", "0/2", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == ("fdsim: error: --persistence must be m/n with 1 <= m <= n (an alarm "
+                                               "after m of the last n exits), got 0/2")
+    assert not (tmp_path / "vehicle" / "detect").exists()
