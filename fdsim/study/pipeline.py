@@ -177,7 +177,7 @@ def validate(
     seed: int | None = None,
     horizon: int | None = None,
     beta: float | None = None,
-    persistence: int | None = None,
+    persistence: int | str | None = None,
     disturbances: Sequence[str] | None = None,
     steps: int | None = None,
     onset: int | None = None,
@@ -248,7 +248,9 @@ def validate(
     horizon, beta, persistence
         The mission check: healthy windows of ``horizon`` steps judged against
         ``P(any false alarm) <= beta`` (0.05) for the per-step, Bonferroni, horizon and
-        (with ``persistence = m``) ``m``-consecutive-exit sets (:func:`fdsim.mission`).
+        (with ``persistence = m``) ``m``-consecutive-exit sets, or (``persistence = "m/n"``)
+        ``m``-of-the-last-``n`` sets (:func:`fdsim.mission`); with ``estimator = "is"``
+        the windows are importance-sampled (:mod:`fdsim.simulation.mission_rare`).
     jobs : int
         Worker threads (2); the results do not depend on it.
     scheduler : str
