@@ -150,8 +150,8 @@ def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, write
     smaller one too: at most its own runs per simulated window and twice as many
     Gaussian windows per horizon, never more than :mod:`fdsim.report.mission` asks."""
     from fdsim.report.figures import save_figure  # deferred: matplotlib, only when figures are drawn
-    from fdsim.report.mission import (MISSION_BETA, MISSION_RUNS, MISSION_SAMPLES,  # deferred: matplotlib
-                                      figure_mission, mission_curves)
+    from fdsim.report.mission import (MISSION_BETA, MISSION_RUNS, MISSION_SAMPLES,
+                                      figure_mission, mission_curves)  # deferred: matplotlib
 
     t1 = time.perf_counter()
     runs = int(cfg.max_runs if cfg.sequential else cfg.runs)
