@@ -30,37 +30,6 @@ def _numbers(text: str | None, option: str):
         raise ScenarioError(f"{option} must be numbers separated by commas, got {text!r}") from None
 
 
-class DetectionsWriter:
-    """``detections.csv`` written chunk by chunk (a context manager), by Arrow's CSV
-    writer: full-precision floats, ``true``/``false``, quotes only where needed."""
-
-    def __init__(self, path) -> None:
-        self.path = path
-        self._writer = None
-        self._sink = None
-
-    def write(self, part) -> None:
-        """Append the detections of one chunk of the log."""
-        import pyarrow as pa  # deferred: the command line starts without it
-        import pyarrow.csv as pacsv  # deferred: as above
-
-        table = pa.Table.from_pandas(part, preserve_index=False)
-        if self._writer is None:
-            self._schema = table.schema
-            self._sink = pa.OSFile(str(self.path), "wb")
-            self._writer = pacsv.CSVWriter(self._sink, table.schema,
-                                           write_options=pacsv.WriteOptions(quoting_style="needed"))
-        self._writer.write_table(table if table.schema == self._schema else table.cast(self._schema))
-
-    def __enter__(self) -> "DetectionsWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._sink.close()
-
-
 def cmd_simulate(args) -> int:
     """``fdsim simulate``: one trajectory of the plant written as a log (CSV)."""
     from pathlib import Path
@@ -110,7 +79,7 @@ def cmd_detect(args) -> int:
     from fdsim.report.figures import save_figure
     from fdsim.study.io import output_dir, shown, write_json
     from fdsim.study.provenance import command_line
-    from fdsim.study.recorded import detect
+    from fdsim.study.recorded import DetectionsWriter, detect
 
     sc = load_scenario_args(args)
     with output_dir(_out_dir(args, sc) / "detect", replaces=None) as out:

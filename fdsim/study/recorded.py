@@ -41,7 +41,8 @@ from fdsim.study.io import write_files
 from fdsim.study.pipeline import check_analysis
 from fdsim.study.provenance import provenance
 
-__all__ = ["simulate_log", "Monitor", "detect", "Detection", "burn_in_steps", "read_log", "MISSING"]
+__all__ = ["simulate_log", "Monitor", "detect", "Detection", "DetectionChunk", "DetectionsWriter", "burn_in_steps",
+           "read_log", "MISSING"]
 
 #: Without a bound on the initial error, it is taken as decayed once ``rho(A - L C)^k``
 #: is below this.
@@ -52,8 +53,11 @@ BURN_IN_FRACTION = 0.01
 #: How a missing (empty or NaN) cell is handled: refused, the step skipped (predict
 #: only, no check), or the last sample held.
 MISSING = ("error", "skip", "hold")
-#: Rows of a CSV log read at a time.
-CHUNK_ROWS = 250_000
+#: Rows of a CSV log read at a time (this bounds the memory of a long log; a few MB of
+#: text for a 2-output log).
+CHUNK_ROWS = 50_000
+#: Cells read as missing.
+NA_VALUES = ("", "NaN", "nan", "NA")
 #: With a sink, the rows of each chunk kept for the figure besides the alarms.
 SHOWN_PER_CHUNK = 2_000
 
@@ -377,6 +381,25 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
     return U, Y, skipped, info
 
 
+def _csv_chunks(path: Path):
+    """The rows of a CSV log, :data:`CHUNK_ROWS` at a time (pandas' C parser: its memory
+    is bounded by the chunk, and :func:`read_log` checks its cells one column at a time).
+    The next chunk is parsed on a background thread (the parser releases the interpreter
+    lock) while the current one goes through the observer."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    try:
+        reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES),
+                             skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
+    with reader, ThreadPoolExecutor(1, thread_name_prefix="fdsim-log") as pool:
+        ahead = pool.submit(next, reader, None)
+        while (chunk := ahead.result()) is not None:
+            ahead = pool.submit(next, reader, None)
+            yield chunk
+
+
 # ------------------------------------------------------------------ the detection
 @dataclass(frozen=True, eq=False)
 class Detection:
@@ -401,6 +424,99 @@ class Detection:
         s = self.summary
         return (f"Detection({self.scenario.name!r}, {s['steps']} steps, first alarm {s['first_alarm']}, "
                 f"{s['alarms']} alarms, isolated {s['isolated']!r})")
+
+
+@dataclass(frozen=True, eq=False)
+class DetectionChunk:
+    """The detections of consecutive steps, as arrays: ``k``, the residuals ``R``
+    (steps x n_y), ``inside``, ``alarm``, ``skipped`` and the isolation decision
+    ``code`` (an index into ``labels``: ``""`` inside R or in the burn-in, a fault,
+    ``unknown``, ``ambiguous``)."""
+
+    k: np.ndarray
+    R: np.ndarray
+    inside: np.ndarray
+    alarm: np.ndarray
+    code: np.ndarray
+    skipped: np.ndarray
+    labels: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.k)
+
+    def frame(self, rows: np.ndarray | None = None) -> pd.DataFrame:
+        """The detections table (of the ``rows`` given, else all): ``k``, ``r1..``,
+        ``inside``, ``alarm``, ``candidates``, ``skipped``."""
+        sel = slice(None) if rows is None else rows
+        out = {"k": self.k[sel]}
+        out |= {f"r{i + 1}": self.R[sel, i] for i in range(self.R.shape[1])}
+        out |= {"inside": self.inside[sel], "alarm": self.alarm[sel],
+                "candidates": np.array(self.labels, dtype=object)[self.code[sel]], "skipped": self.skipped[sel]}
+        return pd.DataFrame(out)
+
+    def csv(self) -> memoryview:
+        """The rows as CSV text (UTF-8), as Arrow's CSV writer writes the table of
+        :meth:`frame`: the floats in their shortest exact form, ``true``/``false``,
+        the candidates quoted.  Each column is formatted whole; the boolean and label
+        columns together come from a table of their few combinations."""
+        import pyarrow as pa  # deferred: the command line starts without it
+        import pyarrow.compute as pc  # deferred: as above
+
+        text = lambda a: pc.cast(pa.array(a), pa.string())  # noqa: E731
+        word = ("false", "true")
+        tails = pa.array([f'{word[i]},{word[a]},"{lab}",{word[s]}\n' for lab in self.labels
+                          for i in (0, 1) for a in (0, 1) for s in (0, 1)])
+        combo = ((self.code * 2 + self.inside) * 2 + self.alarm) * 2 + self.skipped
+        lines = pc.binary_join_element_wise(text(self.k), *(text(self.R[:, i]) for i in range(self.R.shape[1])),
+                                            pc.take(tails, pa.array(combo)), ",")
+        offsets = np.frombuffer(lines.buffers()[1], dtype=np.int32)[lines.offset:lines.offset + len(lines) + 1]
+        return memoryview(lines.buffers()[2])[offsets[0]:offsets[-1]]
+
+    @staticmethod
+    def header(n_y: int) -> str:
+        """The header line of :meth:`csv`."""
+        return ",".join(f'"{c}"' for c in ["k", *_names("r", n_y), "inside", "alarm", "candidates", "skipped"]) + "\n"
+
+
+class DetectionsWriter:
+    """``detections.csv`` written chunk by chunk (a context manager; the sink of
+    :func:`detect`).  Each chunk is formatted and written on a background thread while
+    the next is read and checked (one chunk in flight, so the memory stays bounded)."""
+
+    def __init__(self, path) -> None:
+        self.path = Path(path)
+        self._fh = None
+        self._pool = None
+        self._pending = None
+
+    def _write(self, part: DetectionChunk) -> None:
+        if self._fh.tell() == 0:
+            self._fh.write(DetectionChunk.header(part.R.shape[1]).encode())
+        self._fh.write(part.csv())
+
+    def write(self, part: DetectionChunk) -> None:
+        """Append the detections of one chunk of the log."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        if self._fh is None:
+            self._fh = open(self.path, "wb")
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="fdsim-detections")
+        if self._pending is not None:
+            self._pending.result()
+        self._pending = self._pool.submit(self._write, part)
+
+    def __enter__(self) -> "DetectionsWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fh is None:
+            return
+        try:
+            if self._pending is not None:
+                self._pending.result()
+        finally:
+            self._pool.shutdown()
+            self._fh.close()
 
 
 def _runs_of(steps: np.ndarray) -> list[list[int]]:
@@ -467,15 +583,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     if isinstance(data, pd.DataFrame):
         chunks, source = [data], None
     elif isinstance(data, (str, Path)):
-        path = Path(data)
-        if not path.is_file():
-            raise ScenarioError(f"cannot read the log {path}: no such file")
-        try:
-            chunks = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False,
-                                 na_values=["", "NaN", "nan", "NA"], skipinitialspace=True)
-        except pd.errors.EmptyDataError:
-            raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
-        source = path
+        source = Path(data)
+        if not source.is_file():
+            raise ScenarioError(f"cannot read the log {source}: no such file")
+        chunks = _csv_chunks(source)
     else:
         raise ScenarioError(f"data must be a DataFrame or the path of a CSV file, got {type(data).__name__}")
     parts, info_all, row, k0 = [], {"rows": 0, "missing": 0, "extra_columns": []}, 2, None
@@ -484,6 +595,7 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     first = None
     alarms = 0
     last = None
+    labels = ("", *det.fault_labels, "unknown", "ambiguous")        # the codes of SetDetector.decide
     try:
         for chunk in chunks:
             U, Y, skip, info = read_log(chunk, model, columns=columns, missing=missing, first_row=row,
@@ -493,38 +605,35 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
             last = np.hstack([U[-1], Y[-1]])[None]
             R, x = _observer(model, U, Y, x, skip)
             ks = (pd.to_numeric(chunk["k"]).to_numpy().astype(np.int64) if "k" in chunk.columns else
-                  info_all["rows"] + 1 + np.arange(len(chunk)))
-            k0 = int(ks[-1]) + 1 if len(ks) else k0
+                  info_all["rows"] + 1 + np.arange(len(chunk), dtype=np.int64))
+            k0 = int(ks[-1]) + 1
             inside = det.inside(np.ascontiguousarray(R.T))
             inside[skip] = True
             step = info_all["rows"] + np.arange(1, len(chunk) + 1)      # steps since the observer started
             alarm = ~inside & (step > b)
-            cand = np.full(len(chunk), "", dtype=object)
+            code = np.zeros(len(chunk), dtype=np.int64)
             if alarm.any():
-                cand[alarm] = _candidate_labels(det, np.ascontiguousarray(R[alarm].T),
-                                                np.zeros(int(alarm.sum()), bool))
-                alarm_k = ks[alarm]
+                code[alarm] = det.decide(np.ascontiguousarray(R[alarm].T), np.zeros(int(alarm.sum()), bool))
+                alarm_k, alarm_code = ks[alarm], code[alarm]
                 for run in _runs_of(alarm_k):          # run-length encoding, merged across chunks
                     if alarm_runs and run[0] == alarm_runs[-1][1] + 1:
                         alarm_runs[-1][1] = run[1]
                     else:
                         alarm_runs.append(run)
-                counted = cand[alarm][1:] if first is None else cand[alarm]
-                for lab, n in pd.Series(counted).value_counts().items():
-                    named[lab] = named.get(lab, 0) + int(n)
+                counted = alarm_code[1:] if first is None else alarm_code
+                for c, n in zip(*np.unique(counted, return_counts=True)):
+                    named[labels[c]] = named.get(labels[c], 0) + int(n)
                 if first is None:
-                    first, first_label = int(alarm_k[0]), cand[alarm][0]
+                    first, first_label = int(alarm_k[0]), labels[alarm_code[0]]
                 alarms += int(alarm.sum())
-            frame = {"k": ks}
-            frame |= {f"r{i + 1}": R[:, i] for i in range(model.n_y)}
-            frame |= {"inside": inside, "alarm": alarm, "candidates": cand, "skipped": skip}
-            part = pd.DataFrame(frame)
+            part = DetectionChunk(ks, R, inside, alarm, code, skip, labels)
             if sink is None:
-                parts.append(part)
+                parts.append(part.frame())
             else:
                 sink(part)
-                stride = max(1, len(part) // SHOWN_PER_CHUNK)
-                parts.append(part[(np.arange(len(part)) % stride == 0) | alarm][: SHOWN_PER_CHUNK * 2])
+                stride = max(1, len(ks) // SHOWN_PER_CHUNK)
+                keep = np.flatnonzero((np.arange(len(ks)) % stride == 0) | alarm)[: SHOWN_PER_CHUNK * 2]
+                parts.append(part.frame(keep))
             info_all["rows"] += info["rows"]
             info_all["missing"] += info["missing"]
             info_all["extra_columns"] = info["extra_columns"]

@@ -255,3 +255,45 @@ def test_simulate_refuses_inputs_of_the_wrong_size(tmp_path, capsys):
     rc, out, err = _main(capsys, ["simulate", VEH, "--steps", "30", "--inputs", str(tmp_path / "u.csv"),
                                   "--out", str(tmp_path / "log.csv")])
     assert rc == 2 and "inputs must be 30 rows of 1 finite numbers" in err and not (tmp_path / "log.csv").exists()
+
+
+def test_detections_csv_is_the_table_as_arrows_csv_writer_writes_it(tmp_path):
+    # The vectorised writer against Arrow's own CSV writer on the same table: every
+    # combination of the flags, each label, residuals of every magnitude and sign.
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    from fdsim.study.recorded import DetectionChunk, DetectionsWriter
+
+    rng = np.random.default_rng(3)
+    n, labels = 2000, ("", "f1", "s2", "unknown", "ambiguous")
+    R = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-12, 12, (n, 3))
+    R[:5] = [[0.0, -0.0, 1.0], [1e-300, 5e-324, 1e300], [0.1, 0.2, 0.3], [np.pi, -np.e, 1 / 3], [2.0, 1e16, 123.0]]
+    inside, alarm, skipped = (rng.random((3, n)) < 0.5)
+    code = rng.integers(0, len(labels), n)
+    parts = [DetectionChunk(np.arange(a, b) + 1, R[a:b], inside[a:b], alarm[a:b], code[a:b], skipped[a:b], labels)
+             for a, b in ((0, 700), (700, 701), (701, n))]
+    with DetectionsWriter(tmp_path / "det.csv") as w:
+        for p in parts:
+            w.write(p)
+    table = pa.Table.from_pandas(pd.concat([p.frame() for p in parts], ignore_index=True), preserve_index=False)
+    pacsv.write_csv(table, tmp_path / "ref.csv", write_options=pacsv.WriteOptions(quoting_style="needed"))
+    assert (tmp_path / "det.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    back = pd.read_csv(tmp_path / "det.csv", keep_default_na=False)
+    assert np.array_equal(back[["r1", "r2", "r3"]].to_numpy(), R)     # the residuals exactly
+
+
+def test_a_long_log_is_read_in_chunks_with_the_same_detections(tmp_path, monkeypatch, vehicle_log):
+    from fdsim.study import recorded
+
+    sc, log = vehicle_log
+    log.to_csv(tmp_path / "log.csv", index=False, float_format="%.17g")
+    whole = fdsim.detect(sc, log)
+    seen = []
+    monkeypatch.setattr(recorded, "CHUNK_ROWS", 37)
+    with recorded.DetectionsWriter(tmp_path / "det.csv") as w:
+        streamed = fdsim.detect(sc, tmp_path / "log.csv", sink=lambda p: (seen.append(len(p)), w.write(p)))
+    assert seen == [37] * 10 + [30]
+    written = pd.read_csv(tmp_path / "det.csv", keep_default_na=False)
+    pd.testing.assert_frame_equal(written, whole.detections, check_dtype=False)
+    assert streamed.summary["alarm_steps"] == whole.summary["alarm_steps"]
