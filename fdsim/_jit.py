@@ -220,7 +220,12 @@ def _observer_residuals(A, B, C, L, U, Y, x, skip, R):  # pragma: no cover - com
             x[i] = nxt[i]
 
 
+def observer_kernel():
+    """:func:`_observer_residuals`, compiled when :data:`ENABLED` (else the same loop in
+    Python); for a caller that steps many times (:class:`fdsim.study.recorded.Monitor`)."""
+    return globals()["__getattr__"]("observer_residuals") if ENABLED else _observer_residuals
+
+
 def observer(A, B, C, L, U, Y, x, skip, R) -> None:
-    """:func:`_observer_residuals`, compiled when :data:`ENABLED` (else the same loop in Python)."""
-    fn = globals()["__getattr__"]("observer_residuals") if ENABLED else _observer_residuals
-    fn(A, B, C, L, U, Y, x, skip, R)
+    """:func:`_observer_residuals` on ``Y``, compiled when :data:`ENABLED`."""
+    observer_kernel()(A, B, C, L, U, Y, x, skip, R)

@@ -234,37 +234,47 @@ class Monitor:
         self._mats = tuple(np.ascontiguousarray(M, dtype=float) for M in (m.A, m.B, m.C, m.L))
         self._U, self._Y = np.zeros((1, m.B.shape[1])), np.zeros((1, m.n_y))
         self._R, self._skip = np.zeros((1, m.n_y)), np.zeros(1, dtype=bool)
+        self._inside = np.zeros(1, dtype=bool)
+        self._kernel = _jit.observer_kernel()
 
-    def _step(self, y: np.ndarray, u: np.ndarray | None, skip: bool = False) -> np.ndarray:
-        self._Y[0] = y
-        self._U[0] = 0.0 if u is None else u
+    def _step(self, skip: bool = False) -> np.ndarray:
+        """One step of the observer on the sample in the buffers ``_U``, ``_Y``."""
         self._skip[0] = skip
-        _jit.observer(*self._mats, self._U, self._Y, self.x_hat, self._skip, self._R)
+        self._kernel(*self._mats, self._U, self._Y, self.x_hat, self._skip, self._R)
         self.k += 1
         return self._R[0].copy()
 
     @staticmethod
-    def _sample(v, name: str, n: int) -> np.ndarray:
-        """One sample as a float vector of ``n`` finite entries (the cheap check of the streaming path)."""
+    def _load(v, buf: np.ndarray, name: str) -> None:
+        """One sample into ``buf[0]``: ``n`` finite numbers (the cheap check of the streaming path)."""
+        n = buf.shape[1]
         try:
-            a = np.asarray(v, dtype=float).reshape(-1)
+            a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
             raise ScenarioError(f"{name} must be {n} numbers, got {v!r}"[:200]) from None
-        if a.size != n or not np.isfinite(a).all():
+        if a.shape != (n,):
+            a = a.reshape(-1)
+        if a.size != n or not all(map(math.isfinite, a.tolist())):
             raise ScenarioError(f"{name} must be {n} finite numbers, got {v!r}"[:200])
-        return a
+        buf[0] = a
 
     def predict(self, u=None) -> None:
         """A step without a measurement (``--missing skip``): the estimate is propagated, nothing checked."""
-        u = None if u is None else np.asarray(u, dtype=float)
-        self._step(np.zeros(self.model.n_y), u, skip=True)
+        if u is None:
+            self._U[0] = 0.0
+        else:
+            self._load(u, self._U, "u")
+        self._step(skip=True)
 
     def update(self, y, u=None) -> dict:
         """One sample: ``{"k", "residual", "inside", "alarm", "candidates"}``."""
-        y = self._sample(y, "y", self.model.n_y)
-        u = None if u is None else self._sample(u, "u", self.model.B.shape[1])
-        r = self._step(y, u)
-        inside = bool(self.detector.inside(r[:, None])[0])
+        self._load(y, self._Y, "y")
+        if u is None:
+            self._U[0] = 0.0
+        else:
+            self._load(u, self._U, "u")
+        r = self._step()
+        inside = bool(self.detector.oracle.contains(self._R.T, out=self._inside)[0])
         alarm = (not inside) and self.k > self.burn_in
         cand = _candidate_labels(self.detector, r[:, None], np.array([inside]))[0] if alarm else ""
         return {"k": self.k, "residual": r, "inside": inside, "alarm": alarm, "candidates": cand}

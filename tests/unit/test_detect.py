@@ -297,3 +297,22 @@ def test_a_long_log_is_read_in_chunks_with_the_same_detections(tmp_path, monkeyp
     written = pd.read_csv(tmp_path / "det.csv", keep_default_na=False)
     pd.testing.assert_frame_equal(written, whole.detections, check_dtype=False)
     assert streamed.summary["alarm_steps"] == whole.summary["alarm_steps"]
+
+
+@pytest.mark.parametrize("y, u, message", [
+    ([0.0, np.nan], [0.0], "y must be 2 finite numbers"),
+    ([0.0, np.inf], [0.0], "y must be 2 finite numbers"),
+    ([0.0], [0.0], "y must be 2 finite numbers"),
+    (0.0, [0.0], "y must be 2 finite numbers"),
+    (["a", "b"], [0.0], "y must be 2 numbers"),
+    ([0.0, 0.0], [np.nan], "u must be 1 finite numbers"),
+    ([0.0, 0.0], [0.0, 1.0], "u must be 1 finite numbers"),
+])
+def test_the_monitor_refuses_a_bad_sample_and_keeps_its_state(y, u, message):
+    mon = fdsim.Monitor(fdsim.load_scenario(VEH))
+    mon.update([0.01, 0.02], u=[0.1])
+    x = mon.x_hat.copy()
+    with pytest.raises(fdsim.FdsimError, match=message):
+        mon.update(y, u=u)
+    assert mon.k == 1 and np.array_equal(mon.x_hat, x)
+    assert mon.update(np.array([0.01, 0.02]), u=np.array([0.1]))["k"] == 2      # the good sample still goes
