@@ -128,7 +128,10 @@ def register(sub) -> None:
     p.add_argument("--magnitude", help="fault magnitude in MDF units (default: 1)")
     p.add_argument("--fault-onset", help="last healthy step (default: 10)")
     p.add_argument("--steps", help="steps of the log (default: 200)")
-    p.add_argument("--disturbance", help="bounded disturbances: uniform or vertex (default: uniform)")
+    p.add_argument("--disturbance", help="bounded disturbances: uniform (in their sets), vertex (a random vertex of "
+                                         "their boxes at each step) or worst (the adversary that pushes the "
+                                         "residual toward the boundary of R at every step, along the vertex of "
+                                         "R_z of smallest healthy coverage) (default: uniform)")
     p.add_argument("--seed", help="seed (default: 0)")
     p.add_argument("--inputs", help="CSV file of the inputs, one row per step (default: the feedback, else zero)")
     p.add_argument("--out", required=True, help="the log file to write (CSV; required, no default)")

@@ -83,6 +83,29 @@ def support_point(center: np.ndarray, G: np.ndarray, d: np.ndarray) -> np.ndarra
     return center + G @ np.where(G.T @ d >= 0, 1.0, -1.0)
 
 
+def steady_push(model, analysis, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The constant bounded inputs that move the steady residual furthest along ``d``.
+
+    With the process disturbance ``w = c_W + G_W xi_w`` and the measurement noise
+    ``v = c_V + G_V xi_v`` held at one vertex of their boxes, the bounded error of
+    (2) settles at ``e = (I - A_cl)^{-1} H_W xi`` (``H_W = [E_z G_W, -L F_z G_V]``) and
+    the residual at ``C e + F_z G_V xi_v`` (plus the centres).  Its component along
+    ``d`` is linear in ``xi``; each sign is that of its coefficient::
+
+        xi_w = sign(d^T C S_W),   xi_v = sign(d^T (C S_V + F_z G_V)),   S = (I - A_cl)^{-1} H_W.
+
+    A log driven so is pushed toward the boundary of R along ``d`` at every step; no
+    constant input does better along ``d`` (a vertex of ``R_z`` itself needs inputs that
+    change sign with the lag, the adversary of one evaluation step)."""
+    d = np.asarray(direction, dtype=float).reshape(-1)
+    n_w = model.W_z.n_generators
+    S = np.linalg.solve(np.eye(model.n_x) - model.A_cl, analysis.mrpi.H_W)
+    g = d @ model.C @ S
+    g[n_w:] += d @ model.F_z @ model.V_z.generators
+    xi = np.where(g >= 0, 1.0, -1.0)
+    return xi[:n_w], xi[n_w:]
+
+
 @dataclass(frozen=True, eq=False)
 class HealthyTarget:
     """The vertex of ``R_z`` chosen for healthy worst-case runs (``n_y >= 3``).

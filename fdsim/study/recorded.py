@@ -35,6 +35,7 @@ from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.config import FIELDS
 from fdsim.model.scenario import as_scenario
+from fdsim.simulation.adversary import healthy_target, steady_push
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import _sqrt_factor
 from fdsim.study.io import write_files
@@ -53,6 +54,8 @@ BURN_IN_FRACTION = 0.01
 #: How a missing (empty or NaN) cell is handled: refused, the step skipped (predict
 #: only, no check), or the last sample held.
 MISSING = ("error", "skip", "hold")
+#: The bounded disturbances of :func:`simulate_log`.
+DISTURBANCES = ("uniform", "vertex", "worst")
 #: Rows of a CSV log read at a time (this bounds the memory of a long log; a few MB of
 #: text for a 2-output log).
 CHUNK_ROWS = 50_000
@@ -103,8 +106,13 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     """One trajectory of the true plant (1) in the shape of a recorded log.
 
     The bounded disturbance and noise are drawn per step (``uniform`` in their
-    sets, or ``vertex``: at a random vertex of the generator box), the Gaussian
-    ones from their laws; the plant starts at ``x = 0``.  ``fault`` (``f1``,
+    sets, or ``vertex``: at a random vertex of the generator box), or ``worst``:
+    the adversary that pushes the residual toward the boundary of R at every step,
+    along the direction ``d`` of the vertex of ``R_z`` where the healthy coverage is
+    smallest (:func:`fdsim.simulation.adversary.healthy_target`): both held at the
+    vertex of their boxes that moves the steady residual furthest along ``d``
+    (:func:`fdsim.simulation.adversary.steady_push`).  The Gaussian parts are drawn
+    from their laws; the plant starts at ``x = 0``.  ``fault`` (``f1``,
     ``s2``, ...) enters from step ``fault_onset + 1`` at ``magnitude`` times its
     MDF.  The input is ``inputs`` (``steps x n_u``), or the scenario's feedback
     ``u = u_ref - K x_hat`` with the observer's estimate when the plant has a
@@ -128,7 +136,7 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     steps = as_int(steps, "steps", low=1, high=10**8)
     fault_onset = as_int(fault_onset, "fault_onset", low=0)
     seed = as_int(seed, "seed", low=0)
-    disturbance = as_choice(disturbance, "disturbance", ("uniform", "vertex"))
+    disturbance = as_choice(disturbance, "disturbance", DISTURBANCES)
     magnitude = as_float(magnitude, "magnitude", low=0)
     labels = {f"f{i}": ("actuator", i) for i in range(1, m.n_faults["actuator"] + 1)}
     labels |= {f"s{i}": ("sensor", i) for i in range(1, m.n_faults["sensor"] + 1)}
@@ -156,16 +164,23 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         raise SimulationError("the open-loop plant is unstable: give plant.K (a gain or \"lqr\") or the inputs")
     rng = np.random.Generator(np.random.SFC64(np.random.SeedSequence([seed, 0x10C])))
 
-    def bounded(Z, n):
-        xi = rng.uniform(-1, 1, (n, Z.generators.shape[1])) if disturbance == "uniform" else \
-            rng.choice([-1.0, 1.0], (n, Z.generators.shape[1]))
+    if disturbance == "worst":
+        an = analyse_scenario(sc)
+        push = dict(zip(("w", "v"), steady_push(m, an, healthy_target(an).direction)))
+
+    def bounded(Z, n, which):
+        if disturbance == "worst":
+            xi = np.broadcast_to(push[which], (n, Z.generators.shape[1]))
+        else:
+            xi = rng.uniform(-1, 1, (n, Z.generators.shape[1])) if disturbance == "uniform" else \
+                rng.choice([-1.0, 1.0], (n, Z.generators.shape[1]))
         return Z.center + xi @ Z.generators.T
 
     def gaussian(mean, Q, n):
         S = _sqrt_factor(Q)                     # the engine's factor: S S^T = Q
         return mean + rng.standard_normal((n, S.shape[1])) @ S.T
 
-    wz, vz = bounded(m.W_z, steps), bounded(m.V_z, steps)
+    wz, vz = bounded(m.W_z, steps, "w"), bounded(m.V_z, steps, "v")
     wg, vg = gaussian(m.w_mean, m.Q_w, steps), gaussian(m.v_mean, m.Q_v, steps)
     x, xh = np.zeros(m.n_x), np.zeros(m.n_x)
     U, Y = np.empty((steps, n_u)), np.empty((steps, m.n_y))

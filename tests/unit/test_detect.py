@@ -316,3 +316,75 @@ def test_the_monitor_refuses_a_bad_sample_and_keeps_its_state(y, u, message):
         mon.update(y, u=u)
     assert mon.k == 1 and np.array_equal(mon.x_hat, x)
     assert mon.update(np.array([0.01, 0.02]), u=np.array([0.1]))["k"] == 2      # the good sample still goes
+
+
+def _residuals(model, log):
+    """The observer (2) along a log, an independent loop."""
+    x, R = np.zeros(model.n_x), []
+    ys, us = [c for c in log.columns if c.startswith("y")], [c for c in log.columns if c.startswith("u")]
+    for y, u in zip(log[ys].to_numpy(float), log[us].to_numpy(float)):
+        r = y - model.C @ x
+        R.append(r)
+        x = model.A @ x + model.B @ u + model.L @ r
+    return np.array(R)
+
+
+@pytest.mark.parametrize("name", ["vehicle", "manipulator", "scenarios/tri3.toml"])
+def test_the_steady_push_is_the_best_constant_input(name):
+    # Against every vertex of the disturbance and noise boxes: none moves the steady
+    # residual further along d.
+    import itertools
+
+    from fdsim.simulation.adversary import healthy_target, steady_push
+
+    sc = fdsim.load_scenario(name)
+    m, an = sc.model, fdsim.analyse(sc)
+    d = healthy_target(an).direction
+    S = np.linalg.solve(np.eye(m.n_x) - m.A_cl, an.mrpi.H_W)
+    n_w = m.W_z.n_generators
+
+    def along(xi):
+        return d @ (m.C @ S @ xi + m.F_z @ m.V_z.generators @ xi[n_w:])
+
+    best = max(along(np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=S.shape[1]))
+    xi_w, xi_v = steady_push(m, an, d)
+    assert along(np.r_[xi_w, xi_v]) == pytest.approx(best, rel=1e-12) and best > 0
+
+
+def test_a_worst_log_is_pushed_toward_the_boundary_and_detect_still_agrees():
+    # Seeded healthy logs of 20000 steps: the worst adversary holds the residual along d at
+    # more than half of R_z's support (the uniform draws: near the centre) and raises
+    # several times the per-step alarm rate of the uniform log.
+    from fdsim.simulation.adversary import healthy_target
+
+    sc = fdsim.load_scenario(VEH)
+    an = fdsim.analyse(sc)
+    d = healthy_target(an).direction
+    support = np.abs(d @ an.R_z.generators).sum()
+    rate, along = {}, {}
+    for kind in ("uniform", "worst"):
+        log = fdsim.simulate_log(sc, steps=20_000, disturbance=kind, seed=3)
+        res = fdsim.detect(sc, log)
+        rate[kind] = res.summary["alarms"] / 20_000
+        along[kind] = float(np.mean(_residuals(sc.model, log)[100:] @ d)) / support
+    assert along["worst"] > 0.5 and abs(along["uniform"]) < 0.05
+    assert rate["uniform"] < 0.003 and rate["worst"] > 0.004 and rate["worst"] > 3 * rate["uniform"]
+    # detect's membership on the worst log is the engine's, step for step
+    log = fdsim.simulate_log(sc, steps=2000, disturbance="worst", seed=4)
+    R = _residuals(sc.model, log)
+    det = fdsim.detect(sc, log).detections
+    np.testing.assert_allclose(det[["r1", "r2"]].to_numpy(), R, rtol=0, atol=1e-12)
+    inside = SetDetector.from_sets("hybrid", an.R, an.faults).inside(np.ascontiguousarray(R.T))
+    assert np.array_equal(det["inside"].to_numpy(), inside) and not inside.all()
+
+
+def test_simulate_offers_the_worst_disturbance(tmp_path, capsys):
+    rc, out, err = _main(capsys, ["simulate", VEH, "--disturbance", "worst", "--steps", "50", "--out",
+                                  str(tmp_path / "log.csv")])
+    assert rc == 0, err
+    written = pd.read_csv(tmp_path / "log.csv")
+    api = fdsim.simulate_log(fdsim.load_scenario(VEH), steps=50, disturbance="worst")
+    np.testing.assert_array_equal(written[["y1", "y2"]].to_numpy(), api[["y1", "y2"]].to_numpy())
+    rc, out, err = _main(capsys, ["simulate", VEH, "--disturbance", "hardest", "--out", str(tmp_path / "b.csv")])
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "disturbance" in err and "worst" in err
+    assert not (tmp_path / "b.csv").exists()
