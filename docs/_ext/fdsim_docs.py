@@ -172,6 +172,9 @@ MEANING = {
     "comparison.methods": "detectors compared with the hybrid one", "comparison.kappa": "the bounded-only method's enclosure, +-kappa sigma", "comparison.paper_claim": "true when the paper states its comparison claim for this system (judged), else measured only",
     "reference.source": "where the published values come from", "reference.mdf": "published MDFs, `{f1 = ..., s1 = ...}`",
     "units.outputs": "one unit per output, for the figures", "units.faults": "units of the faults, `{f1 = \"...\"}`",
+    "signals.inputs": "names of the inputs: the columns of a log (`fdsim simulate` writes them, `fdsim detect` "
+                      "expects them; u1, u2, ... without)",
+    "signals.outputs": "names of the outputs, as `signals.inputs` (y1, y2, ... without)",
     "initial.E_0": "bounded part of the initial error (with simulation.init = \"given\")",
     "initial.mean": "mean of the Gaussian part of the initial error",
     "initial.covariance": "covariance of the Gaussian part of the initial error",

@@ -122,7 +122,8 @@ def register(sub) -> None:
     """Add ``simulate`` and ``detect`` to the sub-parsers ``sub``."""
     p = sub.add_parser("simulate", help="one trajectory of the plant, written as a log",
                        description="One trajectory of the true plant (1) with the scenario's noise models, written "
-                                   "as a CSV log: k, the inputs, the outputs, the true fault and its magnitude.")
+                                   "as a CSV log: k, the inputs, the outputs (named as in the scenario's [signals], "
+                                   "else u1.., y1..), the true fault and its magnitude.")
     add_scenario_argument(p)
     p.add_argument("--fault", help="fault label, e.g. f1 or s2 (default: none)")
     p.add_argument("--magnitude", help="fault magnitude in MDF units (default: 1)")
@@ -145,8 +146,10 @@ def register(sub) -> None:
                        epilog="exit status: 0 processed; 1 with --fail-on-alarm when an alarm was raised; 2 bad "
                               "input; 4 an internal error")
     add_scenario_argument(d)
-    d.add_argument("data", help="the log: a CSV file with u1.., y1.. (and optionally k)")
-    d.add_argument("--columns", help="signal=column pairs, e.g. y1=angle,u1=torque (default: the names u1.., y1..)")
+    d.add_argument("data", help="the log: a CSV file with u1.., y1.. or the scenario's [signals] names (and "
+                                "optionally k)")
+    d.add_argument("--columns", help="signal=column pairs, e.g. y1=angle,u1=torque (a signal is y1 or its "
+                                     "[signals] name; default: the scenario's names, else u1.., y1..)")
     d.add_argument("--x0", help="the observer's initial estimate, comma-separated (default: zero)")
     d.add_argument("--burn-in", help="steps without alarms at the start (default: from the decay rate of A - L C)")
     d.add_argument("--e0-radius", help="a bound on every entry of the initial estimation error: the burn-in is "

@@ -40,6 +40,7 @@ _TABLES = {
     "comparison": ("methods", "kappa", "paper_claim"),
     "reference": ("source", "mdf"),
     "units": ("outputs", "faults"),
+    "signals": ("inputs", "outputs"),
     "initial": ("E_0", "mean", "covariance"),
 }
 _TOP = ("name", "description", *_TABLES, "faults", "truth")
@@ -93,6 +94,9 @@ class Scenario:
     initial: object = None
     output_units: tuple[str, ...] | None = None
     fault_units: dict[str, str] = field(default_factory=dict)
+    #: ``[signals]``: the names of the inputs and the outputs (the columns of a log), or ``None``.
+    input_names: tuple[str, ...] | None = None
+    output_names: tuple[str, ...] | None = None
     #: ``[comparison] paper_claim``: the paper states its comparison claim (Section 6.2)
     #: for this system; otherwise the comparison is measured and reported, not judged.
     paper_claim: bool = False
@@ -118,6 +122,13 @@ class Scenario:
 
         return System.from_model(self.model, name=self.name, output_units=self.output_units,
                                  fault_units=self.fault_units)
+
+    def signal_names(self) -> dict[str, str]:
+        """The scenario's name of each signal it names: ``{"u1": ..., "y1": ...}`` (``[signals]``)."""
+        out = {}
+        for prefix, names in (("u", self.input_names), ("y", self.output_names)):
+            out |= {f"{prefix}{i}": n for i, n in enumerate(names or (), start=1)}
+        return out
 
     def all_faults(self) -> tuple[FaultSpec, ...]:
         """The faults to simulate: those listed, or every fault at 1 x MDF."""
@@ -243,6 +254,34 @@ def _reference(ref: dict, model: Model) -> dict:
                 reference_mdf={k: as_float(v, f"reference.mdf.{k}", low=0) for k, v in ref_mdf.items()})
 
 
+#: Column names of a log that are not signals (``fdsim simulate``).
+RESERVED_COLUMNS = ("k", "fault", "magnitude")
+
+
+def _signals(doc: dict, model: Model) -> dict:
+    """The optional ``[signals]`` table: ``inputs`` and ``outputs``, the names of the
+    columns of a log (``fdsim simulate`` writes them, ``fdsim detect`` expects them)."""
+    table = _table(doc, "signals")
+    out, seen = {}, {}
+    for key, n, what in (("inputs", model.B.shape[1], "input"), ("outputs", model.n_y, "output")):
+        names = table.get(key)
+        if names is None:
+            out[f"{key[:-1]}_names"] = None
+            continue
+        rule = (f"signals.{key} must be a list of {n} names (one per {what}; distinct, not k, fault or magnitude, "
+                f"no comma, quote or space at either end)")
+        if not isinstance(names, list) or len(names) != n or not all(isinstance(x, str) for x in names):
+            raise ScenarioError(f"{rule}, got {names!r}"[:300])
+        for x in names:
+            if (not x or x != x.strip() or not x.isprintable() or set(x) & set(',"\'') or x in RESERVED_COLUMNS
+                    or x in seen):
+                again = f" (also in signals.{seen[x]})" if x in seen else ""
+                raise ScenarioError(f"{rule}, got {x!r}{again}"[:300])
+            seen[x] = key
+        out[f"{key[:-1]}_names"] = tuple(names)
+    return out
+
+
 def _units(doc: dict, model: Model) -> dict:
     """The optional ``[units]`` table: axis labels for outputs and faults."""
     labels = [f"f{i}" for i in range(1, model.n_faults["actuator"] + 1)]
@@ -285,7 +324,8 @@ def scenario_from_dict(doc: dict, name: str = "scenario", path: Path | None = No
     return Scenario(name=nm, description=_text(doc.get("description", ""), "description"), model=model,
                     **_analysis(ana), config=settings,
                     faults=_faults(doc.get("faults", []), model), **_reference(_table(doc, "reference"), model),
-                    path=path, **_units(doc, model), initial=_initial(doc, model, settings.init),
+                    path=path, **_units(doc, model), **_signals(doc, model),
+                    initial=_initial(doc, model, settings.init),
                     paper_claim=claimed)
 
 

@@ -121,8 +121,9 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     Returns
     -------
     DataFrame
-        ``k`` (1..steps), ``u1..``, ``y1..``, ``fault`` (the label, ``none``
-        before the onset) and ``magnitude`` (absolute).
+        ``k`` (1..steps), ``u1..``, ``y1..`` (or the names of the scenario's
+        ``[signals]``), ``fault`` (the label, ``none`` before the onset) and
+        ``magnitude`` (absolute).
 
     Examples
     --------
@@ -193,8 +194,8 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         U[j], Y[j] = u, y
     k = np.arange(1, steps + 1)
     frame = {"k": k}
-    frame |= {c: U[:, i] for i, c in enumerate(_names("u", n_u))}
-    frame |= {c: Y[:, i] for i, c in enumerate(_names("y", m.n_y))}
+    frame |= {c: U[:, i] for i, c in enumerate(sc.input_names or _names("u", n_u))}
+    frame |= {c: Y[:, i] for i, c in enumerate(sc.output_names or _names("y", m.n_y))}
     frame["fault"] = np.where(k > fault_onset, fault, "none") if fault else "none"
     frame["magnitude"] = np.where(k > fault_onset, size, 0.0)
     return pd.DataFrame(frame)
@@ -323,30 +324,41 @@ def _observer(model, U: np.ndarray, Y: np.ndarray, x0: np.ndarray, skip: np.ndar
 
 
 # ------------------------------------------------------------------ reading a log
-def _map_columns(columns: Mapping[str, str] | None, want: list[str], have: list[str]) -> dict[str, str]:
-    mapping = {w: w for w in want}
+def _map_columns(columns: Mapping[str, str] | None, want: list[str], have: list[str],
+                 names: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Signal (``u1``, ``y2``, ...) -> column of the log: the one given in ``columns``
+    (keyed by the signal or by its name), else the scenario's name of the signal
+    (``names``, from ``[signals]``) when the log has it, else the signal itself."""
+    names = dict(names or {})
+    shown = [names.get(w, w) for w in want]
+    mapping = {w: names[w] if w in names and (names[w] in have or w not in have) else w for w in want}
+    alias = {n: w for w, n in names.items()}
     for key, col in (columns or {}).items():
+        key = alias.get(key, key)
         if key not in mapping:
-            raise ScenarioError(f"--columns: unknown signal {key!r}; expected one of {', '.join(want)}")
+            raise ScenarioError(f"--columns: unknown signal {key!r}; expected one of {', '.join(dict.fromkeys(want + shown))}")
         mapping[key] = col
-    missing = [f"{w} (column {c!r})" if c != w else w for w, c in mapping.items() if c not in have]
+    missing = [f"{names.get(w, w)} (column {c!r})" if c != names.get(w, w) else c for w, c in mapping.items()
+               if c not in have]
     if missing:
-        raise ScenarioError(f"the log lacks the columns {', '.join(missing)}; expected {', '.join(want)} "
+        raise ScenarioError(f"the log lacks the columns {', '.join(missing)}; expected {', '.join(shown)} "
                             f"(map others with --columns y1=name,...), found {', '.join(have) or 'none'}"[:400])
     return mapping
 
 
 def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = None, missing: str = "error",
-             first_row: int = 2, first_k: int | None = None,
-             last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+             first_row: int = 2, first_k: int | None = None, last: np.ndarray | None = None,
+             names: Mapping[str, str] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """``(U, Y, skipped, info)`` of a log chunk: checked numbers, the steps to skip
     (``missing = "skip"``), and counts; errors name the file row and the column.
+    ``names``: the scenario's names of the signals (:meth:`Scenario.signal_names`), the
+    columns expected by default (``u1``, ``y1``, ... are accepted too).
     ``first_row``: the file row of the chunk's first line (the header is row 1);
     ``last``: the previous chunk's last sample ``[u, y]``, held under ``missing = "hold"``."""
     missing = as_choice(missing, "missing", MISSING)
     n_u = model.B.shape[1]
     want_u, want_y = _names("u", n_u), _names("y", model.n_y)
-    mapping = _map_columns(columns, want_u + want_y, list(frame.columns))
+    mapping = _map_columns(columns, want_u + want_y, list(frame.columns), names)
     info = {"rows": len(frame), "missing": 0, "extra_columns": sorted(set(frame.columns) - set(mapping.values())
                                                                       - {"k", "fault", "magnitude"})}
     if "k" in frame.columns:
@@ -565,10 +577,11 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     system : System or Scenario
         The plant, observer and sets (the scenario's ``alpha`` and confidence set unless given).
     data : DataFrame, or path of a CSV file
-        Columns ``u1..u{n_u}``, ``y1..y{n_y}`` (or those of ``columns``), optionally ``k``
-        (then it must increase by one); a CSV file is read in chunks.
+        Columns ``u1..u{n_u}``, ``y1..y{n_y}``, or the names of the scenario's
+        ``[signals]`` table, or those of ``columns``; optionally ``k`` (then it must
+        increase by one); a CSV file is read in chunks.
     columns : mapping, optional
-        Signal name -> column name, e.g. ``{"y1": "angle"}``.
+        Signal (``y1``, or its name in ``[signals]``) -> column name, e.g. ``{"y1": "angle"}``.
     x0 : array_like, optional
         The observer's initial estimate (zero).
     burn_in : int, optional
@@ -624,7 +637,7 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     try:
         for chunk in chunks:
             U, Y, skip, info = read_log(chunk, model, columns=columns, missing=missing, first_row=row,
-                                        first_k=k0, last=last)
+                                        first_k=k0, last=last, names=sc.signal_names())
             if len(chunk) == 0:
                 continue
             last = np.hstack([U[-1], Y[-1]])[None]

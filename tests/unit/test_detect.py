@@ -388,3 +388,63 @@ def test_simulate_offers_the_worst_disturbance(tmp_path, capsys):
     rc, out, err = _main(capsys, ["simulate", VEH, "--disturbance", "hardest", "--out", str(tmp_path / "b.csv")])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "disturbance" in err and "worst" in err
     assert not (tmp_path / "b.csv").exists()
+
+
+def _named_scenario(tmp_path=None, **signals):
+    """The vehicle scenario with a ``[signals]`` table (a file in ``tmp_path``, else the scenario)."""
+    import tomllib
+
+    signals = signals or {"inputs": ["steer"], "outputs": ["lateral_velocity", "yaw_rate"]}
+    text = Path(VEH).read_text(encoding="utf-8") + "\n[signals]\n" + "".join(
+        f"{k} = {json.dumps(v)}\n" for k, v in signals.items())
+    if tmp_path is None:
+        from fdsim.model.scenario import scenario_from_dict
+
+        return scenario_from_dict(tomllib.loads(text), name="vehicle")
+    (tmp_path / "named.toml").write_text(text, encoding="utf-8")
+    return tmp_path / "named.toml"
+
+
+def test_the_scenarios_signal_names_are_the_logs_columns():
+    named, plain = _named_scenario(), fdsim.load_scenario(VEH)
+    log = fdsim.simulate_log(named, steps=300, fault="f1", magnitude=2, fault_onset=150, seed=2)
+    assert list(log.columns) == ["k", "steer", "lateral_velocity", "yaw_rate", "fault", "magnitude"]
+    generic = fdsim.simulate_log(plain, steps=300, fault="f1", magnitude=2, fault_onset=150, seed=2)
+    assert np.array_equal(log.iloc[:, 1:4].to_numpy(), generic.iloc[:, 1:4].to_numpy())
+    want = fdsim.detect(plain, generic).detections
+    assert fdsim.detect(named, log).detections.equals(want)                   # the names by default
+    assert fdsim.detect(named, generic).detections.equals(want)               # u1, y1, ... still accepted
+    swapped = log.rename(columns={"yaw_rate": "r", "lateral_velocity": "v"})
+    assert fdsim.detect(named, swapped, columns={"yaw_rate": "r", "y1": "v"}).detections.equals(want)
+    with pytest.raises(fdsim.FdsimError, match="the log lacks the columns yaw_rate; expected steer, "
+                                               "lateral_velocity, yaw_rate"):
+        fdsim.detect(named, log.drop(columns=["yaw_rate"]))
+
+
+@pytest.mark.parametrize("signals, message", [
+    ({"outputs": ["a"]}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": ["a", 3]}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": "a,b"}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": ["a", "a"]}, "got 'a' (also in signals.outputs)"),
+    ({"inputs": ["a"], "outputs": ["a", "b"]}, "got 'a' (also in signals.inputs)"),
+    ({"outputs": ["k", "b"]}, "got 'k'"),
+    ({"outputs": ["a,b", "c"]}, "got 'a,b'"),
+    ({"outputs": [" a", "c"]}, "got ' a'"),
+    ({"outputs": ["", "c"]}, "got ''"),
+    ({"inputs": ["a", "b"]}, "signals.inputs must be a list of 1 names"),
+    ({"names": ["a"]}, "unknown key signals.names"),
+])
+def test_bad_signal_names_are_one_line_naming_the_field(signals, message):
+    with pytest.raises(fdsim.ScenarioError) as exc:
+        _named_scenario(**signals)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_simulate_and_detect_use_the_names_of_a_scenario_file(tmp_path, capsys):
+    path = str(_named_scenario(tmp_path))
+    rc, out, err = _main(capsys, ["simulate", path, "--steps", "60", "--out", str(tmp_path / "log.csv")])
+    assert rc == 0, err
+    assert (tmp_path / "log.csv").read_text().splitlines()[0] == "k,steer,lateral_velocity,yaw_rate,fault,magnitude"
+    rc, out, err = _main(capsys, ["detect", path, str(tmp_path / "log.csv"), "--out", str(tmp_path / "r"), "--json"])
+    assert rc == 0, err
+    assert json.loads(out)["steps"] == 60 and json.loads(out)["extra_columns"] == []
