@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -371,9 +372,9 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
             raise ScenarioError(f"row {first_row + i}, column k: k must increase by one from {int(start)}, got "
                                 f"{frame['k'].iloc[i]!r} (expected {int(expected[i])})")
     out = []
-    for names in (want_u, want_y):
+    for signals in (want_u, want_y):
         cols = []
-        for name in names:
+        for name in signals:
             raw = frame[mapping[name]]
             if raw.dtype.kind in "fiu":
                 vals = raw.to_numpy(dtype=float)
@@ -423,8 +424,6 @@ def _csv_chunks(path: Path):
     is bounded by the chunk, and :func:`read_log` checks its cells one column at a time).
     The next chunk is parsed on a background thread (the parser releases the interpreter
     lock) while the current one goes through the observer."""
-    from concurrent.futures import ThreadPoolExecutor
-
     try:
         reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES),
                              skipinitialspace=True)
@@ -533,8 +532,6 @@ class DetectionsWriter:
 
     def write(self, part: DetectionChunk) -> None:
         """Append the detections of one chunk of the log."""
-        from concurrent.futures import ThreadPoolExecutor
-
         if self._fh is None:
             self._fh = open(self.path, "wb")
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="fdsim-detections")
@@ -542,7 +539,7 @@ class DetectionsWriter:
             self._pending.result()
         self._pending = self._pool.submit(self._write, part)
 
-    def __enter__(self) -> "DetectionsWriter":
+    def __enter__(self) -> DetectionsWriter:
         return self
 
     def __exit__(self, *exc) -> None:

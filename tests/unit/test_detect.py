@@ -385,7 +385,7 @@ def test_simulate_offers_the_worst_disturbance(tmp_path, capsys):
     written = pd.read_csv(tmp_path / "log.csv")
     api = fdsim.simulate_log(fdsim.load_scenario(VEH), steps=50, disturbance="worst")
     np.testing.assert_array_equal(written[["y1", "y2"]].to_numpy(), api[["y1", "y2"]].to_numpy())
-    rc, out, err = _main(capsys, ["simulate", VEH, "--disturbance", "hardest", "--out", str(tmp_path / "b.csv")])
+    rc, _, err = _main(capsys, ["simulate", VEH, "--disturbance", "hardest", "--out", str(tmp_path / "b.csv")])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "disturbance" in err and "worst" in err
     assert not (tmp_path / "b.csv").exists()
 
