@@ -62,8 +62,9 @@ DISTURBANCES = ("uniform", "vertex", "worst")
 CHUNK_ROWS = 50_000
 #: Cells read as missing.
 NA_VALUES = ("", "NaN", "nan", "NA")
-#: With a sink, the rows of each chunk kept for the figure besides the alarms.
-SHOWN_PER_CHUNK = 2_000
+#: With a sink, the rows of each chunk kept for the figure besides the alarms (one in 125 of a
+#: full chunk: about 80000 rows of a log of 1e7, a few MB).
+SHOWN_PER_CHUNK = 400
 
 
 def burn_in_steps(model, e0_radius: float | None = None, R=None) -> int:
