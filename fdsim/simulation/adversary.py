@@ -87,9 +87,9 @@ def steady_push(model, analysis, direction: np.ndarray) -> tuple[np.ndarray, np.
     """The constant bounded inputs that move the steady residual furthest along ``d``.
 
     With the process disturbance ``w = c_W + G_W xi_w`` and the measurement noise
-    ``v = c_V + G_V xi_v`` held at one vertex of their boxes, the bounded error of
-    (2) settles at ``e = (I - A_cl)^{-1} H_W xi`` (``H_W = [E_z G_W, -L F_z G_V]``) and
-    the residual at ``C e + F_z G_V xi_v`` (plus the centres).  Its component along
+    ``v = c_V + G_V xi_v`` held at one vertex of their boxes, the bounded error of the
+    error dynamics (4) settles at ``e = (I - A_cl)^{-1} H_W xi`` (``H_W = [E_z G_W, -L F_z G_V]``), and
+    the residual (5) at ``C e + F_z G_V xi_v`` (plus the centres).  Its component along
     ``d`` is linear in ``xi``; each sign is that of its coefficient::
 
         xi_w = sign(d^T C S_W),   xi_v = sign(d^T (C S_V + F_z G_V)),   S = (I - A_cl)^{-1} H_W.
