@@ -30,37 +30,6 @@ def _numbers(text: str | None, option: str):
         raise ScenarioError(f"{option} must be numbers separated by commas, got {text!r}") from None
 
 
-class DetectionsWriter:
-    """``detections.csv`` written chunk by chunk (a context manager), by Arrow's CSV
-    writer: full-precision floats, ``true``/``false``, quotes only where needed."""
-
-    def __init__(self, path) -> None:
-        self.path = path
-        self._writer = None
-        self._sink = None
-
-    def write(self, part) -> None:
-        """Append the detections of one chunk of the log."""
-        import pyarrow as pa  # deferred: the command line starts without it
-        import pyarrow.csv as pacsv  # deferred: as above
-
-        table = pa.Table.from_pandas(part, preserve_index=False)
-        if self._writer is None:
-            self._schema = table.schema
-            self._sink = pa.OSFile(str(self.path), "wb")
-            self._writer = pacsv.CSVWriter(self._sink, table.schema,
-                                           write_options=pacsv.WriteOptions(quoting_style="needed"))
-        self._writer.write_table(table if table.schema == self._schema else table.cast(self._schema))
-
-    def __enter__(self) -> "DetectionsWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._sink.close()
-
-
 def cmd_simulate(args) -> int:
     """``fdsim simulate``: one trajectory of the plant written as a log (CSV)."""
     from pathlib import Path
@@ -110,7 +79,7 @@ def cmd_detect(args) -> int:
     from fdsim.report.figures import save_figure
     from fdsim.study.io import output_dir, shown, write_json
     from fdsim.study.provenance import command_line
-    from fdsim.study.recorded import detect
+    from fdsim.study.recorded import DetectionsWriter, detect
 
     sc = load_scenario_args(args)
     rule = None if args.persistence is None else check_persistence(
@@ -156,13 +125,17 @@ def register(sub) -> None:
     """Add ``simulate`` and ``detect`` to the sub-parsers ``sub``."""
     p = sub.add_parser("simulate", help="one trajectory of the plant, written as a log",
                        description="One trajectory of the true plant (1) with the scenario's noise models, written "
-                                   "as a CSV log: k, the inputs, the outputs, the true fault and its magnitude.")
+                                   "as a CSV log: k, the inputs, the outputs (named as in the scenario's [signals], "
+                                   "else u1.., y1..), the true fault and its magnitude.")
     add_scenario_argument(p)
     p.add_argument("--fault", help="fault label, e.g. f1 or s2 (default: none)")
     p.add_argument("--magnitude", help="fault magnitude in MDF units (default: 1)")
     p.add_argument("--fault-onset", help="last healthy step (default: 10)")
     p.add_argument("--steps", help="steps of the log (default: 200)")
-    p.add_argument("--disturbance", help="bounded disturbances: uniform or vertex (default: uniform)")
+    p.add_argument("--disturbance", help="bounded disturbances: uniform (in their sets), vertex (a random vertex of "
+                                         "their boxes at each step) or worst (the adversary that pushes the "
+                                         "residual toward the boundary of R at every step, along the vertex of "
+                                         "R_z of smallest healthy coverage) (default: uniform)")
     p.add_argument("--seed", help="seed (default: 0)")
     p.add_argument("--inputs", help="CSV file of the inputs, one row per step (default: the feedback, else zero)")
     p.add_argument("--out", required=True, help="the log file to write (CSV; required, no default)")
@@ -176,8 +149,10 @@ def register(sub) -> None:
                        epilog="exit status: 0 processed; 1 with --fail-on-alarm when an alarm was raised; 2 bad "
                               "input; 4 an internal error")
     add_scenario_argument(d)
-    d.add_argument("data", help="the log: a CSV file with u1.., y1.. (and optionally k)")
-    d.add_argument("--columns", help="signal=column pairs, e.g. y1=angle,u1=torque (default: the names u1.., y1..)")
+    d.add_argument("data", help="the log: a CSV file with u1.., y1.. or the scenario's [signals] names (and "
+                                "optionally k)")
+    d.add_argument("--columns", help="signal=column pairs, e.g. y1=angle,u1=torque (a signal is y1 or its "
+                                     "[signals] name; default: the scenario's names, else u1.., y1..)")
     d.add_argument("--x0", help="the observer's initial estimate, comma-separated (default: zero)")
     d.add_argument("--burn-in", help="steps without alarms at the start (default: from the decay rate of A - L C)")
     d.add_argument("--e0-radius", help="a bound on every entry of the initial estimation error: the burn-in is "

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,13 +36,15 @@ from fdsim.errors import ScenarioError, SimulationError
 from fdsim.model.checks import as_choice, as_float, as_int, as_vector
 from fdsim.model.config import FIELDS, check_persistence
 from fdsim.model.scenario import as_scenario
+from fdsim.simulation.adversary import healthy_target, steady_push
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import _sqrt_factor
 from fdsim.study.io import write_files
 from fdsim.study.pipeline import check_analysis
 from fdsim.study.provenance import provenance
 
-__all__ = ["simulate_log", "Monitor", "detect", "Detection", "burn_in_steps", "read_log", "MISSING"]
+__all__ = ["simulate_log", "Monitor", "detect", "Detection", "DetectionChunk", "DetectionsWriter", "burn_in_steps",
+           "read_log", "MISSING"]
 
 #: Without a bound on the initial error, it is taken as decayed once ``rho(A - L C)^k``
 #: is below this.
@@ -52,10 +55,16 @@ BURN_IN_FRACTION = 0.01
 #: How a missing (empty or NaN) cell is handled: refused, the step skipped (predict
 #: only, no check), or the last sample held.
 MISSING = ("error", "skip", "hold")
-#: Rows of a CSV log read at a time.
-CHUNK_ROWS = 250_000
-#: With a sink, the rows of each chunk kept for the figure besides the alarms.
-SHOWN_PER_CHUNK = 2_000
+#: The bounded disturbances of :func:`simulate_log`.
+DISTURBANCES = ("uniform", "vertex", "worst")
+#: Rows of a CSV log read at a time (this bounds the memory of a long log; a few MB of
+#: text for a 2-output log).
+CHUNK_ROWS = 50_000
+#: Cells read as missing.
+NA_VALUES = ("", "NaN", "nan", "NA")
+#: With a sink, the rows of each chunk kept for the figure besides the alarms (one in 125 of a
+#: full chunk: about 80000 rows of a log of 1e7, a few MB).
+SHOWN_PER_CHUNK = 400
 
 
 def burn_in_steps(model, e0_radius: float | None = None, R=None) -> int:
@@ -99,8 +108,13 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     """One trajectory of the true plant (1) in the shape of a recorded log.
 
     The bounded disturbance and noise are drawn per step (``uniform`` in their
-    sets, or ``vertex``: at a random vertex of the generator box), the Gaussian
-    ones from their laws; the plant starts at ``x = 0``.  ``fault`` (``f1``,
+    sets, or ``vertex``: at a random vertex of the generator box), or ``worst``:
+    the adversary that pushes the residual toward the boundary of R at every step,
+    along the direction ``d`` of the vertex of ``R_z`` where the healthy coverage is
+    smallest (:func:`fdsim.simulation.adversary.healthy_target`): both held at the
+    vertex of their boxes that moves the steady residual furthest along ``d``
+    (:func:`fdsim.simulation.adversary.steady_push`).  The Gaussian parts are drawn
+    from their laws; the plant starts at ``x = 0``.  ``fault`` (``f1``,
     ``s2``, ...) enters from step ``fault_onset + 1`` at ``magnitude`` times its
     MDF.  The input is ``inputs`` (``steps x n_u``), or the scenario's feedback
     ``u = u_ref - K x_hat`` with the observer's estimate when the plant has a
@@ -109,8 +123,9 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     Returns
     -------
     DataFrame
-        ``k`` (1..steps), ``u1..``, ``y1..``, ``fault`` (the label, ``none``
-        before the onset) and ``magnitude`` (absolute).
+        ``k`` (1..steps), ``u1..``, ``y1..`` (or the names of the scenario's
+        ``[signals]``), ``fault`` (the label, ``none`` before the onset) and
+        ``magnitude`` (absolute).
 
     Examples
     --------
@@ -124,7 +139,7 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
     steps = as_int(steps, "steps", low=1, high=10**8)
     fault_onset = as_int(fault_onset, "fault_onset", low=0)
     seed = as_int(seed, "seed", low=0)
-    disturbance = as_choice(disturbance, "disturbance", ("uniform", "vertex"))
+    disturbance = as_choice(disturbance, "disturbance", DISTURBANCES)
     magnitude = as_float(magnitude, "magnitude", low=0)
     labels = {f"f{i}": ("actuator", i) for i in range(1, m.n_faults["actuator"] + 1)}
     labels |= {f"s{i}": ("sensor", i) for i in range(1, m.n_faults["sensor"] + 1)}
@@ -152,16 +167,23 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         raise SimulationError("the open-loop plant is unstable: give plant.K (a gain or \"lqr\") or the inputs")
     rng = np.random.Generator(np.random.SFC64(np.random.SeedSequence([seed, 0x10C])))
 
-    def bounded(Z, n):
-        xi = rng.uniform(-1, 1, (n, Z.generators.shape[1])) if disturbance == "uniform" else \
-            rng.choice([-1.0, 1.0], (n, Z.generators.shape[1]))
+    if disturbance == "worst":
+        an = analyse_scenario(sc)
+        push = dict(zip(("w", "v"), steady_push(m, an, healthy_target(an).direction)))
+
+    def bounded(Z, n, which):
+        if disturbance == "worst":
+            xi = np.broadcast_to(push[which], (n, Z.generators.shape[1]))
+        else:
+            xi = rng.uniform(-1, 1, (n, Z.generators.shape[1])) if disturbance == "uniform" else \
+                rng.choice([-1.0, 1.0], (n, Z.generators.shape[1]))
         return Z.center + xi @ Z.generators.T
 
     def gaussian(mean, Q, n):
         S = _sqrt_factor(Q)                     # the engine's factor: S S^T = Q
         return mean + rng.standard_normal((n, S.shape[1])) @ S.T
 
-    wz, vz = bounded(m.W_z, steps), bounded(m.V_z, steps)
+    wz, vz = bounded(m.W_z, steps, "w"), bounded(m.V_z, steps, "v")
     wg, vg = gaussian(m.w_mean, m.Q_w, steps), gaussian(m.v_mean, m.Q_v, steps)
     x, xh = np.zeros(m.n_x), np.zeros(m.n_x)
     U, Y = np.empty((steps, n_u)), np.empty((steps, m.n_y))
@@ -174,8 +196,8 @@ def simulate_log(source: Any, *, steps: int = 200, fault: str | None = None, mag
         U[j], Y[j] = u, y
     k = np.arange(1, steps + 1)
     frame = {"k": k}
-    frame |= {c: U[:, i] for i, c in enumerate(_names("u", n_u))}
-    frame |= {c: Y[:, i] for i, c in enumerate(_names("y", m.n_y))}
+    frame |= {c: U[:, i] for i, c in enumerate(sc.input_names or _names("u", n_u))}
+    frame |= {c: Y[:, i] for i, c in enumerate(sc.output_names or _names("y", m.n_y))}
     frame["fault"] = np.where(k > fault_onset, fault, "none") if fault else "none"
     frame["magnitude"] = np.where(k > fault_onset, size, 0.0)
     return pd.DataFrame(frame)
@@ -236,39 +258,49 @@ class Monitor:
         self._mats = tuple(np.ascontiguousarray(M, dtype=float) for M in (m.A, m.B, m.C, m.L))
         self._U, self._Y = np.zeros((1, m.B.shape[1])), np.zeros((1, m.n_y))
         self._R, self._skip = np.zeros((1, m.n_y)), np.zeros(1, dtype=bool)
+        self._inside = np.zeros(1, dtype=bool)
+        self._kernel = _jit.observer_kernel()
 
-    def _step(self, y: np.ndarray, u: np.ndarray | None, skip: bool = False) -> np.ndarray:
-        self._Y[0] = y
-        self._U[0] = 0.0 if u is None else u
+    def _step(self, skip: bool = False) -> np.ndarray:
+        """One step of the observer on the sample in the buffers ``_U``, ``_Y``."""
         self._skip[0] = skip
-        _jit.observer(*self._mats, self._U, self._Y, self.x_hat, self._skip, self._R)
+        self._kernel(*self._mats, self._U, self._Y, self.x_hat, self._skip, self._R)
         self.k += 1
         return self._R[0].copy()
 
     @staticmethod
-    def _sample(v, name: str, n: int) -> np.ndarray:
-        """One sample as a float vector of ``n`` finite entries (the cheap check of the streaming path)."""
+    def _load(v, buf: np.ndarray, name: str) -> None:
+        """One sample into ``buf[0]``: ``n`` finite numbers (the cheap check of the streaming path)."""
+        n = buf.shape[1]
         try:
-            a = np.asarray(v, dtype=float).reshape(-1)
+            a = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
             raise ScenarioError(f"{name} must be {n} numbers, got {v!r}"[:200]) from None
-        if a.size != n or not np.isfinite(a).all():
+        if a.shape != (n,):
+            a = a.reshape(-1)
+        if a.size != n or not all(map(math.isfinite, a.tolist())):
             raise ScenarioError(f"{name} must be {n} finite numbers, got {v!r}"[:200])
-        return a
+        buf[0] = a
 
     def predict(self, u=None) -> None:
         """A step without a measurement (``--missing skip``): the estimate is propagated, nothing
         checked (the step counts as no exit for the alarm rule)."""
-        u = None if u is None else np.asarray(u, dtype=float)
-        self._step(np.zeros(self.model.n_y), u, skip=True)
+        if u is None:
+            self._U[0] = 0.0
+        else:
+            self._load(u, self._U, "u")
+        self._step(skip=True)
         self.alarm_state.feed(np.zeros(1, bool))
 
     def update(self, y, u=None) -> dict:
         """One sample: ``{"k", "residual", "inside", "alarm", "candidates"}``."""
-        y = self._sample(y, "y", self.model.n_y)
-        u = None if u is None else self._sample(u, "u", self.model.B.shape[1])
-        r = self._step(y, u)
-        inside = bool(self.detector.inside(r[:, None])[0])
+        self._load(y, self._Y, "y")
+        if u is None:
+            self._U[0] = 0.0
+        else:
+            self._load(u, self._U, "u")
+        r = self._step()
+        inside = bool(self.detector.oracle.contains(self._R.T, out=self._inside)[0])
         alarm = bool(self.alarm_state.feed(np.array([(not inside) and self.k > self.burn_in]))[0])
         cand = _candidate_labels(self.detector, r[:, None], np.array([inside]))[0] if alarm else ""
         return {"k": self.k, "residual": r, "inside": inside, "alarm": alarm, "candidates": cand}
@@ -303,30 +335,41 @@ def _observer(model, U: np.ndarray, Y: np.ndarray, x0: np.ndarray, skip: np.ndar
 
 
 # ------------------------------------------------------------------ reading a log
-def _map_columns(columns: Mapping[str, str] | None, want: list[str], have: list[str]) -> dict[str, str]:
-    mapping = {w: w for w in want}
+def _map_columns(columns: Mapping[str, str] | None, want: list[str], have: list[str],
+                 names: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Signal (``u1``, ``y2``, ...) -> column of the log: the one given in ``columns``
+    (keyed by the signal or by its name), else the scenario's name of the signal
+    (``names``, from ``[signals]``) when the log has it, else the signal itself."""
+    names = dict(names or {})
+    shown = [names.get(w, w) for w in want]
+    mapping = {w: names[w] if w in names and (names[w] in have or w not in have) else w for w in want}
+    alias = {n: w for w, n in names.items()}
     for key, col in (columns or {}).items():
+        key = alias.get(key, key)
         if key not in mapping:
-            raise ScenarioError(f"--columns: unknown signal {key!r}; expected one of {', '.join(want)}")
+            raise ScenarioError(f"--columns: unknown signal {key!r}; expected one of {', '.join(dict.fromkeys(want + shown))}")
         mapping[key] = col
-    missing = [f"{w} (column {c!r})" if c != w else w for w, c in mapping.items() if c not in have]
+    missing = [f"{names.get(w, w)} (column {c!r})" if c != names.get(w, w) else c for w, c in mapping.items()
+               if c not in have]
     if missing:
-        raise ScenarioError(f"the log lacks the columns {', '.join(missing)}; expected {', '.join(want)} "
+        raise ScenarioError(f"the log lacks the columns {', '.join(missing)}; expected {', '.join(shown)} "
                             f"(map others with --columns y1=name,...), found {', '.join(have) or 'none'}"[:400])
     return mapping
 
 
 def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = None, missing: str = "error",
-             first_row: int = 2, first_k: int | None = None,
-             last: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+             first_row: int = 2, first_k: int | None = None, last: np.ndarray | None = None,
+             names: Mapping[str, str] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """``(U, Y, skipped, info)`` of a log chunk: checked numbers, the steps to skip
     (``missing = "skip"``), and counts; errors name the file row and the column.
+    ``names``: the scenario's names of the signals (:meth:`Scenario.signal_names`), the
+    columns expected by default (``u1``, ``y1``, ... are accepted too).
     ``first_row``: the file row of the chunk's first line (the header is row 1);
     ``last``: the previous chunk's last sample ``[u, y]``, held under ``missing = "hold"``."""
     missing = as_choice(missing, "missing", MISSING)
     n_u = model.B.shape[1]
     want_u, want_y = _names("u", n_u), _names("y", model.n_y)
-    mapping = _map_columns(columns, want_u + want_y, list(frame.columns))
+    mapping = _map_columns(columns, want_u + want_y, list(frame.columns), names)
     info = {"rows": len(frame), "missing": 0, "extra_columns": sorted(set(frame.columns) - set(mapping.values())
                                                                       - {"k", "fault", "magnitude"})}
     if "k" in frame.columns:
@@ -339,9 +382,9 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
             raise ScenarioError(f"row {first_row + i}, column k: k must increase by one from {int(start)}, got "
                                 f"{frame['k'].iloc[i]!r} (expected {int(expected[i])})")
     out = []
-    for names in (want_u, want_y):
+    for signals in (want_u, want_y):
         cols = []
-        for name in names:
+        for name in signals:
             raw = frame[mapping[name]]
             if raw.dtype.kind in "fiu":
                 vals = raw.to_numpy(dtype=float)
@@ -386,6 +429,23 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
     return U, Y, skipped, info
 
 
+def _csv_chunks(path: Path):
+    """The rows of a CSV log, :data:`CHUNK_ROWS` at a time (pandas' C parser: its memory
+    is bounded by the chunk, and :func:`read_log` checks its cells one column at a time).
+    The next chunk is parsed on a background thread (the parser releases the interpreter
+    lock) while the current one goes through the observer."""
+    try:
+        reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES),
+                             skipinitialspace=True)
+    except pd.errors.EmptyDataError:
+        raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
+    with reader, ThreadPoolExecutor(1, thread_name_prefix="fdsim-log") as pool:
+        ahead = pool.submit(next, reader, None)
+        while (chunk := ahead.result()) is not None:
+            ahead = pool.submit(next, reader, None)
+            yield chunk
+
+
 # ------------------------------------------------------------------ the detection
 @dataclass(frozen=True, eq=False)
 class Detection:
@@ -414,6 +474,97 @@ class Detection:
                 f"{s['alarms']} alarms, isolated {s['isolated']!r})")
 
 
+@dataclass(frozen=True, eq=False)
+class DetectionChunk:
+    """The detections of consecutive steps, as arrays: ``k``, the residuals ``R``
+    (steps x n_y), ``inside``, ``alarm``, ``skipped`` and the isolation decision
+    ``code`` (an index into ``labels``: ``""`` inside R or in the burn-in, a fault,
+    ``unknown``, ``ambiguous``)."""
+
+    k: np.ndarray
+    R: np.ndarray
+    inside: np.ndarray
+    alarm: np.ndarray
+    code: np.ndarray
+    skipped: np.ndarray
+    labels: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.k)
+
+    def frame(self, rows: np.ndarray | None = None) -> pd.DataFrame:
+        """The detections table (of the ``rows`` given, else all): ``k``, ``r1..``,
+        ``inside``, ``alarm``, ``candidates``, ``skipped``."""
+        sel = slice(None) if rows is None else rows
+        out = {"k": self.k[sel]}
+        out |= {f"r{i + 1}": self.R[sel, i] for i in range(self.R.shape[1])}
+        out |= {"inside": self.inside[sel], "alarm": self.alarm[sel],
+                "candidates": np.array(self.labels, dtype=object)[self.code[sel]], "skipped": self.skipped[sel]}
+        return pd.DataFrame(out)
+
+    def csv(self) -> memoryview:
+        """The rows as CSV text (UTF-8), as Arrow's CSV writer writes the table of
+        :meth:`frame`: the floats in their shortest exact form, ``true``/``false``,
+        the candidates quoted.  Each column is formatted whole; the boolean and label
+        columns together come from a table of their few combinations."""
+        import pyarrow as pa  # deferred: the command line starts without it
+        import pyarrow.compute as pc  # deferred: as above
+
+        text = lambda a: pc.cast(pa.array(a), pa.string())  # noqa: E731
+        word = ("false", "true")
+        tails = pa.array([f'{word[i]},{word[a]},"{lab}",{word[s]}\n' for lab in self.labels
+                          for i in (0, 1) for a in (0, 1) for s in (0, 1)])
+        combo = ((self.code * 2 + self.inside) * 2 + self.alarm) * 2 + self.skipped
+        lines = pc.binary_join_element_wise(text(self.k), *(text(self.R[:, i]) for i in range(self.R.shape[1])),
+                                            pc.take(tails, pa.array(combo)), ",")
+        offsets = np.frombuffer(lines.buffers()[1], dtype=np.int32)[lines.offset:lines.offset + len(lines) + 1]
+        return memoryview(lines.buffers()[2])[offsets[0]:offsets[-1]]
+
+    @staticmethod
+    def header(n_y: int) -> str:
+        """The header line of :meth:`csv`."""
+        return ",".join(f'"{c}"' for c in ["k", *_names("r", n_y), "inside", "alarm", "candidates", "skipped"]) + "\n"
+
+
+class DetectionsWriter:
+    """``detections.csv`` written chunk by chunk (a context manager; the sink of
+    :func:`detect`).  Each chunk is formatted and written on a background thread while
+    the next is read and checked (one chunk in flight, so the memory stays bounded)."""
+
+    def __init__(self, path) -> None:
+        self.path = Path(path)
+        self._fh = None
+        self._pool = None
+        self._pending = None
+
+    def _write(self, part: DetectionChunk) -> None:
+        if self._fh.tell() == 0:
+            self._fh.write(DetectionChunk.header(part.R.shape[1]).encode())
+        self._fh.write(part.csv())
+
+    def write(self, part: DetectionChunk) -> None:
+        """Append the detections of one chunk of the log."""
+        if self._fh is None:
+            self._fh = open(self.path, "wb")
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="fdsim-detections")
+        if self._pending is not None:
+            self._pending.result()
+        self._pending = self._pool.submit(self._write, part)
+
+    def __enter__(self) -> DetectionsWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._fh is None:
+            return
+        try:
+            if self._pending is not None:
+                self._pending.result()
+        finally:
+            self._pool.shutdown()
+            self._fh.close()
+
+
 def _runs_of(steps: np.ndarray) -> list[list[int]]:
     """Run-length encoding of sorted alarm steps: ``[[first, last], ...]``."""
     if steps.size == 0:
@@ -436,10 +587,11 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     system : System or Scenario
         The plant, observer and sets (the scenario's ``alpha`` and confidence set unless given).
     data : DataFrame, or path of a CSV file
-        Columns ``u1..u{n_u}``, ``y1..y{n_y}`` (or those of ``columns``), optionally ``k``
-        (then it must increase by one); a CSV file is read in chunks.
+        Columns ``u1..u{n_u}``, ``y1..y{n_y}``, or the names of the scenario's
+        ``[signals]`` table, or those of ``columns``; optionally ``k`` (then it must
+        increase by one); a CSV file is read in chunks.
     columns : mapping, optional
-        Signal name -> column name, e.g. ``{"y1": "angle"}``.
+        Signal (``y1``, or its name in ``[signals]``) -> column name, e.g. ``{"y1": "angle"}``.
     x0 : array_like, optional
         The observer's initial estimate (zero).
     burn_in : int, optional
@@ -488,15 +640,10 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     if isinstance(data, pd.DataFrame):
         chunks, source = [data], None
     elif isinstance(data, (str, Path)):
-        path = Path(data)
-        if not path.is_file():
-            raise ScenarioError(f"cannot read the log {path}: no such file")
-        try:
-            chunks = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False,
-                                 na_values=["", "NaN", "nan", "NA"], skipinitialspace=True)
-        except pd.errors.EmptyDataError:
-            raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
-        source = path
+        source = Path(data)
+        if not source.is_file():
+            raise ScenarioError(f"cannot read the log {source}: no such file")
+        chunks = _csv_chunks(source)
     else:
         raise ScenarioError(f"data must be a DataFrame or the path of a CSV file, got {type(data).__name__}")
     parts, info_all, row, k0 = [], {"rows": 0, "missing": 0, "extra_columns": []}, 2, None
@@ -505,47 +652,45 @@ def detect(system: Any, data: Any, *, alpha: float | None = None, confidence_set
     first = None
     alarms = 0
     last = None
+    labels = ("", *det.fault_labels, "unknown", "ambiguous")        # the codes of SetDetector.decide
     try:
         for chunk in chunks:
             U, Y, skip, info = read_log(chunk, model, columns=columns, missing=missing, first_row=row,
-                                        first_k=k0, last=last)
+                                        first_k=k0, last=last, names=sc.signal_names())
             if len(chunk) == 0:
                 continue
             last = np.hstack([U[-1], Y[-1]])[None]
             R, x = _observer(model, U, Y, x, skip)
             ks = (pd.to_numeric(chunk["k"]).to_numpy().astype(np.int64) if "k" in chunk.columns else
-                  info_all["rows"] + 1 + np.arange(len(chunk)))
-            k0 = int(ks[-1]) + 1 if len(ks) else k0
+                  info_all["rows"] + 1 + np.arange(len(chunk), dtype=np.int64))
+            k0 = int(ks[-1]) + 1
             inside = det.inside(np.ascontiguousarray(R.T))
             inside[skip] = True
             step = info_all["rows"] + np.arange(1, len(chunk) + 1)      # steps since the observer started
             alarm = state.feed(~inside & (step > b))          # the alarm rule (fdsim.model.persistence)
-            cand = np.full(len(chunk), "", dtype=object)
+            code = np.zeros(len(chunk), dtype=np.int64)
             if alarm.any():
-                cand[alarm] = _candidate_labels(det, np.ascontiguousarray(R[alarm].T),
-                                                np.zeros(int(alarm.sum()), bool))
-                alarm_k = ks[alarm]
+                code[alarm] = det.decide(np.ascontiguousarray(R[alarm].T), np.zeros(int(alarm.sum()), bool))
+                alarm_k, alarm_code = ks[alarm], code[alarm]
                 for run in _runs_of(alarm_k):          # run-length encoding, merged across chunks
                     if alarm_runs and run[0] == alarm_runs[-1][1] + 1:
                         alarm_runs[-1][1] = run[1]
                     else:
                         alarm_runs.append(run)
-                counted = cand[alarm][1:] if first is None else cand[alarm]
-                for lab, n in pd.Series(counted).value_counts().items():
-                    named[lab] = named.get(lab, 0) + int(n)
+                counted = alarm_code[1:] if first is None else alarm_code
+                for c, n in zip(*np.unique(counted, return_counts=True)):
+                    named[labels[c]] = named.get(labels[c], 0) + int(n)
                 if first is None:
-                    first, first_label = int(alarm_k[0]), cand[alarm][0]
+                    first, first_label = int(alarm_k[0]), labels[alarm_code[0]]
                 alarms += int(alarm.sum())
-            frame = {"k": ks}
-            frame |= {f"r{i + 1}": R[:, i] for i in range(model.n_y)}
-            frame |= {"inside": inside, "alarm": alarm, "candidates": cand, "skipped": skip}
-            part = pd.DataFrame(frame)
+            part = DetectionChunk(ks, R, inside, alarm, code, skip, labels)
             if sink is None:
-                parts.append(part)
+                parts.append(part.frame())
             else:
                 sink(part)
-                stride = max(1, len(part) // SHOWN_PER_CHUNK)
-                parts.append(part[(np.arange(len(part)) % stride == 0) | alarm][: SHOWN_PER_CHUNK * 2])
+                stride = max(1, len(ks) // SHOWN_PER_CHUNK)
+                keep = np.flatnonzero((np.arange(len(ks)) % stride == 0) | alarm)[: SHOWN_PER_CHUNK * 2]
+                parts.append(part.frame(keep))
             info_all["rows"] += info["rows"]
             info_all["missing"] += info["missing"]
             info_all["extra_columns"] = info["extra_columns"]

@@ -255,3 +255,196 @@ def test_simulate_refuses_inputs_of_the_wrong_size(tmp_path, capsys):
     rc, out, err = _main(capsys, ["simulate", VEH, "--steps", "30", "--inputs", str(tmp_path / "u.csv"),
                                   "--out", str(tmp_path / "log.csv")])
     assert rc == 2 and "inputs must be 30 rows of 1 finite numbers" in err and not (tmp_path / "log.csv").exists()
+
+
+def test_detections_csv_is_the_table_as_arrows_csv_writer_writes_it(tmp_path):
+    # The vectorised writer against Arrow's own CSV writer on the same table: every
+    # combination of the flags, each label, residuals of every magnitude and sign.
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    from fdsim.study.recorded import DetectionChunk, DetectionsWriter
+
+    rng = np.random.default_rng(3)
+    n, labels = 2000, ("", "f1", "s2", "unknown", "ambiguous")
+    R = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-12, 12, (n, 3))
+    R[:5] = [[0.0, -0.0, 1.0], [1e-300, 5e-324, 1e300], [0.1, 0.2, 0.3], [np.pi, -np.e, 1 / 3], [2.0, 1e16, 123.0]]
+    inside, alarm, skipped = (rng.random((3, n)) < 0.5)
+    code = rng.integers(0, len(labels), n)
+    parts = [DetectionChunk(np.arange(a, b) + 1, R[a:b], inside[a:b], alarm[a:b], code[a:b], skipped[a:b], labels)
+             for a, b in ((0, 700), (700, 701), (701, n))]
+    with DetectionsWriter(tmp_path / "det.csv") as w:
+        for p in parts:
+            w.write(p)
+    table = pa.Table.from_pandas(pd.concat([p.frame() for p in parts], ignore_index=True), preserve_index=False)
+    pacsv.write_csv(table, tmp_path / "ref.csv", write_options=pacsv.WriteOptions(quoting_style="needed"))
+    assert (tmp_path / "det.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+    back = pd.read_csv(tmp_path / "det.csv", keep_default_na=False)
+    assert np.array_equal(back[["r1", "r2", "r3"]].to_numpy(), R)     # the residuals exactly
+
+
+def test_a_long_log_is_read_in_chunks_with_the_same_detections(tmp_path, monkeypatch, vehicle_log):
+    from fdsim.study import recorded
+
+    sc, log = vehicle_log
+    log.to_csv(tmp_path / "log.csv", index=False, float_format="%.17g")
+    whole = fdsim.detect(sc, log)
+    seen = []
+    monkeypatch.setattr(recorded, "CHUNK_ROWS", 37)
+    with recorded.DetectionsWriter(tmp_path / "det.csv") as w:
+        streamed = fdsim.detect(sc, tmp_path / "log.csv", sink=lambda p: (seen.append(len(p)), w.write(p)))
+    assert seen == [37] * 10 + [30]
+    written = pd.read_csv(tmp_path / "det.csv", keep_default_na=False)
+    pd.testing.assert_frame_equal(written, whole.detections, check_dtype=False)
+    assert streamed.summary["alarm_steps"] == whole.summary["alarm_steps"]
+
+
+@pytest.mark.parametrize("y, u, message", [
+    ([0.0, np.nan], [0.0], "y must be 2 finite numbers"),
+    ([0.0, np.inf], [0.0], "y must be 2 finite numbers"),
+    ([0.0], [0.0], "y must be 2 finite numbers"),
+    (0.0, [0.0], "y must be 2 finite numbers"),
+    (["a", "b"], [0.0], "y must be 2 numbers"),
+    ([0.0, 0.0], [np.nan], "u must be 1 finite numbers"),
+    ([0.0, 0.0], [0.0, 1.0], "u must be 1 finite numbers"),
+])
+def test_the_monitor_refuses_a_bad_sample_and_keeps_its_state(y, u, message):
+    mon = fdsim.Monitor(fdsim.load_scenario(VEH))
+    mon.update([0.01, 0.02], u=[0.1])
+    x = mon.x_hat.copy()
+    with pytest.raises(fdsim.FdsimError, match=message):
+        mon.update(y, u=u)
+    assert mon.k == 1 and np.array_equal(mon.x_hat, x)
+    assert mon.update(np.array([0.01, 0.02]), u=np.array([0.1]))["k"] == 2      # the good sample still goes
+
+
+def _residuals(model, log):
+    """The observer (2) along a log, an independent loop."""
+    x, R = np.zeros(model.n_x), []
+    ys, us = [c for c in log.columns if c.startswith("y")], [c for c in log.columns if c.startswith("u")]
+    for y, u in zip(log[ys].to_numpy(float), log[us].to_numpy(float)):
+        r = y - model.C @ x
+        R.append(r)
+        x = model.A @ x + model.B @ u + model.L @ r
+    return np.array(R)
+
+
+@pytest.mark.parametrize("name", ["vehicle", "manipulator", "scenarios/tri3.toml"])
+def test_the_steady_push_is_the_best_constant_input(name):
+    # Against every vertex of the disturbance and noise boxes: none moves the steady
+    # residual further along d.
+    import itertools
+
+    from fdsim.simulation.adversary import healthy_target, steady_push
+
+    sc = fdsim.load_scenario(name)
+    m, an = sc.model, fdsim.analyse(sc)
+    d = healthy_target(an).direction
+    S = np.linalg.solve(np.eye(m.n_x) - m.A_cl, an.mrpi.H_W)
+    n_w = m.W_z.n_generators
+
+    def along(xi):
+        return d @ (m.C @ S @ xi + m.F_z @ m.V_z.generators @ xi[n_w:])
+
+    best = max(along(np.array(s)) for s in itertools.product((-1.0, 1.0), repeat=S.shape[1]))
+    xi_w, xi_v = steady_push(m, an, d)
+    assert along(np.r_[xi_w, xi_v]) == pytest.approx(best, rel=1e-12) and best > 0
+
+
+def test_a_worst_log_is_pushed_toward_the_boundary_and_detect_still_agrees():
+    # Seeded healthy logs of 20000 steps: the worst adversary holds the residual along d at
+    # more than half of R_z's support (the uniform draws: near the centre) and raises
+    # several times the per-step alarm rate of the uniform log.
+    from fdsim.simulation.adversary import healthy_target
+
+    sc = fdsim.load_scenario(VEH)
+    an = fdsim.analyse(sc)
+    d = healthy_target(an).direction
+    support = np.abs(d @ an.R_z.generators).sum()
+    rate, along = {}, {}
+    for kind in ("uniform", "worst"):
+        log = fdsim.simulate_log(sc, steps=20_000, disturbance=kind, seed=3)
+        res = fdsim.detect(sc, log)
+        rate[kind] = res.summary["alarms"] / 20_000
+        along[kind] = float(np.mean(_residuals(sc.model, log)[100:] @ d)) / support
+    assert along["worst"] > 0.5 and abs(along["uniform"]) < 0.05
+    assert rate["uniform"] < 0.003 and rate["worst"] > 0.004 and rate["worst"] > 3 * rate["uniform"]
+    # detect's membership on the worst log is the engine's, step for step
+    log = fdsim.simulate_log(sc, steps=2000, disturbance="worst", seed=4)
+    R = _residuals(sc.model, log)
+    det = fdsim.detect(sc, log).detections
+    np.testing.assert_allclose(det[["r1", "r2"]].to_numpy(), R, rtol=0, atol=1e-12)
+    inside = SetDetector.from_sets("hybrid", an.R, an.faults).inside(np.ascontiguousarray(R.T))
+    assert np.array_equal(det["inside"].to_numpy(), inside) and not inside.all()
+
+
+def test_simulate_offers_the_worst_disturbance(tmp_path, capsys):
+    rc, out, err = _main(capsys, ["simulate", VEH, "--disturbance", "worst", "--steps", "50", "--out",
+                                  str(tmp_path / "log.csv")])
+    assert rc == 0, err
+    written = pd.read_csv(tmp_path / "log.csv")
+    api = fdsim.simulate_log(fdsim.load_scenario(VEH), steps=50, disturbance="worst")
+    np.testing.assert_array_equal(written[["y1", "y2"]].to_numpy(), api[["y1", "y2"]].to_numpy())
+    rc, _, err = _main(capsys, ["simulate", VEH, "--disturbance", "hardest", "--out", str(tmp_path / "b.csv")])
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "disturbance" in err and "worst" in err
+    assert not (tmp_path / "b.csv").exists()
+
+
+def _named_scenario(tmp_path=None, **signals):
+    """The vehicle scenario with a ``[signals]`` table (a file in ``tmp_path``, else the scenario)."""
+    import tomllib
+
+    signals = signals or {"inputs": ["steer"], "outputs": ["lateral_velocity", "yaw_rate"]}
+    text = Path(VEH).read_text(encoding="utf-8") + "\n[signals]\n" + "".join(
+        f"{k} = {json.dumps(v)}\n" for k, v in signals.items())
+    if tmp_path is None:
+        from fdsim.model.scenario import scenario_from_dict
+
+        return scenario_from_dict(tomllib.loads(text), name="vehicle")
+    (tmp_path / "named.toml").write_text(text, encoding="utf-8")
+    return tmp_path / "named.toml"
+
+
+def test_the_scenarios_signal_names_are_the_logs_columns():
+    named, plain = _named_scenario(), fdsim.load_scenario(VEH)
+    log = fdsim.simulate_log(named, steps=300, fault="f1", magnitude=2, fault_onset=150, seed=2)
+    assert list(log.columns) == ["k", "steer", "lateral_velocity", "yaw_rate", "fault", "magnitude"]
+    generic = fdsim.simulate_log(plain, steps=300, fault="f1", magnitude=2, fault_onset=150, seed=2)
+    assert np.array_equal(log.iloc[:, 1:4].to_numpy(), generic.iloc[:, 1:4].to_numpy())
+    want = fdsim.detect(plain, generic).detections
+    assert fdsim.detect(named, log).detections.equals(want)                   # the names by default
+    assert fdsim.detect(named, generic).detections.equals(want)               # u1, y1, ... still accepted
+    swapped = log.rename(columns={"yaw_rate": "r", "lateral_velocity": "v"})
+    assert fdsim.detect(named, swapped, columns={"yaw_rate": "r", "y1": "v"}).detections.equals(want)
+    with pytest.raises(fdsim.FdsimError, match="the log lacks the columns yaw_rate; expected steer, "
+                                               "lateral_velocity, yaw_rate"):
+        fdsim.detect(named, log.drop(columns=["yaw_rate"]))
+
+
+@pytest.mark.parametrize("signals, message", [
+    ({"outputs": ["a"]}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": ["a", 3]}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": "a,b"}, "signals.outputs must be a list of 2 names"),
+    ({"outputs": ["a", "a"]}, "got 'a' (also in signals.outputs)"),
+    ({"inputs": ["a"], "outputs": ["a", "b"]}, "got 'a' (also in signals.inputs)"),
+    ({"outputs": ["k", "b"]}, "got 'k'"),
+    ({"outputs": ["a,b", "c"]}, "got 'a,b'"),
+    ({"outputs": [" a", "c"]}, "got ' a'"),
+    ({"outputs": ["", "c"]}, "got ''"),
+    ({"inputs": ["a", "b"]}, "signals.inputs must be a list of 1 names"),
+    ({"names": ["a"]}, "unknown key signals.names"),
+])
+def test_bad_signal_names_are_one_line_naming_the_field(signals, message):
+    with pytest.raises(fdsim.ScenarioError) as exc:
+        _named_scenario(**signals)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_simulate_and_detect_use_the_names_of_a_scenario_file(tmp_path, capsys):
+    path = str(_named_scenario(tmp_path))
+    rc, out, err = _main(capsys, ["simulate", path, "--steps", "60", "--out", str(tmp_path / "log.csv")])
+    assert rc == 0, err
+    assert (tmp_path / "log.csv").read_text().splitlines()[0] == "k,steer,lateral_velocity,yaw_rate,fault,magnitude"
+    rc, out, err = _main(capsys, ["detect", path, str(tmp_path / "log.csv"), "--out", str(tmp_path / "r"), "--json"])
+    assert rc == 0, err
+    assert json.loads(out)["steps"] == 60 and json.loads(out)["extra_columns"] == []
