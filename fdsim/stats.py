@@ -54,6 +54,42 @@ class Verdict(str, Enum):
         return self.value
 
 
+# ------------------------------------------------------------------ vocabulary
+# The words every output (the terminal, REPORT.md, the Python summary) uses, defined once.
+#: A verdict on a guarantee (the false-alarm bound of Theorem 5.2, the miss bound
+#: at >= 1 x MDF of Theorem 5.3): the values of :class:`Verdict`.
+VERDICT_WORDS = tuple(v.value for v in Verdict)
+#: A *finding*: where the rate of a detector without a guarantee (the comparison
+#: methods, a set made for another window) lies against a bound, by the same
+#: interval rule as :func:`verdict_of`.  Not a verdict: it never enters the counts
+#: or the exit status.  ``{bound}`` is the bound's name (alpha, beta).
+FINDING_WORDS = {Verdict.HOLDS: "below {bound}", Verdict.VIOLATED: "above {bound}",
+                 Verdict.INCONCLUSIVE: "indistinguishable from {bound}"}
+#: What a row of the verdict table is: a verdict on a guarantee, a finding, or a
+#: part of the paper's comparison claim (its own three-way verdict, or ``not claimed``).
+GUARANTEE, FINDING, CLAIM = "guarantee", "finding", "paper claim"
+#: The word of a claim part that the paper does not make for the system (measured, not judged).
+NOT_CLAIMED = "not claimed"
+#: The word of a guarantee check that is not made (a fault still in its transient at ``K``).
+NOT_JUDGED = "not judged"
+
+
+def finding_word(verdict, bound: str = "alpha") -> str:
+    """The finding (:data:`FINDING_WORDS`) for the interval rule's ``verdict``.
+
+    Examples
+    --------
+    >>> finding_word("holds"), finding_word(Verdict.INCONCLUSIVE, "beta")
+    ('below alpha', 'indistinguishable from beta')
+    """
+    return FINDING_WORDS[Verdict(str(getattr(verdict, "value", verdict)))].format(bound=bound)
+
+
+def finding_words(bound: str = "alpha") -> tuple[str, ...]:
+    """Every finding word against ``bound``."""
+    return tuple(w.format(bound=bound) for w in FINDING_WORDS.values())
+
+
 @dataclass(frozen=True)
 class RateCheck:
     """A failure rate against its bound, with the interval that decides it.

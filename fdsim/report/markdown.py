@@ -16,7 +16,7 @@ from pathlib import Path
 from fdsim._format import number, percent
 from fdsim.methods.claim import claim_summary, render_claim
 from fdsim.report.fair_markdown import fair_headline, fair_section
-from fdsim.stats import combine, interval_level, interval_words
+from fdsim.stats import FINDING, combine, finding_word, interval_level, interval_words
 from fdsim.study.io import atomic_write_text
 from fdsim.study.provenance import file_sha256, provenance, system_sha256
 from fdsim.tolerances import RATIO_SPREAD_RTOL
@@ -109,13 +109,13 @@ def _verdict_word(v, runs_to_decide=None) -> str:
 
 
 def _verdict_fa(row) -> str:
-    """Theorem 5.2 verdict for the hybrid method; the position of alpha for the
-    others, which carry no guarantee (the same rule on the same interval)."""
+    """Theorem 5.2 verdict for the hybrid method; for the others, which carry no
+    guarantee, the finding (where the interval lies against alpha, by the same
+    rule on the same interval: :data:`fdsim.stats.FINDING_WORDS`)."""
     guaranteed = row.get("guaranteed", row["method"] == "hybrid")
     if bool(guaranteed):
         return _verdict_word(row["verdict"], row.get("runs_to_decide"))
-    return {"holds": "below alpha (no guarantee)", "inconclusive": "consistent with alpha (no guarantee)",
-            "violated": "above alpha (no guarantee)"}.get(str(row["verdict"]), str(row["verdict"]))
+    return f"{finding_word(row['verdict'])} ({FINDING})"
 
 
 def _verdict_miss(row) -> str:
@@ -307,7 +307,7 @@ def shows_paragraph(res: ScenarioResults) -> str:
         worst = g.loc[g["rate"].idxmax()]
         where = f"highest under `{worst['disturbance']}`; " if g["rate"].nunique() > 1 else ""
         out.append(f"The {_method_title(m)} detector's steady false-alarm rate is {_span(g['rate'])} over the "
-                   f"disturbance models ({where}no guarantee).")
+                   f"disturbance models ({where}a {FINDING}: the method has no guarantee).")
     d = st.detection
     dh = d[d["method"] == "hybrid"] if len(d) else d
     if len(dh):
@@ -477,8 +477,8 @@ def mission_section(results: list[ScenarioResults], report_dir: Path) -> str:
              "healthy windows (stationary start) with at least one alarm; `worst` is the window adversary "
              "that pushes r_z to the support of R_z every step, every quarter window and at the end, each a "
              "group of runs. ARL0: mean steps to the first false alarm, the censored geometric MLE with its "
-             "exact Poisson interval. `per_step` carries no window guarantee: its verdict is the negative "
-             "control.", ""]
+             "exact Poisson interval. `per_step` carries no window guarantee: its row is a finding (below, above "
+             "or indistinguishable from beta), the negative control.", ""]
     for r in results:
         if r.mission is None:
             continue

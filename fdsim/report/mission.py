@@ -22,7 +22,7 @@ from fdsim.model.config import config_from_kwargs
 from fdsim.report.figures import OKABE_ITO, WIDTH
 from fdsim.simulation.engine import config_seed
 from fdsim.simulation.mission import mission, window_sample
-from fdsim.stats import clopper_pearson
+from fdsim.stats import FINDING, clopper_pearson, finding_word
 from fdsim.study.mission import run_mission
 
 #: The window lengths of the figure, those simulated on the full residual, and the sizes
@@ -149,7 +149,7 @@ def mission_table(curves: MissionCurves, faults) -> str:
     for name in dict.fromkeys(t["set"]):
         u = t[(t["set"] == name) & (t["disturbance"] == "uniform")].iloc[0]
         w = t[(t["set"] == name) & (t["disturbance"] == "worst")].iloc[0]
-        verdict = w["verdict"] if w["guaranteed"] else f"{w['verdict']} (no window guarantee)"
+        verdict = w["verdict"] if w["guaranteed"] else f"{finding_word(w['verdict'], 'beta')} ({FINDING})"
         arl = (f"{w['arl0']:.3g} [{w['arl0_ci_low']:.3g}, {w['arl0_ci_high']:.3g}]" if np.isfinite(w["arl0"])
                else f"> {w['arl0_ci_low']:.3g} (no alarm)")
         cells = [name, f"{w['radius']:.4f}", f"{w['gaussian_rate']:.4f}",

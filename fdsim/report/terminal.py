@@ -18,7 +18,7 @@ import pandas as pd
 
 from fdsim._format import format_table
 from fdsim.methods.paired import format_comparison
-from fdsim.stats import interval_words
+from fdsim.stats import FINDING, NOT_CLAIMED, finding_word, interval_words
 
 __all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "render_validation", "clip",
            "verdict_text", "summary_tables", "format_rare"]
@@ -66,9 +66,12 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
     ['holds         false alarm <= alpha      hybrid uniform        0.031 [0.025, 0.038] vs 0.05']
     """
     def line(r) -> str:
+        # a finding names its bound in its word (below alpha, ...)
+        finding = (r.get("kind") if hasattr(r, "get") else None) == FINDING
         rate = "" if isinstance(r["rate"], float) and math.isnan(r["rate"]) else (
             f"{_num(r['rate'], 3)} [{_num(r['ci_low'], 3)}, {_num(r['ci_high'], 3)}]"
-            + ("" if isinstance(r["bound"], float) and math.isnan(r["bound"]) else f" vs {_num(r['bound'])}"))
+            + ("" if finding or isinstance(r["bound"], float) and math.isnan(r["bound"]) else
+               f" vs {_num(r['bound'])}"))
         word = str(r["verdict"])
         rtd = r.get("runs_to_decide") if hasattr(r, "get") else None
         if word == "inconclusive" and rtd is not None and not (isinstance(rtd, float) and math.isnan(rtd)):
@@ -108,7 +111,7 @@ def _claim_lines(comparison: Any) -> list[str]:
     if parts is not None and not isinstance(claim, dict):
         # the parts are verdict rows already (fdsim.study.result.verdict_table); here the whole claim
         if not getattr(claim, "claimed", True):
-            return [f"{'not claimed':<13} the paper's comparison claim: not claimed by the paper for this system; "
+            return [f"{NOT_CLAIMED:<13} the paper's comparison claim: not claimed by the paper for this system; "
                     f"measured {str(getattr(claim.verdict, 'value', claim.verdict))} (comparison.csv; --verbose)"]
         return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<13} the paper's comparison claim, all parts "
                 f"(comparison.csv; --verbose)"]
@@ -186,18 +189,19 @@ def transient_lines(study) -> list[str]:
         return []
     last = max(windows, key=lambda w: w["k_last"])
     # A window: a fault at >= 1 x its steady MDF missed more often than alpha, decisively.
-    return [f"transient misses (not verdicts): {len(windows)} windows, the last k = {last['k_first']}.."
+    return [f"transient misses (findings, not verdicts): {len(windows)} windows, the last k = {last['k_first']}.."
             f"{last['k_last']} ({last['fault']}/{last['disturbance']}), in summary.json"]
 
 
 def verdict_text(verdict, guaranteed: bool = True, runs_to_decide=None) -> str:
     """A verdict for the terminal: ``holds``, ``VIOLATED``, ``inconclusive (~N runs)``;
-    for methods without a guarantee, where the interval lies against alpha."""
+    for methods without a guarantee, the finding (where the interval lies against
+    alpha, :data:`fdsim.stats.FINDING_WORDS`)."""
     v = str(verdict) if verdict is not None and verdict == verdict else ""
     if not v:
         return "-"
     if not guaranteed:
-        return {"holds": "< alpha", "violated": "> alpha", "inconclusive": "~ alpha"}[v] + " (no guarantee)"
+        return finding_word(v)
     if v == "inconclusive":
         ok = runs_to_decide is not None and runs_to_decide == runs_to_decide
         return f"inconclusive (~{int(runs_to_decide)} runs)" if ok else "inconclusive"
@@ -232,7 +236,7 @@ def summary_tables(res) -> str:
                    f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
                    f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
     c = res.verdict_counts()
-    out.append(f"verdicts: {c['holds']} holds, {c['violated']} violated, {c['inconclusive']} inconclusive")
+    out.append(f"guarantee verdicts: {c['holds']} holds, {c['violated']} violated, {c['inconclusive']} inconclusive")
     return "\n".join(out)
 
 

@@ -18,9 +18,10 @@ from typing import Any
 import pandas as pd
 
 from fdsim.methods.paired import comparison_records
+from fdsim.stats import CLAIM, FINDING, GUARANTEE, NOT_CLAIMED, NOT_JUDGED, VERDICT_WORDS, finding_word, verdict_of
 from fdsim.study.io import output_dir, write_files
 
-__all__ = ["Validation", "verdict_table", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
+__all__ = ["Validation", "verdict_table", "verdict_summary", "exit_status", "RUN_FILES", "EXIT_OK", "EXIT_VIOLATED",
            "EXIT_INCONCLUSIVE"]
 
 from fdsim.errors import EXIT_INCONCLUSIVE, EXIT_OK, EXIT_VIOLATED, exit_status  # noqa: E402  (re-exported)
@@ -29,7 +30,7 @@ from fdsim.errors import EXIT_INCONCLUSIVE, EXIT_OK, EXIT_VIOLATED, exit_status 
 def _verdict_word(value) -> str:
     """A verdict cell (a Verdict, a str, a bool or None) as holds / violated / inconclusive / not judged."""
     if value is None or (isinstance(value, float) and math.isnan(value)) or value == "":
-        return "not judged"
+        return NOT_JUDGED
     if isinstance(value, bool) or hasattr(value, "item") and isinstance(value.item(), bool):
         return "holds" if bool(value) else "violated"
     return str(getattr(value, "value", value))
@@ -40,11 +41,14 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     configuration, the rate with its interval, the bound and the verdict.
 
     Rows: the false-alarm rate of each method under each disturbance model
-    (bound ``alpha``, Theorem 5.2; for the comparison methods the rate is only
-    set against ``alpha``), then the miss rate of each fault at or above its MDF
-    (bound ``alpha``), then the parts of the comparison claim when there is one.
-    ``runs_to_decide``: for an inconclusive verdict, the runs that would decide
-    it if the rate stayed as observed.
+    (bound ``alpha``, Theorem 5.2; for the comparison methods, which carry no
+    guarantee, a *finding*: below / above / indistinguishable from alpha,
+    :data:`fdsim.stats.FINDING_WORDS`), then the miss rate of each fault at or
+    above its MDF (bound ``alpha``), then the parts of the comparison claim when
+    there is one.  ``kind`` says which: ``guarantee`` (the verdicts counted by
+    :meth:`Validation.verdict_counts` and the exit status), ``finding`` or
+    ``paper claim``.  ``runs_to_decide``: for an inconclusive verdict, the runs
+    that would decide it if the rate stayed as observed.
 
     Examples
     --------
@@ -53,21 +57,22 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
     ...                      disturbances=("uniform",), progress=False)
     >>> list(res.verdicts.columns)                                # doctest: +NORMALIZE_WHITESPACE
     ['check', 'method', 'disturbance', 'fault', 'rate', 'ci_low', 'ci_high', 'level', 'bound', 'verdict',
-     'runs_to_decide']
+     'runs_to_decide', 'kind']
     """
     rows = []
     level = getattr(getattr(study, "options", None), "level", math.nan)
     fa = study.false_alarm
     for i in fa.index:
         g = bool(fa.at[i, "guaranteed"])
-        word = _verdict_word(fa.at[i, "verdict"]) if g else \
-            f"rate {_vs_alpha(fa.at[i, 'ci_low'], fa.at[i, 'ci_high'], study.alpha)}"
-        rows.append(_rate_row("false alarm <= alpha" if g else "false alarm vs alpha", fa, i, study.alpha, word))
+        word = _verdict_word(fa.at[i, "verdict"]) if g else _finding(fa.at[i, "ci_low"], fa.at[i, "ci_high"],
+                                                                       study.alpha)
+        rows.append(_rate_row("false alarm <= alpha" if g else FA_FINDING, fa, i, study.alpha, word,
+                              GUARANTEE if g else FINDING))
     det = study.detection
     for i in det.index:            # the miss rate (rate, ci_low, ci_high), judged at >= 1 x MDF only
         word = _verdict_word(det.at[i, "verdict"])
-        if word not in ("not judged", ""):
-            rows.append(_rate_row("miss <= alpha at the MDF", det, i, study.alpha, word))
+        if word not in (NOT_JUDGED, ""):
+            rows.append(_rate_row("miss <= alpha at the MDF", det, i, study.alpha, word, GUARANTEE))
     claim = getattr(comparison, "claim", None)
     claimed = bool(getattr(claim, "claimed", True))
     for p in getattr(claim, "parts", None) or []:
@@ -76,22 +81,24 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
         rows.append({"check": f"comparison: {p.name}" + ("" if claimed else f" (measured {word})"), "method": "",
                      "disturbance": getattr(comparison, "disturbance", ""), "fault": "", "rate": math.nan,
                      "ci_low": math.nan, "ci_high": math.nan, "level": level, "bound": math.nan,
-                     "verdict": word if claimed else "not claimed", "runs_to_decide": None})
+                     "verdict": word if claimed else NOT_CLAIMED, "runs_to_decide": None, "kind": CLAIM})
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
 #: The columns of :func:`verdict_table`.
 VERDICT_COLUMNS = ["check", "method", "disturbance", "fault", "rate", "ci_low", "ci_high", "level", "bound", "verdict",
-                   "runs_to_decide"]
+                   "runs_to_decide", "kind"]
+#: The check of a false-alarm row of a detector without a guarantee.
+FA_FINDING = "false alarm (finding)"
 
 
-def _rate_row(check: str, table: pd.DataFrame, i, bound: float, verdict: str) -> dict:
+def _rate_row(check: str, table: pd.DataFrame, i, bound: float, verdict: str, kind: str) -> dict:
     """A verdict row judging the rate of row ``i`` of ``table`` (false alarms, or misses of one fault)."""
     return {"check": check, "method": table.at[i, "method"], "disturbance": table.at[i, "disturbance"],
             "fault": table.at[i, "fault"] if "fault" in table else "none",
             "rate": float(table.at[i, "rate"]), "ci_low": float(table.at[i, "ci_low"]),
             "ci_high": float(table.at[i, "ci_high"]), "level": float(table.at[i, "level"]), "bound": bound,
-            "verdict": verdict, "runs_to_decide": _rtd(table, i)}
+            "verdict": verdict, "runs_to_decide": _rtd(table, i), "kind": kind}
 
 
 def _rtd(frame: pd.DataFrame, i) -> int | None:
@@ -102,12 +109,33 @@ def _rtd(frame: pd.DataFrame, i) -> int | None:
     return None if v is None or pd.isna(v) else int(v)
 
 
-def _vs_alpha(lo: float, hi: float, alpha: float) -> str:
-    if hi < alpha:
-        return "< alpha"
-    if lo > alpha:
-        return "> alpha"
-    return "~ alpha"
+def _finding(lo: float, hi: float, bound: float, name: str = "alpha") -> str:
+    """Where the interval ``[lo, hi]`` lies against ``bound`` (a finding, :data:`fdsim.stats.FINDING_WORDS`)."""
+    return finding_word(verdict_of(float(lo), float(hi), bound), name)
+
+
+def verdict_summary(table: pd.DataFrame) -> str:
+    """One line on a verdict table: the guarantee verdicts counted by word, then
+    the findings, then the paper's claim, each apart (a claim part or a finding
+    never counts as a guarantee verdict).
+
+    Examples
+    --------
+    >>> t = pd.DataFrame({"verdict": ["holds", "below alpha", "violated"],
+    ...                   "kind": ["guarantee", "finding", "paper claim"]})
+    >>> verdict_summary(t)
+    'guarantee verdicts 1 holds, 0 violated, 0 inconclusive; findings 1 below alpha; paper claim parts 1 violated'
+    """
+    def count(kind, words=None):
+        got = [str(w) for w, k in zip(table["verdict"], table["kind"]) if k == kind]
+        words = words or list(dict.fromkeys(got))
+        return ", ".join(f"{got.count(w)} {w}" for w in words)
+
+    parts = [f"guarantee verdicts {count(GUARANTEE, list(VERDICT_WORDS))}"]
+    for kind, name in ((FINDING, "findings"), (CLAIM, "paper claim parts")):
+        if (table["kind"] == kind).any():
+            parts.append(f"{name} {count(kind)}")
+    return "; ".join(parts)
 
 
 #: Every file of a run's result set (Monte Carlo or importance sampling): a new
@@ -286,10 +314,7 @@ class Validation:
 
     def __repr__(self) -> str:
         o = self.config
-        counts: dict[str, int] = {}
-        for w in self.verdicts["verdict"]:
-            counts[w] = counts.get(w, 0) + 1
-        verdicts = ", ".join(f"{n} {w}" for w, n in counts.items()) or "no verdicts"
+        verdicts = verdict_summary(self.verdicts)
         est = "" if o.estimator == "mc" else ", importance sampling"
         return (f"Validation({self.scenario.name!r}, alpha={self.scenario.alpha:g}, {o.runs} runs x {o.steps} steps, "
                 f"disturbances {','.join(o.disturbances)}, methods {','.join(o.methods)}{est}; {verdicts})")
@@ -302,23 +327,24 @@ def mission_verdicts(ms) -> pd.DataFrame:
     ``mission_detection`` without entering the verdicts."""
     rows = []
     for r in ms.rows:
-        word = r["verdict"] if r["guaranteed"] else f"rate {_vs_alpha(r['ci_low'], r['ci_high'], r['beta'])}"
+        word = r["verdict"] if r["guaranteed"] else _finding(r["ci_low"], r["ci_high"], r["beta"], "beta")
         rows.append({"check": f"any false alarm in {r['T']} steps <= beta" if r["guaranteed"] else
-                     f"any false alarm in {r['T']} steps vs beta", "method": r["set"],
+                     f"any false alarm in {r['T']} steps (finding)", "method": r["set"],
                      "disturbance": r["disturbance"], "fault": "none", "rate": r["rate"], "ci_low": r["ci_low"],
                      "ci_high": r["ci_high"], "level": r["level"], "bound": r["beta"], "verdict": word,
-                     "runs_to_decide": None})
+                     "runs_to_decide": None, "kind": GUARANTEE if r["guaranteed"] else FINDING})
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)
 
 
 def _rare_verdicts(rare) -> pd.DataFrame:
     """The verdict rows of an importance-sampling study (false alarms, then misses at the MDF)."""
     fa = rare.table
-    rows = [_rate_row("false alarm <= alpha", fa, i, rare.alpha, _verdict_word(fa.at[i, "verdict"]))
+    rows = [_rate_row("false alarm <= alpha", fa, i, rare.alpha, _verdict_word(fa.at[i, "verdict"]), GUARANTEE)
             for i in fa.index]
     if rare.misses:
         m = rare.miss_table
         rows += [_rate_row("miss <= alpha at the MDF", m, i, rare.alpha,
-                           _verdict_word(m.at[i, "verdict"]) if bool(m.at[i, "guaranteed"]) else "not judged")
+                           _verdict_word(m.at[i, "verdict"]) if bool(m.at[i, "guaranteed"]) else NOT_JUDGED,
+                           GUARANTEE)
                  for i in m.index]
     return pd.DataFrame(rows, columns=VERDICT_COLUMNS)

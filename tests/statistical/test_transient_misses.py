@@ -56,7 +56,7 @@ def test_the_study_reports_the_vehicles_onset_window():
 
     text = render_validation(res, out_dir="out")
     lines = text.splitlines()
-    at = next(i for i, x in enumerate(lines) if x.startswith("transient misses (not verdicts)"))
+    at = next(i for i, x in enumerate(lines) if x.startswith("transient misses (findings, not verdicts)"))
     assert at > next(i for i, x in enumerate(lines) if x.startswith("Verdicts"))     # after the verdicts
     assert res.study.verdict_counts()["violated"] == 0                      # findings, not verdicts
 

@@ -134,8 +134,8 @@ def _detection_verdicts(section: str) -> dict:
 def _expected_fa(row) -> str:
     if bool(row["guaranteed"]):
         return {"holds": "**holds**", "violated": "**VIOLATED**"}.get(row["verdict"], "**inconclusive**")
-    where = {"holds": "below alpha", "inconclusive": "consistent with alpha", "violated": "above alpha"}
-    return f"{where[row['verdict']]} (no guarantee)"
+    where = {"holds": "below alpha", "inconclusive": "indistinguishable from alpha", "violated": "above alpha"}
+    return f"{where[row['verdict']]} (finding)"
 
 
 def _expected_miss(value) -> str:
