@@ -64,7 +64,7 @@ VERDICT_WORDS = tuple(v.value for v in Verdict)
 #: interval rule as :func:`verdict_of`.  Not a verdict: it never enters the counts
 #: or the exit status.  ``{bound}`` is the bound's name (alpha, beta).
 FINDING_WORDS = {Verdict.HOLDS: "below {bound}", Verdict.VIOLATED: "above {bound}",
-                 Verdict.INCONCLUSIVE: "indistinguishable from {bound}"}
+                 Verdict.INCONCLUSIVE: "CI contains {bound}"}
 #: What a row of the verdict table is: a verdict on a guarantee, a finding, or a
 #: part of the paper's comparison claim (its own three-way verdict, or ``not claimed``).
 GUARANTEE, FINDING, CLAIM = "guarantee", "finding", "paper claim"
@@ -80,7 +80,7 @@ def finding_word(verdict, bound: str = "alpha") -> str:
     Examples
     --------
     >>> finding_word("holds"), finding_word(Verdict.INCONCLUSIVE, "beta")
-    ('below alpha', 'indistinguishable from beta')
+    ('below alpha', 'CI contains beta')
     """
     return FINDING_WORDS[Verdict(str(getattr(verdict, "value", verdict)))].format(bound=bound)
 

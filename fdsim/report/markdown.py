@@ -13,9 +13,11 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fdsim._format import number, percent
+from fdsim._format import percent
 from fdsim.methods.claim import claim_summary, render_claim
+from fdsim.report.discussion import conservatism_section, glossary
 from fdsim.report.fair_markdown import fair_headline, fair_section
+from fdsim.report.md import interval, md_table, num  # noqa: F401  (re-exported)
 from fdsim.stats import FINDING, combine, finding_word, interval_level, interval_words
 from fdsim.study.io import atomic_write_text
 from fdsim.study.provenance import file_sha256, provenance, system_sha256
@@ -44,6 +46,8 @@ class ScenarioResults:
     #: ``(MissionCurves, FigureFile)`` of the mission-level section, or ``None``.
     mission: object = None
     isolability: object | None = None  # fdsim.analysis.isolability.Isolability
+    #: Every confidence set of the scenario (:func:`fdsim.report.discussion.confidence_options`), or ``None``.
+    confidence_options: list | None = None
 
 
 # ------------------------------------------------------------------ links
@@ -73,26 +77,6 @@ def rel(path: Path, start: Path) -> str:
 
 
 # ------------------------------------------------------------------ format
-def num(x, digits: int = 4) -> str:
-    """A number for a table (see :func:`fdsim._format.number`)."""
-    return number(x, digits)
-
-
-def interval(lo, hi, digits: int = 3) -> str:
-    """``[lo, hi]`` with each end formatted by :func:`num`."""
-    return f"[{num(lo, digits)}, {num(hi, digits)}]"
-
-
-def md_table(rows: list[dict], columns: list[tuple[str, str]]) -> str:
-    """A Markdown table; ``columns`` are ``(key, header)`` pairs and cells are
-    already strings (or are formatted with :func:`num`)."""
-    head = "| " + " | ".join(h for _, h in columns) + " |"
-    sep = "|" + "|".join("---" for _ in columns) + "|"
-    body = ["| " + " | ".join(str(r.get(k, "-")) if isinstance(r.get(k), str) else num(r.get(k))
-                              for k, _ in columns) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
-
-
 def _method_title(m: str) -> str:
     return METHOD_TITLES.get(m, m)
 
@@ -385,6 +369,7 @@ def scenario_section(res: ScenarioResults, report_dir: Path) -> str:
                   "than alpha, decisively (Clopper-Pearson, Bonferroni over the faulty steps). The MDF of Theorem "
                   "5.3 is a steady-state bound: in these windows the MDF within d steps (the delay figure) is above "
                   "it. Findings, not verdicts.", "", transient_table(st), ""]
+    parts += conservatism_section(res, res.confidence_options)
     comp = res.comparison
     if comp is not None:
         t1c, t2c = comparison_tables(comp, st.options.methods)
@@ -455,7 +440,7 @@ def render_report(results: list[ScenarioResults], report_dir: Path, *, command: 
             "Theorem 5.2 bounds the per-step false-alarm rate of the hybrid detector by alpha at steady state, "
             "for every admissible bounded disturbance; `worst` is the adversary that drives the bounded "
             "residual to the vertices of R_z. The bounded-only and chi-square detectors carry no such "
-            "guarantee; their rates are reported for comparison.", ""]
+            "guarantee; their rates are reported for comparison, as findings.", "", *glossary(results)]
     body = [scenario_section(r, report_dir) for r in results]
     if any(r.mission is not None for r in results):
         body.append(mission_section(results, report_dir))
@@ -477,8 +462,8 @@ def mission_section(results: list[ScenarioResults], report_dir: Path) -> str:
              "healthy windows (stationary start) with at least one alarm; `worst` is the window adversary "
              "that pushes r_z to the support of R_z every step, every quarter window and at the end, each a "
              "group of runs. ARL0: mean steps to the first false alarm, the censored geometric MLE with its "
-             "exact Poisson interval. `per_step` carries no window guarantee: its row is a finding (below, above "
-             "or indistinguishable from beta), the negative control.", ""]
+             "exact Poisson interval. `per_step` carries no window guarantee: its row is a finding (below beta, "
+             "above beta or CI contains beta), the negative control.", ""]
     for r in results:
         if r.mission is None:
             continue

@@ -4,7 +4,8 @@ For each scenario: the MDF table (``mdf.csv``, the code path of ``fdsim mdf``),
 the Monte Carlo study under every bounded-disturbance model with every
 available method (the files of ``fdsim run``), the paired comparison with the
 bounded-only and chi-square detectors (``comparison.csv``), and the figures
-(``figures/``, as ``fdsim plot``).  Then ``REPORT.md`` with the tables, the
+(``figures/``, as ``fdsim plot``), and every confidence set analysed for the
+conservatism discussion.  Then ``REPORT.md`` with the glossary, the tables, the
 verdicts and links to every figure.
 
 The default size is chosen so that the whole command finishes within about
@@ -27,6 +28,7 @@ from fdsim.model.scenario import load_scenario
 from fdsim.model.shipped import resolve_scenario, shipped_scenarios
 from fdsim.report.delays import delay_note, write_delay_mdf
 from fdsim.report.design import write_design
+from fdsim.report.discussion import confidence_options
 from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
 from fdsim.report.pipeline import FigureFile, available_methods, draw_fair_figures, draw_figures, own_mdf_power
 from fdsim.report.tables import write_isolability, write_mdf
@@ -133,10 +135,12 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     if res.comparison is not None:
         figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer)
     mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer)
+    options = confidence_options(sc, an)
+    log(f"{sc.name}: confidence sets {', '.join(o.name for o in options)} analysed for the conservatism section", t0)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures) + 1} figures)", t0)
     return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes),
-                           mission, isolability=iso)
+                           mission, isolability=iso, confidence_options=options)
 
 
 def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, writer=None):

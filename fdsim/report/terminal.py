@@ -18,13 +18,15 @@ import pandas as pd
 
 from fdsim._format import format_table
 from fdsim.methods.paired import format_comparison
-from fdsim.stats import FINDING, NOT_CLAIMED, finding_word, interval_words
+from fdsim.stats import FINDING, NOT_CLAIMED, VERDICT_WORDS, finding_word, finding_words, interval_words
 
 __all__ = ["WIDTH", "MAX_LINES", "verdict_lines", "render_run_summary", "render_validation", "clip",
            "verdict_text", "summary_tables", "format_rare"]
 
 WIDTH = 100
 MAX_LINES = 40
+#: The width of the verdict column: the longest verdict or finding word (fdsim.stats).
+WORD = max(len(w) for w in (*VERDICT_WORDS, *finding_words(), NOT_CLAIMED))
 
 
 def clip(line: str, width: int = WIDTH) -> str:
@@ -63,7 +65,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
     ...                    "fault": "none", "rate": 0.031, "ci_low": 0.025, "ci_high": 0.038, "level": 0.99,
     ...                    "bound": 0.05, "verdict": "holds"}])
     >>> verdict_lines(v)
-    ['holds         false alarm <= alpha      hybrid uniform        0.031 [0.025, 0.038] vs 0.05']
+    ['holds             false alarm <= alpha      hybrid uniform        0.031 [0.025, 0.038] vs 0.05']
     """
     def line(r) -> str:
         # a finding names its bound in its word (below alpha, ...)
@@ -76,7 +78,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
         rtd = r.get("runs_to_decide") if hasattr(r, "get") else None
         if word == "inconclusive" and rtd is not None and not (isinstance(rtd, float) and math.isnan(rtd)):
             word += f" (~{int(rtd)} runs)"
-        return f"{word:<13} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
+        return f"{word:<{WORD}} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
 
     rows = [r for _, r in verdicts.iterrows()]
     if budget is None or len(rows) <= budget:
@@ -95,7 +97,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
         if isinstance(item, tuple):
             g = folded[item]
             worst = max(g, key=lambda x: x["ci_high"])
-            lines.append(f"{'holds':<13} {'miss <= alpha at the MDF':<25} {item[0]} {item[1]:<14} "
+            lines.append(f"{'holds':<{WORD}} {'miss <= alpha at the MDF':<25} {item[0]} {item[1]:<14} "
                          f"{len(g)} faults, highest ci_high {_num(worst['ci_high'])} ({worst['fault']})")
         else:
             lines.append(line(item))
@@ -111,12 +113,12 @@ def _claim_lines(comparison: Any) -> list[str]:
     if parts is not None and not isinstance(claim, dict):
         # the parts are verdict rows already (fdsim.study.result.verdict_table); here the whole claim
         if not getattr(claim, "claimed", True):
-            return [f"{NOT_CLAIMED:<13} the paper's comparison claim: not claimed by the paper for this system; "
+            return [f"{NOT_CLAIMED:<{WORD}} the paper's comparison claim: not claimed by the paper for this system; "
                     f"measured {str(getattr(claim.verdict, 'value', claim.verdict))} (comparison.csv; --verbose)"]
-        return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<13} the paper's comparison claim, all parts "
+        return [f"{str(getattr(claim.verdict, 'value', claim.verdict)):<{WORD}} the paper's comparison claim, all parts "
                 f"(comparison.csv; --verbose)"]
     if isinstance(claim, dict) and "holds" in claim:
-        return [f"{'holds' if claim['holds'] else 'not shown':<13} the paper's comparison claim "
+        return [f"{'holds' if claim['holds'] else 'not shown':<{WORD}} the paper's comparison claim "
                 f"(comparison.csv; --verbose)"]
     return []
 

@@ -42,7 +42,7 @@ def verdict_table(study: Any, comparison: Any = None) -> pd.DataFrame:
 
     Rows: the false-alarm rate of each method under each disturbance model
     (bound ``alpha``, Theorem 5.2; for the comparison methods, which carry no
-    guarantee, a *finding*: below / above / indistinguishable from alpha,
+    guarantee, a *finding*: below alpha, above alpha or CI contains alpha,
     :data:`fdsim.stats.FINDING_WORDS`), then the miss rate of each fault at or
     above its MDF (bound ``alpha``), then the parts of the comparison claim when
     there is one.  ``kind`` says which: ``guarantee`` (the verdicts counted by

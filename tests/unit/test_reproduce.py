@@ -134,7 +134,7 @@ def _detection_verdicts(section: str) -> dict:
 def _expected_fa(row) -> str:
     if bool(row["guaranteed"]):
         return {"holds": "**holds**", "violated": "**VIOLATED**"}.get(row["verdict"], "**inconclusive**")
-    where = {"holds": "below alpha", "inconclusive": "indistinguishable from alpha", "violated": "above alpha"}
+    where = {"holds": "below alpha", "inconclusive": "CI contains alpha", "violated": "above alpha"}
     return f"{where[row['verdict']]} (finding)"
 
 
