@@ -75,6 +75,8 @@ OKABE_ITO = {
     "black": "#000000", "orange": "#E69F00", "sky_blue": "#56B4E9", "green": "#009E73",
     "yellow": "#F0E442", "blue": "#0072B2", "vermillion": "#D55E00", "purple": "#CC79A7",
 }
+#: The shade of the transient windows on the coverage figure (missed more often than alpha).
+TRANSIENT_SHADE = "0.55"
 COLORS = {
     "healthy": OKABE_ITO["vermillion"],     # R and <0, H~>
     "faulty": OKABE_ITO["blue"],            # R + lambda f*
@@ -928,12 +930,17 @@ def _magnitude_label(d: pd.DataFrame, fault: str, fault_units=None) -> str:
 
 def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, method: str = "hybrid",
                     onset: int = 10, level: float | None = None, runs: int | None = None, fault_units=None,
-                    width: str = "double") -> tuple[Figure, dict]:
+                    width: str = "double", transient=None) -> tuple[Figure, dict]:
     """Small multiples for one method: the healthy per-step alarm rate against
     ``alpha`` (the top panel, across the figure, one line per disturbance model,
     zoomed on the rates: a value off the scale is written at the top edge; the
     adversary's target step ``k = K`` is a dotted vertical line), then one panel
-    per fault with its detection rate per disturbance model after the onset."""
+    per fault with its detection rate per disturbance model after the onset.
+
+    ``transient``: the windows of ``summary.json``'s ``transient_misses``
+    (:func:`fdsim.stats.miss_windows`); each window of this method is shaded on
+    its fault's panel, from ``k_first - 1/2`` to ``k_last + 1/2`` (the returned
+    ``"transient"``: fault -> its shaded spans)."""
     d = per_step[per_step["method"] == method]
     faults = [f for f in dict.fromkeys(d["fault"]) if f != "none"]
     nf = len(faults)
@@ -946,10 +953,13 @@ def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, meth
         left = fig.add_subplot(gs[0, :])
         axes = [left] + [fig.add_subplot(gs[1 + i // ncols, i % ncols]) for i in range(nf)]
         a = plot_healthy_coverage(per_step, alpha, left, method=method, level=level, show_alpha=show_alpha)
-        dets = {}
+        dets, spans = {}, {}
+        windows = [w for w in transient or () if w.get("method", method) == method]
         for ax, f in zip(axes[1:], faults):
             dets[f] = plot_detection_rate(per_step, alpha, ax, method=method, onset=onset, faults=(f,),
                                           show_alpha=show_alpha)
+            spans[f] = [ax.axvspan(w["k_first"] - 0.5, w["k_last"] + 0.5, color=TRANSIENT_SHADE, alpha=0.35, lw=0,
+                                   zorder=0) for w in windows if w["fault"] == f]
             ax.set_title("")
             sep = "\n" if width == "single" else ", "
             ax.set_title(f"fault ${_fault_symbol(f)}${sep}" + _magnitude_label(d, f, fault_units), loc="left")
@@ -971,12 +981,15 @@ def figure_coverage(scenario: str, per_step: pd.DataFrame, alpha: float, *, meth
             handles.append(Line2D([], [], color=COLORS["alpha"], ls="--", lw=0.9,
                                   label=rf"$\alpha = {alpha:g}$ (healthy), $1 - \alpha$ (faulty)"))
         handles.append(Line2D([], [], color=COLORS["onset"], ls="-.", lw=0.8, label=f"fault after $k = {onset}$"))
+        if any(spans.values()):
+            handles.append(Patch(color=TRANSIENT_SHADE, alpha=0.35, lw=0,
+                                 label=r"missed more often than $\alpha$ (transient)"))
         fig.legend(handles=handles, loc="outside lower center", ncols=_legend_cols(width, len(handles), 3))
-    return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target}
+    return fig, {"healthy": a, "detection": dets, "axes": tuple(axes), "target": target, "transient": spans}
 
 
-def caption_coverage(method: str, runs: int | None = None, level: float | None = None) -> str:
-    """The caption of :func:`figure_coverage`."""
+def caption_coverage(method: str, runs: int | None = None, level: float | None = None, transient=None) -> str:
+    """The caption of :func:`figure_coverage`; ``transient``: the windows shaded in it."""
     band = f"{percent(level)} " if level is not None else ""
     alpha = ("against alpha " if _has_alpha(method) else "")
     return (f"Coverage and detection, {_method_label(method).replace('$', '').replace(chr(92), '')} detector"
@@ -984,7 +997,19 @@ def caption_coverage(method: str, runs: int | None = None, level: float | None =
             f"healthy runs {alpha}per disturbance model, with {band}Clopper-Pearson bands, on a scale zoomed on the "
             f"rates (a value above it is written at the top edge); the dotted line is the step k = K the worst-case "
             f"adversary aims at. Below: one panel per fault, the detection rate after the fault at the simulated "
-            f"magnitude given in its title.")
+            f"magnitude given in its title." + _transient_caption(method, transient))
+
+
+def _transient_caption(method: str, transient) -> str:
+    """The caption's sentence on the shaded transient windows of ``method``, or ''."""
+    windows = [w for w in transient or () if w.get("method", method) == method]
+    if not windows:
+        return ""
+    faults = ", ".join(dict.fromkeys(w["fault"] for w in windows))
+    return (f" Shaded ({len(windows)} windows; {faults}): steps after the onset where the fault, at >= 1 x its steady "
+            f"MDF, is missed more often than alpha, decisively (summary.json, transient_misses); the steady MDF of "
+            f"Theorem 5.3 does not apply yet there, the MDF within d steps does (see the MDF-within-d figure, "
+            f"mdf_delay).")
 
 
 def figure_power(scenario: str, power: pd.DataFrame, alpha: float, *, runs: int | None = None,

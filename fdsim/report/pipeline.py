@@ -299,9 +299,10 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
     # The level the per-step bands were computed at (per look under --runs auto).
     level = float(per_step["level"].iloc[0]) if "level" in per_step and len(per_step) else summary.get("level")
     for m in dict.fromkeys(per_step["method"]):
+        transient = summary.get("transient_misses") or []
         fig, _ = pl.figure_coverage(sc.name, per_step, sc.alpha, method=m, onset=onset, level=level, runs=runs,
-                                    fault_units=fault_units, width=width)
-        save(fig, f"coverage_{m}", pl.caption_coverage(m, runs, level))
+                                    fault_units=fault_units, width=width, transient=transient)
+        save(fig, f"coverage_{m}", pl.caption_coverage(m, runs, level, transient))
     if len(power):
         pdist = str(power["disturbance"].iloc[0])
         own = tables.get("power_own_mdf")

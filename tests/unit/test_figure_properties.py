@@ -130,7 +130,10 @@ def _tables(sc, an):
                            "runs": 100, "level": 0.99} for m in ("hybrid", "bounded", "chi2") for f in labels
                           for x in mags])
     own = power[power["method"] == "bounded"].assign(mdf=1.0)
-    summary = {"onset": onset, "steps": steps, "runs": 100, "level": 0.99}
+    # a transient window of the first fault under worst (the made-up rates miss it for 3 steps after the onset)
+    window = {"method": "hybrid", "disturbance": "worst", "fault": labels[0], "k_first": onset + 1,
+              "k_last": onset + 3, "d_first": 1, "d_last": 3}
+    summary = {"onset": onset, "steps": steps, "runs": 100, "level": 0.99, "transient_misses": [window]}
     return {"per_step": per_step, "power": power, "summary": summary, "power_own_mdf": own}
 
 
@@ -230,6 +233,39 @@ def test_coverage_titles_give_the_magnitude_in_mdf_units(vehicle, vehicle_analys
     title = out["axes"][1].get_title(loc="left")
     assert rf"1 \times \mathrm{{MDF}} = {f.mdf:.3g}" in title and "a.u." in title
     assert "magnitude" not in title
+
+
+def test_coverage_shades_the_transient_windows_of_its_method(vehicle, vehicle_analysis):
+    from fdsim.stats import miss_windows
+
+    per_step = _tables(vehicle, vehicle_analysis)["per_step"]
+    onset, runs = vehicle.simulation.onset, 1000
+    # the windows of fdsim.stats.miss_windows on counts missed at d = 2..4 and d = 9 (every run missed)
+    alarms = np.full(vehicle.simulation.steps, runs)
+    alarms[[onset + 1, onset + 2, onset + 3, onset + 8]] = 0
+    found = miss_windows(alarms, runs, onset, 0.05)
+    assert [(w["k_first"], w["k_last"]) for w in found] == [(onset + 2, onset + 4), (onset + 9, onset + 9)]
+    windows = [{**w, "method": "hybrid", "disturbance": "worst", "fault": "f2"} for w in found]
+    windows.append({**found[0], "method": "chi2", "disturbance": "worst", "fault": "f1"})   # another method's
+    fig, out = pl.figure_coverage("vehicle", per_step, 0.05, method="hybrid", onset=onset, transient=windows)
+    spans = out["transient"]
+    assert set(spans) == {f.label for f in vehicle_analysis.faults}
+    assert [len(spans[f]) for f in ("f1", "f2", "s1", "s2")] == [0, 2, 0, 0]
+    panel = next(ax for ax in out["axes"][1:] if "f_{2}" in ax.get_title(loc="left") or "f_2" in
+                 ax.get_title(loc="left"))
+    assert all(p.axes is panel for p in spans["f2"])
+    xs = [[p.get_x(), p.get_x() + p.get_width()] if hasattr(p, "get_width") else
+          sorted({float(x) for x in np.asarray(p.get_xy())[:, 0]}) for p in spans["f2"]]
+    assert np.allclose(xs, [[onset + 1.5, onset + 4.5], [onset + 8.5, onset + 9.5]])
+    assert any("transient" in t.get_text() for t in fig.legends[0].get_texts())
+    assert problems(fig) == []
+    caption = pl.caption_coverage("hybrid", 100, 0.99, windows)
+    assert "2 windows; f2" in caption and "MDF-within-d figure, mdf_delay" in caption
+    # negative control: without windows nothing is shaded and the caption says nothing of them
+    fig, out = pl.figure_coverage("vehicle", per_step, 0.05, method="hybrid", onset=onset)
+    assert not any(out["transient"].values()) and "Shaded" not in pl.caption_coverage("hybrid", 100, 0.99)
+    assert not any("transient" in t.get_text() for t in fig.legends[0].get_texts())
+    assert "Shaded" not in pl.caption_coverage("bounded", 100, 0.99, windows)
 
 
 # ------------------------------------------------------------ negative controls
