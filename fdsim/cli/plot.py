@@ -13,7 +13,7 @@ from fdsim.study.io import FIGURE_FILES, output_dir, shown
 #: Names of :mod:`fdsim.report.pipeline` that this module gives on first use
 #: (``fdsim plot --help`` loads no numerical module).
 _PIPELINE = ("FigureFile", "STUDY_FILES", "available_methods", "check_mdf_file", "decision_traces", "draw_figures",
-             "ensure_results", "fault_trajectory", "fdi_detectors", "read_study_tables")
+             "ensure_results", "fault_trajectory", "fdi_detectors", "read_study_tables", "read_fair_comparison")
 
 
 def __getattr__(name: str):
@@ -41,7 +41,7 @@ def cmd_plot(args) -> int:
     from fdsim.analysis.core import analyse_scenario
     from fdsim.cli.run import _int
     from fdsim.cli.main import load_scenario_args
-    from fdsim.report.pipeline import draw_figures, ensure_results
+    from fdsim.report.pipeline import draw_fair_figures, draw_figures, ensure_results, read_fair_comparison
 
     sc = load_scenario_args(args)
     scale = _positive_float(args.scale, "--scale") if args.scale is not None else 1.0
@@ -56,6 +56,9 @@ def cmd_plot(args) -> int:
         tables = ensure_results(sc, an, out, runs=runs, jobs=jobs)
         files = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, disturbance=args.disturbance, seed=seed,
                              width=args.width)
+        fair = read_fair_comparison(sc, out)        # the fair comparison's figures, when its files are there
+        if fair is not None:
+            files += draw_fair_figures(sc, an, fair, out / "figures")
         for f in files:
             print(f"wrote {shown(f.png)} and {f.pdf.name}")
         return 0
@@ -68,7 +71,8 @@ def register(sub) -> None:
     p = sub.add_parser("plot", help="figures of a scenario (Figs. 1-7 style, coverage, power)",
                        description="The figures of a scenario from the result files of fdsim mdf and fdsim run, "
                                    "computing what is missing; existing results are never replaced (fdsim run "
-                                   "recomputes them).")
+                                   "recomputes them). With fair_comparison.csv and roc.csv in the results folder "
+                                   "(fdsim run with a comparison method), also the fair comparison's figures.")
     add_scenario_argument(p)
     p.add_argument("--out", help="results folder (default: results/)")
     p.add_argument("--scale", help="fault magnitude of the trajectories in MDF units (default: 1)")

@@ -12,7 +12,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import NullFormatter
 
-from fdsim.report.figures import METHOD_COLORS, WIDTH, plot_zonotope, projector
+from fdsim.report.figures import MAX_HEIGHT, METHOD_COLORS, WIDTH, _fault_symbol, dimensionless, plot_zonotope, projector
 
 _NAMES = {"hybrid": "hybrid", "bounded": "bounded-only", "chi2": r"$\chi^2$"}
 _BASIS_STYLE = {"half_hybrid_mdf": "-", "hybrid_mdf": "--"}
@@ -35,7 +35,12 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
     n_y = analysis.R.dim
     pair = (0, 1)
     P = projector(n_y, pair)
-    fig = Figure(figsize=(WIDTH, 3.3), layout="constrained")
+    # Equal scales on both axes (the sets' true shapes), the axes fitted to the data, the
+    # figure as tall as the data's aspect asks (within a text block).
+    boxes = [_data_box(P @ bounded.R), _data_box(P @ (bounded.R + (-bounded.R)))]
+    aspect = max((hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-300) for lo, hi in boxes)
+    height = min(MAX_HEIGHT - 5.4, max(2.6, 0.5 * WIDTH * 0.8 * aspect)) + 1.3
+    fig = Figure(figsize=(WIDTH, height), layout="constrained")
     ax1, ax2 = fig.subplots(1, 2)
     plot_zonotope(P @ bounded.R, ax1, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
     plot_zonotope(P @ analysis.R, ax1, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
@@ -43,6 +48,7 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
     plot_zonotope(P @ (bounded.R + (-bounded.R)), ax2, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
     plot_zonotope(P @ (analysis.R + (-analysis.R)), ax2, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
     bo = {f.label: f for f in bounded.faults}
+    points = {}
     for f in analysis.faults:
         if not (math.isfinite(f.mdf) and f.label in bo and math.isfinite(bo[f.label].mdf)):
             continue
@@ -50,11 +56,18 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
         ax2.plot([0, b[0]], [0, b[1]], color="#555555", linewidth=0.5, zorder=3)
         ax2.plot(*h, "o", color=METHOD_COLORS["hybrid"], markersize=4, zorder=4)
         ax2.plot(*b, "o", color=METHOD_COLORS["bounded"], markerfacecolor="white", markersize=4, zorder=4)
-        ax2.annotate(f.label, b, textcoords="offset points", xytext=(3, 3), fontsize=7)
+        points[f.label] = b
+    for label, (b, angle) in zip(points, zip(points.values(), label_angles(list(points.values())))):
+        c, s_ = math.cos(angle), math.sin(angle)
+        ax2.annotate(f"${_fault_symbol(label)}$", b, textcoords="offset points", xytext=(9 * c, 9 * s_),
+                     fontsize=FONT, ha="left" if c > 0.5 else "right" if c < -0.5 else "center",
+                     va="bottom" if s_ > 0.5 else "top" if s_ < -0.5 else "center")
     note = " (projection)" if n_y > 2 else ""
-    for ax, what in ((ax1, "r"), (ax2, r"\Delta r")):
-        ax.autoscale_view()
-        ax.set_aspect("equal", adjustable="datalim")
+    for ax, what, (lo, hi) in ((ax1, "r", boxes[0]), (ax2, r"\Delta r", boxes[1])):
+        pad = np.full(2, 0.1 * float(np.max(hi - lo)))         # the same in both directions (equal scales)
+        ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
+        ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
+        ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel(f"${what}_{pair[0] + 1}$" + _unit(units, pair[0]) + note, fontsize=FONT)
         ax.set_ylabel(f"${what}_{pair[1] + 1}$" + _unit(units, pair[1]), fontsize=FONT)
         ax.tick_params(labelsize=7)
@@ -72,6 +85,38 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
                       label=r"$\lambda_i f_{i,b}^*$ (bounded-only MDF)")]
     fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=2)
     return fig
+
+
+def _data_box(Z):
+    """The bounding box ``(lower corner, upper corner)`` of a 2-D zonotope."""
+    c, G = np.asarray(Z.center, dtype=float), np.asarray(Z.generators, dtype=float)
+    r = np.abs(G).sum(axis=1)
+    return c - r, c + r
+
+
+#: The smallest angle between two labels of points in nearly the same direction.
+LABEL_SPREAD = math.radians(30)
+
+
+def label_angles(points) -> list[float]:
+    """The direction (radians) in which to write each point's label: outward from
+    the origin, with labels of points in nearly the same direction spread at
+    least :data:`LABEL_SPREAD` apart around their mean (the vehicle's s1 and s2
+    point 10 degrees apart)."""
+    angles = [math.atan2(float(p[1]), float(p[0])) for p in points]
+    order = sorted(range(len(angles)), key=angles.__getitem__)
+    out = list(angles)
+    j = 0
+    while j < len(order):
+        group = [order[j]]
+        while j + len(group) < len(order) and out[order[j + len(group)]] - out[group[-1]] < LABEL_SPREAD:
+            group.append(order[j + len(group)])
+        if len(group) > 1:
+            mid = sum(angles[i] for i in group) / len(group)
+            for n, i in enumerate(group):
+                out[i] = mid + (n - (len(group) - 1) / 2) * LABEL_SPREAD
+        j += len(group)
+    return out
 
 
 def figure_mdf_delay(fair_table, faults) -> Figure:
@@ -99,11 +144,12 @@ def figure_mdf_delay(fair_table, faults) -> Figure:
         ax1.set_yscale("log")
         ax1.yaxis.set_minor_formatter(NullFormatter())
     ax1.set_ylabel("MDF [fault units]", fontsize=FONT)
-    ax2.set_ylabel("mean detection delay at own MDF [steps]", fontsize=FONT)
+    ax2.set_ylabel("mean delay at own MDF [steps]", fontsize=FONT)
     for ax in (ax1, ax2):
         ax.set_xticks(x)
-        ax.set_xticklabels(labels, fontsize=7)
+        ax.set_xticklabels([f"${_fault_symbol(lab)}$" for lab in labels], fontsize=FONT)
         ax.set_xlabel("fault", fontsize=FONT)
+        dimensionless(ax.xaxis.label)
         ax.tick_params(labelsize=7)
         ax.grid(True, axis="y", linewidth=0.4, alpha=0.35)
     handles, names = ax2.get_legend_handles_labels()
@@ -142,9 +188,10 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
         ax.set_xscale("log")
         ax.set_xlim(lo, 1.0)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(lab, fontsize=FONT)
-        ax.set_xlabel("false-alarm rate at k = K [per step]", fontsize=FONT)
-        ax.set_ylabel("detection rate at k = K", fontsize=FONT)
+        ax.set_title(f"${_fault_symbol(lab)}$", fontsize=FONT)
+        ax.set_xlabel("false-alarm rate at $k = K$ [per step]", fontsize=FONT)
+        ax.set_ylabel("detection rate at $k = K$", fontsize=FONT)
+        dimensionless(ax.yaxis.label)
         ax.tick_params(labelsize=7)
         ax.grid(True, linewidth=0.4, alpha=0.35)
     handles = [Line2D([], [], color=METHOD_COLORS[m], label=_NAMES[m]) for m in ("hybrid", "bounded", "chi2")

@@ -239,6 +239,44 @@ def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None) -
     return written
 
 
+#: The fair comparison's result files (:mod:`fdsim.methods.fair`) that its figures read.
+FAIR_FILES = ("fair_comparison.csv", "roc.csv")
+
+
+def read_fair_comparison(sc, out: Path):
+    """The fair comparison of the result files in ``out`` (``fair_comparison.csv``
+    and ``roc.csv``, as ``fdsim run`` with a comparison method and ``fdsim
+    reproduce`` write them), in the shape :func:`draw_fair_figures` takes, or
+    ``None`` when either file is missing.  ``kappa`` is the bounded-only
+    method's nominal threshold in ``roc.csv`` (else the scenario's)."""
+    from types import SimpleNamespace
+
+    out = Path(out)
+    if not all((out / f).is_file() for f in FAIR_FILES):
+        return None
+    try:
+        table, roc = (pd.read_csv(out / f, keep_default_na=False, na_values=[""]) for f in FAIR_FILES)
+    except (OSError, ValueError, pd.errors.ParserError) as exc:
+        raise FdsimError(f"cannot read the fair comparison in {out}: {' '.join(str(exc).split())}") from None
+    need = {"method", "fault", "magnitude_basis", "value", "nominal", "disturbance", "false_alarm_rate",
+            "detection_rate", "healthy_runs"}
+    if len(roc) and not need <= set(roc.columns):
+        raise FdsimError(f"{out / 'roc.csv'} lacks the columns {', '.join(sorted(need - set(roc.columns)))}")
+    if len(roc):
+        roc = roc.assign(nominal=roc["nominal"].astype(str).str.lower().isin(("true", "1")))
+    labels = {f.label for f in sc.all_faults()}
+    stale = sorted({str(f) for f in (*table.get("fault", ()), *roc.get("fault", ()))} - labels)
+    if stale:
+        raise FdsimError(f"{out / 'fair_comparison.csv'} or roc.csv names faults the scenario does not have "
+                         f"({', '.join(stale)}); the result files are out of date (rerun fdsim run {sc.name} with "
+                         f"a comparison method, or give --out another folder)")
+    nominal = roc[(roc["method"] == "bounded") & roc["nominal"]] if len(roc) else roc
+    kappa = float(nominal["value"].iloc[0]) if len(nominal) else float(sc.config.kappa)
+    dist = str(roc["disturbance"].iloc[0]) if len(roc) else "uniform"
+    fair = SimpleNamespace(table=table, roc=roc, alpha=float(sc.alpha), disturbance=dist, kappa=kappa)
+    return SimpleNamespace(fair=fair, bounded=cached_bounded_analysis(sc, kappa))
+
+
 def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float = 1.0,
                  disturbance: str = "uniform", seed: int | None = None, writer=None,
                  width: str = "double") -> list[FigureFile]:

@@ -65,7 +65,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
     ...                    "fault": "none", "rate": 0.031, "ci_low": 0.025, "ci_high": 0.038, "level": 0.99,
     ...                    "bound": 0.05, "verdict": "holds"}])
     >>> verdict_lines(v)
-    ['holds             false alarm <= alpha      hybrid uniform        0.031 [0.025, 0.038] vs 0.05']
+    ['holds             false alarm <= alpha      hybrid uniform    0.031 [0.025, 0.038] vs 0.05']
     """
     def line(r) -> str:
         # a finding names its bound in its word (below alpha, ...)
@@ -78,7 +78,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
         rtd = r.get("runs_to_decide") if hasattr(r, "get") else None
         if word == "inconclusive" and rtd is not None and not (isinstance(rtd, float) and math.isnan(rtd)):
             word += f" (~{int(rtd)} runs)"
-        return f"{word:<{WORD}} {str(r['check']):<25} {_where(r):<21} {rate}".rstrip()
+        return f"{word:<{WORD}} {str(r['check']):<25} {_where(r):<17} {rate}".rstrip()
 
     rows = [r for _, r in verdicts.iterrows()]
     if budget is None or len(rows) <= budget:
@@ -97,7 +97,7 @@ def verdict_lines(verdicts: pd.DataFrame, budget: int | None = None) -> list[str
         if isinstance(item, tuple):
             g = folded[item]
             worst = max(g, key=lambda x: x["ci_high"])
-            lines.append(f"{'holds':<{WORD}} {'miss <= alpha at the MDF':<25} {item[0]} {item[1]:<14} "
+            lines.append(f"{'holds':<{WORD}} {'miss <= alpha at the MDF':<25} {item[0]} {item[1]:<10} "
                          f"{len(g)} faults, highest ci_high {_num(worst['ci_high'])} ({worst['fault']})")
         else:
             lines.append(line(item))
