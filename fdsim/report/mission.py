@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from fdsim.model.config import config_from_kwargs
-from fdsim.report.figures import OKABE_ITO, WIDTH
+from fdsim.report.figures import OKABE_ITO, STYLE, _figure, dimensionless
 from fdsim.simulation.engine import config_seed
 from fdsim.simulation.mission import mission, window_sample
 from fdsim.stats import FINDING, clopper_pearson, finding_word
@@ -39,6 +40,8 @@ SET_LABELS = {"per_step": "per-step set (Thm 5.2)", "bonferroni": r"Bonferroni (
               "horizon": r"horizon set $\rho_T$", "persistence_2": "persistence m = 2",
               "persistence_3": "persistence m = 3"}
 DIST_MARKERS = {"uniform": "o", "worst": "^"}
+#: The size of the figure's legend texts, points (at least the 7 pt of a printed figure).
+FONT = 7.5
 
 
 @dataclass(frozen=True)
@@ -88,52 +91,58 @@ def mission_curves(sc, analysis, *, Ts=MISSION_TS, sim_Ts=MISSION_SIM_TS, beta: 
     return MissionCurves(beta, pd.DataFrame(g_rows), pd.DataFrame(s_rows), pd.DataFrame(table), samples, runs)
 
 
-def figure_mission(curves: MissionCurves) -> Figure:
-    """Left: ``P(any false alarm within T)`` against ``T`` (Gaussian bound as lines,
-    simulated rates as points with intervals); right: MDF / per-step MDF against ``T``."""
-    fig = Figure(figsize=(WIDTH, 3.4), layout="constrained")
-    ax, bx = fig.subplots(1, 2)
-    g, s = curves.gaussian, curves.simulated
-    names = list(dict.fromkeys(g["set"]))
-    offsets = {n: 1.0 + 0.035 * (i - (len(names) - 1) / 2) for i, n in enumerate(names)}
-    for name in names:
-        d = g[g["set"] == name]
-        col = SET_COLORS.get(name, OKABE_ITO["black"])
-        # Bonferroni dashed and on top: on a nearly white residual the horizon set is the Bonferroni set.
-        ls, z = ("--", 3) if name == "bonferroni" else ("-", 2)
-        ax.plot(d["T"], d["gaussian_rate"], ls=ls, color=col, lw=1.2, zorder=z, label=SET_LABELS.get(name, name))
-        bx.plot(d["T"], d["mdf_ratio"], ls=ls, marker="o", color=col, ms=3, lw=1.2, zorder=z,
-                label=SET_LABELS.get(name, name))
-        for dist, mk in DIST_MARKERS.items():
-            p = s[(s["set"] == name) & (s["disturbance"] == dist)] if len(s) else s
-            if len(p) == 0:
-                continue
-            x = p["T"].to_numpy() * offsets[name] * (1.06 if dist == "worst" else 0.94)
-            y = p["rate"].to_numpy()
-            err = np.vstack([y - p["ci_low"].to_numpy(), p["ci_high"].to_numpy() - y])
-            ax.errorbar(x, y, yerr=err, fmt=mk, color=col, ms=3.5, lw=0.8, capsize=1.5,
-                        mfc=col if dist == "uniform" else "white")
-    ax.axhline(curves.beta, color=OKABE_ITO["black"], ls="--", lw=0.8)
-    ax.annotate(rf"$\beta$ = {curves.beta:g}", (g["T"].min(), curves.beta), textcoords="offset points",
-                xytext=(2, 3), fontsize=7)
-    ax.set_xscale("log")
-    ax.set_yscale("symlog", linthresh=1e-3)
-    ax.set_ylim(0, 1.0)
-    ax.set_xlabel("window length T (steps)")
-    ax.set_ylabel("P(any false alarm within T)")
-    ax.grid(True, which="major")
-    # Marker key: the disturbance models of the simulated points.
-    keys = [Line2D([], [], color="0.3", marker="o", ls="none", ms=3.5, label=f"simulated, uniform ({curves.runs} runs)"),
-            Line2D([], [], color="0.3", marker="^", mfc="white", ls="none", ms=3.5,
-                   label=f"simulated, worst ({curves.runs} runs per period)"),
-            Line2D([], [], color="0.3", ls="-", label=f"Gaussian bound ({curves.samples} paths)")]
-    fig.legend(handles=keys, loc="outside lower center", ncols=3, fontsize=6.5,
-               title="points and lines of the left panel; colours: the sets of the right panel", title_fontsize=6.5)
-    bx.set_xscale("log")
-    bx.set_xlabel("window length T (steps)")
-    bx.set_ylabel("MDF / per-step MDF")
-    bx.grid(True, which="major")
-    bx.legend(loc="upper left", fontsize=6.5, title="median over the faults", title_fontsize=6.5)
+def figure_mission(curves: MissionCurves, width: str = "double") -> Figure:
+    """Left (top at ``width = "single"``): ``P(any false alarm within T)`` against
+    ``T`` (Gaussian bound as lines, simulated rates as points with intervals);
+    right (below): MDF / per-step MDF against ``T``.  ``width``: ``single`` (3.5 in,
+    the panels stacked) or ``double`` (7 in); every text at least 7 pt."""
+    single = width == "single"
+    with rc_context(STYLE):
+        fig = _figure(width, 7.2 if single else 3.9)
+        ax, bx = fig.subplots(2, 1) if single else fig.subplots(1, 2)
+        g, s = curves.gaussian, curves.simulated
+        names = list(dict.fromkeys(g["set"]))
+        offsets = {n: 1.0 + 0.035 * (i - (len(names) - 1) / 2) for i, n in enumerate(names)}
+        for name in names:
+            d = g[g["set"] == name]
+            col = SET_COLORS.get(name, OKABE_ITO["black"])
+            # Bonferroni dashed and on top: on a nearly white residual the horizon set is the Bonferroni set.
+            ls, z = ("--", 3) if name == "bonferroni" else ("-", 2)
+            ax.plot(d["T"], d["gaussian_rate"], ls=ls, color=col, lw=1.2, zorder=z, label=SET_LABELS.get(name, name))
+            bx.plot(d["T"], d["mdf_ratio"], ls=ls, marker="o", color=col, ms=3, lw=1.2, zorder=z,
+                    label=SET_LABELS.get(name, name))
+            for dist, mk in DIST_MARKERS.items():
+                p = s[(s["set"] == name) & (s["disturbance"] == dist)] if len(s) else s
+                if len(p) == 0:
+                    continue
+                x = p["T"].to_numpy() * offsets[name] * (1.06 if dist == "worst" else 0.94)
+                y = p["rate"].to_numpy()
+                err = np.vstack([y - p["ci_low"].to_numpy(), p["ci_high"].to_numpy() - y])
+                ax.errorbar(x, y, yerr=err, fmt=mk, color=col, ms=3.5, lw=0.8, capsize=1.5,
+                            mfc=col if dist == "uniform" else "white")
+        ax.axhline(curves.beta, color=OKABE_ITO["black"], ls="--", lw=0.8)
+        ax.annotate(rf"$\beta$ = {curves.beta:g}", (g["T"].min(), curves.beta), textcoords="offset points",
+                    xytext=(2, 3), fontsize=FONT)
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(0, 1.0)
+        ax.set_ylabel("P(any false alarm within $T$)")
+        bx.set_xscale("log")
+        bx.set_ylabel("MDF / per-step MDF (median over the faults)")
+        for a in (ax, bx):
+            a.set_xlabel("window length $T$ [steps]")
+            a.grid(True, which="major")
+            dimensionless(a.yaxis.label)
+        # Marker key: the disturbance models of the simulated points.
+        keys = [Line2D([], [], color="0.3", marker="o", ls="none", ms=3.5,
+                       label=f"simulated, uniform ({curves.runs} runs)"),
+                Line2D([], [], color="0.3", marker="^", mfc="white", ls="none", ms=3.5,
+                       label=f"simulated, worst ({curves.runs} runs per period)"),
+                Line2D([], [], color="0.3", ls="-", label=f"Gaussian bound ({curves.samples} paths)")]
+        # One key below the panels: the sets (their colours in both panels; the MDF ratio is the
+        # median over the faults), then the markers and lines of the P panel.
+        sets, _ = bx.get_legend_handles_labels()
+        fig.legend(handles=[*sets, *keys], loc="outside lower center", ncols=1 if single else 3, fontsize=FONT)
     return fig
 
 

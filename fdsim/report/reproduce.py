@@ -134,7 +134,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer, width=width)
     if res.comparison is not None:
         figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer)
-    mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer)
+    mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer, width=width)
     options = confidence_options(sc, an)
     log(f"{sc.name}: confidence sets {', '.join(o.name for o in options)} analysed for the conservatism section", t0)
     seconds = time.perf_counter() - start
@@ -143,9 +143,9 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
                            mission, isolability=iso, confidence_options=options)
 
 
-def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, writer=None):
+def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, writer=None, width: str = "double"):
     """The mission-level trade-off of ``sc`` (:mod:`fdsim.report.mission`, sized to take
-    seconds): ``(curves, figure file)``."""
+    seconds), ``width`` wide: ``(curves, figure file)``."""
     from fdsim.report.figures import save_figure  # deferred: matplotlib, only when figures are drawn
     from fdsim.report.mission import MISSION_BETA, figure_mission, mission_curves  # deferred: matplotlib
 
@@ -154,9 +154,10 @@ def reproduce_mission(sc, an, cfg, fig_dir: Path, t0: float | None = None, write
     log(f"{sc.name}: mission-level false alarms at beta = {MISSION_BETA:g} ({time.perf_counter() - t1:.1f} s)", t0)
     caption = (f"P(any false alarm within T) against T for the per-step, Bonferroni, horizon and persistence sets "
                f"(beta = {MISSION_BETA:g}): the Gaussian bound as lines, the simulated rates under uniform and "
-               f"worst as points with {cfg.level:.0%} Clopper-Pearson intervals; right: each set's MDF over "
-               f"today's per-step MDF.")
-    png, pdf = (writer.save if writer is not None else save_figure)(figure_mission(curves), fig_dir, "mission",
+               f"worst as points with {cfg.level:.0%} Clopper-Pearson intervals; "
+               f"{'below' if width == 'single' else 'right'}: each set's MDF over today's per-step MDF.")
+    png, pdf = (writer.save if writer is not None else save_figure)(figure_mission(curves, width), fig_dir,
+                                                                    "mission",
                                                                     caption=caption)[:2]
     return curves, FigureFile("mission", caption, png, pdf)
 

@@ -367,3 +367,23 @@ def test_mdf_delay_axis_is_linear_unless_the_range_is_wide():
     assert lines[0].get_marker() != lines[1].get_marker() and lines[0].get_linestyle() != lines[1].get_linestyle()
     fig = tf.figure_delay_mdf(_delay_frame(100.0))
     assert fig.axes[0].get_yscale() == "log"
+
+
+@pytest.mark.parametrize("width", ["double", "single"])
+def test_mission_figure_is_fit_for_a_journal_at_both_widths(width):
+    from fdsim.report.mission import SET_COLORS, MissionCurves, figure_mission
+
+    Ts = (10, 20, 50, 100, 200)
+    g = pd.DataFrame([{"T": T, "set": s, "gaussian_rate": min(1.0, 0.004 * T * (i + 1)), "mdf_ratio": 1 + 0.02 * i * T
+                       / 10} for T in Ts for i, s in enumerate(SET_COLORS)])
+    sim = pd.DataFrame([{"T": T, "set": s, "disturbance": d, "rate": 0.03, "ci_low": 0.01, "ci_high": 0.06}
+                        for T in (20, 100) for s in SET_COLORS for d in ("uniform", "worst")])
+    fig = figure_mission(MissionCurves(0.05, g, sim, pd.DataFrame(), 10_000, 300), width)
+    assert problems(fig) == []
+    assert fig.get_size_inches()[0] == pytest.approx(pl.WIDTHS[width])
+    ax, bx = fig.axes[:2]
+    # single: the panels stacked; double: side by side
+    pa, pb = ax.get_position(), bx.get_position()
+    assert (pb.y1 <= pa.y0) if width == "single" else (pb.x0 >= pa.x1)
+    sizes = [t.get_fontsize() for t in fig.findobj(Text) if t.get_text().strip()]
+    assert min(sizes) >= pl.MIN_FONT
