@@ -17,6 +17,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -249,7 +250,6 @@ def read_fair_comparison(sc, out: Path):
     reproduce`` write them), in the shape :func:`draw_fair_figures` takes, or
     ``None`` when either file is missing.  ``kappa`` is the bounded-only
     method's nominal threshold in ``roc.csv`` (else the scenario's)."""
-    from types import SimpleNamespace
 
     out = Path(out)
     if not all((out / f).is_file() for f in FAIR_FILES):
