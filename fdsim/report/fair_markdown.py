@@ -5,26 +5,11 @@ from __future__ import annotations
 
 import math
 
-from fdsim._format import number
+from fdsim.report.md import interval, md_table, num
 
 _TITLES = {"hybrid": "hybrid", "bounded": "bounded-only", "chi2": "chi-square"}
 _BASIS = {"hybrid_mdf": "1 x hybrid MDF", "half_hybrid_mdf": "0.5 x hybrid MDF", "bounded_mdf": "1 x bounded-only MDF",
           "common": "common"}
-
-
-def _num(x, digits: int = 4) -> str:
-    return number(x, digits)
-
-
-def _table(rows: list[dict], columns: list[tuple[str, str]]) -> str:
-    head = "| " + " | ".join(h for _, h in columns) + " |"
-    sep = "|" + "|".join("---" for _ in columns) + "|"
-    body = ["| " + " | ".join(str(r.get(k, "-")) for k, _ in columns) + " |" for r in rows]
-    return "\n".join([head, sep, *body])
-
-
-def _interval(lo, hi) -> str:
-    return f"[{_num(lo, 3)}, {_num(hi, 3)}]"
 
 
 def own_mdf_table(fair) -> str:
@@ -36,13 +21,13 @@ def own_mdf_table(fair) -> str:
         at = ("own MDF" if r["own_mdf"] else
               ("hybrid MDF (no MDF of its own)" if r["magnitude_basis"] == "hybrid_mdf" else
                f"common: {fair.common_factor:g} x the larger MDF"))
-        rows.append({"fault": r["fault"], "method": _TITLES[r["method"]], "at": at, "mag": _num(r["magnitude"]),
-                     "rate": (f"{_num(r['steady_detection_rate'])} "
-                              f"{_interval(r['detection_ci_low'], r['detection_ci_high'])}"),
-                     "mean": _num(r["mean_detection_delay"], 3), "median": _num(r["median_detection_delay"], 3),
-                     "iso": _num(r["isolated_fraction"], 3), "iso_delay": _num(r["mean_isolation_delay"], 3),
-                     "fa": _num(r["steady_false_alarm_rate"], 3), "runs": str(int(r["runs"]))})
-    return _table(rows, [("fault", "fault"), ("method", "method"), ("at", "fault at"), ("mag", "magnitude"),
+        rows.append({"fault": r["fault"], "method": _TITLES[r["method"]], "at": at, "mag": num(r["magnitude"]),
+                     "rate": (f"{num(r['steady_detection_rate'])} "
+                              f"{interval(r['detection_ci_low'], r['detection_ci_high'])}"),
+                     "mean": num(r["mean_detection_delay"], 3), "median": num(r["median_detection_delay"], 3),
+                     "iso": num(r["isolated_fraction"], 3), "iso_delay": num(r["mean_isolation_delay"], 3),
+                     "fa": num(r["steady_false_alarm_rate"], 3), "runs": str(int(r["runs"]))})
+    return md_table(rows, [("fault", "fault"), ("method", "method"), ("at", "fault at"), ("mag", "magnitude"),
                          ("runs", "runs"), ("rate", "detection rate at k = K [interval]"),
                          ("mean", "mean detection delay"), ("median", "median detection delay"),
                          ("iso", "isolated by K"), ("iso_delay", "mean isolation delay"),
@@ -56,9 +41,9 @@ def matched_rows(fair, bases=("half_hybrid_mdf", "hybrid_mdf")) -> list[dict]:
     m = m[m["magnitude_basis"].isin(bases)]
     rows = []
     for (fault, rate), g in m.groupby(["fault", "false_alarm_rate"], sort=False):
-        row = {"fault": fault, "fa": _num(rate, 3)}
+        row = {"fault": fault, "fa": num(rate, 3)}
         for _, r in g.iterrows():
-            row[f"{r['method']}@{r['magnitude_basis']}"] = _num(r["detection_rate"], 3)
+            row[f"{r['method']}@{r['magnitude_basis']}"] = num(r["detection_rate"], 3)
         rows.append(row)
     return rows
 
@@ -68,7 +53,7 @@ def matched_table(fair, bases=("half_hybrid_mdf", "hybrid_mdf")) -> str:
     methods = [m for m in _TITLES if m in set(fair.roc["method"])]
     cols = [("fault", "fault"), ("fa", "false-alarm rate")]
     cols += [(f"{m}@{b}", f"{_TITLES[m]}, {_BASIS[b]}") for b in bases for m in methods]
-    return _table(matched_rows(fair, bases), cols)
+    return md_table(matched_rows(fair, bases), cols)
 
 
 def worst_sentence(fair, false_alarm) -> str:
@@ -78,11 +63,11 @@ def worst_sentence(fair, false_alarm) -> str:
         return ""
     text = (f"**Chi-square under the worst-case bounded disturbance.** Against the `worst` adversary (the bounded "
             f"residual driven to the vertices of R_z) the chi-square test's steady false-alarm rate is "
-            f"{_num(c['rate'], 3)} {_interval(c['ci_low'], c['ci_high'])}, against alpha = {fair.alpha:g}")
+            f"{num(c['rate'], 3)} {interval(c['ci_low'], c['ci_high'])}, against alpha = {fair.alpha:g}")
     h = false_alarm[(false_alarm["method"] == "hybrid") & (false_alarm["disturbance"] == "worst")]
     if len(h):
         r = h.iloc[0]
-        text += f"; the hybrid detector's is {_num(r['rate'], 3)} {_interval(r['ci_low'], r['ci_high'])}"
+        text += f"; the hybrid detector's is {num(r['rate'], 3)} {interval(r['ci_low'], r['ci_high'])}"
         if float(r["ci_high"]) <= fair.alpha:
             text += ", within the bound of Theorem 5.2, which holds for every admissible bounded disturbance"
     return text + ". The chi-square test is matched to random disturbances and has no such guarantee."
@@ -129,5 +114,5 @@ def fair_headline(res) -> str:
     c = None if fair is None else fair.chi2_worst
     if c is None or not math.isfinite(c["rate"]):
         return ""
-    return (f"Under the `worst` adversary the chi-square false-alarm rate is {_num(c['rate'], 3)} "
-            f"{_interval(c['ci_low'], c['ci_high'])} (alpha = {fair.alpha:g}).")
+    return (f"Under the `worst` adversary the chi-square false-alarm rate is {num(c['rate'], 3)} "
+            f"{interval(c['ci_low'], c['ci_high'])} (alpha = {fair.alpha:g}).")
