@@ -119,11 +119,13 @@ def below_mdf_detection(power, fraction: float = BELOW_MDF, method: str = "hybri
     return power[(power["method"] == method) & ((power["magnitude_mdf"] - fraction).abs() < 1e-9)]
 
 
-def recommend(alpha: float, fa_upper: float, options: list[ConfidenceOption], current: str) -> tuple[str, str]:
+def recommend(alpha: float, fa_upper: float, options: list[ConfidenceOption], current: str,
+              fa_rate: float | None = None) -> tuple[str, str]:
     """The confidence set the numbers recommend, and why in one sentence.
 
     ``fa_upper``: the largest upper end of the hybrid false-alarm intervals over
-    the disturbance models (the adversary included).  With slack (``fa_upper <=
+    the disturbance models (the adversary included); ``fa_rate``, the highest
+    observed rate, is quoted beside it.  With slack (``fa_upper <=
     SLACK * alpha``) the smallest set that keeps the guarantee is recommended: the
     calibrated one, whose coverage is at least 1 - alpha at every vertex of R_z
     (Theorem 5.2's condition).  Without it the current set is kept.
@@ -153,8 +155,10 @@ def recommend(alpha: float, fa_upper: float, options: list[ConfidenceOption], cu
                               f"of its alpha; `calibrated` is the smallest eigenbasis box whose coverage is at "
                               f"least 1 - alpha at every vertex of R_z{cov}, the condition of Theorem 5.2, with "
                               f"half-width {number(cal.scale, 3)} x the paper's{span}")
-    return current, (f"the hybrid false-alarm rate's upper end {number(fa_upper, 3)} is within a factor "
-                     f"{1 / SLACK:g} of alpha = {alpha:g}: little slack, keep `{current}`")
+    seen = "" if fa_rate is None else f" (the highest observed rate is {number(fa_rate, 3)})"
+    return current, (f"the upper end {number(fa_upper, 3)} of the hybrid false-alarm interval{seen} is within a "
+                     f"factor {1 / SLACK:g} of alpha = {alpha:g}: the runs do not show the slack a smaller set "
+                     f"would spend (more runs may), keep `{current}`")
 
 
 def conservatism_section(r, options: list[ConfidenceOption] | None) -> list[str]:
@@ -196,10 +200,11 @@ def conservatism_section(r, options: list[ConfidenceOption] | None) -> list[str]
                                                         number(max(ratio), 3) else
                                                         f"{number(min(ratio), 3)} to {number(max(ratio), 3)}"),
                           "cov": "-" if o.min_coverage is None else f"{o.min_coverage:.4f}"})
-        name, why = recommend(alpha, fa_upper, options, r.analysis.confidence_set)
+        name, why = recommend(alpha, fa_upper, options, r.analysis.confidence_set, float(fa["rate"].max()))
+        check = (f" `fdsim run {sc.name} --confidence-set {name}` validates it by simulation."
+                 if name != r.analysis.confidence_set else "")
         out += [md_table(orows, [("set", "confidence set"), ("c", "half-width c"), ("scale", "c / paper's"),
                                  ("p", "P(r_g in R_g)"), ("mdf", f"MDF / `{r.analysis.confidence_set}` MDF"),
                                  ("cov", "min coverage over R_z's vertices")]), "",
-                f"**Recommended confidence set: `{name}`**: {why}. `fdsim run {sc.name} --confidence-set {name}` "
-                f"validates it by simulation.", ""]
+                f"**Recommended confidence set: `{name}`**: {why}.{check}", ""]
     return out

@@ -165,8 +165,10 @@ def test_conservatism_reads_the_study(report):
     at = p[(p["method"] == "hybrid") & (p["magnitude_mdf"] == BELOW_MDF)]
     assert len(at) == 4
     assert f"in {num(at['rate'].min(), 3)} to {num(at['rate'].max(), 3)} of the runs" in sec
-    name, _ = recommend(r.scenario.alpha, float(fa["ci_high"].max()), r.confidence_options, "paper")
-    assert f"**Recommended confidence set: `{name}`**" in sec
+    name, why = recommend(r.scenario.alpha, float(fa["ci_high"].max()), r.confidence_options, "paper",
+                          float(fa["rate"].max()))
+    assert f"**Recommended confidence set: `{name}`**: {why}." in sec
+    assert (f"--confidence-set {name}" in sec) == (name != "paper")
     for o in r.confidence_options:
         assert f"| `{o.name}` | {num(o.radius, 4)} |" in sec
 
@@ -177,7 +179,8 @@ def test_recommendation_follows_the_numbers():
             ConfidenceOption("calibrated", 1.81, 0.74, 0.865, {"f1": 0.8, "f2": 1.7}, 0.95)]
     name, why = recommend(0.05, SLACK * 0.05, opts, "paper")            # slack: at the edge
     assert name == "calibrated" and "0.8 to 0.85 x those of `paper`" in why and "0.9500" in why
-    assert recommend(0.05, SLACK * 0.05 * 1.01, opts, "paper")[0] == "paper"   # little slack: keep
+    name, why = recommend(0.05, SLACK * 0.05 * 1.01, opts, "paper", 0.004)   # little slack: keep
+    assert name == "paper" and "highest observed rate is 0.004" in why
     name, why = recommend(0.05, 0.06, opts, "paper")                    # not shown to hold
     assert name == "paper" and "check the model" in why
     assert recommend(0.05, 0.001, opts, "calibrated")[0] == "calibrated"
