@@ -152,8 +152,11 @@ def test_run_summary_is_verdicts_first_within_40_lines_of_100_columns(capsys, tm
     lines = out.rstrip("\n").split("\n")
     assert rc == 0 and len(lines) <= 40 and max(map(len, lines)) <= 100
     assert lines[1].startswith("Verdicts")
-    words = {ln.split()[0] for ln in lines[2:] if ln.startswith("  ") and ln.strip()}
-    assert words <= {"holds", "violated", "inconclusive", "rate", "not", "..."}
+    from fdsim.stats import NOT_CLAIMED, VERDICT_WORDS, finding_words
+
+    allowed = (*VERDICT_WORDS, *finding_words(), NOT_CLAIMED, "...")
+    body = [ln[2:] for ln in lines[2:] if ln.startswith("  ") and ln.strip()]
+    assert all(any(b.startswith(w + " ") for w in allowed) for b in body), body
     rc, out, _ = _run(capsys, "run", "vehicle", "--runs", "200", "--steps", "30", "--methods", "hybrid,bounded,chi2",
                       "--verbose", "--out", str(tmp_path))
     assert len(out.splitlines()) > 40 and "Comparison" in out
