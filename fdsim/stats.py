@@ -385,38 +385,201 @@ def isolation_summary(c) -> dict:
             "median_isolation_delay": float(delays[np.searchsorted(cdf, 0.5)])}
 
 
-def worst_vertex(c, directions: np.ndarray | None, level: float, bound: float, min_runs: int = 1000
-                 ) -> dict | None:
-    """The verdict on the worst-case targets' false-alarm rate at step K.
+@dataclass(frozen=True)
+class Elimination:
+    """Successive elimination of worst-case target vertices: the plan of the rounds.
 
-    Runs cycle through the target vertices.  Neighbouring vertices (contiguous in
-    angle in the plane) are pooled into groups of at least ``min_runs`` runs, and
-    the groups are judged together by :func:`check_groups` (Bonferroni: each
-    interval at level ``1 - (1 - level) / groups``), so that ``holds`` bounds the
-    rate of every group at once with confidence ``level``.  The group reported is
-    the one that decides the verdict (picked by its upper end, not its rate).
+    The target vertices are split into ``arms`` of neighbouring vertices
+    (``edges[a]`` to ``edges[a + 1] - 1``; one vertex each when the budget allows
+    ``min_runs`` runs per vertex), and an arm's runs cycle through its vertices.
+    Round 1 (the screening round) gives every arm ``schedule[0]`` runs; after
+    round ``j`` an arm is dropped when its upper bound falls below the largest
+    lower bound (the leader's), and round ``j + 1`` brings every surviving arm to
+    ``schedule[j]`` runs (the schedule doubles).  The rounds stop when the next
+    one would exceed the ``budget`` of runs, when one is decided, or after the
+    last round of the schedule.
+
+    Why the interval is valid.  Every interval is a Clopper-Pearson interval at
+    ``each = 1 - (1 - level) / (arms * rounds)`` on an arm's first ``schedule[j]``
+    runs.  The schedule is fixed before any run (it depends on the budget and the
+    number of vertices only) and an arm's runs are a fixed stream (round ``j``
+    draws from its own seed), so the ``arms * rounds`` intervals are fixed
+    random variables, whether or not the data let the procedure reach them; the
+    data decide only which of them are looked at.  By the union bound, all of
+    them cover their arm's rate at once with probability at least ``level``.  On
+    that event an arm is never dropped wrongly (a dropped arm has
+    ``p_a <= hi_a < lo_leader <= p_leader``, so the worst arm is never dropped), and
+    with every arm's last interval ``[lo_a, hi_a]`` (on its counts when it was
+    dropped, or at the end)
+
+        max_a lo_a  <=  max_a p_a  <=  max_a hi_a,
+
+    the headline interval for the largest arm rate (:meth:`headline`).  The runs
+    of one round are independent (each vertex's runs and the arms' runs alike):
+    each arm's interval needs no more, and the screening round, which gives every
+    arm the same number of runs, gives the pooled average over the arms a plain
+    binomial count.
+
+    Examples
+    --------
+    >>> e = Elimination.make(12, 48000, 0.99)
+    >>> e.arms, e.schedule, e.rounds
+    (12, (1000, 2000, 4000, 8000, 16000, 32000), 6)
     """
-    if c.vertex_runs.size == 0 or directions is None or c.vertex_runs.sum() == 0:
+
+    edges: tuple[int, ...]
+    schedule: tuple[int, ...]
+    budget: int
+    level: float
+
+    @classmethod
+    def make(cls, n_vertices: int, budget: int, level: float, first: int | None = None,
+             min_runs: int = 1000) -> "Elimination":
+        """The plan for ``n_vertices`` targets and a ``budget`` of runs: ``min(n_vertices,
+        budget // min_runs)`` arms (at least one), a screening round of ``first`` runs
+        (default a quarter of the budget: with no vertex dropped, three rounds
+        give every arm ``budget / arms`` runs, as spreading the runs evenly would;
+        at least one run per vertex when the budget allows)."""
+        n_vertices, budget = int(n_vertices), int(budget)
+        if n_vertices < 1 or budget < 1:
+            raise ValueError(f"elimination needs vertices and runs, got {n_vertices} vertices, {budget} runs")
+        arms = int(max(1, min(n_vertices, budget // min_runs)))
+        edges = tuple(int(e) for e in np.linspace(0, n_vertices, arms + 1).astype(int))
+        first = budget // 4 if first is None else min(int(first), budget)
+        size = -(-n_vertices // arms)           # the screening round reaches every vertex when it can
+        m = max(1, first // arms, size if arms * size <= budget else 1)
+        schedule = [m]
+        while 2 * schedule[-1] <= budget:
+            schedule.append(2 * schedule[-1])
+        return cls(edges, tuple(schedule), budget, float(level))
+
+    @property
+    def arms(self) -> int:
+        """Number of arms (groups of neighbouring vertices)."""
+        return len(self.edges) - 1
+
+    @property
+    def rounds(self) -> int:
+        """Number of rounds of the schedule (the Bonferroni count is ``arms * rounds``)."""
+        return len(self.schedule)
+
+    @property
+    def each(self) -> float:
+        """The level of every arm's interval, ``1 - (1 - level) / (arms * rounds)``."""
+        return 1.0 - (1.0 - self.level) / (self.arms * self.rounds)
+
+    def round_cost(self, j: int, survivors) -> int:
+        """Runs of round ``j`` (0-based) for the surviving arms."""
+        prev = self.schedule[j - 1] if j else 0
+        return len(survivors) * (self.schedule[j] - prev)
+
+    def vertex_of_run(self, j: int, survivors) -> np.ndarray:
+        """The target vertex of every run of round ``j``: each surviving arm's new
+        runs in turn, cycling through the arm's vertices from where it stopped."""
+        prev = self.schedule[j - 1] if j else 0
+        k = np.arange(prev, self.schedule[j])
+        return np.concatenate([self.edges[a] + k % (self.edges[a + 1] - self.edges[a]) for a in survivors])
+
+    def arm_counts(self, vertex_alarms, vertex_runs) -> tuple[np.ndarray, np.ndarray]:
+        """Alarms and runs of every arm, from the per-vertex counts."""
+        e = list(self.edges[:-1])
+        return (np.add.reduceat(np.asarray(vertex_alarms, dtype=np.int64), e),
+                np.add.reduceat(np.asarray(vertex_runs, dtype=np.int64), e))
+
+    def bounds(self, vertex_alarms, vertex_runs) -> tuple[np.ndarray, np.ndarray]:
+        """Every arm's interval at :attr:`each` (``[0, 1]`` for an arm without runs)."""
+        a, n = self.arm_counts(vertex_alarms, vertex_runs)
+        lo, hi = clopper_pearson(a, np.maximum(n, 1), self.each)
+        lo, hi = np.atleast_1d(lo).astype(float), np.atleast_1d(hi).astype(float)
+        lo[n == 0], hi[n == 0] = 0.0, 1.0
+        return lo, hi
+
+    def survivors(self, vertex_alarms, vertex_runs, alive) -> list[int]:
+        """The arms of ``alive`` whose upper bound is not below the leader's lower bound."""
+        lo, hi = self.bounds(vertex_alarms, vertex_runs)
+        lead = max(lo[a] for a in alive)
+        return [a for a in alive if hi[a] >= lead]
+
+    def run(self, sample, decided=None, stop=None) -> dict:
+        """Run the rounds.  ``sample(j, vertex_of_run)`` simulates round ``j`` and
+        returns the per-vertex ``(alarms, runs)`` of the detector that steers the
+        elimination, so far (all rounds up to ``j``); ``decided(alarms, runs)``
+        stops after a decided round, ``stop(j, cost)`` before round ``j`` of ``cost``
+        runs (a time budget).
+        Returns ``rounds`` (taken), ``runs``, ``survivors`` (arms) and
+        ``dropped_after`` (per arm: the round after which it was dropped, or ``None``)."""
+        alive = list(range(self.arms))
+        dropped: list[int | None] = [None] * self.arms
+        used = taken = 0
+        for j in range(self.rounds):
+            cost = self.round_cost(j, alive)
+            if j and (used + cost > self.budget or (stop is not None and stop(j, cost))):
+                break
+            alarms, runs = sample(j, self.vertex_of_run(j, alive))
+            used += cost
+            taken = j + 1
+            if decided is not None and decided(alarms, runs):
+                break
+            keep = self.survivors(alarms, runs, alive)
+            for a in alive:
+                if a not in keep:
+                    dropped[a] = j + 1
+            alive = keep
+        return {"rounds": taken, "runs": used, "survivors": alive, "dropped_after": dropped}
+
+    def headline(self, vertex_alarms, vertex_runs, bound: float) -> dict:
+        """The simultaneous interval for the largest arm rate and its verdict against ``bound``:
+        ``max_ci_low = max_a lo_a``, ``max_ci_high = max_a hi_a`` (every arm at its last
+        counts), ``max_rate`` the rate of the leader (the arm with the largest lower
+        bound); ``holds`` when ``max_ci_high <= bound``, ``violated`` when ``max_ci_low > bound``.
+
+        Examples
+        --------
+        >>> e = Elimination.make(2, 4000, 0.99)
+        >>> h = e.headline([10, 90], [1000, 1000], 0.05)
+        >>> h["verdict"].value, h["index"], round(h["max_rate"], 3)
+        ('violated', 1, 0.09)
+        """
+        a, n = self.arm_counts(vertex_alarms, vertex_runs)
+        lo, hi = self.bounds(vertex_alarms, vertex_runs)
+        lead = int(np.argmax(lo))
+        verdict = verdict_of(float(lo.max()), float(hi.max()), bound)
+        j = lead if verdict is Verdict.VIOLATED else int(np.argmax(hi))     # the arm that decides
+        worst = check_rate(int(a[j]), max(int(n[j]), 1), bound, self.each)
+        return {"index": j, "worst": worst, "verdict": verdict, "violated_groups": int(np.sum(lo > bound)),
+                "max_rate": float(a[lead] / max(n[lead], 1)), "max_ci_low": float(lo.max()),
+                "max_ci_high": float(hi.max())}
+
+
+def worst_vertex(c, directions: np.ndarray | None, elimination: Elimination | None, bound: float,
+                 rounds: dict | None = None) -> dict | None:
+    """The verdict on the worst-case targets' false-alarm rate at step K, from the
+    per-vertex counts of the rounds of ``elimination`` (:class:`Elimination`):
+    the headline is a simultaneous interval, at ``elimination.level``, for the
+    largest rate over the arms (groups of neighbouring vertices; single
+    vertices when the budget allows), and the arm reported is the one that
+    decides the verdict (picked by its upper end, or its lower end when violated).
+    ``rounds``: what :meth:`Elimination.run` returned (rounds, survivors)."""
+    if elimination is None or directions is None or c.vertex_runs.size == 0 or c.vertex_runs.sum() == 0:
         return None
     n_v = c.vertex_runs.size
-    n_groups = int(max(1, min(n_v, c.runs // min_runs)))
-    edges = np.linspace(0, n_v, n_groups + 1).astype(int)
-    runs = np.add.reduceat(c.vertex_runs, edges[:-1])
-    alarms = np.add.reduceat(c.vertex_alarms, edges[:-1])
-    g = check_groups(alarms, runs, bound, level)
-    j0, j1 = int(edges[g.index]), int(edges[g.index + 1])
-    mid = (j0 + j1 - 1) // 2
-    w = g.worst
-    return {"vertices_from": j0, "vertices_to": j1 - 1, "direction": [float(v) for v in directions[:, mid]],
+    h = elimination.headline(c.vertex_alarms, c.vertex_runs, bound)
+    j0, j1 = elimination.edges[h["index"]], elimination.edges[h["index"] + 1]
+    w = h["worst"]
+    _, arm_runs = elimination.arm_counts(c.vertex_alarms, c.vertex_runs)
+    survivors = list(range(elimination.arms)) if rounds is None else list(rounds["survivors"])
+    return {"vertices_from": j0, "vertices_to": j1 - 1, "direction": [float(v) for v in directions[:, (j0 + j1 - 1) // 2]],
             "alarms": w.failures, "runs": w.runs, "rate": w.rate, "ci_low": w.ci_low, "ci_high": w.ci_high,
-            "level": w.level, "verdict": g.verdict.value, "violated_groups": g.violated_groups,
-            # in runs of the whole configuration (the group gets its share of them)
-            "runs_to_decide": (math.ceil(w.runs_to_decide * c.runs / w.runs)
-                               if g.verdict is Verdict.INCONCLUSIVE and w.runs_to_decide is not None else None),
-            "groups": g.groups, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v,
-            # the headline: the worst group's rate, with a simultaneous interval for the largest one
-            "max_rate": g.max_rate, "max_ci_low": g.max_ci_low, "max_ci_high": g.max_ci_high,
-            "vertices_per_group": int(math.ceil(n_v / g.groups))}
+            "level": w.level, "verdict": h["verdict"].value, "violated_groups": h["violated_groups"],
+            # about the runs of the whole configuration (the deciding arm among the survivors)
+            "runs_to_decide": (math.ceil(w.runs_to_decide * max(1, len(survivors)))
+                               if h["verdict"] is Verdict.INCONCLUSIVE and w.runs_to_decide is not None else None),
+            "groups": elimination.arms, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v,
+            "max_rate": h["max_rate"], "max_ci_low": h["max_ci_low"], "max_ci_high": h["max_ci_high"],
+            "simultaneous_level": elimination.level,
+            "vertices_per_group": int(math.ceil(n_v / elimination.arms)),
+            "rounds": None if rounds is None else rounds["rounds"], "survivors": survivors,
+            "group_runs": [int(x) for x in arm_runs]}
 
 
 @dataclass(frozen=True)

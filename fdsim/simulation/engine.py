@@ -418,17 +418,21 @@ def _given_initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
 
 
 def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence, n: int,
-                   first_run: int = 0, record: bool = False, isolate: bool = True):
+                   first_run: int = 0, record: bool = False, isolate: bool = True,
+                   vertex_of_run: np.ndarray | None = None):
     """Simulate ``n`` runs with their own random stream and evaluate every detector
     on the same residuals.  Returns a dict name -> :class:`Counts` (and the
     trajectories when ``record``: a dict with the residuals ``r`` (K, n_y, n), the
     per-step ``draws`` (K, p_b + p_g, n) and the initial error ``e0``).  ``isolate`` evaluates the
-    isolation decision at every step after the onset (otherwise at step K only)."""
+    isolation decision at every step after the onset (otherwise at step K only).
+    ``vertex_of_run``: the worst-case target of every run (indexed by run number),
+    instead of cycling through all of them."""
     rng = np.random.Generator(np.random.SFC64(seed))
     K, onset, n_x, n_y = plan.steps, plan.onset, plan.n_x, plan.n_y
     vert = None
     if plan.disturbance == "worst":
-        vert = (first_run + np.arange(n)) % plan.n_vertices
+        vert = ((first_run + np.arange(n)) % plan.n_vertices if vertex_of_run is None
+                else np.asarray(vertex_of_run[first_run:first_run + n], dtype=np.int64))
     trackers = [_Tracker(d, plan, n, vert) for d in detectors]
     # State rows [r; e; 1; xi; z]: one product of [T_r; T_e] with the rows [e; 1; xi; z]
     # gives [r_k; e_{k+1}], (5) and (4), straight into the other buffer.
@@ -614,13 +618,16 @@ def block_seeds(seed, runs: int) -> BlockSeeds:
 
 
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
-        isolate: bool = True, first_run: int = 0, client=None) -> dict[str, Counts]:
+        isolate: bool = True, first_run: int = 0, client=None,
+        vertex_of_run: np.ndarray | None = None) -> dict[str, Counts]:
     """Simulate ``runs`` runs in blocks on ``jobs`` threads (or on the Dask
     ``client``) and evaluate every detector.  The result does not depend on
     ``jobs``, the cluster or the completion order.  ``progress(done_runs)`` is
     called as blocks complete.  ``first_run`` numbers the runs from there on (the
     worst-case targets cycle on from it), so that a later round of a sequential
-    study continues the cycle of the earlier ones."""
+    study continues the cycle of the earlier ones.  ``vertex_of_run`` (``runs``
+    vertex indices) sets the target of every run instead (the rounds of
+    :class:`fdsim.stats.Elimination`)."""
     if runs < 1:
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
@@ -638,7 +645,16 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
         if progress:
             progress(next(iter(totals.values())).runs)
 
-    map_blocks(lambda ss, first, n: simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate),
+    if vertex_of_run is not None and len(vertex_of_run) != runs:
+        raise SimulationError(f"vertex_of_run must give the target of each of the {runs} runs, "
+                              f"got {len(vertex_of_run)}")
+
+    def block(ss, first, n):
+        if vertex_of_run is not None:
+            return simulate_block(plan, detectors, ss, n, first, isolate=isolate, vertex_of_run=vertex_of_run)
+        return simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate)
+
+    map_blocks(block,
                block_seeds(seed, runs), jobs, merge, client=client)
     return totals
 

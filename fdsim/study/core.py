@@ -59,6 +59,7 @@ from fdsim.stats import (  # noqa: F401  (re-exported)
     delay_summary,
     isolation_summary,
     per_step_table,
+    Elimination,
     worst_vertex,
 )
 from fdsim.study.io import write_csv, write_json
@@ -165,8 +166,8 @@ TRANSIENT_NOTE = ("windows of steps after the onset where a fault at >= 1 x its 
                   "alpha (the lower end of a Bonferroni interval over the faulty steps above alpha): the MDF of "
                   "Theorem 5.3 is a steady-state bound, and in the fault's transient the MDF within d steps applies")
 FA_SUMMARY = ("method", "disturbance", "runs", "looks", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
-              "runs_to_decide", "guaranteed", "headline", "vertices_per_group", "groups", "pooled_rate",
-              "pooled_ci_low", "pooled_ci_high", "any_alarm_fraction")
+              "runs_to_decide", "guaranteed", "headline", "vertices_per_group", "groups", "survivors",
+              "pooled_rate", "pooled_ci_low", "pooled_ci_high", "pooled_runs", "any_alarm_fraction")
 DET_SUMMARY = ("method", "disturbance", "kind", "index", "fault", "magnitude", "magnitude_mdf", "magnitude_unit",
                "runs", "looks", "steady_detection_rate", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
                "runs_to_decide", "median_delay", "mean_delay", "never_detected_fraction", "median_isolation_delay")
@@ -182,21 +183,21 @@ def _need(*items) -> int | None:
     return None if not need or any(n is None for n in need) else max(need)
 
 
-def false_alarm_check(c, plan, alpha: float, level: float) -> dict:
-    """The verdict on the steady false-alarm rate of one detector: the pooled
-    interval, and under the adversary the groups of target vertices (the
-    guarantee is for every admissible disturbance), combined by
-    :func:`fdsim.stats.combine`."""
-    pooled = check_rate(int(c.alarms[-1]), c.runs, alpha, level)
-    wv = worst_vertex(c, plan.worst_directions, level, alpha)
+def false_alarm_check(c, plan, alpha: float, level: float, elimination=None, screen=None, rounds=None) -> dict:
+    """The verdict on the steady false-alarm rate of one detector.  Without the
+    adversary: the pooled interval.  Under it (``elimination``, a
+    :class:`fdsim.stats.Elimination`): the simultaneous interval for the largest
+    rate over the target vertices (:func:`fdsim.stats.worst_vertex`; the guarantee
+    is for every admissible disturbance), which alone gives the verdict; the
+    pooled average over the vertices is then that of the screening round
+    (``screen``, where every vertex group has the same runs), reported beside it."""
+    base = c if screen is None else screen
+    pooled = check_rate(int(base.alarms[-1]), base.runs, alpha, level)
+    wv = worst_vertex(c, plan.worst_directions, elimination, alpha, rounds)
     if wv is None:
         return {"pooled": pooled, "worst": None, "verdict": pooled.verdict,
                 "runs_to_decide": pooled.runs_to_decide}
-    wverdict = Verdict(wv["verdict"])
-    verdict = combine(pooled.verdict, wverdict)
-    need = (_need((pooled.verdict, pooled.runs_to_decide), (wverdict, wv["runs_to_decide"]))
-            if verdict is Verdict.INCONCLUSIVE else None)
-    return {"pooled": pooled, "worst": wv, "verdict": verdict, "runs_to_decide": need}
+    return {"pooled": pooled, "worst": wv, "verdict": Verdict(wv["verdict"]), "runs_to_decide": wv["runs_to_decide"]}
 
 
 def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, client=None) -> StudyResult:
@@ -278,43 +279,98 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                                  f"(--estimator is) for a small alpha")
         return counts, j + 1
 
+    def simulate_worst(label, plan, key, decided):
+        """The healthy runs under the adversary, by successive elimination of the target
+        vertices (:class:`fdsim.stats.Elimination`, steered by the guaranteed detector):
+        round ``j`` draws from the configuration's seed extended by ``j``, as the looks do.
+        Returns the counts, those of the screening round, the plan and its outcome."""
+        elim = Elimination.make(plan.n_vertices, looks.totals[-1], opts.level,
+                                first=looks.totals[0] if looks.sequential else None)
+        steer = guaranteed[0] if guaranteed else dets[0].name
+        state = {"counts": None, "screen": None, "t_round": time.perf_counter()}
+
+        def sample(j, vertex_of_run):
+            state["t_round"] = time.perf_counter()
+            n = state["last_n"] = len(vertex_of_run)
+            done = 0 if state["counts"] is None else state["counts"][steer].runs
+            cb = (lambda m, d0=done, t=done + n: progress(label, d0 + m, t)) if progress else None
+            seed = config_seed(opts.seed, *key) + ([j] if j else [])
+            part = run(plan, dets_for(plan.disturbance), n, seed, opts.jobs, cb, True, client=client,
+                       vertex_of_run=vertex_of_run)
+            if state["counts"] is None:
+                state["counts"] = part
+                state["screen"] = {name: _copy_counts(c) for name, c in part.items()}
+            else:
+                for name, c in part.items():
+                    state["counts"][name].add(c)
+            c = state["counts"][steer]
+            return c.vertex_alarms, c.vertex_runs
+
+        def stop(j, cost):
+            if opts.budget is None:
+                return False
+            runs = state["counts"][steer].runs
+            # A run of the next round takes about as long as one of the last round did.
+            per_run = (time.perf_counter() - state["t_round"]) / max(state["last_n"], 1)
+            if time.perf_counter() - t_start + per_run * cost > opts.budget:
+                notes.append(f"{label}: the time budget of {opts.budget:g} s stopped the sampling at {runs} "
+                             f"runs (the stopping point depends on the machine's speed)")
+                return True
+            return False
+
+        out = elim.run(sample, (lambda a, n: decided(state["counts"], elim, state["screen"]))
+                       if looks.sequential else None, stop)
+        return state["counts"], state["screen"], elim, out
+
     for dist in opts.disturbances:
         plan = make(None, dist)
+        adversary = dist == "worst" and plan.n_vertices > 0
 
-        def fa_decided(res, plan=plan):
+        def fa_decided(res, elim=None, screen=None, plan=plan):
             # Under the adversary the guarantee is for every target: sample until each
             # has been used at least once, as well as until the verdicts are decided.
             if guaranteed and plan.n_vertices and np.any(res[guaranteed[0]].vertex_runs == 0):
                 return False
-            return _decided(*(false_alarm_check(res[n], plan, alpha, level)["verdict"] for n in guaranteed))
+            return _decided(*(false_alarm_check(res[n], plan, alpha, level, elim,
+                                                None if screen is None else screen[n])["verdict"]
+                              for n in guaranteed))
 
         def fa_need(res, plan=plan):
             needs = [false_alarm_check(res[n], plan, alpha, level)["runs_to_decide"] for n in guaranteed]
             needs = [x for x in needs if x is not None]
             return max(needs) if needs else None
 
-        res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided, need=fa_need)
+        elim = screen = rounds = None
+        if adversary:
+            res, screen, elim, rounds = simulate_worst(f"healthy/{dist}", plan, ("healthy", dist), fa_decided)
+            taken = rounds["rounds"]
+        else:
+            res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided, need=fa_need)
         for d in dets:
             c = res[d.name]
-            chk = false_alarm_check(c, plan, alpha, level)
+            chk = false_alarm_check(c, plan, alpha, opts.level if adversary else level, elim,
+                                    None if screen is None else screen[d.name], rounds)
             p, wv = chk["pooled"], chk["worst"]
             steps_frames.append(per_step_table(c, level, opts.onset, method=d.name, disturbance=dist,
                                                fault="none", magnitude=0.0, magnitude_mdf=0.0))
-            # Under the adversary the headline is the worst group of target vertices (a
-            # simultaneous interval for the largest group rate), the pooled average beside it.
+            # Under the adversary the headline is the largest rate over the target vertices (a
+            # simultaneous interval from successive elimination), the pooled average beside it.
             head = (p.rate, p.ci_low, p.ci_high) if wv is None else (wv["max_rate"], wv["max_ci_low"],
                                                                     wv["max_ci_high"])
-            fa_rows.append({"method": d.name, "disturbance": dist, "alarms": p.failures, "runs": c.runs,
+            fa_rows.append({"method": d.name, "disturbance": dist, "alarms": int(c.alarms[-1]), "runs": c.runs,
                             "looks": taken, "rate": head[0], "ci_low": head[1], "ci_high": head[2],
-                            "level": p.level, "alpha": alpha, "verdict": chk["verdict"].value,
-                            "runs_to_decide": chk["runs_to_decide"],
+                            "level": p.level if wv is None else wv["simultaneous_level"], "alpha": alpha,
+                            "verdict": chk["verdict"].value, "runs_to_decide": chk["runs_to_decide"],
                             # Only the hybrid method guarantees rate <= alpha (Theorem 5.2); the others
                             # get the same rule, and their verdicts do not enter the exit status.
                             "guaranteed": d.name in guaranteed,
-                            "headline": "pooled" if wv is None else "worst vertex group",
+                            "headline": "pooled" if wv is None else ("worst vertex" if wv["vertices_per_group"] == 1
+                                                                     else "worst vertex group"),
                             "vertices_per_group": None if wv is None else wv["vertices_per_group"],
                             "groups": None if wv is None else wv["groups"],
+                            "survivors": None if wv is None else len(wv["survivors"]),
                             "pooled_rate": p.rate, "pooled_ci_low": p.ci_low, "pooled_ci_high": p.ci_high,
+                            "pooled_runs": p.runs,
                             "any_alarm_fraction": float(c.first_alarm[:-1].sum() / c.runs)})
             conf_rows.append(_confusion_row(d, c, "healthy", dist, 0.0))
             if wv is not None:
@@ -397,6 +453,14 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)
+
+
+def _copy_counts(c):
+    """A copy of one configuration's counts (they are added to in place)."""
+    out = type(c).zeros(c.alarms.size, c.alarms.size - c.first_detection.size + 1, c.final_decision.size,
+                        c.vertex_runs.size)
+    out.add(c)
+    return out
 
 
 def _confusion_row(det, c, truth: str, dist: str, mag: float) -> dict:

@@ -10,9 +10,11 @@ worst vertex sits at alpha by construction) the pooled average is clearly below 
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
 
 import fdsim
+from fdsim.study.core import options_from_scenario, run_study
 
 DRAWS = 1_000_000
 
@@ -35,11 +37,35 @@ def test_the_brute_force_finds_a_worst_vertex_above_the_average(case):
     assert rates.max() > rates.mean() + 0.008           # the vertices differ: pooling hides the worst
 
 
-@pytest.mark.parametrize("estimator, runs", [("mc", 20000), ("is", 20000)])
-def test_the_headline_interval_covers_the_worst_vertex(case, estimator, runs):
+def test_the_headline_interval_covers_the_worst_vertex(case):
+    """Successive elimination (fdsim.stats.Elimination): the simultaneous interval
+    for the largest vertex rate covers the brute-force worst; the pooled average
+    (the screening round's) misses it; the vertices dropped get fewer runs than
+    the survivors; and the numbers do not depend on the number of workers."""
     sc, an, rates = case
-    res = fdsim.validate(sc, runs=runs, seed=3, disturbances=("worst",), methods=("hybrid",), power=False,
-                         confidence_set="calibrated", estimator=estimator, progress=False)
+    worst = rates.max()
+    rows, wvs = [], []
+    for jobs in (1, 2):
+        res = run_study(sc, an, options_from_scenario(sc, runs=40000, seed=3, disturbances=("worst",),
+                                                      methods=("hybrid",), power=False, jobs=jobs))
+        rows.append(res.false_alarm)
+        wvs.append(res.worst_vertices[0])
+    pd.testing.assert_frame_equal(rows[0], rows[1])
+    row, wv = rows[0].iloc[0], wvs[0]
+    assert row["headline"] == "worst vertex" and row["vertices_per_group"] == 1
+    assert row["ci_low"] <= worst <= row["ci_high"], (row["ci_low"], worst, row["ci_high"])
+    # Negative control: the pooled interval (the old headline) misses the worst vertex.
+    assert row["pooled_ci_high"] < worst
+    runs = np.array(wv["group_runs"])
+    alive = np.isin(np.arange(runs.size), wv["survivors"])
+    assert 0 < alive.sum() < runs.size and runs[alive].min() >= runs[~alive].max() > runs[~alive].min()
+    assert set(np.flatnonzero(rates > worst - 0.002)) <= set(wv["survivors"])    # the worst are never dropped
+
+
+def test_the_importance_sampled_headline_covers_the_worst_vertex(case):
+    sc, an, rates = case
+    res = fdsim.validate(sc, runs=20000, seed=3, disturbances=("worst",), methods=("hybrid",), power=False,
+                         confidence_set="calibrated", estimator="is", progress=False)
     row = res.false_alarm.iloc[0]
     worst = rates.max()
     assert row["headline"] == "worst vertex group" and row["vertices_per_group"] == 1

@@ -12,7 +12,7 @@ from fdsim.analysis.core import analyse
 from fdsim.simulation.detectors import SetDetector
 from fdsim.model.scenario import scenario_from_dict
 from fdsim.simulation.engine import Counts, FaultInjection, make_plan, run
-from fdsim.stats import clopper_pearson, worst_vertex
+from fdsim.stats import Elimination, clopper_pearson, worst_vertex
 
 
 def _flat_vehicle(eps: float):
@@ -76,14 +76,16 @@ def _counts_with(vertex_runs, vertex_alarms):
     return c
 
 
-def test_worst_vertex_group_is_bonferroni_adjusted():
+def test_worst_vertex_interval_is_bonferroni_adjusted_over_vertices_and_rounds():
     runs = np.full(10, 1000)
     alarms = np.array([10, 12, 9, 11, 30, 10, 8, 12, 11, 10])
-    wv = worst_vertex(_counts_with(runs, alarms), np.eye(2)[:, [0] * 10], 0.99, 0.05, min_runs=1000)
+    elim = Elimination.make(10, 10_000, 0.99)
+    assert elim.arms == 10 and elim.rounds == 6          # 250, 500, ..., 8000 runs per vertex
+    wv = worst_vertex(_counts_with(runs, alarms), np.eye(2)[:, [0] * 10], elim, 0.05)
     assert wv["groups"] == 10 and wv["vertices_from"] == 4 and wv["rate"] == pytest.approx(0.03)
     plain = clopper_pearson(30, 1000, 0.99)[1]
-    adjusted = clopper_pearson(30, 1000, 1 - 0.01 / 10)[1]
-    assert wv["ci_high"] == pytest.approx(adjusted) and adjusted > plain
-    # Unadjusted the group would hold (upper 0.0475 <= 0.05); adjusted for 10 groups it does not.
+    adjusted = clopper_pearson(30, 1000, 1 - 0.01 / 60)[1]
+    assert wv["ci_high"] == pytest.approx(adjusted) and wv["max_ci_high"] == pytest.approx(adjusted)
+    # Unadjusted the vertex would hold (upper 0.0475 <= 0.05); adjusted for 10 x 6 intervals it does not.
     assert plain < 0.05 < adjusted
-    assert wv["level"] == pytest.approx(1 - 0.01 / 10) and wv["verdict"] == "inconclusive"
+    assert wv["level"] == pytest.approx(1 - 0.01 / 60) and wv["verdict"] == "inconclusive"

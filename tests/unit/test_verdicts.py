@@ -177,33 +177,30 @@ def _healthy_counts(vertex_runs, vertex_alarms):
     return c
 
 
-def test_false_alarm_verdict_needs_the_worst_group_too():
-    """Pooled over all targets the rate holds, but one group of targets is above
-    alpha: the row's verdict is violated, and the group is the one reported."""
+def test_false_alarm_verdict_is_the_worst_vertex_s():
+    """Pooled over all targets the rate holds, but one target is above alpha: the
+    row's verdict is violated, and the vertex is the one reported; the pooled
+    average does not enter the verdict."""
     from types import SimpleNamespace
 
+    from fdsim.stats import Elimination
     from fdsim.study.core import false_alarm_check
 
     plan = SimpleNamespace(worst_directions=np.eye(2)[:, [0] * 10])
+    elim = Elimination.make(10, 10_000, 0.99)
     c = _healthy_counts([1000] * 10, [10] * 9 + [150])
-    chk = false_alarm_check(c, plan, ALPHA, 0.99)
+    chk = false_alarm_check(c, plan, ALPHA, 0.99, elim)
     assert chk["pooled"].verdict is Verdict.HOLDS
     assert chk["worst"]["verdict"] == "violated" and chk["worst"]["vertices_from"] == 9
     assert chk["verdict"] is Verdict.VIOLATED and chk["runs_to_decide"] is None
-    # Pooled inconclusive, one group violated: violated, nothing left to decide.
-    c = _healthy_counts([1000] * 10, [40] * 9 + [120])
-    chk = false_alarm_check(c, plan, ALPHA, 0.99)
-    assert chk["pooled"].verdict is Verdict.INCONCLUSIVE and chk["worst"]["verdict"] == "violated"
-    assert chk["verdict"] is Verdict.VIOLATED and chk["runs_to_decide"] is None
-    # Neither decided: inconclusive, with the runs that would decide both.
-    c = _healthy_counts([1000] * 10, [47] * 10)
-    chk = false_alarm_check(c, plan, ALPHA, 0.99)
-    assert chk["pooled"].verdict is Verdict.INCONCLUSIVE and chk["worst"]["verdict"] == "inconclusive"
-    assert chk["verdict"] is Verdict.INCONCLUSIVE
-    assert chk["runs_to_decide"] == max(chk["pooled"].runs_to_decide, chk["worst"]["runs_to_decide"]) > 10_000
-    # Without the adversary there are no groups: the pooled verdict alone.
+    # Every vertex at 3.7%: pooled (10000 runs) holds, the largest vertex rate is undecided.
+    c = _healthy_counts([1000] * 10, [37] * 10)
+    chk = false_alarm_check(c, plan, ALPHA, 0.99, elim)
+    assert chk["pooled"].verdict is Verdict.HOLDS and chk["worst"]["verdict"] == "inconclusive"
+    assert chk["verdict"] is Verdict.INCONCLUSIVE and chk["runs_to_decide"] > 10_000
+    # Without the adversary there is no elimination: the pooled verdict alone.
     chk = false_alarm_check(c, SimpleNamespace(worst_directions=None), ALPHA, 0.99)
-    assert chk["worst"] is None and chk["verdict"] is Verdict.INCONCLUSIVE
+    assert chk["worst"] is None and chk["verdict"] is Verdict.HOLDS
 
 
 @pytest.mark.slow

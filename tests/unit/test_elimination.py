@@ -1,0 +1,71 @@
+"""Successive elimination of worst-case target vertices (fdsim.stats.Elimination),
+on vertices whose false-alarm rates are known: each round's alarms are drawn as
+binomial counts, so the procedure is checked apart from the simulator."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fdsim.stats import Elimination, check_groups, clopper_pearson
+
+
+def _sampler(rates, rng):
+    """sample(j, vertex_of_run) of Elimination.run with vertex ``v`` alarming at ``rates[v]``."""
+    alarms = np.zeros(len(rates), dtype=np.int64)
+    runs = np.zeros(len(rates), dtype=np.int64)
+
+    def sample(j, vertex_of_run):
+        n = np.bincount(vertex_of_run, minlength=len(rates))
+        runs[:] += n
+        alarms[:] += rng.binomial(n, rates)
+        return alarms, runs
+    return sample, alarms, runs
+
+
+def test_the_schedule_spreads_the_budget_evenly_when_nothing_is_dropped():
+    e = Elimination.make(12, 48_000, 0.99)
+    assert e.schedule[:3] == (1000, 2000, 4000) and e.each == pytest.approx(1 - 0.01 / (12 * e.rounds))
+    assert sum(e.round_cost(j, range(12)) for j in range(3)) == 48_000      # three rounds: budget / arms each
+    v = e.vertex_of_run(1, [0, 5])
+    assert v.size == 2000 and np.array_equal(np.bincount(v, minlength=12)[[0, 5]], [1000, 1000])
+    # More vertices than the budget allows arms for: neighbours share an arm, and the screening reaches all.
+    e = Elimination.make(100, 5000, 0.99)
+    assert e.arms == 5 and np.all(np.bincount(e.vertex_of_run(0, range(5)), minlength=100) > 0)
+
+
+def test_elimination_concentrates_the_runs_and_narrows_the_interval():
+    """One vertex at 5%, eleven at 1%: the eleven are dropped early, the leader gets
+    the runs, and the interval for the largest rate is much narrower than the
+    Bonferroni interval over the vertices with the same runs spread evenly."""
+    rates = np.array([0.05] + [0.01] * 11)
+    e = Elimination.make(12, 48_000, 0.99)
+    sample, alarms, runs = _sampler(rates, np.random.default_rng(7))
+    out = e.run(sample)
+    assert out["survivors"] == [0] and out["rounds"] > 3
+    assert runs[0] > 4 * runs[1:].max()                     # survivors get the runs
+    h = e.headline(alarms, runs, 0.05)
+    assert h["max_ci_low"] <= 0.05 <= h["max_ci_high"]
+    even = np.random.default_rng(7).binomial(np.full(12, out["runs"] // 12), rates)
+    g = check_groups(even, np.full(12, out["runs"] // 12), 0.05, 0.99)
+    assert h["max_ci_high"] - h["max_ci_low"] < 0.75 * (g.max_ci_high - g.max_ci_low), (h, g)
+
+
+@pytest.mark.parametrize("reps, slow", [(200, False), pytest.param(2000, True, marks=pytest.mark.slow)])
+def test_the_interval_for_the_largest_rate_covers_it(reps, slow):
+    """Twenty vertices at the same 5% (the hardest case for a maximum: every
+    vertex can look like the worst): the simultaneous interval covers 5% in at
+    least 99% of seeded repetitions; the negative control, each arm's interval at
+    the plain 99% (no adjustment for the vertices and rounds), misses it far more often."""
+    rates = np.full(20, 0.05)
+    e = Elimination.make(20, 20_000, 0.99)
+    miss = naive_miss = 0
+    for s in range(reps):
+        sample, alarms, runs = _sampler(rates, np.random.default_rng(1000 + s))
+        e.run(sample)
+        h = e.headline(alarms, runs, 0.05)
+        miss += not h["max_ci_low"] <= 0.05 <= h["max_ci_high"]
+        a, n = e.arm_counts(alarms, runs)
+        lo, hi = clopper_pearson(a, n, 0.99)
+        naive_miss += not lo.max() <= 0.05 <= hi.max()
+    assert clopper_pearson(miss, reps, 0.99)[0] <= 0.01 and miss <= 0.01 * reps + 2, miss
+    assert naive_miss > 0.04 * reps, naive_miss
