@@ -163,12 +163,16 @@ def false_alarm_table(study) -> str:
     fa = study.false_alarm
     rows = []
     for _, r in fa.iterrows():
+        worst = r.get("headline", "pooled") != "pooled"
         rows.append({"method": _method_title(r["method"]), "disturbance": r["disturbance"],
                      "rate": num(r["rate"]), "ci": interval(r["ci_low"], r["ci_high"]),
+                     "mean": num(r["pooled_rate"]) + " " + interval(r["pooled_ci_low"], r["pooled_ci_high"])
+                     if worst else "",
                      "any": num(r.get("any_alarm_fraction")), "verdict": _verdict_fa(r)})
     cols = [("method", "method"), ("disturbance", "disturbance"),
-            ("rate", f"false-alarm rate at k = {study.options.steps}"),
-            ("ci", f"{percent(interval_level(study.options))} CI"), ("any", "runs with any alarm over the horizon"),
+            ("rate", f"false-alarm rate at k = {study.options.steps} (`worst`: the worst vertex)"),
+            ("ci", f"{percent(interval_level(study.options))} CI (`worst`: simultaneous)"),
+            ("mean", "`worst`: average over the vertices"), ("any", "runs with any alarm over the horizon"),
             ("verdict", f"rate <= alpha = {study.alpha:g}")]
     return md_table(rows, cols)
 

@@ -227,8 +227,9 @@ def summary_tables(res) -> str:
                                                     "steady_detection_rate", "ci_high", "miss_verdict",
                                                     "median_delay", "median_isolation_delay"])]
     for w in res.worst_vertices:
+        kept = "" if w.get("survivors") is None else f", {len(w['survivors'])} kept by the elimination"
         out.append(f"worst-case targets ({w['method']}): {w['vertices_covered']} of {w['vertices']} vertices of R_z "
-                   f"covered in {w['groups']} groups; deciding group (vertices {w['vertices_from']}-"
+                   f"covered in {w['groups']} groups{kept}; deciding group (vertices {w['vertices_from']}-"
                    f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
                    f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
     c = res.verdict_counts()

@@ -273,10 +273,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             if j == 0 and need is not None and len(totals) > 1:
                 n = need(counts)
                 if n is not None and n > totals[-1]:
-                    notes.append(f"{label}: at the observed rate about {n} runs would decide it, more than the "
-                                 f"cap of {totals[-1]}; raise max_runs (--max-runs) to about {n}, give "
-                                 f"--max-runs auto with a --budget, or use the importance-sampling estimator "
-                                 f"(--estimator is) for a small alpha")
+                    notes.append(_cap_note(label, n, totals[-1]))
         return counts, j + 1
 
     def simulate_worst(label, plan, key, decided):
@@ -320,6 +317,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
 
         out = elim.run(sample, (lambda a, n: decided(state["counts"], elim, state["screen"]))
                        if looks.sequential else None, stop)
+        chk = false_alarm_check(state["counts"][steer], plan, alpha, opts.level, elim, None, out)
+        n = chk["runs_to_decide"]
+        if looks.sequential and n is not None and n > looks.totals[-1]:
+            notes.append(_cap_note(label, n, looks.totals[-1]))
         return state["counts"], state["screen"], elim, out
 
     for dist in opts.disturbances:
@@ -453,6 +454,12 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)
+
+
+def _cap_note(label: str, need: int, cap: int) -> str:
+    return (f"{label}: at the observed rate about {need} runs would decide it, more than the cap of {cap}; "
+            f"raise max_runs (--max-runs) to about {need}, give --max-runs auto with a --budget, or use the "
+            f"importance-sampling estimator (--estimator is) for a small alpha")
 
 
 def _copy_counts(c):

@@ -193,8 +193,11 @@ def test_run_size_errors(tmp_path, capsys, args, message):
 
 def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     """Under the adversary the guarantee is for every vertex of R_z: with 1262
-    target vertices the first round (1000 runs) already holds but leaves
-    vertices untried, so the study takes one more round."""
+    target vertices a plain first round (1000 runs) already holds but leaves
+    vertices untried.  The elimination's screening round reaches every vertex,
+    and its interval for the largest vertex rate (Bonferroni over 40 vertex
+    groups and the rounds) stays undecided until the next round would pass the
+    cap, which the notes say."""
     rng = np.random.default_rng(0)
     text = (EXACT_BOX.replace("E_z = [[1.0], [0.0]]", f"E_z = {rng.standard_normal((2, 30)).round(3).tolist()}")
             .replace("W_z = { radius = 1e-9 }", "W_z = { radius = 0.001 }")
@@ -212,8 +215,12 @@ def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     assert np.any(first.vertex_runs == 0)
     res = run_study(sc, an, opts)
     row = res.false_alarm.iloc[0]
-    assert (int(row["runs"]), int(row["looks"]), row["verdict"]) == (2000, 2, "holds")
-    assert res.worst_vertices[0]["vertices_covered"] == plan.n_vertices
+    wv = res.worst_vertices[0]
+    assert wv["vertices_covered"] == plan.n_vertices and wv["groups"] == 40 and row["looks"] >= 2
+    assert row["verdict"] == "inconclusive" and row["ci_low"] <= 0.05 < row["ci_high"]
+    # It stopped because the next round (as many runs as all before it, nothing dropped) passes the cap.
+    assert len(wv["survivors"]) == 40 and row["runs"] <= 40_000 < 2 * row["runs"]
+    assert row["runs_to_decide"] > 40_000 and any("would decide it" in n for n in res.notes)
 
 
 def test_texts_and_figures_state_the_per_look_level():

@@ -166,11 +166,9 @@ def test_verdict_columns(reproduced):
             pooled = {"ci_low": r["pooled_ci_low"], "ci_high": r["pooled_ci_high"], "alpha": r["alpha"]}
             if r["headline"] == "pooled":
                 assert r["verdict"] == _rule(r) == _rule(pooled) and r["rate"] == r["pooled_rate"]
-            else:   # the worst vertex group (the headline) and the pooled interval together
+            else:   # the worst vertex (the headline) decides; the pooled average is below its upper end
                 assert r["disturbance"] == "worst" and r["ci_high"] >= r["pooled_ci_low"]
-                both = {_rule(r), _rule(pooled)}
-                assert r["verdict"] == ("violated" if "violated" in both else
-                                        "holds" if both == {"holds"} else "inconclusive")
+                assert r["verdict"] == _rule(r)
             assert cells[(r["method"], r["disturbance"])] == _expected_fa(r), (name, r.to_dict())
         det = pd.read_csv(reproduced / name / "detection.csv")
         hyb = det[det["method"] == "hybrid"]
