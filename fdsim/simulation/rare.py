@@ -126,6 +126,15 @@ MIN_ESS = 100
 #: estimate rests on a handful of weighted runs and varies widely between seeds.
 LOW_ESS = 30
 INTERVALS = ("bernstein", "clt")
+#: Cross-entropy step (:func:`adapt_mixture`): share of the old facet probabilities kept.
+ADAPT_KEEP = 0.2
+#: A facet component moves only when at least this many effective pilot event runs carry it.
+ADAPT_MIN_ESS = 0.5
+#: Rounds of the multilevel cross-entropy pilot (:func:`adapt_by_levels`) and its elite share.
+ADAPT_ROUNDS = 5
+ADAPT_ELITE = 0.1
+#: Share of the runs spent on the pilot when the proposal is adapted.
+PILOT_SHARE = 0.25
 #: The events estimated: a false alarm of a healthy run (r_K not in R), a miss of a faulty one (r_K in R).
 EVENTS = ("alarm", "miss")
 #: Runs per group of worst-case target vertices (as in fdsim.stats.worst_vertex).
@@ -280,17 +289,124 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
     else:
         probs[:] = tilted / len(tt)
     # Shifts of every step (closed form: m_k = (t / sigma) G_k^T a) and of z_0; last column untilted.
-    coef = (tt / sg)[None, :] * Nm.T                                  # (n_y, J)
-    step_shift = np.concatenate([np.einsum("kij,ic->kjc", G, coef), np.zeros((G.shape[0], G.shape[2], 1))], axis=2)
-    init_shift = np.concatenate([G0.T @ coef, np.zeros((G0.shape[1], 1))], axis=1)
-    if box is not None:
-        # Beyond box facet i the component aimed at it alone gives w < 1/(pi_0 + pi_i e^{t_i^2/2}).
-        bound = float(np.max(1.0 / (defensive + probs[bx] * np.exp(0.5 * tt[bx] ** 2))))
-        source = "box facets of R_g"
-    else:
-        bound, source = 1.0 / defensive, "defensive component"
+    step_shift, init_shift = _shifts(G, G0, Nm, tt, sg)
+    bound, source = _box_bound(defensive, probs, tt, bx)
     return TiltMixture(Nm, tt, sg, probs, float(defensive), bx, step_shift, init_shift, G, G0, cov,
                        bound, source)
+
+
+def _shifts(G: np.ndarray, G0: np.ndarray, normals: np.ndarray, t: np.ndarray, sigma: np.ndarray):
+    """Step and initial shifts of the components (closed form ``m_k = (t / sigma) G_k^T a``), last column untilted."""
+    coef = (t / sigma)[None, :] * normals.T                          # (n_y, J)
+    step_shift = np.concatenate([np.einsum("kij,ic->kjc", G, coef), np.zeros((G.shape[0], G.shape[2], 1))], axis=2)
+    init_shift = np.concatenate([G0.T @ coef, np.zeros((G0.shape[1], 1))], axis=1)
+    return step_shift, init_shift
+
+
+def _box_bound(defensive: float, probs: np.ndarray, t: np.ndarray, box: np.ndarray) -> tuple[float, str]:
+    """Beyond box facet ``i`` the component aimed at it alone gives ``w < 1/(pi_0 + pi_i e^{t_i^2/2})``."""
+    if box.any():
+        return float(np.max(1.0 / (defensive + probs[box] * np.exp(0.5 * t[box] ** 2)))), "box facets of R_g"
+    return 1.0 / defensive, "defensive component"
+
+
+def adapt_mixture(mix: TiltMixture, g: np.ndarray, y: np.ndarray, keep: float = ADAPT_KEEP) -> TiltMixture:
+    """One cross-entropy step on the mixture from pilot runs: their centred Gaussian
+    parts ``g`` (n_y, n) and ``y = w 1{event}`` (n,).
+
+    The optimal proposal is the law of the noises given the event; the step
+    moves the mixture towards it (Rubinstein and Kroese 2004).  Each run's
+    responsibility ``rho_ij`` for component ``j`` (its share of the mixture
+    density at the run, from ``g`` alone: the density ratio of component ``j``
+    is ``exp((t_j / sigma_j) a_j^T g - t_j^2 / 2)``) weighted by ``y_i`` gives
+
+    * the new probabilities of the facet components of ``R``, ``pi_j ∝ sum_i y_i rho_ij``
+      (``rho`` shared among the facet components only, so that they learn from
+      every run, also those the box components drew)
+      (mixed with the old ones, ``keep``), within their old total share;
+    * their new means, ``c_j = sum_i y_i rho_ij g_i / sum_i y_i rho_ij`` in the
+      space of ``g``, realised by the shortest shift of the noises that gives
+      ``g`` that mean, ``m = G^T Q^{-1} c`` (so ``t_j = |m|``, ``a_j ∝ Q^{-1} c_j``),
+      for a component carried by at least :data:`ADAPT_MIN_ESS` effective runs.
+
+    The defensive and the box components keep their probabilities and their
+    shifts, so the weight bound of the alarm runs (which rests on them alone)
+    stays what it was.  The mixture is fixed before the runs that estimate with
+    it (fresh ones), so the estimate stays unbiased and its interval valid.
+    """
+    y = np.asarray(y, dtype=float)
+    if not 0.0 <= keep <= 1.0:
+        raise SimulationError(f"keep must be in [0, 1], got {keep}")
+    facet = ~mix.box
+    if y.sum() <= 0 or not facet.any():
+        return mix
+    expo = (mix.t / mix.sigma)[:, None] * (mix.normals @ g) - 0.5 * (mix.t ** 2)[:, None]
+    logc = np.where(facet[:, None], np.log(mix.probs)[:, None] + expo, -np.inf)
+    rho = np.exp(logc - logsumexp(logc, axis=0))                     # (J, n): shares among the facet components
+    yr = rho * y[None, :]
+    mass = yr.sum(axis=1)
+    ess = np.divide(mass ** 2, (yr ** 2).sum(axis=1), out=np.zeros_like(mass), where=mass > 0)
+    Q = mix.covariance
+    c_old = (mix.t / mix.sigma)[:, None] * (mix.normals @ Q)          # g-space means, (J, n_y)
+    c = c_old.copy()
+    move = facet & ((ess >= ADAPT_MIN_ESS) & (mass > 0))
+    c[move] = (yr[move] @ g.T) / mass[move, None]
+    Qi_c = np.linalg.solve(Q, c.T).T                                  # Q^{-1} c_j
+    nrm = np.linalg.norm(Qi_c, axis=1)
+    ok = move & (nrm > 0)
+    normals, t, sigma = mix.normals.copy(), mix.t.copy(), mix.sigma.copy()
+    normals[ok] = Qi_c[ok] / nrm[ok, None]
+    t[ok] = np.sqrt(np.einsum("ij,ij->i", c[ok], Qi_c[ok]))
+    sigma[ok] = np.sqrt(np.einsum("ij,jk,ik->i", normals[ok], Q, normals[ok]))
+    probs = mix.probs.copy()
+    share = probs[facet].sum()
+    new = mass[facet] / mass[facet].sum() if mass[facet].sum() > 0 else probs[facet] / share
+    probs[facet] = share * ((1.0 - keep) * new + keep * probs[facet] / share)
+    step_shift, init_shift = _shifts(mix.G_steps, mix.G_init, normals, t, sigma)
+    bound, source = _box_bound(mix.defensive, probs, t, mix.box)
+    return TiltMixture(normals, t, sigma, probs, mix.defensive, mix.box, step_shift, init_shift, mix.G_steps,
+                       mix.G_init, Q, bound, source)
+
+
+def pilot_runs(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed, jobs: int = 2,
+               client=None) -> dict:
+    """The per-run records of ``runs`` pilot runs under ``mix``: ``g`` (n_y, runs),
+    ``r`` (n_y, runs), ``log_weight`` and ``alarm`` (the event), in block order
+    (so the same for any ``jobs``)."""
+    parts = []
+    map_blocks(lambda ss, first, n: (first, simulate_is_block(plan, detector, mix, ss, n, first, record=True)[1]),
+               block_seeds(seed, runs), jobs, parts.append, client=client)
+    parts.sort(key=lambda p: p[0])
+    return {k: np.concatenate([rec[k] for _, rec in parts], axis=-1) for k in ("g", "r", "log_weight", "alarm")}
+
+
+def adapt_by_levels(plan: SimulationPlan, detector, mix: TiltMixture, analysis, runs: int, seed, jobs: int = 2,
+                    client=None, rounds: int = ADAPT_ROUNDS, elite: float = ADAPT_ELITE) -> TiltMixture:
+    """The multilevel cross-entropy method (Rubinstein and Kroese 2004) on ``runs``
+    pilot runs in ``rounds`` rounds (round ``j`` from ``seed`` extended by ``j``):
+    each round scores its runs by how far ``r_K`` lies outside ``R``,
+    ``s = max_i (a_i^T r_K - b_i)`` over the facets of ``R`` (``s > 0``: an alarm),
+    takes the level ``gamma = min(0, the (1 - elite) quantile of s)``, and moves the
+    mixture (:func:`adapt_mixture`) towards the runs beyond it, weighted by their
+    likelihood ratios.  The intermediate levels let a proposal that rarely reaches
+    the alarms learn from the runs that come near them.  Healthy runs (alarms) only;
+    without the facets of ``R`` (too many) the score is the event itself."""
+    try:
+        A, b = analysis.R.halfspaces()
+    except TooManyFacetsError:
+        A = b = None
+    per = max(2, runs // rounds)
+    for j in range(rounds):
+        rec = pilot_runs(plan, detector, mix, per, [*seed, j], jobs, client)
+        w = np.exp(rec["log_weight"])
+        if A is None:
+            y = np.where(rec["alarm"], w, 0.0)
+        else:
+            score = np.max(A @ rec["r"] - b[:, None], axis=0)
+            gamma = min(0.0, float(np.quantile(score, 1.0 - elite)))
+            y = np.where(score >= gamma, w, 0.0)
+        mix = adapt_mixture(mix, rec["g"], y)
+    return mix
 
 
 @dataclass(frozen=True, eq=False)
@@ -468,6 +584,8 @@ class RareEstimate:
     event: str = "alarm"
     fault: str | None = None
     magnitude: float | None = None
+    #: Runs spent adapting the mixture before ``runs`` (:func:`adapt_mixture`); 0 without.
+    pilot_runs: int = 0
 
     def as_dict(self) -> dict:
         """The estimate as a flat dict (verdict as its value, worst group spread over
@@ -586,16 +704,19 @@ def _worst_group(tot, b, level, bound, min_runs):
 
 def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
                          level: float = 0.99, jobs: int = 2, client=None, interval: str = "bernstein",
-                         mixture: TiltMixture | None = None, progress=None) -> RareEstimate:
+                         mixture: TiltMixture | None = None, progress=None, pilot: int = 0) -> RareEstimate:
     """Importance-sampling estimate of ``P(r_K not in R)`` for a healthy plan.
 
     ``detector`` is the hybrid set detector of ``analysis``; ``alpha`` the bound
     of the verdict.  Blocks are those of the plain engine (one SeedSequence
     child each), run on ``jobs`` threads or on the Dask ``client``; the result
-    does not depend on either.
+    does not depend on either.  With ``pilot`` runs (out of ``runs``) the mixture
+    is first adapted to the facets that carry the alarms (:func:`adapt_mixture`,
+    on runs from the seed extended by :data:`PILOT_KEY`), and the estimate uses
+    the other ``runs - pilot`` runs, fresh ones.
     """
     return _estimate(plan, detector, runs, seed, "alarm", analysis=analysis, alpha=alpha, level=level, jobs=jobs,
-                     client=client, interval=interval, mixture=mixture, progress=progress)
+                     client=client, interval=interval, mixture=mixture, progress=progress, pilot=pilot)
 
 
 def estimate_miss(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
@@ -615,11 +736,19 @@ def estimate_miss(plan: SimulationPlan, detector, runs: int, seed, *, analysis, 
 
 
 def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs, client, interval, mixture,
-              progress) -> RareEstimate:
+              progress, pilot: int = 0) -> RareEstimate:
     check_plan(plan, event)
+    if not 0 <= pilot <= runs - 2:
+        raise SimulationError(f"pilot must be between 0 and runs - 2 = {runs - 2}, got {pilot}")
     if runs < 2:
         raise SimulationError(f"runs must be >= 2, got {runs}")
     mix = mixture if mixture is not None else build_mixture(plan, analysis, event=event)
+    t0 = time.perf_counter()
+    if pilot:
+        if event != "alarm":
+            raise SimulationError("the adaptive pilot is for the false-alarm rate (event \"alarm\")")
+        mix = adapt_by_levels(plan, detector, mix, analysis, pilot, pilot_seed(seed), jobs, client)
+        runs -= pilot
     parts: list[ISBlock] = []
 
     def done(blk):
@@ -627,11 +756,19 @@ def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs
         if progress:
             progress(sum(p.runs for p in parts))
 
-    t0 = time.perf_counter()
     map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
                block_seeds(seed, runs), jobs, done, client=client)
     est = summarise(parts, mix, plan, alpha, level, interval)
-    return replace(est, seconds=time.perf_counter() - t0)
+    return replace(est, seconds=time.perf_counter() - t0, pilot_runs=int(pilot))
+
+
+#: Extends the seed of a configuration for its pilot runs.
+PILOT_KEY = 0x70696C74
+
+
+def pilot_seed(seed) -> list[int]:
+    """The seed of the pilot runs: the configuration's seed extended by :data:`PILOT_KEY`."""
+    return [*(seed if isinstance(seed, (list, tuple)) else [seed]), PILOT_KEY]
 
 
 #: Columns of ``false_alarm_is.csv`` (see docs/outputs.md).
