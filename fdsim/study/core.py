@@ -5,8 +5,9 @@ Configurations (each with its own seed derived from the scenario seed and a
 stable key, the same for every detector so that comparisons are paired):
 
 * healthy runs under each bounded-disturbance model: the steady false-alarm
-  rate at the evaluation step ``K`` against ``alpha`` (and, under ``worst``,
-  every group of target vertices at once);
+  rate at the evaluation step ``K`` against ``alpha`` (under ``worst``, the
+  largest rate over the target vertices, by successive elimination:
+  :class:`fdsim.stats.Elimination`);
 * each fault at its magnitude (by default 1 x its MDF) under each model: the
   steady detection rate at ``K``, the miss rate against ``alpha``, the delay and
   isolation-time distributions and the confusion matrix;
@@ -50,6 +51,7 @@ from fdsim.simulation.engine import (  # noqa: F401
 from fdsim.stats import (  # noqa: F401  (re-exported)
     AUTO_FIRST_RUNS,
     AUTO_MAX_RUNS,
+    Elimination,
     Looks,
     Verdict,
     check_rate,
@@ -59,7 +61,6 @@ from fdsim.stats import (  # noqa: F401  (re-exported)
     delay_summary,
     isolation_summary,
     per_step_table,
-    Elimination,
     worst_vertex,
 )
 from fdsim.study.io import write_csv, write_json

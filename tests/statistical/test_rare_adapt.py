@@ -10,7 +10,12 @@ from fdsim.analysis.core import analyse
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import make_plan
-from fdsim.simulation.rare import adapt_by_levels, build_mixture, estimate_false_alarm, pilot_seed
+from fdsim.simulation.rare import (
+    adapt_by_levels,
+    build_mixture,
+    estimate_false_alarm,
+    pilot_seed,
+)
 
 
 def test_the_adapted_estimate_finds_a_known_probability(vehicle, rebuild_model):
