@@ -291,7 +291,8 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             state["t_round"] = time.perf_counter()
             n = state["last_n"] = len(vertex_of_run)
             done = 0 if state["counts"] is None else state["counts"][steer].runs
-            cb = (lambda m, d0=done, t=done + n: progress(label, d0 + m, t)) if progress else None
+            # Progress against the budget of the configuration (the rounds may stop short of it).
+            cb = (lambda m, d0=done: progress(label, d0 + m, elim.budget)) if progress else None
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
             part = run(plan, dets_for(plan.disturbance), n, seed, opts.jobs, cb, True, client=client,
                        vertex_of_run=vertex_of_run)
@@ -318,6 +319,8 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
 
         out = elim.run(sample, (lambda a, n: decided(state["counts"], elim, state["screen"]))
                        if looks.sequential else None, stop)
+        if progress and out["runs"] < elim.budget:
+            progress(label, elim.budget, elim.budget)          # the configuration is done
         chk = false_alarm_check(state["counts"][steer], plan, alpha, opts.level, elim, None, out)
         n = chk["runs_to_decide"]
         if looks.sequential and n is not None and n > looks.totals[-1]:
