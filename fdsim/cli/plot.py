@@ -58,7 +58,7 @@ def cmd_plot(args) -> int:
                              width=args.width)
         fair = read_fair_comparison(sc, out)        # the fair comparison's figures, when its files are there
         if fair is not None:
-            files += draw_fair_figures(sc, an, fair, out / "figures")
+            files += draw_fair_figures(sc, an, fair, out / "figures", width=args.width)
         for f in files:
             print(f"wrote {shown(f.png)} and {f.pdf.name}")
         return 0

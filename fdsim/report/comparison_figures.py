@@ -12,7 +12,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 from matplotlib.ticker import NullFormatter
 
-from fdsim.report.figures import MAX_HEIGHT, METHOD_COLORS, WIDTH, _fault_symbol, dimensionless, plot_zonotope, projector
+from fdsim.report.figures import (MAX_HEIGHT, METHOD_COLORS, _fault_symbol, dimensionless, figure_width, plot_zonotope,
+                                  projector)
 
 _NAMES = {"hybrid": "hybrid", "bounded": "bounded-only", "chi2": r"$\chi^2$"}
 _BASIS_STYLE = {"half_hybrid_mdf": "-", "hybrid_mdf": "--"}
@@ -25,13 +26,14 @@ def _unit(units, j: int) -> str:
     return f" [{u}]" if u else " [output units]"
 
 
-def figure_sets(analysis, bounded, units=None) -> Figure:
+def figure_sets(analysis, bounded, units=None, width: str = "double") -> Figure:
     """Left: ``R = R_z + R_g`` (18a) of the hybrid method over the bounded-only
     ``R_b``, with ``R_z`` (8) dotted.  Right: the difference sets
     ``R + (-R)`` and ``R_b + (-R_b)`` with each fault's boundary points
     ``lambda_i f_i*`` (filled) and ``lambda_i f_i,b*`` (open): the MDF is where the
     fault's shift leaves the difference set (Theorem 5.3).  2-D projections
-    onto (r1, r2) when ``n_y > 2``."""
+    onto (r1, r2) when ``n_y > 2``.  ``single`` width: the panels stacked."""
+    W, stacked = figure_width(width), width == "single"
     n_y = analysis.R.dim
     pair = (0, 1)
     P = projector(n_y, pair)
@@ -39,9 +41,11 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
     # figure as tall as the data's aspect asks (within a text block).
     boxes = [_data_box(P @ bounded.R), _data_box(P @ (bounded.R + (-bounded.R)))]
     aspect = max((hi[1] - lo[1]) / max(hi[0] - lo[0], 1e-300) for lo, hi in boxes)
-    height = min(MAX_HEIGHT - 5.4, max(2.6, 0.5 * WIDTH * 0.8 * aspect)) + 1.3
-    fig = Figure(figsize=(WIDTH, height), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
+    panel = max(2.6, (1.0 if stacked else 0.5) * W * 0.8 * aspect)
+    # stacked: two panels over a one-column key; side by side: one row over a two-column key
+    height = min(MAX_HEIGHT - 2.0, 2 * panel + 0.3) + 2.0 if stacked else min(MAX_HEIGHT - 5.4, panel) + 1.3
+    fig = Figure(figsize=(W, height), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1) if stacked else fig.subplots(1, 2)
     plot_zonotope(P @ bounded.R, ax1, color=METHOD_COLORS["bounded"], alpha=0.25, zorder=1)
     plot_zonotope(P @ analysis.R, ax1, color=METHOD_COLORS["hybrid"], alpha=0.35, zorder=2)
     plot_zonotope(P @ analysis.R_z, ax1, color="#555555", alpha=0.0, zorder=3, linestyle=":")
@@ -83,7 +87,7 @@ def figure_sets(analysis, bounded, units=None) -> Figure:
                       label=r"$\lambda_i f_i^*$ (hybrid MDF)"),
                Line2D([], [], color=METHOD_COLORS["bounded"], marker="o", markerfacecolor="white", linestyle="none",
                       label=r"$\lambda_i f_{i,b}^*$ (bounded-only MDF)")]
-    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=2)
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=1 if stacked else 2)
     return fig
 
 
@@ -119,13 +123,15 @@ def label_angles(points) -> list[float]:
     return out
 
 
-def figure_mdf_delay(fair_table, faults) -> Figure:
+def figure_mdf_delay(fair_table, faults, width: str = "double") -> Figure:
     """Fig. 8 style: each fault's MDF per set-based method (log scale) and the
-    mean detection delay of each method at its own MDF (chi-square at the hybrid MDF)."""
+    mean detection delay of each method at its own MDF (chi-square at the hybrid MDF).
+    ``single`` width: the panels stacked."""
+    W, stacked = figure_width(width), width == "single"
     t = fair_table[fair_table["magnitude_basis"] != "common"]
     labels = [f.label for f in faults]
-    fig = Figure(figsize=(WIDTH, 2.8), layout="constrained")
-    ax1, ax2 = fig.subplots(1, 2)
+    fig = Figure(figsize=(W, 5.0 if stacked else 2.8), layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1) if stacked else fig.subplots(1, 2)
     x = np.arange(len(labels))
     methods = [m for m in ("hybrid", "bounded", "chi2") if m in set(t["method"])]
     w = 0.8 / max(len(methods), 1)
@@ -153,21 +159,23 @@ def figure_mdf_delay(fair_table, faults) -> Figure:
         ax.tick_params(labelsize=7)
         ax.grid(True, axis="y", linewidth=0.4, alpha=0.35)
     handles, names = ax2.get_legend_handles_labels()
-    fig.legend(handles, names, fontsize=7, loc="outside lower center", ncol=len(names))
+    fig.legend(handles, names, fontsize=7, loc="outside lower center", ncol=1 if stacked else len(names))
     return fig
 
 
-def figure_roc(roc, faults, alpha: float) -> Figure:
+def figure_roc(roc, faults, alpha: float, width: str = "double") -> Figure:
     """Detection rate at k = K against the steady false-alarm rate (log axis) of
     every threshold, one curve per method, one panel per fault: solid at 0.5 x
     the hybrid MDF, dashed at 1 x; the nominal threshold of each method marked.
     Points with no false alarm in the healthy runs cannot sit on a log axis and
-    are left out."""
+    are left out.  ``single`` width: at most two panels a row."""
+    W, single = figure_width(width), width == "single"
     labels = [f.label for f in faults if f.label in set(roc["fault"])]
     n = len(labels)
-    ncols = 2 if n in (2, 4) else min(3, n)
+    ncols = min(2 if single else 3, n) if n not in (2, 4) else 2
     nrows = max(1, math.ceil(n / ncols))
-    fig = Figure(figsize=(WIDTH, 2.2 * nrows + 0.5), layout="constrained")
+    fig = Figure(figsize=(W, min(MAX_HEIGHT, (1.9 if single else 2.2) * nrows + (1.3 if single else 0.5))),
+                 layout="constrained")
     axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
     for ax in axes[n:]:
         fig.delaxes(ax)
@@ -189,8 +197,10 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
         ax.set_xlim(lo, 1.0)
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(f"${_fault_symbol(lab)}$", fontsize=FONT)
-        ax.set_xlabel("false-alarm rate at $k = K$ [per step]", fontsize=FONT)
-        ax.set_ylabel("detection rate at $k = K$", fontsize=FONT)
+        # one column: the panels are half as wide, the labels on two lines
+        ax.set_xlabel(("false-alarm rate\nat $k = K$ [per step]" if single else
+                       "false-alarm rate at $k = K$ [per step]"), fontsize=FONT)
+        ax.set_ylabel("detection rate\nat $k = K$" if single else "detection rate at $k = K$", fontsize=FONT)
         dimensionless(ax.yaxis.label)
         ax.tick_params(labelsize=7)
         ax.grid(True, linewidth=0.4, alpha=0.35)
@@ -200,33 +210,33 @@ def figure_roc(roc, faults, alpha: float) -> Figure:
     handles += [Line2D([], [], color="black", marker="o", markerfacecolor="white", linestyle="none",
                        label="nominal threshold"),
                 Line2D([], [], color="#555555", linestyle=":", label=rf"$\alpha$ = {alpha:g}")]
-    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=4)
+    fig.legend(handles=handles, fontsize=7, loc="outside lower center", ncol=2 if single else 4)
     return fig
 
 
-def draw_comparison_figures(sc, analysis, comparison, fig_dir, save) -> list:
-    """Draw the three figures of the fair comparison; ``save(fig, name, caption)``
-    writes one (the callback of :func:`fdsim.report.pipeline.draw_figures`'s
-    kind).  Returns the names drawn."""
+def draw_comparison_figures(sc, analysis, comparison, fig_dir, save, width: str = "double") -> list:
+    """Draw the three figures of the fair comparison, ``width`` wide (``single`` or
+    ``double``); ``save(fig, name, caption)`` writes one (the callback of
+    :func:`fdsim.report.pipeline.draw_figures`'s kind).  Returns the names drawn."""
     fair = getattr(comparison, "fair", None)
     if comparison is None or fair is None:
         return []
     units = getattr(sc, "output_units", None)
     proj = " (2-D projections)" if analysis.R.dim > 2 else ""
     done = []
-    save(figure_sets(analysis, comparison.bounded, units), "sets_hybrid_bounded",
+    save(figure_sets(analysis, comparison.bounded, units, width), "sets_hybrid_bounded",
          f"Left: the hybrid healthy set R = R_z + R_g over the bounded-only R_b (kappa = "
          f"{comparison.bounded.kappa:g}), R_z dotted; right: R + (-R) over R_b + (-R_b) with each fault's "
          f"boundary point at the hybrid (filled) and the bounded-only (open) MDF{proj}. R_b encloses every "
          f"Gaussian input in its +-kappa sigma box, so its difference set, and each MDF, is larger.")
     done.append("sets_hybrid_bounded")
     if len(fair.table):
-        save(figure_mdf_delay(fair.table, analysis.faults), "mdf_delay_by_method",
+        save(figure_mdf_delay(fair.table, analysis.faults, width), "mdf_delay_by_method",
              "Fig. 8 style: each fault's MDF per set-based method (log scale), and the mean detection delay of "
              "each method with the fault at its own MDF (the chi-square test, which has no MDF, at the hybrid MDF).")
         done.append("mdf_delay_by_method")
     if len(fair.roc):
-        save(figure_roc(fair.roc, analysis.faults, fair.alpha), "roc",
+        save(figure_roc(fair.roc, analysis.faults, fair.alpha, width), "roc",
              f"Detection rate against false-alarm rate at k = K as each threshold is swept (hybrid alpha, "
              f"bounded-only kappa, chi-square alpha; common random numbers, `{fair.disturbance}` disturbances), "
              f"with each fault at 0.5 x (solid) and 1 x (dashed) its hybrid MDF; open circles: nominal thresholds; "

@@ -224,9 +224,9 @@ def _transient_note(sc) -> str:
             + (f" and settles within about {settle} steps (5 %)." if settle else "."))
 
 
-def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None) -> list[FigureFile]:
+def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None, width: str = "double") -> list[FigureFile]:
     """The figures of the fair comparison (:mod:`fdsim.report.comparison_figures`)
-    of one scenario, written as :func:`draw_figures` writes its own."""
+    of one scenario, ``width`` wide, written as :func:`draw_figures` writes its own."""
     from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
     from fdsim.report.comparison_figures import draw_comparison_figures  # deferred: matplotlib, as above
 
@@ -236,7 +236,7 @@ def draw_fair_figures(sc, analysis, comparison, fig_dir: Path, *, writer=None) -
         png, pdf = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name, caption=caption)[:2]
         written.append(FigureFile(name, caption, png, pdf))
 
-    draw_comparison_figures(sc, analysis, comparison, fig_dir, save)
+    draw_comparison_figures(sc, analysis, comparison, fig_dir, save, width)
     return written
 
 

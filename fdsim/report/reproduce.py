@@ -138,7 +138,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     log(f"{sc.name}: figures", t0)
     figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer, width=width)
     if res.comparison is not None:
-        figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer)
+        figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer, width=width)
     mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer, width=width)
     options = confidence_options(sc, an)
     log(f"{sc.name}: confidence sets {', '.join(o.name for o in options)} analysed for the conservatism section", t0)

@@ -39,7 +39,8 @@ class Capture:
         return [out_dir / f"{name}.{f}" for f in formats] + [out_dir / f"{name}.txt"]
 
 
-def test_plot_draws_the_fair_figures_from_the_files(run_dir, capsys, monkeypatch):
+@pytest.mark.parametrize("width", ["double", "single"])
+def test_plot_draws_the_fair_figures_from_the_files(run_dir, capsys, monkeypatch, width):
     import fdsim.report.figures as pl
     import fdsim.report.pipeline as pipeline
     from test_figure_properties import problems
@@ -49,11 +50,12 @@ def test_plot_draws_the_fair_figures_from_the_files(run_dir, capsys, monkeypatch
     cap = Capture()
     monkeypatch.setattr(pl, "save_figure", cap)
     monkeypatch.setattr(pipeline, "draw_figures", lambda *a, **k: [])       # the study's figures: tested elsewhere
-    assert cli.main(["plot", VEH, "--out", str(run_dir)]) == 0
+    assert cli.main(["plot", VEH, "--out", str(run_dir), "--width", width]) == 0
     printed = capsys.readouterr().out
     assert set(cap.figures) == set(FAIR_FIGURES)
     for name in FAIR_FIGURES:
         assert f"{name}.png" in printed and cap.captions[name].strip().endswith("."), name
+        assert cap.figures[name].get_size_inches()[0] == pytest.approx(pl.WIDTHS[width]), name   # --width is kept
         assert problems(cap.figures[name]) == [], (name, problems(cap.figures[name]))
     # The ROC figure is drawn from the numbers of roc.csv: each nominal point is the file's.
     roc = pd.read_csv(d / "roc.csv")
