@@ -50,7 +50,8 @@ from scipy.special import logsumexp
 from fdsim.errors import SimulationError
 from fdsim.model.persistence import Persistence
 from fdsim.simulation.engine import SimulationPlan, _draw_bounded, block_seeds, map_blocks
-from fdsim.simulation.rare import DEFENSIVE, ISBlock, RareEstimate, _box_facets, check_plan, summarise
+from fdsim.simulation.rare import (DEFENSIVE, ISBlock, RareEstimate, _box_facets, bounded_start, check_plan,
+                                  summarise)
 
 __all__ = ["WindowTilt", "build_window_tilt", "simulate_window_is_block", "estimate_window_alarm"]
 
@@ -138,14 +139,7 @@ def simulate_window_is_block(plan: SimulationPlan, detector, tilt: WindowTilt, s
                                        T * J - 1), -1)
     kstar, jj = comp // J, comp % J
     vert = (first_run + np.arange(n)) % plan.n_vertices if plan.disturbance == "worst" else None
-    e = np.zeros((n_x, n))
-    if plan.disturbance == "worst":
-        e += plan.worst_init[:, vert]
-    else:
-        xi = np.empty((plan.p_b, n))
-        for _ in range(plan.burn_in):
-            _draw_bounded(plan, rng, xi, 0, None)
-            e = plan.model.A_cl @ e + plan.H_W @ (2.0 * xi - 1.0) + plan.c_W[:, None]
+    e = bounded_start(plan, rng, n, vert)
     z0 = rng.standard_normal((plan.e_g_factor.shape[1], n))
     on = np.flatnonzero(tilted)
     z0[:, on] += tilt.init[kstar[on], :, jj[on]].T

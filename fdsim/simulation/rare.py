@@ -442,6 +442,20 @@ def check_plan(plan: SimulationPlan, event: str = "alarm") -> None:
         raise SimulationError(f"importance sampling needs init = \"stationary\", got {plan.init!r}")
 
 
+def bounded_start(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
+    """The bounded part of a stationary initial error, ``(n_x, n)``: the adversary's
+    start under ``worst`` (``vert``: each run's target), else the bounded burn-in of
+    (4) from zero, as the engine's stationary start draws it."""
+    e = np.zeros((plan.n_x, n))
+    if plan.disturbance == "worst":
+        return e + plan.worst_init[:, vert]
+    xi = np.empty((plan.p_b, n))
+    for _ in range(plan.burn_in):
+        _draw_bounded(plan, rng, xi, 0, None)
+        e = plan.model.A_cl @ e + plan.H_W @ (2.0 * xi - 1.0) + plan.c_W[:, None]
+    return e
+
+
 def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np.random.SeedSequence, n: int,
                       first_run: int = 0, record: bool = False):
     """``n`` runs under the tilted law; the event at step ``K`` (an alarm of a
@@ -457,14 +471,7 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
     if plan.disturbance == "worst":
         vert = (first_run + np.arange(n)) % plan.n_vertices
     # Stationary initial error: e_z by the bounded burn-in (or the adversary's start), e_g tilted.
-    e = np.zeros((n_x, n))
-    if plan.disturbance == "worst":
-        e += plan.worst_init[:, vert]
-    else:
-        xi = np.empty((plan.p_b, n))
-        for _ in range(plan.burn_in):
-            _draw_bounded(plan, rng, xi, 0, None)
-            e = plan.model.A_cl @ e + plan.H_W @ (2.0 * xi - 1.0) + plan.c_W[:, None]
+    e = bounded_start(plan, rng, n, vert)
     z0 = rng.standard_normal((plan.e_g_factor.shape[1], n))
     z0 += mix.init_shift[:, comp]
     e += plan.e_g_mean[:, None] + plan.e_g_factor @ z0
