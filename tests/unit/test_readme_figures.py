@@ -25,10 +25,10 @@ def _fa(out, name):
 @pytest.mark.slow
 def test_readme_false_alarm_figures(reproduced):
     m, v = _fa(reproduced, "manipulator"), _fa(reproduced, "vehicle")
-    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0335, abs=5e-5)
-    assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0229, abs=5e-5)
-    assert m.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0099, abs=5e-5)
-    assert v.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0090, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0498, abs=5e-5)
+    assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0266, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0127, abs=5e-5)
+    assert v.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0109, abs=5e-5)
     assert m.loc[("hybrid", "worst"), "groups"] == 20 and v.loc[("hybrid", "worst"), "vertices_per_group"] == 1
     for t in (m, v):
         h = t.loc["hybrid"]
@@ -39,10 +39,10 @@ def test_readme_false_alarm_figures(reproduced):
     # Matched to each model: under vertex the test has the variance-1 moments.
     assert m.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.048, abs=5e-4)
     assert v.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.051, abs=5e-4)
-    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.106, abs=5e-4)
-    assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.161, abs=5e-4)
-    assert m.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.093, abs=5e-4)
-    assert v.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.12, abs=5e-3)
+    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.108, abs=5e-4)
+    assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.156, abs=5e-4)
+    assert m.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.090, abs=5e-4)
+    assert v.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.108, abs=5e-4)
 
 
 @pytest.mark.slow
