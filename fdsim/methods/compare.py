@@ -75,8 +75,7 @@ import weakref
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
-from scipy import linalg
-from scipy import stats as _st
+from scipy import linalg, special
 
 from fdsim.analysis.core import Analysis, analyse
 from fdsim.errors import SimulationError
@@ -374,7 +373,7 @@ class Chi2Detector:
         mean = np.asarray(mean, dtype=float)
         S = np.asarray(S, dtype=float)
         W = _whitening(S, f"chi-square test {name!r}")
-        thr = float(_st.chi2.ppf(1.0 - alpha, S.shape[0]))
+        thr = float(2.0 * special.gammaincinv(S.shape[0] / 2.0, 1.0 - alpha))   # chi2.ppf(1 - alpha, n_y)
         return cls(name, mean, S, W, thr, float(alpha), moments, description)
 
     @property

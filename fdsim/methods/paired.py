@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
-from scipy import stats as _st
+from scipy.special import ndtri
 
 from fdsim._format import format_table, json_value
 from fdsim.analysis.core import Analysis
@@ -163,7 +163,7 @@ def _paired_columns(pr: PairedRuns, name: str, ref: str | None, level: float) ->
     if np.count_nonzero(both) >= 2:
         d = b[both] - a[both]
         m, se = float(d.mean()), float(d.std(ddof=1) / math.sqrt(d.size))
-        z = float(_st.norm.ppf(0.5 + level / 2))
+        z = float(ndtri(0.5 + level / 2))
         out |= {"paired_delay_diff_mean": m, "paired_delay_diff_ci_low": m - z * se,
                 "paired_delay_diff_ci_high": m + z * se}
     ia, ib = pr.isolation_delay[ref], pr.isolation_delay[name]

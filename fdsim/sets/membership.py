@@ -86,7 +86,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.special import ndtri
-from scipy.stats import qmc
 
 from fdsim import _jit, tolerances
 from fdsim.errors import ScenarioError, ShapeError, TooManyFacetsError
@@ -231,6 +230,8 @@ def _sobol_directions(n: int, count: int) -> np.ndarray:
     Sobol' points mapped through the normal quantile function)."""
     if count <= 0:
         return np.zeros((0, n))
+    from scipy.stats import qmc  # deferred: scipy.stats is slow to import and heavy; only Sobol' directions need it
+
     pts = qmc.Sobol(d=n, scramble=False).random_base2(max(1, math.ceil(math.log2(count + 1))))
     D = ndtri(pts[1:count + 1])          # the first Sobol' point is the origin
     nrm = np.linalg.norm(D, axis=1)
@@ -555,6 +556,7 @@ class MembershipOracle:
             raise _Declined("membership method 'lookup' needs the inner hull of the support points")
         U, sv, _ = np.linalg.svd(self._G, full_matrices=False)
         self._whiten = np.ascontiguousarray((U / sv).T)          # W: R - c becomes round
+        self._whiten_c = self._whiten @ self._c                  # W c, the shift of contains() (one sample at a time too)
         back = U * sv                                            # rows H act on W p as H @ back
         k = _LOOKUP_CELLS[n]
         lower = _gauge_bound_table(fine.outer.H @ back, n, k, upper=False)
@@ -714,6 +716,8 @@ class MembershipOracle:
         if N and self._method == "angular" and _jit.ENABLED:
             _jit.angular_contains(P[0], P[1], float(centre[0]), float(centre[1]), self._keys, self._tx,
                                   self._ty, self._bucket, self._n_buckets, out)
+        elif N and self._method == "lookup" and _jit.ENABLED:     # no floating-point state to set: compiled
+            exact = self._kernel_lookup(P, centre, out)
         elif N:
             with np.errstate(invalid="ignore", over="ignore"):
                 exact = _KERNELS[self._method](self, P, centre, out)
@@ -795,13 +799,15 @@ class MembershipOracle:
             undecided = self._local.lookup_undecided = np.empty(N, dtype=bool)
         undecided = undecided[:N]
         if _jit.ENABLED:                         # the same operations, compiled (fdsim._jit)
-            n_undecided = _jit.lookup_classify(P, self._whiten, self._whiten @ centre, self._cells,
+            shift = self._whiten_c if centre is self._c else self._whiten @ centre
+            n_undecided = _jit.lookup_classify(P, self._whiten, shift, self._cells,
                                                self._pass_s, self._fail_s, out, undecided)
         else:
             n_undecided = self._lookup_classify(P, centre, out, undecided)
         if n_undecided == 0:
             return 0
-        return self._undecided(P, centre, out, np.flatnonzero(undecided))
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self._undecided(P, centre, out, np.flatnonzero(undecided))
 
     def _lookup_classify(self, P, centre, out, undecided) -> int:
         """The direction lookup: ``out`` the points it finds inside, ``undecided``

@@ -59,7 +59,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
 
 from fdsim.analysis.core import analyse, with_radius
 from fdsim.analysis.gaussian import confidence_radius
@@ -69,6 +68,7 @@ from fdsim.model.config import check_beta, check_horizon, check_persistence
 from fdsim.model.persistence import Persistence
 from fdsim.simulation.engine import _sqrt_factor, _worst_case_tables, block_seeds, config_seed, map_blocks
 from fdsim.simulation.engine import worst_case_directions
+from fdsim.stats import clopper_pearson
 
 #: Gaussian paths of the quantile estimate (at least, and per unit of 1 / beta), and the
 #: confidence of its upper bound.
@@ -140,6 +140,8 @@ def order_statistic_bound(x: np.ndarray, p: float, confidence: float) -> tuple[f
     ``X_(ceil(n p))`` and the order statistic ``X_(j)``, ``j - 1`` the ``confidence``
     quantile of ``Bin(n, p)``, so that ``P(X_(j) >= q_p) >= confidence``."""
     n = x.size
+    from scipy import stats  # deferred: scipy.stats is slow to import and heavy; only this quantile needs it
+
     j = int(stats.binom.ppf(confidence, n, p)) + 1
     if j > n:
         raise SimulationError(f"{n} Gaussian samples cannot bound the {p:g} quantile at confidence "
@@ -374,8 +376,7 @@ def mission(system, T: int = 100, beta: float = 0.05, persistence=None, *, seed:
         # sampled bound can exceed Bonferroni's by its sampling margin.
         sets[name] = with_radius(an, min(h.radius_ci_high, c_bonf), name)
     k = int(np.count_nonzero(sample[Persistence()] > an.confidence.radius))
-    lo, hi = (stats.beta.ppf((1 - level) / 2, k, samples - k + 1) if k > 0 else 0.0,
-              stats.beta.ppf(1 - (1 - level) / 2, k + 1, samples - k) if k < samples else 1.0)
+    lo, hi = clopper_pearson(k, samples, level)
     return Mission(T, beta, ms, sets, radii, c_bonf, k / samples, (float(lo), float(hi)), level, samples)
 
 

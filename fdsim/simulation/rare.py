@@ -90,8 +90,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
-from scipy import stats as _st
-from scipy.special import logsumexp
+from scipy.special import logsumexp, ndtri
 
 from fdsim._format import json_value
 from fdsim.errors import SimulationError, TooManyFacetsError
@@ -526,7 +525,7 @@ def bernstein_interval(mean: float, var: float, n: int, b: float, level: float) 
 
 def clt_interval(mean: float, var: float, n: int, level: float) -> tuple[float, float]:
     """Normal-approximation interval ``mean +- z sqrt(var / n)`` at ``level``, clipped at 0."""
-    z = float(_st.norm.ppf(0.5 + level / 2.0))
+    z = float(ndtri(0.5 + level / 2.0))
     half = z * math.sqrt(max(var, 0.0) / max(n, 1))
     return max(0.0, mean - half), mean + half
 
