@@ -64,6 +64,17 @@ def test_mdf_loads_neither_pandas_nor_the_plotting_stack(tmp_path):
     assert (tmp_path / "out" / "vehicle" / "mdf.csv").is_file()
 
 
+def test_detect_on_a_log_loads_no_scipy_stats(tmp_path):
+    # The detector on recorded data needs pandas, numba and (for the figure)
+    # matplotlib; scipy.stats would add about 20 MB to its peak memory.
+    code = ("import fdsim\nsc = fdsim.load_scenario('vehicle')\n"
+            "fdsim.simulate_log(sc, steps=300, seed=1).to_csv('log.csv', index=False)\n") + \
+        cli("detect", "vehicle", "log.csv", "--out", "out")
+    got = loaded(code, tmp_path)
+    assert "scipy.stats" not in got and "pandas" in got
+    assert (tmp_path / "out" / "vehicle" / "detect" / "detections.csv").is_file()
+
+
 def test_the_probe_sees_a_heavy_import(tmp_path):
     # Negative control: the probe reports what was loaded.
     assert "pandas" in loaded("import pandas", tmp_path)
