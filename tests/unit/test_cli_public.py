@@ -117,13 +117,8 @@ def test_plot_never_replaces_a_study(capsys, tmp_path):
     rc, _, err = _run(capsys, "plot", "vehicle", "--out", str(tmp_path))
     assert rc == 2 and "incomplete study" in err and "summary.json" in err
     assert _files(out) == before
-
-
-def test_plot_computes_a_missing_study(capsys, tmp_path):
-    # Negative control of the refusal: with nothing there, plot computes and writes the study.
-    rc, _, _ = _run(capsys, "plot", "vehicle", "--runs", "40", "--jobs", "1", "--out", str(tmp_path))
-    assert rc == 0
-    assert json.loads((tmp_path / "vehicle" / "summary.json").read_text())["runs"] == 40
+    # Its negative control (with nothing there, plot computes and writes the study) is
+    # test_reproduce.py::test_plot_computes_what_is_missing_then_reads_it.
 
 
 def test_bounded_power_is_on_its_own_mdf_scale():

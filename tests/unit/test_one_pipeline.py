@@ -11,18 +11,21 @@ import pytest
 
 import fdsim
 from fdsim import cli
+from fdsim.report.reproduce import reproduce_config
 from fdsim.study.result import RUN_FILES
 
 VEHICLE = Path("scenarios/vehicle.toml").read_text(encoding="utf-8")
 
 #: setting -> (changes to the vehicle file, what reproduce does with it: "same" files,
-#: "refused", or None: not run, because another setting covers its path (a hybrid-only
-#: reproduction is that of "truth" and "runs-auto"; each reproduction renders every figure).
+#: "config": the same study configuration as ``fdsim run`` (reproduce then runs that
+#: configuration through the same ``run`` and ``write_into``, which "three-methods" shows
+#: byte for byte; each reproduction renders every figure, so one is enough), "refused",
+#: or None: not run.
 SETTINGS = {
-    "hybrid": ({"methods": '["hybrid"]'}, None),
+    "hybrid": ({"methods": '["hybrid"]'}, "config"),
     "three-methods": ({}, "same"),
-    "truth": ({"methods": '["hybrid"]', "truth": "Q_v_scale = 4"}, "same"),
-    "runs-auto": ({"methods": '["hybrid"]', "runs": '"auto"\nmax_runs = 2000'}, "same"),
+    "truth": ({"methods": '["hybrid"]', "truth": "Q_v_scale = 4"}, "config"),
+    "runs-auto": ({"methods": '["hybrid"]', "runs": '"auto"\nmax_runs = 2000'}, "config"),
     "estimator-is": ({"methods": '["hybrid"]', "estimator": True, "disturbance": '["uniform"]', "runs": "3000"},
                      "refused"),
 }
@@ -86,12 +89,27 @@ def test_validate_run_and_reproduce_write_the_same_files(tmp_path, capsys, setti
         rep = run_set(tmp_path / "rep" / name)
         rep.pop("power_own_mdf.csv", None)           # the report's addition to the run set
         assert set(rep) == set(api) and rep == api
+    elif with_reproduce == "config":
+        sc = fdsim.load_scenario(path)
+        cfg, notes = reproduce_config(sc)
+        assert cfg.check() == sc.config.check() and notes == []
     elif with_reproduce == "refused":
         capsys.readouterr()
         assert cli.main(["reproduce", "--scenarios", str(path), "--out", str(tmp_path / "rep")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "simulation.estimator = 'is'" in err[0]
         assert not (tmp_path / "rep").exists() or not any((tmp_path / "rep").iterdir())
+
+
+def test_reproduce_config_tells_a_different_study_apart(tmp_path):
+    # Negative control of the "config" check: a scenario larger than reproduce's default size,
+    # or one without every disturbance model, gets another configuration (and a note for the first).
+    big = fdsim.load_scenario(scenario_file(tmp_path, "veh-big", {"methods": '["hybrid"]', "runs": "30000"}))
+    cfg, notes = reproduce_config(big)
+    assert cfg.check() != big.config.check() and cfg.runs < 30000 and len(notes) == 1
+    one = fdsim.load_scenario(scenario_file(tmp_path, "veh-one", {"methods": '["hybrid"]',
+                                                                  "disturbance": '["uniform"]'}))
+    assert reproduce_config(one)[0].check() != one.config.check()
 
 
 def test_a_changed_setting_changes_the_files(tmp_path):
