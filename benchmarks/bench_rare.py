@@ -53,7 +53,7 @@ def small_alpha(name, alpha, runs, scale=1.0, steps=None, jobs=2):
                      "rate": e.rate, "ci_low": e.ci_low, "ci_high": e.ci_high, "verdict": e.verdict.value,
                      "alarm_runs": e.alarm_runs, "ess_alarm": round(e.ess_alarm, 1), "components": e.components,
                      "weight_bound_over_alpha": e.weight_bound / alpha,
-                     "worst_group_ci_high": (e.worst_group or {}).get("ci_high"), "seconds": round(e.seconds, 2)})
+                     "worst_vertex_ci_high": (e.worst_vertex or {}).get("max_ci_high"), "seconds": round(e.seconds, 2)})
     return rows, time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -125,7 +125,7 @@ def main(argv=None):
         print(json.dumps({"rows": out, "per_scenario": totals}, indent=2))
     else:
         _print(out, ["scenario", "scale", "disturbance", "steps", "runs", "rate", "ci_low", "ci_high", "verdict",
-                     "alarm_runs", "ess_alarm", "worst_group_ci_high", "seconds"])
+                     "alarm_runs", "ess_alarm", "worst_vertex_ci_high", "seconds"])
         print()
         for t in totals:
             print(f"{t['scenario']} (R_g x {t['scale']:g}): {t['runs']} runs, {t['trajectory_steps']:.3g} "

@@ -467,27 +467,48 @@ class Elimination:
     schedule: tuple[int, ...]
     budget: int
     level: float
+    #: Whether the average over the arms is bounded too, in every round, as one more arm:
+    #: a lower bound for the largest rate (:meth:`decide`'s ``floor``).
+    pooled: bool = False
 
-    @classmethod
-    def make(cls, n_vertices: int, budget: int, level: float, first: int | None = None,
-             min_runs: int = 1000) -> "Elimination":
-        """The plan for ``n_vertices`` targets and a ``budget`` of runs: ``min(n_vertices,
-        budget // min_runs)`` arms (at least one), a screening round of ``first`` runs
-        (default a quarter of the budget: with no vertex dropped, three rounds
-        give every arm ``budget / arms`` runs, as spreading the runs evenly would;
-        at least one run per vertex when the budget allows)."""
+    @staticmethod
+    def _edges(n_vertices: int, budget: int, min_runs: int) -> tuple[int, ...]:
+        """Arm edges: ``min(n_vertices, budget // min_runs)`` arms (at least one) of neighbouring vertices."""
         n_vertices, budget = int(n_vertices), int(budget)
         if n_vertices < 1 or budget < 1:
             raise ValueError(f"elimination needs vertices and runs, got {n_vertices} vertices, {budget} runs")
         arms = int(max(1, min(n_vertices, budget // min_runs)))
-        edges = tuple(int(e) for e in np.linspace(0, n_vertices, arms + 1).astype(int))
+        return tuple(int(e) for e in np.linspace(0, n_vertices, arms + 1).astype(int))
+
+    @classmethod
+    def make(cls, n_vertices: int, budget: int, level: float, first: int | None = None,
+             min_runs: int = 1000, pooled: bool = False) -> "Elimination":
+        """The plan for ``n_vertices`` targets and a ``budget`` of runs: ``min(n_vertices,
+        budget // min_runs)`` arms (at least one), a screening round of ``first`` runs
+        (default a quarter of the budget: with no vertex dropped, three rounds
+        give every arm ``budget / arms`` runs, as spreading the runs evenly would;
+        at least one run per vertex when the budget allows).  A single arm, with no
+        ``first``, gets one round of the whole budget (there is nothing to drop)."""
+        edges = cls._edges(n_vertices, budget, min_runs)
+        n_vertices, budget = int(n_vertices), int(budget)
+        arms = len(edges) - 1
+        if arms == 1 and first is None:
+            return cls(edges, (budget,), budget, float(level), pooled)   # nothing to drop: one look at every run
         first = budget // 4 if first is None else min(int(first), budget)
         size = -(-n_vertices // arms)           # the screening round reaches every vertex when it can
         m = max(1, first // arms, size if arms * size <= budget else 1)
         schedule = [m]
         while 2 * schedule[-1] <= budget:
             schedule.append(2 * schedule[-1])
-        return cls(edges, tuple(schedule), budget, float(level))
+        return cls(edges, tuple(schedule), budget, float(level), pooled)
+
+    @classmethod
+    def single(cls, n_vertices: int, runs: int, level: float, min_runs: int = 1000,
+               pooled: bool = False) -> "Elimination":
+        """One look at ``runs`` runs spread over the arms (no round, nothing dropped): every
+        arm's interval at ``1 - (1 - level) / arms``, the Bonferroni check over the groups."""
+        edges = cls._edges(n_vertices, runs, min_runs)
+        return cls(edges, (max(1, int(runs) // (len(edges) - 1)),), int(runs), float(level), pooled)
 
     @property
     def arms(self) -> int:
@@ -496,13 +517,13 @@ class Elimination:
 
     @property
     def rounds(self) -> int:
-        """Number of rounds of the schedule (the Bonferroni count is ``arms * rounds``)."""
+        """Number of rounds of the schedule (the Bonferroni count is ``(arms + pooled) * rounds``)."""
         return len(self.schedule)
 
     @property
     def each(self) -> float:
-        """The level of every arm's interval, ``1 - (1 - level) / (arms * rounds)``."""
-        return 1.0 - (1.0 - self.level) / (self.arms * self.rounds)
+        """The level of every arm's interval, ``1 - (1 - level) / ((arms + pooled) * rounds)``."""
+        return 1.0 - (1.0 - self.level) / ((self.arms + int(self.pooled)) * self.rounds)
 
     def round_cost(self, j: int, survivors) -> int:
         """Runs of round ``j`` (0-based) for the surviving arms."""
@@ -516,34 +537,44 @@ class Elimination:
         k = np.arange(prev, self.schedule[j])
         return np.concatenate([self.edges[a] + k % (self.edges[a + 1] - self.edges[a]) for a in survivors])
 
+    def arm_sums(self, *per_vertex) -> tuple[np.ndarray, ...]:
+        """Every per-vertex array summed over the vertices of each arm."""
+        e = list(self.edges[:-1])
+        return tuple(np.add.reduceat(np.asarray(x), e) for x in per_vertex)
+
     def arm_counts(self, vertex_alarms, vertex_runs) -> tuple[np.ndarray, np.ndarray]:
         """Alarms and runs of every arm, from the per-vertex counts."""
-        e = list(self.edges[:-1])
-        return (np.add.reduceat(np.asarray(vertex_alarms, dtype=np.int64), e),
-                np.add.reduceat(np.asarray(vertex_runs, dtype=np.int64), e))
+        return self.arm_sums(np.asarray(vertex_alarms, dtype=np.int64), np.asarray(vertex_runs, dtype=np.int64))
 
     def bounds(self, vertex_alarms, vertex_runs) -> tuple[np.ndarray, np.ndarray]:
-        """Every arm's interval at :attr:`each` (``[0, 1]`` for an arm without runs)."""
+        """Every arm's Clopper-Pearson interval at :attr:`each` (``[0, 1]`` for an arm without runs)."""
         a, n = self.arm_counts(vertex_alarms, vertex_runs)
         lo, hi = clopper_pearson(a, np.maximum(n, 1), self.each)
         lo, hi = np.atleast_1d(lo).astype(float), np.atleast_1d(hi).astype(float)
         lo[n == 0], hi[n == 0] = 0.0, 1.0
         return lo, hi
 
-    def survivors(self, vertex_alarms, vertex_runs, alive) -> list[int]:
+    @staticmethod
+    def keep(lo, hi, alive) -> list[int]:
         """The arms of ``alive`` whose upper bound is not below the leader's lower bound."""
-        lo, hi = self.bounds(vertex_alarms, vertex_runs)
         lead = max(lo[a] for a in alive)
         return [a for a in alive if hi[a] >= lead]
 
-    def run(self, sample, decided=None, stop=None) -> dict:
+    def survivors(self, vertex_alarms, vertex_runs, alive) -> list[int]:
+        """The arms of ``alive`` whose upper bound is not below the leader's lower bound."""
+        return self.keep(*self.bounds(vertex_alarms, vertex_runs), alive)
+
+    def run(self, sample, decided=None, stop=None, bounds=None) -> dict:
         """Run the rounds.  ``sample(j, vertex_of_run)`` simulates round ``j`` and
-        returns the per-vertex ``(alarms, runs)`` of the detector that steers the
-        elimination, so far (all rounds up to ``j``); ``decided(alarms, runs)``
-        stops after a decided round, ``stop(j, cost)`` before round ``j`` of ``cost``
-        runs (a time budget).
+        returns the per-vertex statistics (by default ``(alarms, runs)``) of the
+        detector that steers the elimination, so far (all rounds up to ``j``);
+        ``bounds(*statistics)`` gives every arm's interval at :attr:`each` (default
+        :meth:`bounds`, Clopper-Pearson on counts; importance sampling passes its
+        own); ``decided(*statistics)`` stops after a decided round, ``stop(j, cost)``
+        before round ``j`` of ``cost`` runs (a time budget).
         Returns ``rounds`` (taken), ``runs``, ``survivors`` (arms) and
         ``dropped_after`` (per arm: the round after which it was dropped, or ``None``)."""
+        bounds = self.bounds if bounds is None else bounds
         alive = list(range(self.arms))
         dropped: list[int | None] = [None] * self.arms
         used = taken = 0
@@ -551,17 +582,33 @@ class Elimination:
             cost = self.round_cost(j, alive)
             if j and (used + cost > self.budget or (stop is not None and stop(j, cost))):
                 break
-            alarms, runs = sample(j, self.vertex_of_run(j, alive))
+            stats = sample(j, self.vertex_of_run(j, alive))
             used += cost
             taken = j + 1
-            if decided is not None and decided(alarms, runs):
+            if decided is not None and decided(*stats):
                 break
-            keep = self.survivors(alarms, runs, alive)
+            keep = self.keep(*bounds(*stats), alive)
             for a in alive:
                 if a not in keep:
                     dropped[a] = j + 1
             alive = keep
         return {"rounds": taken, "runs": used, "survivors": alive, "dropped_after": dropped}
+
+    @staticmethod
+    def decide(lo, hi, bound: float, floor: float = 0.0) -> dict:
+        """The simultaneous interval ``[max(max_a lo_a, floor), max_a hi_a]`` for the largest
+        arm rate from every arm's last interval (``floor``: the lower end of the average
+        over the arms, with :attr:`pooled`; the average is at most the largest), its
+        verdict against ``bound``, ``lead`` (the arm with the largest lower bound) and
+        ``index`` (the arm that decides: the leader when violated, else the arm with
+        the largest upper bound)."""
+        lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        lead = int(np.argmax(lo))
+        low = max(float(lo.max()), float(floor))
+        verdict = verdict_of(low, float(hi.max()), bound)
+        j = lead if verdict is Verdict.VIOLATED else int(np.argmax(hi))
+        return {"index": j, "lead": lead, "verdict": verdict, "violated_groups": int(np.sum(lo > bound)),
+                "max_ci_low": low, "max_ci_high": float(hi.max())}
 
     def headline(self, vertex_alarms, vertex_runs, bound: float) -> dict:
         """The simultaneous interval for the largest arm rate and its verdict against ``bound``:
@@ -577,14 +624,46 @@ class Elimination:
         ('violated', 1, 0.09)
         """
         a, n = self.arm_counts(vertex_alarms, vertex_runs)
-        lo, hi = self.bounds(vertex_alarms, vertex_runs)
-        lead = int(np.argmax(lo))
-        verdict = verdict_of(float(lo.max()), float(hi.max()), bound)
-        j = lead if verdict is Verdict.VIOLATED else int(np.argmax(hi))     # the arm that decides
+        d = self.decide(*self.bounds(vertex_alarms, vertex_runs), bound)
+        j, lead = d.pop("index"), d.pop("lead")
         worst = check_rate(int(a[j]), max(int(n[j]), 1), bound, self.each)
-        return {"index": j, "worst": worst, "verdict": verdict, "violated_groups": int(np.sum(lo > bound)),
-                "max_rate": float(a[lead] / max(n[lead], 1)), "max_ci_low": float(lo.max()),
-                "max_ci_high": float(hi.max())}
+        return {"index": j, "worst": worst, **d, "max_rate": float(a[lead] / max(n[lead], 1))}
+
+
+def headline_name(worst: dict | None) -> str:
+    """What the headline rate of a false-alarm row is: ``pooled`` (every run), or under the
+    adversary the ``worst vertex`` (the ``worst vertex group`` when vertices share a group)."""
+    if worst is None:
+        return "pooled"
+    return "worst vertex" if worst["vertices_per_group"] == 1 else "worst vertex group"
+
+
+def elimination_outcome(elimination: Elimination, vertex_runs, directions, decision: dict, worst: dict,
+                        max_rate: float, rounds: dict | None = None) -> dict:
+    """The record of a worst vertex found by ``elimination``, whatever the intervals:
+    ``decision`` from :meth:`Elimination.decide`, ``worst`` the deciding arm's
+    ``alarms, runs, rate, ci_low, ci_high, level, runs_to_decide`` (its own runs),
+    ``max_rate`` the leader's rate, ``rounds`` what :meth:`Elimination.run` returned."""
+    vertex_runs = np.asarray(vertex_runs)
+    n_v = vertex_runs.size
+    j0, j1 = elimination.edges[decision["index"]], elimination.edges[decision["index"] + 1]
+    (arm_runs,) = elimination.arm_sums(vertex_runs)
+    survivors = list(range(elimination.arms)) if rounds is None else list(rounds["survivors"])
+    need = worst["runs_to_decide"]
+    return {"vertices_from": j0, "vertices_to": j1 - 1,
+            "direction": None if directions is None else [float(v) for v in directions[:, (j0 + j1 - 1) // 2]],
+            "alarms": worst["alarms"], "runs": worst["runs"], "rate": worst["rate"], "ci_low": worst["ci_low"],
+            "ci_high": worst["ci_high"], "level": worst["level"], "verdict": decision["verdict"].value,
+            "violated_groups": decision["violated_groups"],
+            # about the runs of the whole configuration (the deciding arm among the survivors)
+            "runs_to_decide": (math.ceil(need * max(1, len(survivors)))
+                               if decision["verdict"] is Verdict.INCONCLUSIVE and need is not None else None),
+            "groups": elimination.arms, "vertices_covered": int(np.count_nonzero(vertex_runs)), "vertices": n_v,
+            "max_rate": float(max_rate), "max_ci_low": decision["max_ci_low"], "max_ci_high": decision["max_ci_high"],
+            "simultaneous_level": elimination.level,
+            "vertices_per_group": int(math.ceil(n_v / elimination.arms)),
+            "rounds": None if rounds is None else rounds["rounds"], "survivors": survivors,
+            "group_runs": [int(x) for x in arm_runs]}
 
 
 def worst_vertex(c, directions: np.ndarray | None, elimination: Elimination | None, bound: float,
@@ -598,24 +677,11 @@ def worst_vertex(c, directions: np.ndarray | None, elimination: Elimination | No
     ``rounds``: what :meth:`Elimination.run` returned (rounds, survivors)."""
     if elimination is None or directions is None or c.vertex_runs.size == 0 or c.vertex_runs.sum() == 0:
         return None
-    n_v = c.vertex_runs.size
     h = elimination.headline(c.vertex_alarms, c.vertex_runs, bound)
-    j0, j1 = elimination.edges[h["index"]], elimination.edges[h["index"] + 1]
     w = h["worst"]
-    _, arm_runs = elimination.arm_counts(c.vertex_alarms, c.vertex_runs)
-    survivors = list(range(elimination.arms)) if rounds is None else list(rounds["survivors"])
-    return {"vertices_from": j0, "vertices_to": j1 - 1, "direction": [float(v) for v in directions[:, (j0 + j1 - 1) // 2]],
-            "alarms": w.failures, "runs": w.runs, "rate": w.rate, "ci_low": w.ci_low, "ci_high": w.ci_high,
-            "level": w.level, "verdict": h["verdict"].value, "violated_groups": h["violated_groups"],
-            # about the runs of the whole configuration (the deciding arm among the survivors)
-            "runs_to_decide": (math.ceil(w.runs_to_decide * max(1, len(survivors)))
-                               if h["verdict"] is Verdict.INCONCLUSIVE and w.runs_to_decide is not None else None),
-            "groups": elimination.arms, "vertices_covered": int(np.count_nonzero(c.vertex_runs)), "vertices": n_v,
-            "max_rate": h["max_rate"], "max_ci_low": h["max_ci_low"], "max_ci_high": h["max_ci_high"],
-            "simultaneous_level": elimination.level,
-            "vertices_per_group": int(math.ceil(n_v / elimination.arms)),
-            "rounds": None if rounds is None else rounds["rounds"], "survivors": survivors,
-            "group_runs": [int(x) for x in arm_runs]}
+    worst = {"alarms": w.failures, "runs": w.runs, "rate": w.rate, "ci_low": w.ci_low, "ci_high": w.ci_high,
+             "level": w.level, "runs_to_decide": w.runs_to_decide}
+    return elimination_outcome(elimination, c.vertex_runs, directions, h, worst, h["max_rate"], rounds)
 
 
 @dataclass(frozen=True)

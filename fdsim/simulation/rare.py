@@ -106,7 +106,7 @@ from fdsim.simulation.engine import (
     make_plan,
     map_blocks,
 )
-from fdsim.stats import Verdict, verdict_of
+from fdsim.stats import Elimination, Verdict, elimination_outcome, headline_name, verdict_of
 from fdsim.tolerances import TRANSIENT_RTOL
 
 #: Probability of the untilted component of the mixture (bounds every weight by 1/pi_0).
@@ -137,7 +137,7 @@ ADAPT_ELITE = 0.1
 PILOT_SHARE = 0.25
 #: The events estimated: a false alarm of a healthy run (r_K not in R), a miss of a faulty one (r_K in R).
 EVENTS = ("alarm", "miss")
-#: Runs per group of worst-case target vertices (as in fdsim.stats.worst_vertex).
+#: Runs per arm (group of worst-case target vertices) of the elimination, as in plain Monte Carlo.
 GROUP_MIN_RUNS = 1000
 
 
@@ -424,6 +424,8 @@ class ISBlock:
     vertex_runs: np.ndarray
     vertex_sum_y: np.ndarray
     vertex_sum_y2: np.ndarray
+    #: Event runs per target vertex (under ``worst``; empty otherwise).
+    vertex_alarms: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
 
 def check_plan(plan: SimulationPlan, event: str = "alarm") -> None:
@@ -457,11 +459,13 @@ def bounded_start(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
 
 
 def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np.random.SeedSequence, n: int,
-                      first_run: int = 0, record: bool = False):
+                      first_run: int = 0, record: bool = False, vertex_of_run: np.ndarray | None = None):
     """``n`` runs under the tilted law; the event at step ``K`` (an alarm of a
     healthy plan, a miss of a faulty one) and the likelihood ratio of each.  With
     ``record`` also returns the per-run arrays (component, log weight, the event
-    as ``alarm``, r_K and the centred Gaussian part ``g``)."""
+    as ``alarm``, r_K and the centred Gaussian part ``g``).  Under ``worst`` the
+    runs cycle through the target vertices, or ``vertex_of_run`` (indexed by run
+    number) gives each run's target (a round of :class:`fdsim.stats.Elimination`)."""
     rng = np.random.Generator(np.random.SFC64(seed))
     K, n_x, n_y = plan.steps, plan.n_x, plan.n_y
     J = mix.n_components
@@ -469,7 +473,8 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
                            side="right")          # J: untilted
     vert = None
     if plan.disturbance == "worst":
-        vert = (first_run + np.arange(n)) % plan.n_vertices
+        vert = ((first_run + np.arange(n)) % plan.n_vertices if vertex_of_run is None
+                else np.asarray(vertex_of_run[first_run:first_run + n], dtype=np.int64))
     # Stationary initial error: e_z by the bounded burn-in (or the adversary's start), e_g tilted.
     e = bounded_start(plan, rng, n, vert)
     z0 = rng.standard_normal((plan.e_g_factor.shape[1], n))
@@ -504,11 +509,12 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
         vr = np.bincount(vert, minlength=nv)
         vy = np.bincount(vert, weights=y, minlength=nv)
         vy2 = np.bincount(vert, weights=y * y, minlength=nv)
+        va = np.bincount(vert[alarm], minlength=nv)
     else:
-        vr = np.zeros(0, np.int64)
+        vr = va = np.zeros(0, np.int64)
         vy = vy2 = np.zeros(0)
     blk = ISBlock(first_run, n, int(alarm.sum()), float(y.sum()), float((y * y).sum()), float(w.sum()),
-                  float((w * w).sum()), float(w[alarm].max()) if alarm.any() else 0.0, vr, vy, vy2)
+                  float((w * w).sum()), float(w[alarm].max()) if alarm.any() else 0.0, vr, vy, vy2, va)
     if record:
         return blk, {"component": comp, "log_weight": logw, "alarm": alarm, "r": r, "g": g, "J": J}
     return blk
@@ -560,8 +566,12 @@ class RareEstimate:
     ``ess`` is the Kish effective sample size of all weights, ``ess_alarm``
     that of the alarm runs' weights (how many runs effectively carry the
     estimate).  ``weight_bound`` is the a-priori bound ``b`` of ``Y``.
-    ``worst_group`` (adversary only): the group of target vertices with the
-    highest estimate, its interval Bonferroni-adjusted over the groups.
+    ``worst_vertex`` (adversary only): the worst target vertex (group) by
+    successive elimination (:func:`fdsim.stats.elimination_outcome`: the deciding
+    arm, its interval at the level adjusted over the arms and rounds, and the
+    simultaneous interval ``max_ci_low``/``max_ci_high`` for the largest rate);
+    then ``rate`` and its intervals are the pooled estimate of the screening round
+    (``pooled_runs`` runs), and ``verdict`` is the worst vertex's.
     """
 
     disturbance: str
@@ -584,7 +594,7 @@ class RareEstimate:
     components: int
     min_distance: float
     runs_to_decide: int | None
-    worst_group: dict | None = None
+    worst_vertex: dict | None = None
     notes: tuple[str, ...] = ()
     seconds: float = 0.0
     trajectory_steps: int = 0
@@ -593,33 +603,46 @@ class RareEstimate:
     magnitude: float | None = None
     #: Runs spent adapting the mixture before ``runs`` (:func:`adapt_mixture`); 0 without.
     pilot_runs: int = 0
+    #: Runs of the pooled ``rate`` (under the adversary: the screening round's; else ``runs``).
+    pooled_runs: int | None = None
 
     def as_dict(self) -> dict:
-        """The estimate as a flat dict (verdict as its value, worst group spread over
-        ``worst_group_*`` keys, notes joined)."""
-        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("worst_group", "notes")}
+        """The estimate as a flat dict (verdict as its value, the worst vertex's headline in
+        ``rate``, ``ci_low``, ``ci_high`` and the estimate over the runs in ``pooled_*``, notes joined)."""
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in ("worst_vertex", "notes")}
         d["verdict"] = self.verdict.value
-        wg = self.worst_group
-        # Under the adversary the headline is the worst group of target vertices (its
-        # simultaneous interval); the estimate over every run is the pooled average.
+        wv = self.worst_vertex
+        # Under the adversary the headline is the worst target vertex (the simultaneous
+        # interval of the elimination); the estimate over the runs is the pooled average.
         d.update(pooled_rate=self.rate, pooled_ci_low=self.ci_low, pooled_ci_high=self.ci_high,
-                 headline="pooled" if wg is None else "worst vertex group",
-                 vertices_per_group=None if wg is None else wg["vertices_per_group"],
-                 groups=None if wg is None else wg["groups"], low_ess=bool(self.ess_alarm < LOW_ESS))
-        if wg is not None:
-            d.update(rate=wg["max_rate"], ci_low=wg["max_ci_low"], ci_high=wg["max_ci_high"])
+                 pooled_runs=self.runs if self.pooled_runs is None else self.pooled_runs,
+                 headline=headline_name(wv), vertices_per_group=None if wv is None else wv["vertices_per_group"],
+                 groups=None if wv is None else wv["groups"], survivors=None if wv is None else len(wv["survivors"]),
+                 low_ess=bool(self.ess_alarm < LOW_ESS))
+        if wv is not None:
+            d.update(rate=wv["max_rate"], ci_low=wv["max_ci_low"], ci_high=wv["max_ci_high"])
         d["notes"] = "; ".join(self.notes)
         return d
 
 
 def _combine(blocks: list[ISBlock]):
+    """The sums of one round's blocks, added in block order."""
     blocks = sorted(blocks, key=lambda b: b.first_run)
     tot = {k: np.sum([getattr(b, k) for b in blocks]) for k in ("runs", "alarms", "sum_y", "sum_y2", "sum_w", "sum_w2")}
     tot["max_alarm_weight"] = max(b.max_alarm_weight for b in blocks)
     if blocks[0].vertex_runs.size:
-        for k in ("vertex_runs", "vertex_sum_y", "vertex_sum_y2"):
+        for k in ("vertex_runs", "vertex_alarms", "vertex_sum_y", "vertex_sum_y2"):
             tot[k] = np.sum([getattr(b, k) for b in blocks], axis=0)
     return tot
+
+
+def _add_totals(tots: list[dict]) -> dict:
+    """The sums of several rounds, added in round order."""
+    out = dict(tots[0])
+    for t in tots[1:]:
+        for k, v in t.items():
+            out[k] = max(out[k], v) if k == "max_alarm_weight" else out[k] + v
+    return out
 
 
 def _mean_var(sy: float, sy2: float, n: int) -> tuple[float, float]:
@@ -628,23 +651,87 @@ def _mean_var(sy: float, sy2: float, n: int) -> tuple[float, float]:
     return mean, var
 
 
+def _weight_bound(mix: TiltMixture, max_weight: float) -> tuple[float, str, bool]:
+    """The range ``b`` of ``Y``, its source, and whether an event run's weight above the
+    box bound forced the fallback to the defensive bound ``1 / pi_0``."""
+    if max_weight > mix.weight_bound * (1.0 + 1e-9):
+        return 1.0 / mix.defensive, "defensive component", True
+    return mix.weight_bound, mix.weight_bound_source, False
+
+
+def arm_intervals(elimination: Elimination, vertex_runs, vertex_sum_y, vertex_sum_y2, b: float,
+                  interval: str = "bernstein"):
+    """Every arm's interval at ``elimination.each`` from the per-vertex sums of ``Y``:
+    the empirical-Bernstein interval on ``[0, b]`` (or the CLT one), ``[0, b]`` for an
+    arm with fewer than two runs.  Returns ``lo, hi, mean, var, runs`` per arm."""
+    n, sy, sy2 = elimination.arm_sums(np.asarray(vertex_runs, dtype=np.int64), vertex_sum_y, vertex_sum_y2)
+    lo, hi = np.zeros(n.size), np.full(n.size, float(b))
+    mean, var = np.zeros(n.size), np.zeros(n.size)
+    for a in np.flatnonzero(n >= 2):
+        mean[a], var[a] = _mean_var(float(sy[a]), float(sy2[a]), int(n[a]))
+        lo[a], hi[a] = (bernstein_interval(mean[a], var[a], int(n[a]), b, elimination.each) if interval == "bernstein"
+                        else clt_interval(mean[a], var[a], int(n[a]), elimination.each))
+    return lo, hi, mean, var, n
+
+
+def _worst_vertex(elim: Elimination, tot: dict, b: float, interval: str, bound: float, plan, rounds,
+                  floor: float = 0.0) -> dict:
+    """The worst target vertex (group) by elimination: the simultaneous interval for the
+    largest rate over the arms (:meth:`fdsim.stats.Elimination.decide`, ``floor`` the
+    lower end of the average over the arms), with each arm's interval at ``elim.each``
+    on its last sums, and the arm that decides."""
+    lo, hi, mean, var, n = arm_intervals(elim, tot["vertex_runs"], tot["vertex_sum_y"], tot["vertex_sum_y2"], b,
+                                         interval)
+    d = elim.decide(lo, hi, bound, floor)
+    j = d["index"]
+    (alarms, sy, sy2) = elim.arm_sums(tot["vertex_alarms"], tot["vertex_sum_y"], tot["vertex_sum_y2"])
+    need = None
+    if d["verdict"] is Verdict.INCONCLUSIVE and interval == "bernstein" and n[j] >= 2:
+        need = _runs_to_decide(float(mean[j]), float(var[j]), int(n[j]), b, elim.each, bound)
+    worst = {"alarms": int(alarms[j]), "runs": int(n[j]), "rate": float(mean[j]), "ci_low": float(lo[j]),
+             "ci_high": float(hi[j]), "level": elim.each, "runs_to_decide": need}
+    out = elimination_outcome(elim, tot["vertex_runs"], plan.worst_directions, d, worst, float(mean[d["lead"]]),
+                              rounds)
+    out["ess_alarm"] = float(sy[j] ** 2 / sy2[j]) if sy2[j] > 0 else 0.0      # the deciding arm's
+    return out
+
+
 def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bound: float, level: float,
               interval: str = "bernstein", group_min_runs: int = GROUP_MIN_RUNS) -> RareEstimate:
-    """The estimate, its intervals, the effective sample sizes and the verdict."""
+    """The estimate, its intervals, the effective sample sizes and the verdict of one
+    pass of runs.  Under the adversary the worst vertex group is bounded by a single
+    look (:meth:`fdsim.stats.Elimination.single`: each group at ``1 - (1 - level) /
+    groups``); :func:`estimate_false_alarm` and :func:`estimate_miss` eliminate instead."""
+    tot = _combine(blocks)
+    elim = (Elimination.single(tot["vertex_runs"].size, int(tot["runs"]), level, group_min_runs, pooled=True)
+            if "vertex_runs" in tot else None)
+    return _summary(tot, None, mix, plan, bound, level, interval, elim, None)
+
+
+def _summary(tot: dict, screen: dict | None, mix: TiltMixture, plan: SimulationPlan, bound: float, level: float,
+             interval: str, elim: Elimination | None, rounds: dict | None) -> RareEstimate:
+    """The estimate from the sums ``tot`` of every run.  Without the adversary the verdict
+    is the pooled interval's; with it (``elim``) the headline is the worst vertex
+    (:func:`_worst_vertex`), which alone gives the verdict, and the pooled estimate,
+    the average over the vertices, is that of ``screen`` (the rounds in which every
+    arm was alive, so that each has the same runs), or of every run; its interval is
+    then at ``elim.each`` (the average is one more arm of the elimination) and its
+    lower end a lower end for the worst vertex too."""
     if interval not in INTERVALS:
         raise SimulationError(f"interval must be one of {', '.join(INTERVALS)}, got {interval!r}")
-    tot = _combine(blocks)
     n = int(tot["runs"])
-    mean, var = _mean_var(tot["sum_y"], tot["sum_y2"], n)
     notes = []
-    b, source = mix.weight_bound, mix.weight_bound_source
-    if tot["max_alarm_weight"] > b * (1.0 + 1e-9):
+    b, source, fell_back = _weight_bound(mix, tot["max_alarm_weight"])
+    if fell_back:
         notes.append(f"a{'n alarm' if plan.fault is None else ' missed'} run has weight "
-                     f"{tot['max_alarm_weight']:.3g} above the box bound {b:.3g}; "
+                     f"{tot['max_alarm_weight']:.3g} above the box bound {mix.weight_bound:.3g}; "
                      f"using the defensive bound {1.0 / mix.defensive:g}")
-        b, source = 1.0 / mix.defensive, "defensive component"
-    eb = bernstein_interval(mean, var, n, b, level)
-    clt = clt_interval(mean, var, n, level)
+    base = tot if screen is None else screen
+    n0 = int(base["runs"])
+    mean, var = _mean_var(base["sum_y"], base["sum_y2"], n0)
+    plevel = elim.each if elim is not None and elim.pooled else level
+    eb = bernstein_interval(mean, var, n0, b, plevel)
+    clt = clt_interval(mean, var, n0, plevel)
     ess = tot["sum_w"] ** 2 / tot["sum_w2"] if tot["sum_w2"] > 0 else 0.0
     ess_alarm = tot["sum_y"] ** 2 / tot["sum_y2"] if tot["sum_y2"] > 0 else 0.0
     if ess_alarm < MIN_ESS:
@@ -653,22 +740,15 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
                      "trusted" + (" (verdict inconclusive)" if interval == "clt" else
                                   "; the empirical-Bernstein interval stays valid"))
     lo, hi = eb if interval == "bernstein" else clt
-    verdict = verdict_of(lo, hi, bound)
+    worst = (None if elim is None else
+             _worst_vertex(elim, tot, b, interval, bound, plan, rounds, lo if elim.pooled else 0.0))
+    # The guarantee is for every target vertex: under the adversary the worst decides alone.
+    verdict = verdict_of(lo, hi, bound) if worst is None else Verdict(worst["verdict"])
     if interval == "clt" and ess_alarm < MIN_ESS:
         verdict = Verdict.INCONCLUSIVE
-    worst = None
-    if "vertex_runs" in tot:
-        worst = _worst_group(tot, b, level, bound, group_min_runs)
-        if worst is not None:
-            # The guarantee is for every target vertex: the worst group decides too.
-            v = Verdict(worst["verdict"])
-            if v is Verdict.VIOLATED or verdict is Verdict.VIOLATED:
-                verdict = Verdict.VIOLATED
-            elif v is Verdict.INCONCLUSIVE:
-                verdict = Verdict.INCONCLUSIVE
     need = None
     if verdict is Verdict.INCONCLUSIVE and interval == "bernstein":
-        need = _runs_to_decide(mean, var, n, b, level, bound)
+        need = _runs_to_decide(mean, var, n0, b, level, bound) if worst is None else worst["runs_to_decide"]
     f = plan.fault
     return RareEstimate(plan.disturbance, n, int(tot["alarms"]), mean, lo, hi, clt[0], clt[1], level, bound,
                         verdict, interval, float(ess), float(ess_alarm), float(b), source,
@@ -676,37 +756,47 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
                         tuple(notes), 0.0,
                         n * (plan.steps + (plan.burn_in if plan.disturbance != "worst" else 0)),
                         "alarm" if f is None else "miss", None if f is None else f.label,
-                        None if f is None else float(f.magnitude))
+                        None if f is None else float(f.magnitude), pooled_runs=n0)
 
 
-def _worst_group(tot, b, level, bound, min_runs):
-    """Contiguous groups of target vertices with >= min_runs runs; the group with the
-    highest estimate, its Bernstein interval at level 1 - (1 - level) / groups."""
-    vr, vy, vy2 = tot["vertex_runs"], tot["vertex_sum_y"], tot["vertex_sum_y2"]
-    n_v = vr.size
-    n_groups = int(max(1, min(n_v, int(tot["runs"]) // min_runs)))
-    edges = np.linspace(0, n_v, n_groups + 1).astype(int)
-    runs = np.add.reduceat(vr, edges[:-1])
-    sy = np.add.reduceat(vy, edges[:-1])
-    sy2 = np.add.reduceat(vy2, edges[:-1])
-    lev = 1.0 - (1.0 - level) / n_groups
-    best, rates, los, his = None, [], [], []
-    for g in range(n_groups):
-        if runs[g] < 2:
-            continue
-        m, v = _mean_var(sy[g], sy2[g], int(runs[g]))
-        lo, hi = bernstein_interval(m, v, int(runs[g]), b, lev)
-        rates.append(m), los.append(lo), his.append(hi)
-        if best is None or hi > best["ci_high"]:
-            best = {"group": g, "vertices_from": int(edges[g]), "vertices_to": int(edges[g + 1] - 1),
-                    "rate": m, "ci_low": lo, "ci_high": hi, "runs": int(runs[g]), "groups": n_groups}
-    if best is not None:
-        # A simultaneous interval for the largest group rate: every group's interval holds
-        # together with probability >= level, and then max lo <= max rate <= max hi.
-        best.update(max_rate=float(max(rates)), max_ci_low=float(max(los)), max_ci_high=float(max(his)),
-                    vertices_per_group=int(np.ceil(n_v / n_groups)),
-                    verdict=verdict_of(max(los), max(his), bound).value)
-    return best
+def _eliminate(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed, bound: float, level: float,
+               jobs: int, client, interval: str, progress) -> RareEstimate:
+    """The runs under the adversary by successive elimination of the target vertices
+    (:class:`fdsim.stats.Elimination` with :data:`GROUP_MIN_RUNS` runs per arm): a
+    screening round over every vertex group, the later rounds on the survivors, each
+    round ``j`` from ``seed`` extended by ``j`` (the first from ``seed``); every arm's
+    interval is the empirical-Bernstein one (:func:`arm_intervals`) at the level
+    adjusted over the arms and rounds, the average over the arms counted as one arm
+    more (``pooled``)."""
+    elim = Elimination.make(plan.n_vertices, runs, level, min_runs=GROUP_MIN_RUNS, pooled=True)
+    base = list(seed) if isinstance(seed, (list, tuple)) else [seed]
+    tots: list[dict] = []
+
+    def sample(j, vertex_of_run):
+        parts: list[ISBlock] = []
+        before = sum(int(t["runs"]) for t in tots)
+
+        def done(blk):
+            parts.append(blk)
+            if progress:
+                progress(before + sum(p.runs for p in parts))
+
+        map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first,
+                                                          vertex_of_run=vertex_of_run),
+                   block_seeds(seed if j == 0 else [*base, j], len(vertex_of_run)), jobs, done, client=client)
+        tots.append(_combine(parts))
+        t = _add_totals(tots)
+        return t["vertex_runs"], t["vertex_sum_y"], t["vertex_sum_y2"], t["max_alarm_weight"]
+
+    def bounds(vertex_runs, sum_y, sum_y2, max_weight):
+        return arm_intervals(elim, vertex_runs, sum_y, sum_y2, _weight_bound(mix, max_weight)[0], interval)[:2]
+
+    out = elim.run(sample, bounds=bounds)
+    if progress and out["runs"] < runs:
+        progress(runs)                                  # the configuration is done
+    # The average over the vertices: the rounds before the first arm was dropped.
+    balanced = min([d for d in out["dropped_after"] if d is not None] + [out["rounds"]])
+    return _summary(_add_totals(tots), _add_totals(tots[:balanced]), mix, plan, bound, level, interval, elim, out)
 
 
 def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
@@ -763,9 +853,12 @@ def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs
         if progress:
             progress(sum(p.runs for p in parts))
 
-    map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
-               block_seeds(seed, runs), jobs, done, client=client)
-    est = summarise(parts, mix, plan, alpha, level, interval)
+    if plan.disturbance == "worst" and plan.n_vertices > 0:
+        est = _eliminate(plan, detector, mix, runs, seed, alpha, level, jobs, client, interval, progress)
+    else:
+        map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
+                   block_seeds(seed, runs), jobs, done, client=client)
+        est = summarise(parts, mix, plan, alpha, level, interval)
     return replace(est, seconds=time.perf_counter() - t0, pilot_runs=int(pilot))
 
 
@@ -782,8 +875,8 @@ def pilot_seed(seed) -> list[int]:
 TABLE_COLUMNS = ("method", "disturbance", "estimator", "rate", "ci_low", "ci_high", "level", "alpha", "verdict",
                  "interval", "clt_low", "clt_high", "runs", "alarm_runs", "ess", "ess_alarm", "weight_bound",
                  "weight_bound_source", "max_alarm_weight", "components", "min_distance", "runs_to_decide",
-                 "low_ess", "headline", "vertices_per_group", "groups", "pooled_rate", "pooled_ci_low",
-                 "pooled_ci_high", "trajectory_steps", "notes")
+                 "low_ess", "headline", "vertices_per_group", "groups", "survivors", "pooled_rate", "pooled_ci_low",
+                 "pooled_ci_high", "pooled_runs", "trajectory_steps", "notes")
 
 
 #: ``false_alarm_is.csv`` columns named after the event, and their names in ``miss_is.csv``.

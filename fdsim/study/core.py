@@ -61,6 +61,7 @@ from fdsim.stats import (  # noqa: F401  (re-exported)
     delay_summary,
     isolation_summary,
     per_step_table,
+    headline_name,
     worst_vertex,
 )
 from fdsim.study.io import write_csv, write_json
@@ -369,8 +370,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                             # Only the hybrid method guarantees rate <= alpha (Theorem 5.2); the others
                             # get the same rule, and their verdicts do not enter the exit status.
                             "guaranteed": d.name in guaranteed,
-                            "headline": "pooled" if wv is None else ("worst vertex" if wv["vertices_per_group"] == 1
-                                                                     else "worst vertex group"),
+                            "headline": headline_name(wv),
                             "vertices_per_group": None if wv is None else wv["vertices_per_group"],
                             "groups": None if wv is None else wv["groups"],
                             "survivors": None if wv is None else len(wv["survivors"]),

@@ -68,7 +68,7 @@ def test_the_importance_sampled_headline_covers_the_worst_vertex(case):
                          confidence_set="calibrated", estimator="is", progress=False)
     row = res.false_alarm.iloc[0]
     worst = rates.max()
-    assert row["headline"] == "worst vertex group" and row["vertices_per_group"] == 1
+    assert row["headline"] == "worst vertex" and row["vertices_per_group"] == 1
     assert row["ci_low"] <= worst <= row["ci_high"], (row["ci_low"], worst, row["ci_high"])
     # Negative control: the pooled interval (the old headline) misses the worst vertex.
     assert not (row["pooled_ci_low"] <= worst <= row["pooled_ci_high"])
