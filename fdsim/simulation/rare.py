@@ -520,21 +520,27 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
     return blk
 
 
-def bernstein_interval(mean: float, var: float, n: int, b: float, level: float) -> tuple[float, float]:
+def bernstein_interval(mean, var, n, b: float, level: float):
     """Two-sided empirical-Bernstein interval for the mean of i.i.d. variables in
-    ``[0, b]`` (Maurer and Pontil 2009, Theorem 4, each side at ``(1 - level)/2``)."""
-    if n < 2:
-        return 0.0, b
+    ``[0, b]`` (Maurer and Pontil 2009, Theorem 4, each side at ``(1 - level)/2``);
+    ``[0, b]`` for fewer than two runs.  Elementwise on arrays (floats for scalars)."""
+    mean, var, n = np.asarray(mean, dtype=float), np.asarray(var, dtype=float), np.asarray(n, dtype=float)
     L = math.log(2.0 / ((1.0 - level) / 2.0))
-    half = math.sqrt(2.0 * max(var, 0.0) * L / n) + 7.0 * b * L / (3.0 * (n - 1))
-    return max(0.0, mean - half), min(b, mean + half)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.sqrt(2.0 * np.maximum(var, 0.0) * L / n) + 7.0 * b * L / (3.0 * (n - 1))
+    lo = np.where(n < 2, 0.0, np.maximum(0.0, mean - half))
+    hi = np.where(n < 2, b, np.minimum(b, mean + half))
+    return (float(lo), float(hi)) if lo.ndim == 0 else (lo, hi)
 
 
-def clt_interval(mean: float, var: float, n: int, level: float) -> tuple[float, float]:
-    """Normal-approximation interval ``mean +- z sqrt(var / n)`` at ``level``, clipped at 0."""
+def clt_interval(mean, var, n, level: float):
+    """Normal-approximation interval ``mean +- z sqrt(var / n)`` at ``level``, clipped at 0.
+    Elementwise on arrays (floats for scalars)."""
+    mean, var, n = np.asarray(mean, dtype=float), np.asarray(var, dtype=float), np.asarray(n, dtype=float)
     z = float(_st.norm.ppf(0.5 + level / 2.0))
-    half = z * math.sqrt(max(var, 0.0) / max(n, 1))
-    return max(0.0, mean - half), mean + half
+    half = z * np.sqrt(np.maximum(var, 0.0) / np.maximum(n, 1))
+    lo, hi = np.maximum(0.0, mean - half), mean + half
+    return (float(lo), float(hi)) if lo.ndim == 0 else (lo, hi)
 
 
 def _runs_to_decide(mean: float, var: float, n: int, b: float, level: float, bound: float,
@@ -665,12 +671,13 @@ def arm_intervals(elimination: Elimination, vertex_runs, vertex_sum_y, vertex_su
     the empirical-Bernstein interval on ``[0, b]`` (or the CLT one), ``[0, b]`` for an
     arm with fewer than two runs.  Returns ``lo, hi, mean, var, runs`` per arm."""
     n, sy, sy2 = elimination.arm_sums(np.asarray(vertex_runs, dtype=np.int64), vertex_sum_y, vertex_sum_y2)
-    lo, hi = np.zeros(n.size), np.full(n.size, float(b))
-    mean, var = np.zeros(n.size), np.zeros(n.size)
-    for a in np.flatnonzero(n >= 2):
-        mean[a], var[a] = _mean_var(float(sy[a]), float(sy2[a]), int(n[a]))
-        lo[a], hi[a] = (bernstein_interval(mean[a], var[a], int(n[a]), b, elimination.each) if interval == "bernstein"
-                        else clt_interval(mean[a], var[a], int(n[a]), elimination.each))
+    m = np.maximum(n, 1)
+    mean = sy / m
+    var = np.where(n > 1, np.maximum(sy2 - m * mean * mean, 0.0) / np.maximum(n - 1, 1), 0.0)    # as _mean_var
+    lo, hi = (bernstein_interval(mean, var, n, b, elimination.each) if interval == "bernstein"
+              else clt_interval(mean, var, n, elimination.each))
+    few = n < 2
+    lo, hi = np.where(few, 0.0, lo), np.where(few, float(b), hi)
     return lo, hi, mean, var, n
 
 

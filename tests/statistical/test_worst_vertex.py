@@ -14,6 +14,9 @@ import pandas as pd
 import pytest
 
 import fdsim
+from fdsim.simulation.detectors import SetDetector
+from fdsim.simulation.engine import make_plan
+from fdsim.simulation.rare import estimate_false_alarm
 from fdsim.study.core import options_from_scenario, run_study
 
 DRAWS = 1_000_000
@@ -73,3 +76,46 @@ def test_the_importance_sampled_headline_covers_the_worst_vertex(case):
     # Negative control: the pooled interval (the old headline) misses the worst vertex.
     assert not (row["pooled_ci_low"] <= worst <= row["pooled_ci_high"])
     assert row["pooled_ci_high"] < worst
+
+
+@pytest.fixture(scope="module")
+def case_is():
+    """The vehicle with the set calibrated at alpha = 0.01 at K = 20: the brute-force rate of
+    every target vertex (as in :func:`case`), whose spread lets the elimination drop some."""
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc, confidence_set="calibrated", alpha=0.01)
+    A, b = an.R.halfspaces()
+    rng = np.random.default_rng(20261218)
+    z = an.gaussian.mu[:, None] + np.linalg.cholesky(an.gaussian.Q) @ rng.standard_normal((2, DRAWS))
+    rates = np.array([np.any(A @ (v[:, None] + z) > b[:, None], axis=0).mean()
+                      for v in np.asarray(an.R_z.vertices_2d())])
+    plan = make_plan(sc.model, an, steps=20, onset=10, disturbance="worst")
+    return an, plan, SetDetector.from_sets("hybrid", an.R, an.faults), rates
+
+
+def test_importance_sampling_eliminates_to_the_worst_vertex(case_is):
+    """Importance sampling under the adversary (fdsim.simulation.rare._eliminate): the
+    headline, a simultaneous interval for the largest vertex rate from empirical-Bernstein
+    intervals at the adjusted level, covers the brute-force worst; the pooled estimate (the
+    average over the vertices) misses it; the vertices dropped get fewer runs than the
+    survivors, the worst are never dropped, and the survivors get most of the runs."""
+    an, plan, det, rates = case_is
+    worst = rates.max()
+    assert worst > rates.mean() + 0.002
+    est = estimate_false_alarm(plan, det, 200_000, 5, analysis=an, alpha=0.01)
+    row, wv = est.as_dict(), est.worst_vertex
+    assert row["headline"] == "worst vertex" and row["groups"] == 12 and row["survivors"] == len(wv["survivors"])
+    assert row["ci_low"] <= worst <= row["ci_high"], (row["ci_low"], worst, row["ci_high"])
+    assert row["ci_high"] - row["ci_low"] < 0.005
+    # Negative control: the pooled interval misses the worst vertex.
+    assert row["pooled_ci_high"] < worst
+    runs = np.array(wv["group_runs"])
+    assert row["pooled_runs"] == 12 * runs.min() < est.runs          # the rounds before the first drop
+    alive = np.isin(np.arange(runs.size), wv["survivors"])
+    assert 0 < alive.sum() < runs.size and runs[alive].min() >= runs[~alive].max() > runs[~alive].min()
+    assert runs[alive].sum() > alive.mean() * runs.sum() and runs.sum() == est.runs
+    assert set(np.flatnonzero(rates > worst - 0.0005)) <= set(wv["survivors"])    # the worst are never dropped
+    # Each interval is adjusted over the 12 arms and the average (one more) and the rounds of the schedule.
+    looks = 0.01 / (1 - wv["level"]) / 13
+    assert looks == pytest.approx(round(looks)) and round(looks) >= wv["rounds"] >= 2
+    assert row["ess_alarm"] > 30 and not row["low_ess"]

@@ -69,3 +69,55 @@ def test_the_interval_for_the_largest_rate_covers_it(reps, slow):
         naive_miss += not lo.max() <= 0.05 <= hi.max()
     assert clopper_pearson(miss, reps, 0.99)[0] <= 0.01 and miss <= 0.01 * reps + 2, miss
     assert naive_miss > 0.04 * reps, naive_miss
+
+
+def _weighted_sampler(means, b, rng, history):
+    """sample(j, vertex_of_run) returning the per-vertex sums of importance-sampled
+    ``Y = b 1{event}`` (event probability ``means / b``), as the rare-event estimator does;
+    ``history`` gets the sums after every round."""
+    runs, k = np.zeros(len(means), dtype=np.int64), np.zeros(len(means), dtype=np.int64)
+
+    def sample(j, vertex_of_run):
+        n = np.bincount(vertex_of_run, minlength=len(means))
+        runs[:] += n
+        k[:] += rng.binomial(n, np.asarray(means) / b)
+        history.append((runs.copy(), b * k.astype(float), b * b * k.astype(float)))
+        return history[-1]
+    return sample
+
+
+@pytest.mark.parametrize("reps", [200, pytest.param(2000, marks=pytest.mark.slow)])
+def test_the_bernstein_elimination_covers_the_largest_mean(reps):
+    """The elimination of importance sampling (Elimination.run with the empirical-Bernstein
+    bounds of fdsim.simulation.rare.arm_intervals, and the average over the arms, of the
+    rounds before the first drop, as one more arm whose lower end is the floor): forty
+    vertices at the same mean (every one can look like the worst), the headline covers it
+    in at least 99% of the repetitions.  Negative control: each arm's CLT interval at the
+    plain 99% (no adjustment for the arms and rounds): some interval looked at misses it far
+    more often."""
+    from fdsim.simulation.rare import arm_intervals, bernstein_interval, clt_interval
+
+    means, b = np.full(40, 0.02), 0.5
+    e = Elimination.make(40, 40_000, 0.99, pooled=True)
+    assert e.each == pytest.approx(1 - 0.01 / (41 * e.rounds))
+    def naive(n, sy, sy2):
+        _, _, mean, var, na = arm_intervals(e, n, sy, sy2, b)
+        return clt_interval(mean, var, na, 0.99)
+
+    miss = naive_miss = 0
+    for s in range(reps):
+        history = []
+        out = e.run(_weighted_sampler(means, b, np.random.default_rng(2000 + s), history),
+                    bounds=lambda n, sy, sy2: arm_intervals(e, n, sy, sy2, b)[:2])
+        lo, hi, mean, var, na = arm_intervals(e, *history[-1], b)
+        balanced = min([d for d in out["dropped_after"] if d is not None] + [out["rounds"]])
+        n, sy, sy2 = (x.sum() for x in history[balanced - 1])
+        m = sy / n
+        floor = bernstein_interval(m, (sy2 - n * m * m) / (n - 1), int(n), b, e.each)[0]
+        h = e.decide(lo, hi, 0.05, floor)
+        miss += (not h["max_ci_low"] <= 0.02 <= h["max_ci_high"]
+                 or any(arm_intervals(e, *t, b)[0].max() > 0.02 for t in history))    # or a look dropped wrongly
+        # Every interval looked at, unadjusted: a lower end above the mean at some round, or no upper end reaching it.
+        naive_miss += any(naive(*t)[0].max() > 0.02 for t in history) or naive(*history[-1])[1].max() < 0.02
+    assert miss <= 0.01 * reps + 2, miss
+    assert naive_miss > 0.04 * reps, naive_miss
