@@ -121,3 +121,29 @@ def test_the_bernstein_elimination_covers_the_largest_mean(reps):
         naive_miss += any(naive(*t)[0].max() > 0.02 for t in history) or naive(*history[-1])[1].max() < 0.02
     assert miss <= 0.01 * reps + 2, miss
     assert naive_miss > 0.04 * reps, naive_miss
+
+
+def test_arm_intervals_are_bernstein_at_the_adjusted_level():
+    """Each arm's interval (fdsim.simulation.rare.arm_intervals) is the empirical-Bernstein
+    interval of the arm's runs (its vertices together) at 1 - (1 - level) / ((arms + 1) rounds),
+    from the per-vertex sums; an arm with fewer than two runs gets [0, b]."""
+    from fdsim.simulation.rare import arm_intervals, bernstein_interval
+
+    e = Elimination.make(12, 6000, 0.99, pooled=True)
+    assert e.arms == 6 and e.edges[1] == 2
+    rng = np.random.default_rng(5)
+    b = 0.3
+    ys = [b * rng.random(k) * (rng.random(k) < 0.1) for k in (50, 51, 40, 0, 300, 2, 1, 0, 7, 9, 120, 80)]
+    ys[6] = np.zeros(0)                                         # arm 3: vertices 6 and 7, no run
+    n = np.array([y.size for y in ys])
+    lo, hi, mean, var, na = arm_intervals(e, n, np.array([y.sum() for y in ys]), np.array([(y * y).sum() for y in ys]), b)
+    level = 1 - 0.01 / (7 * e.rounds)
+    for a in range(6):
+        y = np.concatenate(ys[2 * a:2 * a + 2])
+        assert na[a] == y.size
+        if y.size < 2:
+            assert (lo[a], hi[a]) == (0.0, b)
+            continue
+        want = bernstein_interval(y.mean(), y.var(ddof=1), y.size, b, level)
+        assert (lo[a], hi[a]) == pytest.approx(want, rel=1e-9, abs=1e-15), a
+        assert mean[a] == pytest.approx(y.mean()) and var[a] == pytest.approx(y.var(ddof=1))
