@@ -435,7 +435,8 @@ class Elimination:
     one would exceed the ``budget`` of runs, when one is decided, or after the
     last round of the schedule.
 
-    Why the interval is valid.  Every interval is a Clopper-Pearson interval at
+    Why the interval is valid.  Every interval (Clopper-Pearson on counts, or the
+    empirical-Bernstein interval of importance sampling) is one at
     ``each = 1 - (1 - level) / (arms * rounds)`` on an arm's first ``schedule[j]``
     runs.  The schedule is fixed before any run (it depends on the budget and the
     number of vertices only) and an arm's runs are a fixed stream (round ``j``
@@ -455,6 +456,14 @@ class Elimination:
     each arm's interval needs no more, and the screening round, which gives every
     arm the same number of runs, gives the pooled average over the arms a plain
     binomial count.
+
+    With ``pooled`` the average over the arms is one more interval in every round
+    (on the rounds before the first drop, where every arm has the same runs), so
+    ``each = 1 - (1 - level) / ((arms + 1) * rounds)``; the average is at most the
+    largest arm rate, so its lower end is a lower end for the maximum too
+    (:meth:`decide`'s ``floor``).  The rare-event estimator uses it: the
+    empirical-Bernstein interval of one arm pays ``b / n`` for its own runs, and
+    the average over every run can show a violation that no single arm can.
 
     Examples
     --------

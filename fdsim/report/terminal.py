@@ -233,14 +233,19 @@ def summary_tables(res) -> str:
                                                     "steady_detection_rate", "ci_high", "miss_verdict",
                                                     "median_delay", "median_isolation_delay"])]
     for w in res.worst_vertices:
-        kept = "" if w.get("survivors") is None else f", {len(w['survivors'])} kept by the elimination"
-        out.append(f"worst-case targets ({w['method']}): {w['vertices_covered']} of {w['vertices']} vertices of R_z "
-                   f"covered in {w['groups']} groups{kept}; deciding group (vertices {w['vertices_from']}-"
-                   f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
-                   f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
+        out.append(worst_targets_line(w, w["method"]))
     c = res.verdict_counts()
     out.append(f"guarantee verdicts: {c['holds']} holds, {c['violated']} violated, {c['inconclusive']} inconclusive")
     return "\n".join(out)
+
+
+def worst_targets_line(w: dict, who: str) -> str:
+    """The worst vertex found by successive elimination (:func:`fdsim.stats.elimination_outcome`) in one line."""
+    kept = "" if w.get("survivors") is None else f", {len(w['survivors'])} kept by the elimination"
+    return (f"worst-case targets ({who}): {w['vertices_covered']} of {w['vertices']} vertices of R_z "
+            f"covered in {w['groups']} groups{kept}; deciding group (vertices {w['vertices_from']}-"
+            f"{w['vertices_to']}): rate {w['rate']:.4g}, CI [{w['ci_low']:.4g}, {w['ci_high']:.4g}] at level "
+            f"{w['level']:.5g}, {w['runs']} runs: {verdict_text(w['verdict'], True, w['runs_to_decide'])}")
 
 
 def format_rare(res) -> str:
@@ -252,6 +257,10 @@ def format_rare(res) -> str:
              format_table(t, ["method", "disturbance", "rate", "ci_low", "ci_high", "verdict", "runs", "alarm_runs",
                               "ess_alarm", "low_ess", "headline"])]
     for e in res.estimates:
+        if e.worst_vertex is not None:
+            lines.append("  " + worst_targets_line(e.worst_vertex, "hybrid, importance sampling")
+                         + f"; average over the vertices {e.rate:.4g} [{e.ci_low:.4g}, {e.ci_high:.4g}] "
+                           f"from {e.pooled_runs} runs")
         for n in e.notes:
             lines.append(f"  note ({e.disturbance}): {n}")
         if e.runs_to_decide:

@@ -67,6 +67,15 @@ alarm at all it still bounds ``p`` by the ``b`` term.  A CLT interval
 membership test inconsistent with ``R ⊇ R_z ⊕ R_g`` could cause), the bound
 falls back to ``1 / pi_0`` and the result says so.
 
+Under the adversary
+-------------------
+The guarantee is for every target vertex of ``R_z``, so under ``worst`` the
+headline is the worst vertex, by the successive elimination of plain Monte
+Carlo (:class:`fdsim.stats.Elimination`, same groups, schedule and rounds): each
+group's interval is the empirical-Bernstein one above at the level adjusted over
+the groups and rounds, and the average over the vertices counts as one group
+more (its lower end bounds the largest rate from below).
+
 Scope
 -----
 The steady false-alarm rate at the evaluation step ``K`` of the hybrid set
