@@ -531,8 +531,9 @@ class Elimination:
 
     @property
     def each(self) -> float:
-        """The level of every arm's interval, ``1 - (1 - level) / ((arms + pooled) * rounds)``."""
-        return 1.0 - (1.0 - self.level) / ((self.arms + int(self.pooled)) * self.rounds)
+        """The level of every arm's interval, ``1 - (1 - level) / ((arms + pooled) * rounds)``
+        (a single arm is its own average: no interval more)."""
+        return 1.0 - (1.0 - self.level) / ((self.arms + int(self.pooled and self.arms > 1)) * self.rounds)
 
     def round_cost(self, j: int, survivors) -> int:
         """Runs of round ``j`` (0-based) for the surviving arms."""

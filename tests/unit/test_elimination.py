@@ -31,6 +31,12 @@ def test_the_schedule_spreads_the_budget_evenly_when_nothing_is_dropped():
     # More vertices than the budget allows arms for: neighbours share an arm, and the screening reaches all.
     e = Elimination.make(100, 5000, 0.99)
     assert e.arms == 5 and np.all(np.bincount(e.vertex_of_run(0, range(5)), minlength=100) > 0)
+    # One arm (one vertex, or runs for one group only): nothing to drop, one look at every run,
+    # and the average over the arms is the arm itself (no interval more).
+    for n_v, budget in ((1, 20_000), (30, 1500)):
+        e = Elimination.make(n_v, budget, 0.99, pooled=True)
+        assert e.arms == 1 and e.schedule == (budget,) and e.each == pytest.approx(0.99)
+    assert Elimination.make(12, 48_000, 0.99, pooled=True).each == pytest.approx(1 - 0.01 / (13 * 6))
 
 
 def test_elimination_concentrates_the_runs_and_narrows_the_interval():
