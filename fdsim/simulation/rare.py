@@ -585,8 +585,9 @@ class RareEstimate:
     successive elimination (:func:`fdsim.stats.elimination_outcome`: the deciding
     arm, its interval at the level adjusted over the arms and rounds, and the
     simultaneous interval ``max_ci_low``/``max_ci_high`` for the largest rate);
-    then ``rate`` and its intervals are the pooled estimate of the screening round
-    (``pooled_runs`` runs), and ``verdict`` is the worst vertex's.
+    then ``rate`` and its intervals are the average over the vertices, from the
+    rounds before the first group was dropped (``pooled_runs`` runs), and
+    ``verdict`` is the worst vertex's.
     """
 
     disturbance: str
@@ -618,7 +619,7 @@ class RareEstimate:
     magnitude: float | None = None
     #: Runs spent adapting the mixture before ``runs`` (:func:`adapt_mixture`); 0 without.
     pilot_runs: int = 0
-    #: Runs of the pooled ``rate`` (under the adversary: the screening round's; else ``runs``).
+    #: Runs of the pooled ``rate`` (under the adversary: of the rounds before the first drop; else ``runs``).
     pooled_runs: int | None = None
 
     def as_dict(self) -> dict:
@@ -716,8 +717,9 @@ def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bou
               interval: str = "bernstein", group_min_runs: int = GROUP_MIN_RUNS) -> RareEstimate:
     """The estimate, its intervals, the effective sample sizes and the verdict of one
     pass of runs.  Under the adversary the worst vertex group is bounded by a single
-    look (:meth:`fdsim.stats.Elimination.single`: each group at ``1 - (1 - level) /
-    groups``); :func:`estimate_false_alarm` and :func:`estimate_miss` eliminate instead."""
+    look (:meth:`fdsim.stats.Elimination.single`: each group, and the average over
+    them, at ``1 - (1 - level) / (groups + 1)``); :func:`estimate_false_alarm` and
+    :func:`estimate_miss` eliminate instead."""
     tot = _combine(blocks)
     elim = (Elimination.single(tot["vertex_runs"].size, int(tot["runs"]), level, group_min_runs, pooled=True)
             if "vertex_runs" in tot else None)
