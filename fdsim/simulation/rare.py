@@ -701,16 +701,14 @@ def _worst_vertex(elim: Elimination, tot: dict, b: float, interval: str, bound: 
                                          interval)
     d = elim.decide(lo, hi, bound, floor)
     j = d["index"]
-    (alarms, sy, sy2) = elim.arm_sums(tot["vertex_alarms"], tot["vertex_sum_y"], tot["vertex_sum_y2"])
+    (alarms,) = elim.arm_sums(tot["vertex_alarms"])
     need = None
     if d["verdict"] is Verdict.INCONCLUSIVE and interval == "bernstein" and n[j] >= 2:
         need = _runs_to_decide(float(mean[j]), float(var[j]), int(n[j]), b, elim.each, bound)
     worst = {"alarms": int(alarms[j]), "runs": int(n[j]), "rate": float(mean[j]), "ci_low": float(lo[j]),
              "ci_high": float(hi[j]), "level": elim.each, "runs_to_decide": need}
-    out = elimination_outcome(elim, tot["vertex_runs"], plan.worst_directions, d, worst, float(mean[d["lead"]]),
-                              rounds)
-    out["ess_alarm"] = float(sy[j] ** 2 / sy2[j]) if sy2[j] > 0 else 0.0      # the deciding arm's
-    return out
+    return elimination_outcome(elim, tot["vertex_runs"], plan.worst_directions, d, worst, float(mean[d["lead"]]),
+                               rounds)
 
 
 def summarise(blocks: list[ISBlock], mix: TiltMixture, plan: SimulationPlan, bound: float, level: float,

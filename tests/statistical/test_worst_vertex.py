@@ -90,7 +90,9 @@ def case_is():
     rates = np.array([np.any(A @ (v[:, None] + z) > b[:, None], axis=0).mean()
                       for v in np.asarray(an.R_z.vertices_2d())])
     plan = make_plan(sc.model, an, steps=20, onset=10, disturbance="worst")
-    return an, plan, SetDetector.from_sets("hybrid", an.R, an.faults), rates
+    est = estimate_false_alarm(plan, SetDetector.from_sets("hybrid", an.R, an.faults), 200_000, 5, analysis=an,
+                               alpha=0.01)
+    return sc, an, est, rates
 
 
 def test_importance_sampling_eliminates_to_the_worst_vertex(case_is):
@@ -99,10 +101,9 @@ def test_importance_sampling_eliminates_to_the_worst_vertex(case_is):
     intervals at the adjusted level, covers the brute-force worst; the pooled estimate (the
     average over the vertices) misses it; the vertices dropped get fewer runs than the
     survivors, the worst are never dropped, and the survivors get most of the runs."""
-    an, plan, det, rates = case_is
+    _, _, est, rates = case_is
     worst = rates.max()
     assert worst > rates.mean() + 0.002
-    est = estimate_false_alarm(plan, det, 200_000, 5, analysis=an, alpha=0.01)
     row, wv = est.as_dict(), est.worst_vertex
     assert row["headline"] == "worst vertex" and row["groups"] == 12 and row["survivors"] == len(wv["survivors"])
     assert row["ci_low"] <= worst <= row["ci_high"], (row["ci_low"], worst, row["ci_high"])
@@ -119,3 +120,21 @@ def test_importance_sampling_eliminates_to_the_worst_vertex(case_is):
     looks = 0.01 / (1 - wv["level"]) / 13
     assert looks == pytest.approx(round(looks)) and round(looks) >= wv["rounds"] >= 2
     assert row["ess_alarm"] > 30 and not row["low_ess"]
+
+
+def test_the_terminal_names_the_importance_sampled_worst_vertex(case_is):
+    """`fdsim run --estimator is` prints the row's headline and, under it, the deciding group
+    of the elimination and the average over the vertices, with the numbers of the estimate."""
+    from fdsim.report.terminal import format_rare
+    from fdsim.simulation.rare import RareStudyResult
+
+    sc, _, est, _ = case_is
+    opts = options_from_scenario(sc, runs=200_000, steps=20, disturbances=("worst",), methods=("hybrid",))
+    text = format_rare(RareStudyResult(sc.name, 0.01, opts, [est]))
+    wv = est.worst_vertex
+    line = next(x for x in text.splitlines() if "worst-case targets (hybrid, importance sampling)" in x)
+    assert f"covered in 12 groups, {len(wv['survivors'])} kept by the elimination" in line
+    assert f"CI [{wv['ci_low']:.4g}, {wv['ci_high']:.4g}]" in line and f"{wv['runs']} runs" in line
+    assert f"average over the vertices {est.rate:.4g} [{est.ci_low:.4g}, {est.ci_high:.4g}] from {est.pooled_runs}" in line
+    row = next(x for x in text.splitlines() if x.startswith("hybrid"))
+    assert row.split()[-1] == "vertex" and row.split()[1] == "worst" and est.verdict.value in row.split()
