@@ -1093,17 +1093,14 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption
     _figure_paths(out_dir, name, formats)
     paths = []
     with rc_context(STYLE):
-        # Lay the figure out once, at the output resolution, while the first format
-        # is drawn, and keep that layout for the others (constrained layout would
-        # otherwise run per format; a separate layout pass would cost a third draw).
+        # Lay the figure out once, at the output resolution, and keep that layout
+        # for every format (constrained layout would otherwise run per format).
         fig.set_dpi(DPI)
-        if tuple(formats)[:1] != ("png",):      # a vector format draws at 72 dpi: lay out at DPI first
-            fig.draw_without_rendering()
-            fig.set_layout_engine("none")
+        fig.draw_without_rendering()
+        fig.set_layout_engine("none")
         for fmt in formats:
             buf = io.BytesIO()
             fig.savefig(buf, format=fmt, dpi=DPI, metadata=_METADATA.get(fmt))
-            fig.set_layout_engine("none")
             path = out_dir / f"{name}.{fmt}"
             atomic_write_bytes(path, buf.getvalue())
             paths.append(path)
