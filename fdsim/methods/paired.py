@@ -58,6 +58,21 @@ class _Probe:
             self.iso[new] = self.k - self.onset + 1
         return lab
 
+    def __getattr__(self, name):
+        # decide_rows only where the wrapped detector has it (the engine asks with getattr).
+        if name == "decide_rows" and hasattr(self.d, "decide_rows"):
+            return self._decide_rows
+        raise AttributeError(name)
+
+    def _decide_rows(self, r, rows):
+        """The wrapped detector's labels of the runs ``rows`` (outside R, not yet isolated);
+        records the first-isolation delay of those labelled with the true fault."""
+        lab = self.d.decide_rows(r, rows)
+        if self.k >= self.onset and self.true_label > 0:
+            new = rows[(lab == self.true_label) & np.isinf(self.iso[rows])]
+            self.iso[new] = self.k - self.onset + 1
+        return lab
+
 
 @dataclass
 class PairedRuns:

@@ -102,15 +102,24 @@ class SetDetector:
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:
         """Label per run, int64 (n,): 0 inside the healthy set, ``j`` if fault ``j`` is the
-        only candidate, ``F + 1`` (unknown) if none is, ``F + 2`` (ambiguous) if several."""
-        n = r.shape[1]
+        only candidate, ``F + 1`` (unknown) if none is, ``F + 2`` (ambiguous) if several.
+        Only the runs outside are tested against the faulty sets (:meth:`decide_rows`)."""
+        label = np.zeros(r.shape[1], dtype=np.int64)
+        rows = np.flatnonzero(~np.asarray(inside, dtype=bool))
+        if rows.size:
+            label[rows] = self.decide_rows(r, rows)
+        return label
+
+    def decide_rows(self, r: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The labels :meth:`decide` gives the columns ``rows`` of ``r`` when they lie
+        outside the healthy set: ``j``, ``F + 1`` or ``F + 2``; int64 (len(rows),).  Each
+        point is tested on its own, so a subset gets the labels it has in the whole."""
+        sub = r if rows.size == r.shape[1] else np.ascontiguousarray(r[:, rows])
         F = self.shifts.shape[0]
-        hits = np.zeros(n, dtype=np.int64)
-        which = np.zeros(n, dtype=np.int64)
+        hits = np.zeros(rows.size, dtype=np.int64)
+        which = np.zeros(rows.size, dtype=np.int64)
         for j in range(F):
-            inj = self.candidate(j, r)
+            inj = self.candidate(j, sub)
             hits += inj
             which[inj] = j + 1
-        label = np.where(hits == 1, which, np.where(hits == 0, F + 1, F + 2))
-        label[inside] = 0
-        return label
+        return np.where(hits == 1, which, np.where(hits == 0, F + 1, F + 2))

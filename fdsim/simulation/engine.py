@@ -533,7 +533,17 @@ class _Tracker:
         if faulty:
             self._first("detection", c.first_detection, k - plan.onset, inside)
         final = k == plan.steps - 1
-        if (isolate and faulty and self.d.can_isolate and self.true_label > 0) or final:
+        tracking = isolate and faulty and self.d.can_isolate and self.true_label > 0
+        by_rows = getattr(self.d, "decide_rows", None)
+        if tracking and not final and by_rows is not None:
+            # Only the runs still waiting for their first isolation, and outside R, can be
+            # isolated now: the others keep their state whatever their label.
+            stay = np.ones(self.n, dtype=bool)
+            rows = np.flatnonzero(self.pending["isolation"][0] & ~inside)
+            if rows.size:
+                stay[rows] = by_rows(r, rows) != self.true_label
+            self._first("isolation", c.first_isolation, k - plan.onset, stay)
+        elif tracking or final:
             label = self.d.decide(r, inside)
             if faulty and self.true_label > 0:
                 self._first("isolation", c.first_isolation, k - plan.onset, label != self.true_label)

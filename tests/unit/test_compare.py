@@ -193,6 +193,36 @@ def test_same_seed_same_noise_for_every_method(vehicle, vehicle_analysis):
     assert np.count_nonzero(np.isinf(h)) == c.first_detection[-1]
     assert np.bincount(h[np.isfinite(h)].astype(int) - 1, minlength=c.first_detection.size - 1).tolist() == \
         c.first_detection[:-1].tolist()
+    # ... and the per-run isolation delays with the histogram of first isolations (the engine
+    # labels only the runs still waiting for theirs; the probe records those).
+    g = pr.isolation_delay["hybrid"]
+    assert np.count_nonzero(np.isfinite(g)) > 10 and np.count_nonzero(np.isinf(g)) == c.first_isolation[-1]
+    assert np.bincount(g[np.isfinite(g)].astype(int) - 1, minlength=c.first_isolation.size - 1).tolist() == \
+        c.first_isolation[:-1].tolist()
+
+
+def test_isolation_tally_equals_labelling_every_run_at_every_step(vehicle, vehicle_analysis):
+    # The engine labels, at each faulty step, only the runs outside R that are not yet
+    # isolated; a detector without decide_rows is labelled whole at every step.  Same counts.
+    an = vehicle_analysis
+
+    class Whole:
+        def __init__(self, d):
+            self.d, self.name, self.labels, self.can_isolate = d, d.name, d.labels, d.can_isolate
+
+        def inside(self, r):
+            return self.d.inside(r)
+
+        def decide(self, r, inside):
+            return self.d.decide(r, inside)
+
+    det = hybrid_detector(an)
+    for f in an.faults:
+        plan = make_plan(vehicle.model, an, steps=30, fault=FaultInjection(f.kind, f.index, 1.2 * f.mdf))
+        fast, whole = run(plan, [det], 3000, 4, jobs=1)["hybrid"], run(plan, [Whole(det)], 3000, 4, jobs=1)["hybrid"]
+        assert fast.first_isolation[:-1].sum() > 0
+        np.testing.assert_array_equal(fast.first_isolation, whole.first_isolation)
+        np.testing.assert_array_equal(fast.final_decision, whole.final_decision)
 
 
 def test_run_paired_does_not_depend_on_jobs(vehicle, vehicle_analysis):
