@@ -393,7 +393,7 @@ def read_log(frame: pd.DataFrame, model, *, columns: Mapping[str, str] | None = 
                 vals = pd.to_numeric(raw, errors="coerce").to_numpy(dtype=float)
                 holes = np.flatnonzero(np.isnan(vals))
                 text = raw.iloc[holes]
-                bad = holes[(text.notna() & (text.astype(str).str.strip() != "")).to_numpy()]
+                bad = holes[(text.notna() & ~text.astype(str).str.strip().isin(NA_VALUES)).to_numpy()]
             if bad.size:
                 i = int(bad[0])
                 raise ScenarioError(f"row {first_row + i}, column {mapping[name]}: not a number, got "
@@ -435,14 +435,18 @@ def _csv_chunks(path: Path):
     The next chunk is parsed on a background thread (the parser releases the interpreter
     lock) while the current one goes through the observer."""
     try:
-        reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES),
-                             skipinitialspace=True)
+        # Spaces after the commas are allowed: the numbers parse through them, the column
+        # names are stripped below and read_log strips text cells (pandas' own
+        # skipinitialspace would cost about 15% of the parse).
+        reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES))
     except pd.errors.EmptyDataError:
         raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
     with reader, ThreadPoolExecutor(1, thread_name_prefix="fdsim-log") as pool:
         ahead = pool.submit(next, reader, None)
         while (chunk := ahead.result()) is not None:
             ahead = pool.submit(next, reader, None)
+            if any(isinstance(c, str) and c != c.strip() for c in chunk.columns):
+                chunk.columns = [c.strip() if isinstance(c, str) else c for c in chunk.columns]
             yield chunk
 
 

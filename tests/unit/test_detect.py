@@ -179,6 +179,9 @@ GOOD = "k,u1,y1,y2\n" + "".join(f"{k},0,0,0\n" for k in range(1, 41))
     ("infinite", GOOD.replace("\n5,0,0,0\n", "\n5,0,inf,0\n"), [], "row 6, column y1: must be finite"),
     ("hold-at-start", GOOD.replace("1,0,0,0\n", "1,0,,0\n", 1), ["--missing", "hold"],
      "row 2, column y1: empty or NaN with no earlier sample to hold"),
+    ("spaced-nan", GOOD.replace("\n5,0,0,0\n", "\n5,0, NaN,0\n"), [], "row 6, column y1: empty or NaN"),
+    ("spaced-blank", GOOD.replace("\n5,0,0,0\n", "\n5,0,  ,0\n"), [], "row 6, column y1: empty or NaN"),
+    ("spaced-text", GOOD.replace("\n5,0,0,0\n", "\n5,0, abc,0\n"), [], "row 6, column y1: not a number"),
 ])
 def test_bad_data_is_one_line_exit_2_nothing_written(tmp_path, capsys, name, text, args, message):
     path = _bad(tmp_path, text)
@@ -186,6 +189,17 @@ def test_bad_data_is_one_line_exit_2_nothing_written(tmp_path, capsys, name, tex
     lines = err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and message in lines[0], err
     assert not (tmp_path / "r").exists()
+
+
+def test_spaces_after_the_commas_read_as_without(tmp_path, vehicle_log):
+    # A log written with ", " between the cells (and in the header) gives the same detections.
+    sc, log = vehicle_log
+    plain, spaced = tmp_path / "plain.csv", tmp_path / "spaced.csv"
+    log.to_csv(plain, index=False)
+    spaced.write_text(plain.read_text(encoding="utf-8").replace(",", ", "), encoding="utf-8")
+    a, b = fdsim.detect(sc, str(plain)).detections, fdsim.detect(sc, str(spaced)).detections
+    assert len(a) == len(log) and a["alarm"].any()
+    pd.testing.assert_frame_equal(a, b)
 
 
 def test_good_data_of_the_table_passes(tmp_path, capsys):
