@@ -533,13 +533,17 @@ class DetectionChunk:
 class DetectionsWriter:
     """``detections.csv`` written chunk by chunk (a context manager; the sink of
     :func:`detect`).  Each chunk is formatted and written on a background thread while
-    the next is read and checked (one chunk in flight, so the memory stays bounded)."""
+    the next is read and checked (at most :attr:`IN_FLIGHT` chunks queued, so the memory
+    stays bounded; one thread writes them in order)."""
+
+    #: Chunks formatted or waiting on the writer thread at most.
+    IN_FLIGHT = 2
 
     def __init__(self, path) -> None:
         self.path = Path(path)
         self._fh = None
         self._pool = None
-        self._pending = None
+        self._pending: list = []
 
     def _write(self, part: DetectionChunk) -> None:
         if self._fh.tell() == 0:
@@ -551,9 +555,9 @@ class DetectionsWriter:
         if self._fh is None:
             self._fh = open(self.path, "wb")
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="fdsim-detections")
-        if self._pending is not None:
-            self._pending.result()
-        self._pending = self._pool.submit(self._write, part)
+        if len(self._pending) >= self.IN_FLIGHT:
+            self._pending.pop(0).result()
+        self._pending.append(self._pool.submit(self._write, part))
 
     def __enter__(self) -> DetectionsWriter:
         return self
@@ -562,8 +566,8 @@ class DetectionsWriter:
         if self._fh is None:
             return
         try:
-            if self._pending is not None:
-                self._pending.result()
+            for fut in self._pending:
+                fut.result()
         finally:
             self._pool.shutdown()
             self._fh.close()
