@@ -187,6 +187,10 @@ class SimulationPlan:
         return 0 if self.worst_signs is None else self.worst_signs.shape[2]
 
 
+#: Target directions per product in the initial error of :func:`_worst_case_tables`.
+WORST_INIT_CHUNK = 512
+
+
 def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray, init_set=None):
     """Signs of the impulse response ``d^T C A_cl^j H_W`` and the initial bounded
     error that maximise ``d^T r_z,K`` for each direction ``d`` (columns).  The
@@ -210,7 +214,12 @@ def _worst_case_tables(model, analysis, steps: int, directions: np.ndarray, init
     # Initial bounded error: support point of E_z in direction (C A_cl^{K-1})^T d.
     E = analysis.mrpi.set if init_set is None else init_set
     g0 = M.T @ directions                          # M = C A_cl^{K-1}
-    init = E.center[:, None] + E.generators @ np.where(E.generators.T @ g0 >= 0, 1.0, -1.0)
+    # A few hundred directions at a time: the sign matrix of all of them would be
+    # generators x directions floats (160 MB for the manipulator's 3180 x 6360).
+    init = np.empty((E.dim, n_dir))
+    for a in range(0, n_dir, WORST_INIT_CHUNK):
+        g = g0[:, a:a + WORST_INIT_CHUNK]
+        init[:, a:a + g.shape[1]] = E.center[:, None] + E.generators @ np.where(E.generators.T @ g >= 0, 1.0, -1.0)
     return signs, init
 
 

@@ -300,3 +300,20 @@ def test_fused_burn_in_equals_the_step_by_step_recursion(veh, dist):
     e = e + plan.e_g_mean[:, None] + plan.e_g_factor @ z
     assert plan.burn_in >= 5
     np.testing.assert_allclose(got, e, rtol=0, atol=1e-12 * max(1.0, np.abs(e).max()))
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 512, 100_000])
+def test_worst_initial_error_in_chunks_is_the_whole_product(manipulator, manip_analysis, monkeypatch, chunk):
+    # The initial error of the adversary is computed a few hundred target directions at a
+    # time (bounded memory); any chunk size gives the support points of the whole product.
+    from fdsim.simulation import engine
+
+    an, m = manip_analysis, manipulator.model
+    dirs = engine.worst_case_directions(an.R_z, analysis=an)[:, :600]
+    monkeypatch.setattr(engine, "WORST_INIT_CHUNK", chunk)
+    _, init = engine._worst_case_tables(m, an, 40, dirs)
+    E = an.mrpi.set
+    g0 = (m.C @ np.linalg.matrix_power(m.A_cl, 39)).T @ dirs
+    want = E.center[:, None] + E.generators @ np.where(E.generators.T @ g0 >= 0, 1.0, -1.0)
+    assert init.shape == want.shape == (m.n_x, 600)
+    np.testing.assert_allclose(init, want, rtol=0, atol=1e-12 * np.abs(want).max())
