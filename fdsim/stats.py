@@ -570,10 +570,6 @@ class Elimination:
         lead = max(lo[a] for a in alive)
         return [a for a in alive if hi[a] >= lead]
 
-    def survivors(self, vertex_alarms, vertex_runs, alive) -> list[int]:
-        """The arms of ``alive`` whose upper bound is not below the leader's lower bound."""
-        return self.keep(*self.bounds(vertex_alarms, vertex_runs), alive)
-
     def run(self, sample, decided=None, stop=None, bounds=None) -> dict:
         """Run the rounds.  ``sample(j, vertex_of_run)`` simulates round ``j`` and
         returns the per-vertex statistics (by default ``(alarms, runs)``) of the

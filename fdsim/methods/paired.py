@@ -38,6 +38,8 @@ class _Probe:
         self.k = -1
         self.det = np.full(n, np.inf)
         self.iso = np.full(n, np.inf)
+        if hasattr(det, "decide_rows"):     # the engine labels a subset of the runs where it can
+            self.decide_rows = self._decide_rows
 
     def inside(self, r):
         """The wrapped detector's ``inside`` for this step; records the first-detection delay of the runs alarming
@@ -57,12 +59,6 @@ class _Probe:
             new = (lab == self.true_label) & np.isinf(self.iso)
             self.iso[new] = self.k - self.onset + 1
         return lab
-
-    def __getattr__(self, name):
-        # decide_rows only where the wrapped detector has it (the engine asks with getattr).
-        if name == "decide_rows" and hasattr(self.d, "decide_rows"):
-            return self._decide_rows
-        raise AttributeError(name)
 
     def _decide_rows(self, r, rows):
         """The wrapped detector's labels of the runs ``rows`` (outside R, not yet isolated);

@@ -501,6 +501,8 @@ class _Tracker:
         self.d, self.plan, self.vert, self.n = detector, plan, vert, n
         # A per-step detector (time-varying healthy sets R_k, fdsim.analysis.transient) needs the step.
         self.time_varying = getattr(detector, "time_varying", False)
+        # Labels of a subset of the runs (SetDetector.decide_rows), if the detector has them.
+        self.decide_rows = getattr(detector, "decide_rows", None)
         # Persistence: "inside" until m of the last n steps were exits (fdsim.model.persistence).
         rule = Persistence.of(getattr(detector, "persistence", 1))
         self.alarm_state = rule.start(n) if rule.n > 1 else None
@@ -543,14 +545,13 @@ class _Tracker:
             self._first("detection", c.first_detection, k - plan.onset, inside)
         final = k == plan.steps - 1
         tracking = isolate and faulty and self.d.can_isolate and self.true_label > 0
-        by_rows = getattr(self.d, "decide_rows", None)
-        if tracking and not final and by_rows is not None:
+        if tracking and not final and self.decide_rows is not None:
             # Only the runs still waiting for their first isolation, and outside R, can be
             # isolated now: the others keep their state whatever their label.
             stay = np.ones(self.n, dtype=bool)
             rows = np.flatnonzero(self.pending["isolation"][0] & ~inside)
             if rows.size:
-                stay[rows] = by_rows(r, rows) != self.true_label
+                stay[rows] = self.decide_rows(r, rows) != self.true_label
             self._first("isolation", c.first_isolation, k - plan.onset, stay)
         elif tracking or final:
             label = self.d.decide(r, inside)

@@ -784,7 +784,6 @@ def _eliminate(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed
     adjusted over the arms and rounds, the average over the arms counted as one arm
     more (``pooled``)."""
     elim = Elimination.make(plan.n_vertices, runs, level, min_runs=GROUP_MIN_RUNS, pooled=True)
-    base = list(seed) if isinstance(seed, (list, tuple)) else [seed]
     tots: list[dict] = []
 
     def sample(j, vertex_of_run):
@@ -798,7 +797,8 @@ def _eliminate(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed
 
         map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first,
                                                           vertex_of_run=vertex_of_run),
-                   block_seeds(seed if j == 0 else [*base, j], len(vertex_of_run)), jobs, done, client=client)
+                   block_seeds(seed if j == 0 else extend_seed(seed, j), len(vertex_of_run)), jobs, done,
+                   client=client)
         tots.append(_combine(parts))
         t = _add_totals(tots)
         return t["vertex_runs"], t["vertex_sum_y"], t["vertex_sum_y2"], t["max_alarm_weight"]
@@ -881,9 +881,14 @@ def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs
 PILOT_KEY = 0x70696C74
 
 
+def extend_seed(seed, *key) -> list[int]:
+    """``seed`` (an integer or a list of them) extended by ``key``."""
+    return [*(seed if isinstance(seed, (list, tuple)) else [seed]), *key]
+
+
 def pilot_seed(seed) -> list[int]:
     """The seed of the pilot runs: the configuration's seed extended by :data:`PILOT_KEY`."""
-    return [*(seed if isinstance(seed, (list, tuple)) else [seed]), PILOT_KEY]
+    return extend_seed(seed, PILOT_KEY)
 
 
 #: Columns of ``false_alarm_is.csv`` (see docs/outputs.md).

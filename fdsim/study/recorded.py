@@ -437,7 +437,7 @@ def _csv_chunks(path: Path):
     try:
         # Spaces after the commas are allowed: the numbers parse through them, the column
         # names are stripped below and read_log strips text cells (pandas' own
-        # skipinitialspace would cost about 15% of the parse).
+        # skipinitialspace makes the parse measurably slower).
         reader = pd.read_csv(path, chunksize=CHUNK_ROWS, keep_default_na=False, na_values=list(NA_VALUES))
     except pd.errors.EmptyDataError:
         raise ScenarioError(f"the log {path} is empty (it needs a header and rows)") from None
