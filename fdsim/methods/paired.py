@@ -5,6 +5,7 @@ The detectors themselves live in :mod:`fdsim.methods.compare`.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -19,6 +20,7 @@ from fdsim.methods.claim import Claim, paper_claim, render_claim
 from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnlyAnalysis, ComparisonError,
                                    cached_bounded_analysis, check_kappa, check_methods, chi2_detector)
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
+from fdsim.simulation.configs import run_configs
 from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, config_seed, make_plan, map_blocks,
                                      simulate_block)
 from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
@@ -210,22 +212,17 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     level, alpha = opts.level, sc.alpha
 
-    def simulate(label, fault, key):
+    def simulate(label, fault, key, *, jobs, progress):
         plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
                          mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref,
                          initial=sc.initial if opts.init == "given" else None)
         cb = (lambda done: progress(label, done, opts.runs)) if progress else None
-        return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), opts.jobs, cb)
+        return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), jobs, cb)
 
-    steps_frames = []
-    healthy = simulate(f"compare healthy/{dist}", None, ("healthy", dist))
-    fa = {}
-    for n in names:
-        c = healthy.counts[n]
-        fa[n] = steady_rate(c, level)
-        steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault="none",
-                                           magnitude_basis="none", magnitude=0.0))
-    rows = []
+    # The healthy configuration, then each fault at each basis: run several at once
+    # (fdsim.simulation.configs), each on its own seed.
+    tasks = [functools.partial(simulate, f"compare healthy/{dist}", None, ("healthy", dist))]
+    faults = []
     seen = set()
     for spec in sc.all_faults():
         if (spec.kind, spec.index) in seen:
@@ -236,29 +233,42 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
             mag = mdf_of["hybrid" if basis == "hybrid_mdf" else "bounded"][label]
             if not (math.isfinite(mag) and mag > 0):
                 continue
-            pr = simulate(f"compare {label}@{basis}", FaultInjection(spec.kind, spec.index, mag),
-                          ("fault", label, mag, dist))
-            for n in names:
-                c = pr.counts[n]
-                st = steady_rate(c, level)
-                ds, iso = delay_summary(c, opts.onset), isolation_summary(c)
-                mdf = mdf_of[n][label] if n in mdf_of else math.nan
-                rows.append({
-                    "fault": label, "kind": spec.kind, "index": spec.index, "magnitude_basis": basis,
-                    "magnitude": mag, "method": n, "mdf": mdf,
-                    "magnitude_over_mdf": mag / mdf if math.isfinite(mdf) and mdf > 0 else math.nan,
-                    "disturbance": dist, "runs": c.runs, "steady_detection_rate": st["rate"],
-                    "detected_fraction": 1.0 - ds["never_detected_fraction"],
-                    "mean_detection_delay": ds["mean_delay"], "median_detection_delay": ds["median_delay"],
-                    "isolated_fraction": iso["isolated_runs"] / c.runs if c.runs else math.nan,
-                    "mean_isolation_delay": iso["mean_isolation_delay"],
-                    "median_isolation_delay": iso["median_isolation_delay"],
-                    "steady_false_alarm_rate": fa[n]["rate"], "false_alarm_ci_low": fa[n]["lo"],
-                    "false_alarm_ci_high": fa[n]["upper"], "alpha": alpha,
-                    **_paired_columns(pr, n, ref, level),
-                })
-                steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault=label,
-                                                   magnitude_basis=basis, magnitude=mag))
+            faults.append((spec, basis, mag))
+            tasks.append(functools.partial(simulate, f"compare {label}@{basis}",
+                                           FaultInjection(spec.kind, spec.index, mag), ("fault", label, mag, dist)))
+    healthy, *paired = run_configs(tasks, opts.jobs, progress)
+
+    steps_frames = []
+    fa = {}
+    for n in names:
+        c = healthy.counts[n]
+        fa[n] = steady_rate(c, level)
+        steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault="none",
+                                           magnitude_basis="none", magnitude=0.0))
+    rows = []
+    for (spec, basis, mag), pr in zip(faults, paired):
+        label = spec.label
+        for n in names:
+            c = pr.counts[n]
+            st = steady_rate(c, level)
+            ds, iso = delay_summary(c, opts.onset), isolation_summary(c)
+            mdf = mdf_of[n][label] if n in mdf_of else math.nan
+            rows.append({
+                "fault": label, "kind": spec.kind, "index": spec.index, "magnitude_basis": basis,
+                "magnitude": mag, "method": n, "mdf": mdf,
+                "magnitude_over_mdf": mag / mdf if math.isfinite(mdf) and mdf > 0 else math.nan,
+                "disturbance": dist, "runs": c.runs, "steady_detection_rate": st["rate"],
+                "detected_fraction": 1.0 - ds["never_detected_fraction"],
+                "mean_detection_delay": ds["mean_delay"], "median_detection_delay": ds["median_delay"],
+                "isolated_fraction": iso["isolated_runs"] / c.runs if c.runs else math.nan,
+                "mean_isolation_delay": iso["mean_isolation_delay"],
+                "median_isolation_delay": iso["median_isolation_delay"],
+                "steady_false_alarm_rate": fa[n]["rate"], "false_alarm_ci_low": fa[n]["lo"],
+                "false_alarm_ci_high": fa[n]["upper"], "alpha": alpha,
+                **_paired_columns(pr, n, ref, level),
+            })
+            steps_frames.append(per_step_table(c, level, opts.onset, method=n, disturbance=dist, fault=label,
+                                               magnitude_basis=basis, magnitude=mag))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
     fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}

@@ -26,6 +26,7 @@ the detectors keep the nominal sets.
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -38,6 +39,7 @@ from fdsim.analysis.core import simulation_analysis
 from fdsim.analysis.transient import per_step_hybrid
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
 from fdsim.model.config import StudyConfig, config_from_kwargs
+from fdsim.simulation.configs import run_configs
 from fdsim.simulation.engine import (  # noqa: F401
     DISTURBANCES,
     INITS,
@@ -242,8 +244,14 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                          initial=initial)
 
     t_start = time.perf_counter()
+    # The configurations run several at once (fdsim.simulation.configs): each has its own
+    # seed, so the counts are those of one after another.  Not with a Dask client (it
+    # spreads the blocks) nor with a time budget (it stops the configurations in order).
+    concurrent = client is None and opts.budget is None
+    for dist in opts.disturbances:
+        dets_for(dist)                      # built once, before the configurations share them
 
-    def simulate(label, plan, key, decided=None, isolate=True, totals=None, need=None):
+    def simulate(label, plan, key, decided=None, isolate=True, totals=None, need=None, *, jobs, progress, notes):
         """Sample the configuration at the looks until ``decided(counts)`` (one
         look when ``decided`` is None or the looks are fixed), or until the time
         budget would be exceeded; returns the counts and the number of looks taken.
@@ -262,7 +270,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             t_round = time.perf_counter()
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
             cb = (lambda n, d0=done, t=target: progress(label, d0 + n, t)) if progress else None
-            part = run(plan, dets_for(plan.disturbance), target - done, seed, opts.jobs, cb, isolate, first_run=done,
+            part = run(plan, dets_for(plan.disturbance), target - done, seed, jobs, cb, isolate, first_run=done,
                        client=client)
             if counts is None:
                 counts = part
@@ -278,7 +286,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                     notes.append(_cap_note(label, n, totals[-1]))
         return counts, j + 1
 
-    def simulate_worst(label, plan, key, decided):
+    def simulate_worst(label, plan, key, decided, *, jobs, progress, notes):
         """The healthy runs under the adversary, by successive elimination of the target
         vertices (:class:`fdsim.stats.Elimination`, steered by the guaranteed detector):
         round ``j`` draws from the configuration's seed extended by ``j``, as the looks do.
@@ -295,7 +303,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             # Progress against the budget of the configuration (the rounds may stop short of it).
             cb = (lambda m, d0=done: progress(label, d0 + m, elim.budget)) if progress else None
             seed = config_seed(opts.seed, *key) + ([j] if j else [])
-            part = run(plan, dets_for(plan.disturbance), n, seed, opts.jobs, cb, True, client=client,
+            part = run(plan, dets_for(plan.disturbance), n, seed, jobs, cb, True, client=client,
                        vertex_of_run=vertex_of_run)
             if state["counts"] is None:
                 state["counts"] = part
@@ -328,11 +336,12 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             notes.append(_cap_note(label, n, looks.totals[-1]))
         return state["counts"], state["screen"], elim, out
 
-    for dist in opts.disturbances:
+    def healthy_task(dist, *, jobs, progress):
+        """One healthy configuration: (plan, counts, looks or rounds taken, screen, elimination, rounds, notes)."""
         plan = make(None, dist)
-        adversary = dist == "worst" and plan.n_vertices > 0
+        local: list[str] = []
 
-        def fa_decided(res, elim=None, screen=None, plan=plan):
+        def fa_decided(res, elim=None, screen=None):
             # Under the adversary the guarantee is for every target: sample until each
             # has been used at least once, as well as until the verdicts are decided.
             if guaranteed and plan.n_vertices and np.any(res[guaranteed[0]].vertex_runs == 0):
@@ -341,17 +350,88 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                                                 None if screen is None else screen[n])["verdict"]
                               for n in guaranteed))
 
-        def fa_need(res, plan=plan):
+        def fa_need(res):
             needs = [false_alarm_check(res[n], plan, alpha, level)["runs_to_decide"] for n in guaranteed]
             needs = [x for x in needs if x is not None]
             return max(needs) if needs else None
 
-        elim = screen = rounds = None
-        if adversary:
-            res, screen, elim, rounds = simulate_worst(f"healthy/{dist}", plan, ("healthy", dist), fa_decided)
-            taken = rounds["rounds"]
+        label, key = f"healthy/{dist}", ("healthy", dist)
+        if dist == "worst" and plan.n_vertices > 0:
+            res, screen, elim, rounds = simulate_worst(label, plan, key, fa_decided, jobs=jobs, progress=progress,
+                                                       notes=local)
+            return plan, res, rounds["rounds"], screen, elim, rounds, local
+        res, taken = simulate(label, plan, key, fa_decided, need=fa_need, jobs=jobs, progress=progress, notes=local)
+        return plan, res, taken, None, None, None, local
+
+    def miss(c):
+        return check_rate(c.runs - int(c.alarms[-1]), c.runs, alpha, level)
+
+    def fault_task(label, fault, key, dist, judged, *, jobs, progress):
+        """One faulty configuration: (counts, looks taken, notes)."""
+        local: list[str] = []
+
+        def miss_decided(res):
+            return _decided(*(miss(res[n]).verdict for n in judged))
+
+        def miss_need(res):
+            return max([x for x in (miss(res[n]).runs_to_decide for n in judged) if x is not None], default=None)
+
+        res, taken = simulate(label, make(fault, dist), key, miss_decided, need=miss_need, jobs=jobs,
+                              progress=progress, notes=local)
+        return res, taken, local
+
+    def power_task(label, fault, key, dist, runs, *, jobs, progress):
+        res, _ = simulate(label, make(fault, dist), key, isolate=False, totals=(runs,), jobs=jobs,
+                          progress=progress, notes=[])
+        return res
+
+    # Every configuration of the study, in the order of its tables.
+    tasks = [functools.partial(healthy_task, dist) for dist in opts.disturbances]
+    mdfs = {(f.kind, f.index): f for f in analysis.faults}
+    faulty = []
+    for spec in sc.all_faults():
+        m = mdfs[(spec.kind, spec.index)]
+        mag_mdf = spec.magnitude if opts.magnitude_scale is None else opts.magnitude_scale
+        unit = "mdf" if (spec.unit == "mdf" or opts.magnitude_scale is not None) else "absolute"
+        if unit == "mdf":
+            if not m.simulable:
+                skipped.append({"fault": spec.label, "mdf": _py(m.mdf), "method": m.method,
+                                "reason": "MDF infinite: the fault does not move the steady residual"
+                                if m.method == "none" else "MDF degenerate (flat R)"})
+                continue
+            mag = mag_mdf * m.mdf
         else:
-            res, taken = simulate(f"healthy/{dist}", plan, ("healthy", dist), fa_decided, need=fa_need)
+            mag = spec.magnitude
+            mag_mdf = mag / m.mdf if m.simulable else math.nan
+        fault = FaultInjection(spec.kind, spec.index, mag)
+        transient = fault_transient(model, FaultInjection(spec.kind, spec.index, 1.0), opts.steps, opts.onset,
+                                    m.direction)
+        # magnitude_mdf is in units of the hybrid MDF: the miss bound applies to hybrid only.
+        # Not judged when the evaluation step is still in the fault's transient.
+        judged = [n for n in guaranteed if mag_mdf >= 1.0 and transient <= TRANSIENT_RTOL]
+        faulty.append((spec, mag, mag_mdf, unit, transient, judged))
+        for dist in opts.disturbances:
+            tasks.append(functools.partial(fault_task, f"{spec.label}/{dist}", fault,
+                                           ("fault", spec.label, mag, dist), dist, judged))
+    powered = []
+    if opts.power and opts.magnitudes:
+        dist = opts.disturbances[0]
+        runs = opts.power_runs or max(1, opts.runs // 4)
+        for spec in sc.all_faults():
+            m = mdfs[(spec.kind, spec.index)]
+            if not m.simulable:
+                continue
+            for mm in opts.magnitudes:
+                powered.append((spec, mm, m.mdf))
+                tasks.append(functools.partial(power_task, f"power {spec.label} x{mm:g}",
+                                               FaultInjection(spec.kind, spec.index, mm * m.mdf),
+                                               ("power", spec.label, mm, dist), dist, runs))
+    results = iter(run_configs(tasks, opts.jobs, progress, concurrent=concurrent))
+
+    for dist in opts.disturbances:
+        plan, res, taken, screen, elim, rounds, local = next(results)
+        notes += local
+        adversary = elim is not None
         for d in dets:
             c = res[d.name]
             chk = false_alarm_check(c, plan, alpha, opts.level if adversary else level, elim,
@@ -381,40 +461,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             if wv is not None:
                 worst.append({"method": d.name, "disturbance": dist, **wv})
 
-    mdfs = {(f.kind, f.index): f for f in analysis.faults}
-    for spec in sc.all_faults():
-        m = mdfs[(spec.kind, spec.index)]
-        mag_mdf = spec.magnitude if opts.magnitude_scale is None else opts.magnitude_scale
-        unit = "mdf" if (spec.unit == "mdf" or opts.magnitude_scale is not None) else "absolute"
-        if unit == "mdf":
-            if not m.simulable:
-                skipped.append({"fault": spec.label, "mdf": _py(m.mdf), "method": m.method,
-                                "reason": "MDF infinite: the fault does not move the steady residual"
-                                if m.method == "none" else "MDF degenerate (flat R)"})
-                continue
-            mag = mag_mdf * m.mdf
-        else:
-            mag = spec.magnitude
-            mag_mdf = mag / m.mdf if m.simulable else math.nan
-        fault = FaultInjection(spec.kind, spec.index, mag)
-        transient = fault_transient(model, FaultInjection(spec.kind, spec.index, 1.0), opts.steps, opts.onset,
-                                    m.direction)
-        # magnitude_mdf is in units of the hybrid MDF: the miss bound applies to hybrid only.
-        # Not judged when the evaluation step is still in the fault's transient.
-        judged = [n for n in guaranteed if mag_mdf >= 1.0 and transient <= TRANSIENT_RTOL]
-
-        def miss(c):
-            return check_rate(c.runs - int(c.alarms[-1]), c.runs, alpha, level)
-
-        def miss_decided(res, judged=judged):
-            return _decided(*(miss(res[n]).verdict for n in judged))
-
+    for spec, mag, mag_mdf, unit, transient, judged in faulty:
         for dist in opts.disturbances:
-            plan = make(fault, dist)
-            res, taken = simulate(f"{spec.label}/{dist}", plan, ("fault", spec.label, mag, dist), miss_decided,
-                                  need=lambda res, judged=judged: max(
-                                      [x for x in (miss(res[n]).runs_to_decide for n in judged) if x is not None],
-                                      default=None))
+            res, taken, local = next(results)
+            notes += local
             for d in dets:
                 c = res[d.name]
                 ms = miss(c)
@@ -437,24 +487,15 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                 })
                 conf_rows.append(_confusion_row(d, c, spec.label, dist, mag))
 
-    if opts.power and opts.magnitudes:
-        dist = opts.disturbances[0]
-        runs = opts.power_runs or max(1, opts.runs // 4)
-        for spec in sc.all_faults():
-            m = mdfs[(spec.kind, spec.index)]
-            if not m.simulable:
-                continue
-            for mm in opts.magnitudes:
-                fault = FaultInjection(spec.kind, spec.index, mm * m.mdf)
-                res, _ = simulate(f"power {spec.label} x{mm:g}", make(fault, dist), ("power", spec.label, mm, dist),
-                                  isolate=False, totals=(runs,))
-                for d in dets:
-                    c = res[d.name]
-                    k = int(c.alarms[-1])         # one look, so the nominal level; no verdict
-                    lo, hi = clopper_pearson(k, c.runs, opts.level)
-                    pow_rows.append({"method": d.name, "disturbance": dist, "fault": spec.label,
-                                     "magnitude_mdf": mm, "magnitude": mm * m.mdf, "alarms": k, "runs": c.runs,
-                                     "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
+    for spec, mm, mdf in powered:
+        res = next(results)
+        for d in dets:
+            c = res[d.name]
+            k = int(c.alarms[-1])         # one look, so the nominal level; no verdict
+            lo, hi = clopper_pearson(k, c.runs, opts.level)
+            pow_rows.append({"method": d.name, "disturbance": opts.disturbances[0], "fault": spec.label,
+                             "magnitude_mdf": mm, "magnitude": mm * mdf, "alarms": k, "runs": c.runs,
+                             "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)

@@ -93,9 +93,12 @@ def test_plant_mode_on_unstable_plant_without_feedback(tmp_path, capsys):
     assert not out.exists()
 
 
-def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch, jobs):
     """Ctrl-C during the second configuration: exit 130, no result file, and the
-    message says what was completed."""
+    message says what was completed.  With one job the configurations run one
+    after another, so the first was completed; with two they run at once and the
+    interruption stops the first at its next block (named only if it finished)."""
     import fdsim.study.core as study
 
     real = study.run
@@ -108,10 +111,11 @@ def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch):
         return real(*a, **k)
 
     monkeypatch.setattr(study, "run", interrupting)
-    rc, out, err = _run(capsys, "run", VEH, *SMALL, "--out", str(tmp_path))
-    assert rc == 130
+    rc, out, err = _run(capsys, "run", VEH, *SMALL, "--jobs", jobs, "--out", str(tmp_path))
+    assert rc == 130 and len(err.strip().splitlines()) == 1
     assert "interrupted" in err and "no result file was written" in err
-    assert "completed configurations: healthy/uniform" in err
+    done = err.split("completed configurations: ")[1].split(";")[0]
+    assert done == "healthy/uniform" if jobs == "1" else done in ("healthy/uniform", "none")
     assert not any(tmp_path.rglob("*"))
 
 

@@ -1,0 +1,108 @@
+"""Configurations several at once (fdsim.simulation.configs): the same numbers in
+the same order as one after another, failures that stop the rest, a callback that
+is never entered twice at once, and the BLAS limits put back."""
+import threading
+import time
+
+import pandas as pd
+import pytest
+from threadpoolctl import threadpool_info
+
+import fdsim
+from fdsim.simulation.configs import run_configs
+
+
+def _task(i, log):
+    def task(*, jobs, progress):
+        log.append((i, jobs))
+        if progress:
+            progress(f"c{i}", 1, 1)
+        return i * i
+    return task
+
+
+@pytest.mark.parametrize("jobs,concurrent", [(1, True), (2, True), (3, True), (2, False)])
+def test_results_come_back_in_order_with_the_threads_shared(jobs, concurrent):
+    log = []
+    out = run_configs([_task(i, log) for i in range(7)], jobs, concurrent=concurrent)
+    assert out == [i * i for i in range(7)]
+    # Several at once: one thread each (jobs // running); one after another: all of them.
+    per_task = 1 if (concurrent and jobs > 1) else jobs
+    assert sorted(log) == [(i, per_task) for i in range(7)]
+    one = []
+    assert run_configs([_task(0, one)], 2) == [0] and one == [(0, 2)]       # alone: every thread
+
+
+def test_the_first_failure_stops_the_others_and_is_raised():
+    seen = {"blocks": 0}
+
+    def failing(*, jobs, progress):
+        time.sleep(0.05)
+        raise ValueError("plan of c0 failed")
+
+    def long(*, jobs, progress):
+        for k in range(2000):                      # 2000 "blocks" of 10 ms: 20 s if never stopped
+            time.sleep(0.01)
+            seen["blocks"] += 1
+            progress("c1", k, 2000)
+        return "finished"
+
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="plan of c0 failed"):
+        run_configs([failing, long], 2)
+    assert time.perf_counter() - t0 < 5 and seen["blocks"] < 400
+
+
+def test_the_progress_callback_is_never_entered_by_two_threads_at_once():
+    inside, overlaps = [0], [0]
+
+    def callback(label, done, total):
+        inside[0] += 1
+        if inside[0] > 1:
+            overlaps[0] += 1
+        time.sleep(0.0005)
+        inside[0] -= 1
+
+    def task(*, jobs, progress):
+        for k in range(200):
+            progress("c", k, 200)
+
+    run_configs([task, task], 2, callback)
+    assert overlaps[0] == 0
+    # Negative control: the same callback from two bare threads does overlap.
+    threads = [threading.Thread(target=task, kwargs={"jobs": 1, "progress": callback}) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert overlaps[0] > 0
+
+
+def test_blas_threads_are_put_back():
+    before = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
+
+    def task(*, jobs, progress):
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    inner = run_configs([task, task, task], 2)
+    assert all(n == 1 for x in inner for n in x)              # one BLAS thread while they share the cores
+    assert [(i["internal_api"], i["num_threads"]) for i in threadpool_info()] == before
+
+
+def test_a_whole_study_does_not_depend_on_the_threads():
+    """Every table of a study (each disturbance model, each fault, the power curve
+    and the paired comparison) is the same with one thread as with two, where the
+    configurations run two at once."""
+    sc = fdsim.load_scenario("vehicle")
+    kw = dict(runs=600, steps=30, seed=5, methods=("hybrid", "bounded"), power=True, power_runs=150,
+              progress=False)
+    one, two = fdsim.validate(sc, jobs=1, **kw), fdsim.validate(sc, jobs=2, **kw)
+    for name in ("false_alarm", "detection", "per_step", "power"):
+        a, b = getattr(one.study, name), getattr(two.study, name)
+        assert len(a) > 3
+        pd.testing.assert_frame_equal(a, b)
+    pd.testing.assert_frame_equal(one.comparison.table, two.comparison.table)
+    assert one.study.false_alarm["disturbance"].nunique() == 3 and one.study.detection["fault"].nunique() == 4
+    # Negative control: another seed changes the tables this test compares.
+    other = fdsim.validate(sc, jobs=2, **{**kw, "seed": 6})
+    assert not other.study.per_step["alarms"].equals(two.study.per_step["alarms"])
