@@ -11,6 +11,7 @@ today's per-step MDF (the median over the faults: every fault scales alike).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ from matplotlib.lines import Line2D
 from fdsim.model.config import config_from_kwargs
 from fdsim.model.persistence import Persistence
 from fdsim.report.figures import OKABE_ITO, STYLE, _figure, dimensionless
+from fdsim.simulation.configs import run_configs
 from fdsim.simulation.engine import config_seed
 from fdsim.simulation.mission import mission, window_sample
 from fdsim.stats import FINDING, clopper_pearson, finding_word
@@ -63,8 +65,10 @@ def mission_curves(sc, analysis, *, Ts=MISSION_TS, sim_Ts=MISSION_SIM_TS, beta: 
                    persistence=MISSION_PERSISTENCE, samples: int = MISSION_SAMPLES, runs: int = MISSION_RUNS,
                    seed: int = 0, jobs: int = 2, level: float = 0.99) -> MissionCurves:
     """The curves of :func:`figure_mission` (module docstring)."""
-    g_rows, s_rows, table = [], [], []
-    for T in Ts:
+
+    def one(T, *, jobs, progress):
+        """The Gaussian rows, the simulated rows and the table rows of horizon ``T``."""
+        g_rows, s_rows, table = [], [], []
         ms = tuple(p for p in (Persistence.of(m) for m in persistence) if p.n <= T)
         mi = mission(analysis.model, T, beta, ms, seed=seed, samples=samples, analysis=analysis, jobs=jobs)
         base = np.array([f.mdf for f in mi.sets["per_step"].faults if f.simulable])
@@ -89,6 +93,11 @@ def mission_curves(sc, analysis, *, Ts=MISSION_TS, sim_Ts=MISSION_SIM_TS, beta: 
                     g = next(x for x in g_rows if x["T"] == T and x["set"] == r["set"])
                     table.append({**r, "gaussian_rate": g["gaussian_rate"],
                                   **{f"mdf_{f.label}": f.mdf for f in an.faults}})
+        return g_rows, s_rows, table
+
+    # The horizons are independent (each its own seeds): several at once (fdsim.simulation.configs).
+    parts = run_configs([functools.partial(one, T) for T in Ts], jobs)
+    g_rows, s_rows, table = ([row for part in parts for row in part[i]] for i in range(3))
     return MissionCurves(beta, pd.DataFrame(g_rows), pd.DataFrame(s_rows), pd.DataFrame(table), samples, runs)
 
 

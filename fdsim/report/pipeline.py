@@ -12,6 +12,7 @@ simulated here, one seeded run per fault.
 """
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -27,6 +28,7 @@ from fdsim.methods.compare import cached_bounded_analysis
 from fdsim.methods.registry import DETECTOR_BUILDERS
 from fdsim.model.config import config_from_kwargs
 from fdsim.report.tables import write_mdf
+from fdsim.simulation.configs import run_configs
 from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
 from fdsim.stats import steady_rate
 from fdsim.study.core import build_detectors, config_seed, options_from_scenario
@@ -137,25 +139,27 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     runs = int(power["runs"].iloc[0])
     mags = sorted(set(float(m) for m in power["magnitude_mdf"]))
     s = sc.simulation
+
+    def simulate(f, mm, *, jobs, progress):
+        plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
+                         init=opts.init, mode=opts.mode, fault=FaultInjection(f.kind, f.index, mm * f.mdf),
+                         feedback=None, u_ref=None if s.u_ref is None else np.array(s.u_ref),
+                         initial=sc.initial if opts.init == "given" else None)
+        key = f"power own {f.label} x{mm:g}"
+        cb = (lambda done: progress(key, done, runs)) if progress else None
+        return run(plan, dets, runs, config_seed(opts.seed, "power-own-mdf", f.label, mm, dist), jobs, cb, False)
+
+    points = [(own[label], mm) for label in dict.fromkeys(power["fault"])
+              if label in own and math.isfinite(own[label].mdf) and own[label].mdf > 0 for mm in mags]
+    # One configuration per point, several at once (fdsim.simulation.configs).
+    counts = run_configs([functools.partial(simulate, f, mm) for f, mm in points], opts.jobs, progress)
     rows = []
-    for label in dict.fromkeys(power["fault"]):
-        f = own.get(label)
-        if f is None or not (math.isfinite(f.mdf) and f.mdf > 0):
-            continue
-        for mm in mags:
-            plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
-                             init=opts.init, mode=opts.mode, fault=FaultInjection(f.kind, f.index, mm * f.mdf),
-                             feedback=None, u_ref=None if s.u_ref is None else np.array(s.u_ref),
-                             initial=sc.initial if opts.init == "given" else None)
-            key = f"power own {label} x{mm:g}"
-            cb = (lambda done, key=key: progress(key, done, runs)) if progress else None
-            res = run(plan, dets, runs, config_seed(opts.seed, "power-own-mdf", label, mm, dist), opts.jobs, cb,
-                      False)
-            for d in dets:
-                st = steady_rate(res[d.name], opts.level)
-                rows.append({"method": d.name, "disturbance": dist, "fault": label, "magnitude_mdf": mm,
-                             "magnitude": mm * f.mdf, "mdf": f.mdf, "alarms": st["alarms"], "runs": st["runs"],
-                             "rate": st["rate"], "ci_low": st["lo"], "ci_high": st["upper"], "level": opts.level})
+    for (f, mm), res in zip(points, counts):
+        for d in dets:
+            st = steady_rate(res[d.name], opts.level)
+            rows.append({"method": d.name, "disturbance": dist, "fault": f.label, "magnitude_mdf": mm,
+                         "magnitude": mm * f.mdf, "mdf": f.mdf, "alarms": st["alarms"], "runs": st["runs"],
+                         "rate": st["rate"], "ci_low": st["lo"], "ci_high": st["upper"], "level": opts.level})
     return pd.DataFrame(rows, columns=cols)
 
 

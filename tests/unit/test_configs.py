@@ -106,3 +106,22 @@ def test_a_whole_study_does_not_depend_on_the_threads():
     # Negative control: another seed changes the tables this test compares.
     other = fdsim.validate(sc, jobs=2, **{**kw, "seed": 6})
     assert not other.study.per_step["alarms"].equals(two.study.per_step["alarms"])
+
+
+def test_the_own_mdf_power_and_the_mission_curves_do_not_depend_on_the_threads():
+    from fdsim.report.mission import mission_curves
+    from fdsim.report.pipeline import own_mdf_power
+
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc)
+    power = pd.DataFrame([{"method": m, "disturbance": "uniform", "fault": f, "magnitude_mdf": x, "runs": 300}
+                          for m in ("hybrid", "bounded") for f in ("f1", "s2") for x in (0.5, 1.0, 2.0)])
+    one, two = own_mdf_power(sc, an, power, jobs=1), own_mdf_power(sc, an, power, jobs=2)
+    assert len(one) == 6 and one["rate"].nunique() > 1
+    pd.testing.assert_frame_equal(one, two)
+    kw = dict(Ts=(10, 20, 50), sim_Ts=(20,), samples=2000, runs=200, seed=3)
+    a, b = mission_curves(sc, an, jobs=1, **kw), mission_curves(sc, an, jobs=2, **kw)
+    for name in ("gaussian", "simulated"):
+        assert len(getattr(a, name)) > 3
+        pd.testing.assert_frame_equal(getattr(a, name), getattr(b, name))
+    assert list(a.gaussian["T"].drop_duplicates()) == [10, 20, 50]          # in the order of the horizons
