@@ -733,16 +733,23 @@ def config_seed(seed: int, *key) -> list[int]:
     return [int(seed), zlib.crc32("|".join(map(str, key)).encode())]
 
 
-def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direction: np.ndarray) -> float:
-    """Relative distance of the noise-free faulty residual at step K from its steady
-    value ``lambda f``: how far from steady state the evaluation step is."""
-    col = model.fault_column(fault.kind, fault.index)
-    fe, fr = (col, 0 * direction) if fault.kind == "actuator" else (-model.L @ col, col)
+def fault_residual_at(model, fault: FaultInjection, steps: int, onset: int) -> np.ndarray:
+    """The noise-free residual of ``fault`` (its magnitude included) at step ``K = steps``:
+    the fault's own part of ``r_K``, by the error equation (6b) from a zero error."""
+    col = model.fault_column(fault.kind, fault.index) * fault.magnitude
+    fe, fr = (col, 0 * model.C[:, 0]) if fault.kind == "actuator" else (-model.L @ col, col)
     e = np.zeros(model.n_x)
     r = np.zeros(model.n_y)
     for k in range(steps):
         on = k >= onset
         r = model.C @ e + (fr if on else 0)
         e = model.A_cl @ e + (fe if on else 0)
+    return r
+
+
+def fault_transient(model, fault: FaultInjection, steps: int, onset: int, direction: np.ndarray) -> float:
+    """Relative distance of the noise-free faulty residual at step K from its steady
+    value ``lambda f``: how far from steady state the evaluation step is."""
+    r = fault_residual_at(model, FaultInjection(fault.kind, fault.index, 1.0), steps, onset)
     nrm = np.linalg.norm(direction)
     return float(np.linalg.norm(r - direction) / nrm) if nrm > 0 else 0.0

@@ -102,6 +102,7 @@ import pandas as pd
 from scipy.special import logsumexp, ndtri
 
 from fdsim._format import json_value
+from fdsim.analysis.mdf import fault_direction
 from fdsim.errors import SimulationError, TooManyFacetsError
 from fdsim.simulation.detectors import SetDetector
 from fdsim.simulation.engine import (
@@ -110,6 +111,7 @@ from fdsim.simulation.engine import (
     _draw_bounded,
     block_seeds,
     config_seed,
+    fault_residual_at,
     fault_transient,
     make_plan,
     map_blocks,
@@ -298,7 +300,12 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         probs[:] = tilted / len(tt)
     # Shifts of every step (closed form: m_k = (t / sigma) G_k^T a) and of z_0; last column untilted.
     step_shift, init_shift = _shifts(G, G0, Nm, tt, sg)
-    bound, source = _box_bound(defensive, probs, tt, bx)
+    slack = None
+    if event == "miss" and plan.fault is not None:
+        # What is left of the fault's transient at K moves the box a little (see _box_bound).
+        offset = transient_offset(plan)
+        slack = np.where(bx, np.abs(Nm @ offset) / sg, 0.0)
+    bound, source = _box_bound(defensive, probs, tt, bx, slack)
     return TiltMixture(Nm, tt, sg, probs, float(defensive), bx, step_shift, init_shift, G, G0, cov,
                        bound, source)
 
@@ -311,10 +318,30 @@ def _shifts(G: np.ndarray, G0: np.ndarray, normals: np.ndarray, t: np.ndarray, s
     return step_shift, init_shift
 
 
-def _box_bound(defensive: float, probs: np.ndarray, t: np.ndarray, box: np.ndarray) -> tuple[float, str]:
-    """Beyond box facet ``i`` the component aimed at it alone gives ``w < 1/(pi_0 + pi_i e^{t_i^2/2})``."""
+def transient_offset(plan: SimulationPlan) -> np.ndarray:
+    """``delta``: the fault's noise-free residual at K less its steady value ``lambda f``
+    (zero once the transient has passed; :func:`fdsim.simulation.engine.fault_transient`
+    is its size relative to ``lambda``)."""
+    f, m = plan.fault, plan.model
+    return fault_residual_at(m, f, plan.steps, plan.onset) - f.magnitude * fault_direction(m, f.kind, f.index)
+
+
+def _box_bound(defensive: float, probs: np.ndarray, t: np.ndarray, box: np.ndarray,
+               slack: np.ndarray | None = None) -> tuple[float, str]:
+    """Beyond box facet ``i`` the component aimed at it alone gives ``w < 1/(pi_0 + pi_i e^{t_i^2/2})``.
+
+    A missed run of a fault at >= 1 x its MDF has ``r_K = r_z + mu + g + delta + lambda f``
+    in ``R``: ``g + delta`` is outside the box ``R_g - mu`` (inside it ``r_K`` would be in
+    ``R + lambda f``, which meets ``R`` at most on its boundary, Theorem 5.3), so beyond some
+    facet ``a_i^T g / sigma_i >= t_i - eps_i`` with ``eps_i = |a_i^T delta| / sigma_i``
+    (``slack``; ``delta`` the rest of the transient at K, :func:`transient_offset`), and then
+    ``w < 1/(pi_0 + pi_i e^{t_i^2/2 - t_i eps_i})``."""
     if box.any():
-        return float(np.max(1.0 / (defensive + probs[box] * np.exp(0.5 * t[box] ** 2)))), "box facets of R_g"
+        eps = np.zeros_like(t) if slack is None else slack
+        b = float(np.max(1.0 / (defensive + probs[box] * np.exp(0.5 * t[box] ** 2 - t[box] * eps[box]))))
+        if slack is not None and np.any(slack[box] > 0):
+            return b, "box facets of R_g, less the fault's transient at K"
+        return b, "box facets of R_g"
     return 1.0 / defensive, "defensive component"
 
 

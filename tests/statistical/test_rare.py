@@ -374,3 +374,62 @@ def test_miss_needs_a_fault(vehicle, vehicle_analysis):
     det = SetDetector.from_sets("hybrid", vehicle_analysis.R, vehicle_analysis.faults)
     with pytest.raises(SimulationError, match="the miss rate needs a plan with a fault"):
         estimate_miss(plan, det, 100, 1, analysis=vehicle_analysis, alpha=0.05)
+
+
+# ------------------------------------------- miss bound with the rest of the transient
+def test_the_transient_offset_is_what_the_fault_adds_to_r_K(vehicle, vehicle_analysis):
+    """transient_offset + lambda f is the faulty residual at K less the healthy one on
+    the same noise draws (the engine, same seed, same block): the system is linear."""
+    from fdsim.simulation.rare import transient_offset
+
+    class Last:
+        labels, can_isolate = ("healthy", "unknown", "ambiguous"), False
+
+        def __init__(self):
+            self.name, self.r = "last", None
+
+        def inside(self, r):
+            self.r = np.array(r)
+            return np.ones(r.shape[1], dtype=bool)
+
+        def decide(self, r, inside):
+            return np.zeros(r.shape[1], dtype=np.int64)
+
+    an = vehicle_analysis
+    for f in (an.faults[0], an.faults[3]):                          # an actuator and a sensor fault
+        fault = FaultInjection(f.kind, f.index, f.mdf)
+        steps = 14                                                  # 4 steps after the onset: far from steady
+        res = {}
+        for name, flt in (("healthy", None), ("faulty", fault)):
+            d = Last()
+            run(make_plan(vehicle.model, an, steps=steps, fault=flt), [d], 50, [3], jobs=1)
+            res[name] = d.r
+        plan = make_plan(vehicle.model, an, steps=steps, fault=fault)
+        delta = transient_offset(plan)
+        added = res["faulty"] - res["healthy"]                     # (n_y, runs), the same in every run
+        assert np.allclose(added, (delta + f.mdf * f.direction)[:, None], rtol=1e-9, atol=1e-12)
+        assert np.linalg.norm(delta) > 0.05 * np.linalg.norm(f.mdf * f.direction)    # a real transient
+        # Negative control: the offset of one step fewer is not what the engine adds.
+        short = transient_offset(dataclasses.replace(plan, steps=steps - 1))
+        assert not np.allclose(added, (short + f.mdf * f.direction)[:, None], rtol=1e-6)
+
+
+def test_a_miss_still_in_its_transient_keeps_a_valid_weight_bound():
+    """tank3's sensor fault s2 at 1 x MDF, K = 200, alpha = 1e-6 under worst: the fault
+    is 2e-4 of lambda f short of steady at K.  Every missed run's weight stays below the
+    bound that allows for it (and above the one that does not), so the verdict holds."""
+    import fdsim
+    from fdsim.simulation.rare import _box_bound
+
+    sc = fdsim.load_scenario("tests/data/tank3.toml")
+    an, det, _ = _setup(sc, 1e-6, 200, "worst")
+    f = next(x for x in an.faults if x.label == "s2")
+    plan = make_plan(sc.model, an, steps=200, disturbance="worst", fault=FaultInjection(f.kind, f.index, f.mdf))
+    est = estimate_miss(plan, det, 20000, [17, 4], analysis=an, alpha=1e-6)
+    mix = build_mixture(plan, an, event="miss")
+    steady = _box_bound(mix.defensive, mix.probs, mix.t, mix.box)[0]       # the bound without the transient
+    assert est.weight_bound_source == "box facets of R_g, less the fault's transient at K"
+    assert est.weight_bound == mix.weight_bound > steady
+    assert steady < est.max_alarm_weight <= est.weight_bound               # the slack is needed, and enough
+    assert est.alarm_runs > 100 and not est.notes
+    assert est.verdict is Verdict.HOLDS and est.worst_vertex["max_ci_high"] < 1e-6
