@@ -431,7 +431,10 @@ class Elimination:
     Round 1 (the screening round) gives every arm ``schedule[0]`` runs; after
     round ``j`` an arm is dropped when its upper bound falls below the largest
     lower bound (the leader's), and round ``j + 1`` brings every surviving arm to
-    ``schedule[j]`` runs (the schedule doubles).  The rounds stop when the next
+    ``schedule[j]`` runs (the schedule doubles; when the screening round had to
+    be enlarged to reach every vertex, it first halves down from every arm's even
+    share ``budget / arms``, so that with nothing dropped the rounds spend the
+    whole budget).  The rounds stop when the next
     one would exceed the ``budget`` of runs, when one is decided, or after the
     last round of the schedule.
 
@@ -507,6 +510,17 @@ class Elimination:
         size = -(-n_vertices // arms)           # the screening round reaches every vertex when it can
         m = max(1, first // arms, size if arms * size <= budget else 1)
         schedule = [m]
+        if m > first // arms:
+            # The screening round was enlarged to reach every vertex: doubling from it would
+            # overshoot every arm's even share and leave up to a third of the budget unspent
+            # when nothing is dropped, so the rounds halve down from that share to it instead.
+            full = max(m, budget // arms)
+            schedule = [full]
+            while schedule[-1] // 2 >= m:
+                schedule.append(schedule[-1] // 2)
+            if schedule[-1] > m:
+                schedule.append(m)
+            schedule.reverse()
         while 2 * schedule[-1] <= budget:
             schedule.append(2 * schedule[-1])
         return cls(edges, tuple(schedule), budget, float(level), pooled)

@@ -39,6 +39,20 @@ def test_the_schedule_spreads_the_budget_evenly_when_nothing_is_dropped():
     assert Elimination.make(12, 48_000, 0.99, pooled=True).each == pytest.approx(1 - 0.01 / (13 * 6))
 
 
+@pytest.mark.parametrize("n_vertices, budget", [(6360, 20_000), (3000, 10_000), (12, 48_000), (100, 5000)])
+def test_the_rounds_spend_the_whole_budget_when_nothing_is_dropped(n_vertices, budget):
+    """Also when the screening round is enlarged to reach every vertex (the manipulator's
+    6360 targets in 20 arms: 318 runs per arm, above the quarter of the budget's 250):
+    the schedule halves down from the even share, so the rounds end on budget / arms."""
+    e = Elimination.make(n_vertices, budget, 0.99)
+    assert list(e.schedule) == sorted(set(e.schedule)) and budget // e.arms in e.schedule
+    sample, alarms, runs = _sampler(np.full(n_vertices, 0.02), np.random.default_rng(3))
+    out = e.run(sample, bounds=lambda a, n: (np.zeros(e.arms), np.ones(e.arms)))     # nothing is ever dropped
+    assert out["runs"] == budget == runs.sum() and len(out["survivors"]) == e.arms
+    first = np.bincount(e.vertex_of_run(0, range(e.arms)), minlength=n_vertices)
+    assert first.min() >= 1                                    # the screening round reaches every vertex
+
+
 def test_elimination_concentrates_the_runs_and_narrows_the_interval():
     """One vertex at 5%, eleven at 1%: the eleven are dropped early, the leader gets
     the runs, and the interval for the largest rate is much narrower than the

@@ -25,7 +25,7 @@ def _fa(out, name):
 @pytest.mark.slow
 def test_readme_false_alarm_figures(reproduced):
     m, v = _fa(reproduced, "manipulator"), _fa(reproduced, "vehicle")
-    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0498, abs=5e-5)
+    assert m.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0351, abs=5e-5)
     assert v.loc[("hybrid", "worst"), "ci_high"] == pytest.approx(0.0266, abs=5e-5)
     assert m.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0127, abs=5e-5)
     assert v.loc[("hybrid", "worst"), "pooled_ci_high"] == pytest.approx(0.0109, abs=5e-5)
@@ -39,7 +39,7 @@ def test_readme_false_alarm_figures(reproduced):
     # Matched to each model: under vertex the test has the variance-1 moments.
     assert m.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.048, abs=5e-4)
     assert v.loc[("chi2", "vertex"), "rate"] == pytest.approx(0.051, abs=5e-4)
-    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.108, abs=5e-4)
+    assert m.loc[("chi2", "worst"), "rate"] == pytest.approx(0.127, abs=5e-4)
     assert v.loc[("chi2", "worst"), "rate"] == pytest.approx(0.156, abs=5e-4)
     assert m.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.090, abs=5e-4)
     assert v.loc[("chi2", "worst"), "pooled_rate"] == pytest.approx(0.108, abs=5e-4)
