@@ -9,7 +9,9 @@ user starts it) of
 
 and, with ``--reproduce``, one ``fdsim reproduce`` into a fresh folder: its
 wall time, its user + system CPU time over the wall time (how well it uses
-the cores) and its peak resident memory, read from the child's ``rusage``.
+the cores) and its peak resident memory: that of its largest process, read
+from the child's ``rusage``, and (on Linux) that of the whole process tree,
+the command and its figure workers together, sampled every 0.2 s.
 The commands run in the order given, repeated in turns (version, help, ...,
 version, help, ...), so that a load on the machine weighs on all alike.
 
@@ -27,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -36,15 +39,58 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"--version": 0.25, "--help": 0.25, "run --help": 0.25, "bad input": 0.4, "mdf vehicle": 0.6}
 
 
-def _timed(argv: list[str], cwd: Path) -> tuple[float, int, float, float]:
-    """Wall seconds, exit status, user + system CPU seconds and peak RSS (MB) of one child."""
+def _timed(argv: list[str], cwd: Path, tree: dict | None = None) -> tuple[float, int, float, float]:
+    """Wall seconds, exit status, user + system CPU seconds and peak RSS (MB, the largest
+    process) of one child; with ``tree``, ``tree["peak_mb"]`` is set to the peak of the
+    child and all its descendants together."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    p = subprocess.run(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+    p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+    if tree is not None:
+        done = threading.Event()
+        sampler = threading.Thread(target=_sample_tree, args=(p.pid, done, tree), daemon=True)
+        sampler.start()
+    p.communicate()
     wall = time.perf_counter() - t0
+    if tree is not None:
+        done.set()
+        sampler.join()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return wall, p.returncode, cpu, after.ru_maxrss / 1024.0
+
+
+def _rss_kb(pid: int) -> int:
+    try:
+        with open(f"/proc/{pid}/status", encoding="ascii") as f:
+            return next((int(line.split()[1]) for line in f if line.startswith("VmRSS:")), 0)
+    except OSError:
+        return 0
+
+
+def _descendants(pid: int) -> list[int]:
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/task/{p}/children", encoding="ascii") as f:
+                kids = [int(x) for x in f.read().split()]
+        except OSError:
+            kids = []
+        out += kids
+        todo += kids
+    return out
+
+
+def _sample_tree(pid: int, done: threading.Event, tree: dict) -> None:
+    """The peak of the summed resident memory of ``pid`` and its descendants (Linux ``/proc``)."""
+    if not os.path.exists(f"/proc/{pid}"):
+        tree["peak_mb"] = None
+        return
+    peak = 0
+    while not done.wait(0.2):
+        peak = max(peak, sum(_rss_kb(p) for p in (pid, *_descendants(pid))))
+    tree["peak_mb"] = peak / 1024.0 if peak else None
 
 
 def _env() -> dict:
@@ -82,10 +128,13 @@ def startup(repeat: int, work: Path) -> dict:
 def reproduce(work: Path, extra: list[str]) -> dict:
     """One ``fdsim reproduce`` into a fresh folder under ``work``: wall, CPU/wall and peak RSS."""
     out = work / "reproduce"
-    wall, code, cpu, rss = _timed([sys.executable, "-m", "fdsim", "reproduce", "--out", str(out), *extra], work)
+    tree: dict = {}
+    wall, code, cpu, rss = _timed([sys.executable, "-m", "fdsim", "reproduce", "--out", str(out), *extra], work,
+                                  tree)
     if code not in (0, 3):
         raise SystemExit(f"fdsim reproduce: exit status {code}")
     return {"wall_s": wall, "cpu_s": cpu, "cpu_over_wall": cpu / wall, "peak_rss_mb": rss,
+            "tree_peak_rss_mb": tree.get("peak_mb"),
             "targets": {"wall_s": 45.0, "cpu_over_wall": 1.6, "peak_rss_mb": 350.0}, "options": extra}
 
 
@@ -112,8 +161,9 @@ def main(argv=None) -> int:
     if "reproduce" in res:
         r = res["reproduce"]
         print(f"fdsim reproduce {' '.join(r['options'])}: {r['wall_s']:.1f} s wall, (user + sys) / wall = "
-              f"{r['cpu_over_wall']:.2f}, peak RSS {r['peak_rss_mb']:.0f} MB "
-              f"(targets: <= 45 s, >= 1.6, <= 350 MB)")
+              f"{r['cpu_over_wall']:.2f}, peak RSS {r['peak_rss_mb']:.0f} MB (its largest process), "
+              + (f"{r['tree_peak_rss_mb']:.0f} MB (with its figure workers) " if r["tree_peak_rss_mb"] else "")
+              + "(targets: <= 45 s, >= 1.6, <= 350 MB)")
     return 0
 
 

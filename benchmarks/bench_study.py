@@ -11,6 +11,10 @@ On one scenario (default the manipulator) at the size of ``fdsim reproduce``:
 * the same faulty configuration in two processes at once (each on one
   thread): how long each takes against one alone, the speed-up two cores
   would give if the blocks ran on processes;
+* two configurations (the same plan, two seeds) one after another with two
+  threads each, against both at once on one thread each
+  (:func:`fdsim.simulation.configs.run_configs`, the layout of a study): the
+  seconds and the speed-up, for the healthy and the faulty configuration;
 * with ``--parts``, the three parts of ``fdsim run``: the study, the paired
   comparison and the fair comparison, each once, with the peak resident memory
   after each.
@@ -96,6 +100,26 @@ def processes(a) -> None:
           f"{2 * statistics.median(alone) / statistics.median(pair):.2f}")
 
 
+def configs(a) -> None:
+    from fdsim.simulation.configs import run_configs
+
+    plans, dets, runs = setup(a.scenario, a.runs)
+    run(plans["faulty"], dets, 1000, [1], 1)                  # the compile and the caches
+    for name, plan in plans.items():
+        tasks = [lambda *, jobs, progress, s=s: run(plan, dets, runs, [s], jobs) for s in (1, 2)]
+        seq, par = [], []
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            run_configs(tasks, 2, concurrent=False)
+            seq.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            run_configs(tasks, 2)
+            par.append(time.perf_counter() - t0)
+        print(f"two {name} configurations of {runs} runs: one after another on 2 threads each {_median(seq)}, "
+              f"both at once on 1 thread each {_median(par)}; speed-up "
+              f"{statistics.median(seq) / statistics.median(par):.2f}")
+
+
 def parts(a) -> None:
     from fdsim.study import pipeline as P  # the names the pipeline calls
 
@@ -123,6 +147,7 @@ def main(argv=None) -> None:
     ap.add_argument("--parts", action="store_true", help="also time the parts of fdsim run")
     a = ap.parse_args(argv)
     threads(a)
+    configs(a)
     processes(a)
     if a.parts:
         parts(a)

@@ -1097,7 +1097,10 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption
         # for every format (constrained layout would otherwise run per format).
         fig.set_dpi(DPI)
         fig.draw_without_rendering()
-        fig.set_layout_engine("none")
+        # No layout engine at all (not "none", which leaves a placeholder engine
+        # that makes every savefig draw the figure once more before it prints).
+        with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+            fig.set_layout_engine(None)
         for fmt in formats:
             buf = io.BytesIO()
             fig.savefig(buf, format=fmt, dpi=DPI, metadata=_METADATA.get(fmt))
