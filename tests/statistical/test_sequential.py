@@ -195,9 +195,10 @@ def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     """Under the adversary the guarantee is for every vertex of R_z: with 1262
     target vertices a plain first round (1000 runs) already holds but leaves
     vertices untried.  The elimination's screening round reaches every vertex,
-    and its interval for the largest vertex rate (Bonferroni over 40 vertex
-    groups and the rounds) stays undecided until the next round would pass the
-    cap, which the notes say."""
+    and its interval for the largest vertex rate (Bonferroni over 20 vertex
+    groups and the rounds) stays undecided up to a cap of 20000 runs, which the
+    notes say (the rounds halve down from every group's share of the cap to the
+    enlarged screening round, so they end on the cap; with 40000 it holds)."""
     rng = np.random.default_rng(0)
     text = (EXACT_BOX.replace("E_z = [[1.0], [0.0]]", f"E_z = {rng.standard_normal((2, 30)).round(3).tolist()}")
             .replace("W_z = { radius = 1e-9 }", "W_z = { radius = 0.001 }")
@@ -207,7 +208,7 @@ def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     p.write_text(text, encoding="utf-8")
     sc = load_scenario(p)
     an = analyse_scenario(sc)
-    opts = options_from_scenario(sc, power=False, jobs=1)
+    opts = options_from_scenario(sc, power=False, jobs=1, max_runs=20000)
     plan = make_plan(sc.model, an, steps=opts.steps, onset=opts.onset, disturbance="worst", init=opts.init)
     assert 1000 < plan.n_vertices <= 2000
     first = run(plan, [hybrid_detector(an)], 1000, config_seed(opts.seed, "healthy", "worst"), 1)["hybrid"]
@@ -216,11 +217,11 @@ def test_worst_case_samples_until_every_target_vertex_is_used(tmp_path):
     res = run_study(sc, an, opts)
     row = res.false_alarm.iloc[0]
     wv = res.worst_vertices[0]
-    assert wv["vertices_covered"] == plan.n_vertices and wv["groups"] == 40 and row["looks"] >= 2
+    assert wv["vertices_covered"] == plan.n_vertices and wv["groups"] == 20 and row["looks"] >= 2
     assert row["verdict"] == "inconclusive" and row["ci_low"] <= 0.05 < row["ci_high"]
-    # It stopped because the next round (as many runs as all before it, nothing dropped) passes the cap.
-    assert len(wv["survivors"]) == 40 and row["runs"] <= 40_000 < 2 * row["runs"]
-    assert row["runs_to_decide"] > 40_000 and any("would decide it" in n for n in res.notes)
+    # It stopped at the cap: nothing dropped, every run of the 20000 spent.
+    assert len(wv["survivors"]) == 20 and row["runs"] == 20_000
+    assert row["runs_to_decide"] > 20_000 and any("would decide it" in n for n in res.notes)
 
 
 def test_texts_and_figures_state_the_per_look_level():
