@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -139,6 +139,9 @@ class ComparisonResult:
     claim: Claim | None = None
     #: The fair comparison (:class:`fdsim.methods.fair.FairComparison`), when it was run.
     fair: object = None
+    #: The counts of every configuration, by its seed key (``("healthy", dist)``,
+    #: ``("fault", label, magnitude, dist)``): the study takes those it shares.
+    counts: dict = field(default_factory=dict, repr=False)
 
 
 def comparison_detectors(sc, analysis, opts, variants: bool = True) -> list:
@@ -271,6 +274,8 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
                                                magnitude_basis=basis, magnitude=mag))
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     res = ComparisonResult(table, pd.concat(steps_frames, ignore_index=True), analysis, bnd, dist, alpha)
+    res.counts = {("healthy", dist): healthy.counts,
+                  **{("fault", spec.label, mag, dist): pr.counts for (spec, _, mag), pr in zip(faults, paired)}}
     fa_checks = {n: check_rate(v["alarms"], v["runs"], alpha, level) for n, v in fa.items()}
     res.claim = paper_claim(table, analysis, bnd, false_alarm=fa_checks, scenario=sc.name, level=level,
                             disturbance=dist, isolation=opts.isolation,

@@ -204,9 +204,34 @@ def false_alarm_check(c, plan, alpha: float, level: float, elimination=None, scr
     return {"pooled": pooled, "worst": wv, "verdict": Verdict(wv["verdict"]), "runs_to_decide": wv["runs_to_decide"]}
 
 
-def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, client=None) -> StudyResult:
+def shares_comparison_runs(opts: StudyConfig) -> bool:
+    """Whether the study can take, from the paired comparison (:func:`fdsim.methods.paired.run_comparison`),
+    the configurations both simulate: the healthy one and each fault at 1 x its MDF under the
+    first disturbance model, with the same seed key, plan, blocks and detectors, so the same
+    counts.  Only with a fixed number of runs, the nominal model in error mode, a random start
+    and a random disturbance model (the adversary's rounds differ)."""
+    return (opts.compare and opts.truth is None and opts.mode == "error" and opts.init != "given"
+            and not opts.sequential and opts.budget is None and opts.disturbances[0] in ("uniform", "vertex"))
+
+
+def shared_configurations(sc, analysis, opts: StudyConfig) -> int:
+    """How many configurations the study takes from the comparison (:func:`shares_comparison_runs`)."""
+    if not shares_comparison_runs(opts):
+        return 0
+    mdf = {(f.kind, f.index): f for f in analysis.faults}
+    at_mdf = {(s.kind, s.index) for s in sc.all_faults() if mdf[(s.kind, s.index)].simulable
+              and (opts.magnitude_scale == 1.0 if opts.magnitude_scale is not None
+                   else s.unit == "mdf" and s.magnitude == 1.0)}
+    return 1 + len(at_mdf)
+
+
+def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, client=None,
+              shared=None) -> StudyResult:
     """Run every configuration of a study.  ``progress(label, done, total)``; ``client``:
-    a Dask client that runs the simulation blocks (same results as a local run)."""
+    a Dask client that runs the simulation blocks (same results as a local run);
+    ``shared``: the counts of configurations already simulated, by seed key (those of the
+    paired comparison, where :func:`shares_comparison_runs` allows), taken instead of
+    simulating them again."""
     model = sc.model
     dets = detectors if detectors is not None else build_detectors(sc, analysis, opts)
     initial = sc.initial if opts.init == "given" else None
@@ -257,6 +282,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
         budget would be exceeded; returns the counts and the number of looks taken.
         ``need(counts)``: the runs that would decide, for the note when above the cap."""
         totals = looks.totals if totals is None else totals
+        given = (shared or {}).get(key)
+        if given is not None and len(totals) == 1 and next(iter(given.values())).runs == totals[0]:
+            # The same seed key, plan, blocks and detectors: the counts the comparison has.
+            return {d.name: _copy_counts(given[d.name]) for d in dets_for(plan.disturbance)}, 1
         counts, done = None, 0
         for j, target in enumerate(totals):
             if j and opts.budget is not None:

@@ -34,7 +34,7 @@ from fdsim.model.config import StudyConfig, config_from_kwargs
 from fdsim.model.scenario import Scenario, as_scenario  # noqa: F401  (re-exported)
 from fdsim.model.truth import Truth, truth_from_table
 from fdsim.simulation.rare import rare_study
-from fdsim.study.core import run_study
+from fdsim.study.core import run_study, shares_comparison_runs
 from fdsim.study.mission import run_mission
 from fdsim.study.progress import ProgressBar, study_runs
 from fdsim.study.provenance import provenance, system_sha256
@@ -151,10 +151,14 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
                 if cfg.estimator == "is":
                     rare = rare_study(sc, an, cfg, client=cl, progress=prog)
                 else:
-                    study = run_study(sc, an, cfg, progress=prog, client=cl)
                     if cfg.compare:
+                        # The comparison first: the study takes the configurations both simulate.
                         comparison = run_comparison(sc, an, cfg, progress=prog)
+                        study = run_study(sc, an, cfg, progress=prog, client=cl,
+                                          shared=comparison.counts if shares_comparison_runs(cfg) else None)
                         comparison.fair = run_fair(sc, an, cfg, comparison, study.false_alarm)
+                    else:
+                        study = run_study(sc, an, cfg, progress=prog, client=cl)
                 if cfg.horizon is not None:
                     mission = run_mission(sc, an, cfg, client=cl)
         except KeyboardInterrupt:

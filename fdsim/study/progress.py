@@ -38,7 +38,10 @@ def study_runs(scenario: Any, analysis: Any, opts: Any, comparison: bool = False
     if opts.power and opts.magnitudes:
         total += (opts.power_runs or max(1, opts.runs // 4)) * len(faults) * len(opts.magnitudes)
     if comparison:
-        total += opts.runs * (1 + 2 * len(faults))
+        from fdsim.study.core import shared_configurations  # deferred: core loads numpy and pandas, the bar need not
+
+        # The study takes the configurations both simulate from the comparison.
+        total += opts.runs * (1 + 2 * len(faults) - shared_configurations(scenario, analysis, opts))
     return int(total)
 
 

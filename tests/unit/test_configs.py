@@ -125,3 +125,40 @@ def test_the_own_mdf_power_and_the_mission_curves_do_not_depend_on_the_threads()
         assert len(getattr(a, name)) > 3
         pd.testing.assert_frame_equal(getattr(a, name), getattr(b, name))
     assert list(a.gaussian["T"].drop_duplicates()) == [10, 20, 50]          # in the order of the horizons
+
+
+def test_the_study_takes_the_configurations_it_shares_with_the_comparison(monkeypatch):
+    """With a comparison method the paired comparison runs first, and the study takes
+    its healthy and 1 x MDF configurations under the first model (the same seed key,
+    plan, blocks and detectors): the tables are those of the study alone, with five
+    configurations fewer simulated, and the bar's total is what was simulated."""
+    import fdsim.study.core as core
+    from fdsim.model.config import config_from_kwargs
+    from fdsim.study.pipeline import run as run_pipeline
+    from fdsim.study.progress import study_runs
+
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc)
+    cfg = config_from_kwargs(sc.config, runs=600, steps=30, seed=8, methods=("hybrid", "bounded", "chi2"),
+                             power=False, disturbances=("uniform", "vertex"))
+    assert core.shares_comparison_runs(cfg) and core.shared_configurations(sc, an, cfg) == 5
+    calls, real = [0], core.run
+
+    def counting(*a, **k):
+        calls[0] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(core, "run", counting)
+    seen: dict = {}
+    res = run_pipeline(sc, cfg, analysis=an, progress=lambda label, done, total: seen.__setitem__(label, done))
+    taken = calls[0]
+    calls[0] = 0
+    alone = core.run_study(sc, an, cfg)
+    assert (taken, calls[0]) == (5, 10)                     # 2 models x (healthy + 4 faults), 5 of them shared
+    for name in ("false_alarm", "detection", "per_step", "confusion"):
+        pd.testing.assert_frame_equal(getattr(res.study, name), getattr(alone, name))
+    assert sum(seen.values()) == study_runs(sc, an, cfg, comparison=True)
+    # Negative control: counts taken from another configuration (a fault's for the healthy one) change the tables.
+    wrong = {("healthy", "uniform"): res.comparison.counts[("fault", "f1", an.faults[0].mdf, "uniform")]}
+    bad = core.run_study(sc, an, cfg, shared=wrong)
+    assert not bad.false_alarm["rate"].equals(alone.false_alarm["rate"])
