@@ -8,9 +8,11 @@ study goes through it: :func:`validate` (the Python API), ``fdsim run``,
 1. the scenario, with the configuration's ``alpha`` and confidence set;
 2. its analysis (the sets R_z, R_g, R and the MDFs, Theorem 5.3);
 3. the workers: local threads, or a Dask cluster (``scheduler``);
-4. the study: the Monte Carlo study of every configuration
-   (:func:`fdsim.study.core.run_study`) and, for comparison methods on the
-   nominal model, the paired comparison (:func:`fdsim.methods.paired.run_comparison`);
+4. the study: for comparison methods on the nominal model, the paired
+   comparison (:func:`fdsim.methods.paired.run_comparison`), then the Monte Carlo
+   study of every configuration (:func:`fdsim.study.core.run_study`), which takes
+   from the comparison the configurations both simulate
+   (:func:`fdsim.study.core.shares_comparison_runs`), then the fair comparison;
    or, with ``estimator = "is"``, the importance-sampling study
    (:func:`fdsim.simulation.rare.rare_study`);
 5. with a ``horizon``, the mission check: any false alarm within ``horizon``
