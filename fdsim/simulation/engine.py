@@ -734,10 +734,11 @@ def config_seed(seed: int, *key) -> list[int]:
 
 
 def fault_residual_at(model, fault: FaultInjection, steps: int, onset: int) -> np.ndarray:
-    """The noise-free residual of ``fault`` (its magnitude included) at step ``K = steps``:
-    the fault's own part of ``r_K``, by the error equation (6b) from a zero error."""
+    """The noise-free residual of ``fault`` (its magnitude included) at the evaluation step K,
+    the last of ``steps``: the fault's own part of ``r_K``, by the error equation (6b) from a
+    zero error (the engine's faulty runs less its healthy ones on the same noise)."""
     col = model.fault_column(fault.kind, fault.index) * fault.magnitude
-    fe, fr = (col, 0 * model.C[:, 0]) if fault.kind == "actuator" else (-model.L @ col, col)
+    fe, fr = (col, np.zeros(model.n_y)) if fault.kind == "actuator" else (-model.L @ col, col)
     e = np.zeros(model.n_x)
     r = np.zeros(model.n_y)
     for k in range(steps):

@@ -219,10 +219,22 @@ def shared_configurations(sc, analysis, opts: StudyConfig) -> int:
     if not shares_comparison_runs(opts):
         return 0
     mdf = {(f.kind, f.index): f for f in analysis.faults}
-    at_mdf = {(s.kind, s.index) for s in sc.all_faults() if mdf[(s.kind, s.index)].simulable
-              and (opts.magnitude_scale == 1.0 if opts.magnitude_scale is not None
-                   else s.unit == "mdf" and s.magnitude == 1.0)}
+    # The comparison injects each simulable fault at its hybrid MDF: the study's key is the same
+    # when its magnitude is exactly that MDF.
+    at_mdf = {s.label for s in sc.all_faults() if (m := mdf[(s.kind, s.index)]).simulable
+              and fault_magnitude(s, m, opts)[0] == m.mdf}
     return 1 + len(at_mdf)
+
+
+def fault_magnitude(spec, m, opts: StudyConfig) -> tuple[float, float, str]:
+    """``(magnitude, magnitude in units of the MDF, unit)`` at which the study injects the
+    fault ``spec`` (``m`` its :class:`~fdsim.analysis.mdf.FaultMDF`): ``opts.magnitude_scale``
+    or the scenario's magnitude, in MDF units (``unit = "mdf"``; infinite when the MDF is)
+    or absolute."""
+    if spec.unit == "mdf" or opts.magnitude_scale is not None:
+        mag_mdf = spec.magnitude if opts.magnitude_scale is None else opts.magnitude_scale
+        return mag_mdf * m.mdf, mag_mdf, "mdf"
+    return spec.magnitude, spec.magnitude / m.mdf if m.simulable else math.nan, "absolute"
 
 
 def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, client=None,
@@ -420,18 +432,12 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     faulty = []
     for spec in sc.all_faults():
         m = mdfs[(spec.kind, spec.index)]
-        mag_mdf = spec.magnitude if opts.magnitude_scale is None else opts.magnitude_scale
-        unit = "mdf" if (spec.unit == "mdf" or opts.magnitude_scale is not None) else "absolute"
-        if unit == "mdf":
-            if not m.simulable:
-                skipped.append({"fault": spec.label, "mdf": _py(m.mdf), "method": m.method,
-                                "reason": "MDF infinite: the fault does not move the steady residual"
-                                if m.method == "none" else "MDF degenerate (flat R)"})
-                continue
-            mag = mag_mdf * m.mdf
-        else:
-            mag = spec.magnitude
-            mag_mdf = mag / m.mdf if m.simulable else math.nan
+        mag, mag_mdf, unit = fault_magnitude(spec, m, opts)
+        if unit == "mdf" and not m.simulable:
+            skipped.append({"fault": spec.label, "mdf": _py(m.mdf), "method": m.method,
+                            "reason": "MDF infinite: the fault does not move the steady residual"
+                            if m.method == "none" else "MDF degenerate (flat R)"})
+            continue
         fault = FaultInjection(spec.kind, spec.index, mag)
         transient = fault_transient(model, FaultInjection(spec.kind, spec.index, 1.0), opts.steps, opts.onset,
                                     m.direction)
