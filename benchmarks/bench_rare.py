@@ -9,8 +9,16 @@ time per scenario (analysis included).
 ``--agreement`` instead compares the estimator with plain Monte Carlo at
 alpha = 1e-2 and 1e-3 (both 99% intervals, which must overlap).
 
+``--ess`` measures how good the proposal is where the rate is far below alpha:
+the test plants tank3 and tank4 (``--plants``) at alpha = 1e-3 under uniform,
+20000 runs on six seeds (``--seeds``), with the mixture that tilts the bounded draws too and, side by side, the
+one that tilts the Gaussian noises alone.  It prints the effective number of
+alarm runs (min, median, max), the mean rate and its coefficient of variation
+over the seeds, and the seconds per estimate.
+
     python benchmarks/bench_rare.py                   # alpha = 1e-6
     python benchmarks/bench_rare.py --agreement       # against plain Monte Carlo
+    python benchmarks/bench_rare.py --ess             # effective sample sizes on the tanks
     python benchmarks/bench_rare.py --json
 """
 from __future__ import annotations
@@ -21,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -28,7 +38,7 @@ from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.model.scenario import load_scenario  # noqa: E402
 from fdsim.simulation.detectors import SetDetector  # noqa: E402
 from fdsim.simulation.engine import config_seed, make_plan, run  # noqa: E402
-from fdsim.simulation.rare import estimate_false_alarm  # noqa: E402
+from fdsim.simulation.rare import build_mixture, estimate_false_alarm  # noqa: E402
 from fdsim.stats import clopper_pearson  # noqa: E402
 
 DISTS = ("uniform", "vertex", "worst")
@@ -79,6 +89,33 @@ def agreement(name, alpha, runs_mc, runs_is, steps, jobs=2):
     return rows
 
 
+def proposal_quality(name, alpha=1e-3, runs=20_000, seeds=6, jobs=2):
+    """The effective alarm runs and the spread of the estimate over seeds, for the
+    mixture that tilts the bounded draws too and for the Gaussian-only one, the two
+    interleaved seed by seed."""
+    path = ROOT / "tests" / "data" / f"{name}.toml"
+    sc = load_scenario(path) if path.exists() else _scenario(name)
+    an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
+    det = SetDetector.from_sets("hybrid", an.R, an.faults)
+    plan = make_plan(sc.model, an, steps=sc.simulation.steps, disturbance="uniform")
+    mixes = {"bounded and Gaussian": build_mixture(plan, an), "Gaussian only": build_mixture(plan, an, bounded_tilt=False)}
+    got = {k: [] for k in mixes}
+    for seed in range(seeds):
+        for k, mix in mixes.items():
+            e = estimate_false_alarm(plan, det, runs, [seed, 1], analysis=an, alpha=alpha, jobs=jobs, mixture=mix)
+            got[k].append((e.rate, e.ess_alarm, e.ci_high, e.verdict.value, e.seconds))
+    rows = []
+    for k, res in got.items():
+        rate = np.array([r[0] for r in res])
+        ess = np.array([r[1] for r in res])
+        rows.append({"plant": name, "tilt": k, "components": mixes[k].n_components, "runs": runs, "seeds": seeds,
+                     "ess_min": float(ess.min()), "ess_median": float(np.median(ess)), "ess_max": float(ess.max()),
+                     "rate_mean": float(rate.mean()), "rate_cv": float(rate.std(ddof=1) / rate.mean()),
+                     "ci_high_max": max(r[2] for r in res), "verdicts": ",".join(sorted({r[3] for r in res})),
+                     "seconds": float(np.median([r[4] for r in res]))})
+    return rows
+
+
 def _print(rows, cols):
     w = {c: max(len(c), *(len(_fmt(r[c])) for r in rows)) for c in cols}
     print("  ".join(c.rjust(w[c]) for c in cols))
@@ -94,19 +131,32 @@ def _fmt(v):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=100_000, help="importance-sampled runs per model (default 1e5)")
-    ap.add_argument("--alpha", type=float, default=1e-6)
+    ap.add_argument("--runs", type=int, default=None,
+                    help="importance-sampled runs per model (default 1e5; 2e4 with --ess)")
+    ap.add_argument("--alpha", type=float, default=None, help="default 1e-6 (1e-3 with --ess)")
     ap.add_argument("--agreement", action="store_true", help="compare with plain Monte Carlo at 1e-2 and 1e-3")
     ap.add_argument("--mc-runs", type=int, default=1_000_000, help="plain Monte Carlo runs (--agreement)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--scenarios", default="vehicle,manipulator")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--ess", action="store_true", help="effective alarm runs on tank3 and tank4 at alpha = 1e-3")
+    ap.add_argument("--plants", default="tank3,tank4", help="--ess: test plants or shipped scenarios")
+    ap.add_argument("--seeds", type=int, default=6, help="--ess: seeds per mixture")
     a = ap.parse_args(argv)
+    if a.ess:
+        rows = [r for name in a.plants.split(",")
+                for r in proposal_quality(name, a.alpha or 1e-3, a.runs or 20_000, a.seeds, a.jobs)]
+        if a.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            _print(rows, ["plant", "tilt", "components", "ess_min", "ess_median", "ess_max", "rate_mean", "rate_cv",
+                          "ci_high_max", "verdicts", "seconds"])
+        return 0
     if a.agreement:
         rows = []
         for alpha in (1e-2, 1e-3):
             for name, steps in (("vehicle", 60), ("manipulator", 40)):
-                rows += agreement(name, alpha, a.mc_runs, min(a.runs, 50_000), steps, a.jobs)
+                rows += agreement(name, alpha, a.mc_runs, min(a.runs or 100_000, 50_000), steps, a.jobs)
         if a.json:
             print(json.dumps(rows, indent=2))
         else:
@@ -116,7 +166,7 @@ def main(argv=None):
     out, totals = [], []
     for name in a.scenarios.split(","):
         for scale in (1.0, 0.5):
-            rows, secs, cpu = small_alpha(name, a.alpha, a.runs, scale, jobs=a.jobs)
+            rows, secs, cpu = small_alpha(name, a.alpha or 1e-6, a.runs or 100_000, scale, jobs=a.jobs)
             out += rows
             totals.append({"scenario": name, "scale": scale, "seconds": round(secs, 1), "cpu_seconds": round(cpu, 1),
                            "runs": sum(r["runs"] for r in rows),

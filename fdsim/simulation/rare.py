@@ -5,8 +5,9 @@ At small ``alpha`` the false-alarm probability ``p = P(r_K not in R)`` of
 Theorem 5.2 is so small that plain Monte Carlo needs about ``5.3 / alpha`` runs
 to say ``holds``.  This module estimates ``p`` with far fewer runs by tilting the
 Gaussian noise of every step towards the boundary of ``R`` and weighting each
-run by its exact likelihood ratio.  The bounded part keeps its disturbance model
-(``uniform``, ``vertex`` or ``worst``) and is not reweighted.
+run by its exact likelihood ratio; under ``uniform`` and ``vertex`` the bounded
+draws are tilted too (see *Tilting the bounded draws too*), under ``worst`` they
+are the adversary's.
 
 The Gaussian part of the residual is linear in the noises
 ----------------------------------------------------------
@@ -32,7 +33,7 @@ The proposal is a defensive mixture
 -----------------------------------
 Each run picks component ``j`` with probability ``pi_j``: ``j = 0`` untilted,
 the others a shift ``m_j`` aimed at one facet.  The facets are the ``2 n_y``
-facets of the box ``R_g`` (always) and the facets of ``R`` nearest to the
+facets of the box ``R_g`` (always) and, under ``worst``, the facets of ``R`` nearest to the
 worst-case bounded residual (smallest ``t``; components closer than
 :data:`MIN_SHIFT_GAP` to one already chosen are skipped).  The likelihood
 ratio of the whole noise sequence is exact and depends on ``zeta`` only through
@@ -42,6 +43,27 @@ ratio of the whole noise sequence is exact and depends on ``zeta`` only through
       = 1 / (pi_0 + sum_j pi_j exp(t_j a_j^T g / sigma_j - t_j^2 / 2)).
 
 Each run contributes ``Y = w 1{r_K not in R}``; ``E_q[Y] = p`` exactly.
+
+Tilting the bounded draws too
+-----------------------------
+Under ``uniform`` and ``vertex`` the bounded part is random as well, and it is
+rarely near the worst vertex of ``R_z``: the alarms lie further out than the
+shifts above aim, and the few runs whose bounded part happens to come near that
+vertex carry the estimate (on a three-output tank at alpha = 1e-3, 5 to 15
+effective alarm runs of 20000).  So a component aimed at facet ``j`` of ``R``
+tilts the whole run along ``S_j = a_j^T r_K``: the Gaussian noises are shifted
+by ``theta_j G^T a_j`` and each step draw ``xi_kl`` of the bounded part (uniform
+on [0, 1], or a fair coin) is drawn from ``e^{beta xi} / M(beta)`` with
+``beta_kl = theta_j (B_k^T a_j)_l`` (``B_k`` maps the step-``k`` draws to
+``r_K``, ``M`` their moment generating function).  ``theta_j`` is the saddle
+point, ``E_theta S_j = b_j``, and the component's probability follows the
+saddle-point estimate of ``P(S_j > b_j)``.  Its density ratio is
+``exp(theta_j a_j^T (g + v) - t_j^2 / 2 - sum_kl log M(beta_kl))`` with
+``t_j = theta_j sigma_j`` and ``v = sum_k B_k xi_k``, exact again.  The box
+components shift the Gaussian noises alone, so the weight bound below, which
+rests on them, is unchanged.  When ``R`` has too many facets to list, the
+components aim at the supporting half-spaces of ``R`` in the directions of the
+box facets instead (beyond them is an alarm too).
 
 The interval
 ------------
@@ -99,7 +121,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
-from scipy.special import logsumexp, ndtri
+from scipy.special import expit, logsumexp, ndtri
 
 from fdsim._format import json_value
 from fdsim.analysis.mdf import fault_direction
@@ -130,21 +152,17 @@ FACET_RELATIVE_MASS = 1e-4
 #: A facet component is skipped when its shift is closer than this (in noise units)
 #: to one already in the mixture: the two proposals would overlap almost entirely.
 MIN_SHIFT_GAP = 0.5
+#: Above this many facets of R the saddle points are first found quickly, with the draws
+#: of the last JOINT_RANK_STEPS steps exact and the older ones as a Gaussian, to choose
+#: the components; the chosen ones are then solved exactly.
+JOINT_CANDIDATES = 256
+JOINT_RANK_STEPS = 16
 #: Effective number of alarm runs below which the CLT interval is not trusted.
 MIN_ESS = 100
 #: Below this effective number of event runs a row is flagged (``low_ess``): the
 #: estimate rests on a handful of weighted runs and varies widely between seeds.
 LOW_ESS = 30
 INTERVALS = ("bernstein", "clt")
-#: Cross-entropy step (:func:`adapt_mixture`): share of the old facet probabilities kept.
-ADAPT_KEEP = 0.2
-#: A facet component moves only when at least this many effective pilot event runs carry it.
-ADAPT_MIN_ESS = 0.5
-#: Rounds of the multilevel cross-entropy pilot (:func:`adapt_by_levels`) and its elite share.
-ADAPT_ROUNDS = 5
-ADAPT_ELITE = 0.1
-#: Share of the runs spent on the pilot when the proposal is adapted.
-PILOT_SHARE = 0.25
 #: The events estimated: a false alarm of a healthy run (r_K not in R), a miss of a faulty one (r_K in R).
 EVENTS = ("alarm", "miss")
 #: Runs per arm (group of worst-case target vertices) of the elimination, as in plain Monte Carlo.
@@ -179,15 +197,32 @@ class TiltMixture:
     covariance: np.ndarray
     weight_bound: float
     weight_bound_source: str
+    #: ``beta[k]`` (p_b, J + 1): the exponential tilt of the step-``k`` bounded draws per
+    #: component (last column and Gaussian-only components: zero), or ``None``.
+    bounded_tilt: np.ndarray | None = None
+    #: ``sum_{k,l} log M(beta_kl)`` per component (J,): the log normaliser of that tilt.
+    bounded_log_mgf: np.ndarray | None = None
+    #: Which components tilt the bounded draws too (J,), ``beta_j = theta_j B_k^T a_j``.
+    joint: np.ndarray | None = None
+    #: ``B[k]`` (n_y, p_b): how the step-``k`` bounded draws enter ``r_K``.
+    B_steps: np.ndarray | None = None
 
     @property
     def n_components(self) -> int:
         """Number of tilted components (excluding the defensive one)."""
         return int(self.normals.shape[0])
 
-    def log_weights(self, g: np.ndarray) -> np.ndarray:
-        """``log w`` for centred Gaussian parts ``g = G zeta`` (n_y, n)."""
-        expo = (self.t / self.sigma)[:, None] * (self.normals @ g) - 0.5 * (self.t ** 2)[:, None]
+    def log_weights(self, g: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+        """``log w`` for centred Gaussian parts ``g = G zeta`` (n_y, n) and, with a
+        bounded tilt, ``v = sum_k B_k xi_k`` (n_y, n), the part of ``r_K`` from the
+        step draws: component ``j``'s density ratio is
+        ``exp(theta_j a_j^T (g + v) - t_j^2 / 2 - sum log M(beta_j))`` with
+        ``theta_j = t_j / sigma_j`` (``v`` only where ``beta_j != 0``)."""
+        theta = (self.t / self.sigma)[:, None]
+        expo = theta * (self.normals @ g) - 0.5 * (self.t ** 2)[:, None]
+        if self.bounded_tilt is not None:
+            tilted = self.joint
+            expo[tilted] += theta[tilted] * (self.normals[tilted] @ v) - self.bounded_log_mgf[tilted, None]
         terms = np.vstack([np.full((1, g.shape[1]), math.log(self.defensive)),
                            np.log(self.probs)[:, None] + expo])
         return -logsumexp(terms, axis=0)
@@ -210,6 +245,116 @@ def noise_map(plan: SimulationPlan) -> tuple[np.ndarray, np.ndarray]:
     return G, M @ plan.e_g_factor                   # M = C A_cl^{K-1}
 
 
+def bounded_map(plan: SimulationPlan) -> np.ndarray:
+    """``B_k`` (K, n_y, p_b): the step-``k`` bounded draws ``xi_k`` (in [0, 1]) as they
+    enter ``r_K``, from (4)-(5) (the columns of ``xi`` in the step matrices)."""
+    n_x, K = plan.n_x, plan.steps
+    T = plan.T_healthy
+    b0, b1 = n_x + 1, n_x + 1 + plan.p_b
+    A, C = T[:n_x, :n_x], T[n_x:, :n_x]
+    B = np.empty((K, plan.n_y, plan.p_b))
+    B[K - 1] = T[n_x:, b0:b1]
+    M = C.copy()
+    for k in range(K - 2, -1, -1):
+        B[k] = M @ T[:n_x, b0:b1]
+        M = M @ A
+    return B
+
+
+def mean_residual(plan: SimulationPlan) -> np.ndarray:
+    """``E r_K`` (n_y,) of a healthy run: the bounded draws at their mean 1/2 (burn-in
+    included) and the stationary Gaussian start at its mean ``beta``, by (4)-(5)."""
+    n_x, T = plan.n_x, plan.T_healthy
+    b0, b1 = n_x + 1, n_x + 1 + plan.p_b
+    x = np.zeros(T.shape[1])
+    x[n_x], x[b0:b1] = 1.0, 0.5
+    e = np.zeros(n_x)
+    if plan.disturbance != "worst":
+        for _ in range(plan.burn_in):
+            e = plan.model.A_cl @ e + plan.c_W                         # H_W (2 xi - 1) has mean 0
+    x[:n_x] = e + plan.e_g_mean
+    for _ in range(plan.steps - 1):
+        x[:n_x] = T[:n_x] @ x
+    return T[n_x:] @ x
+
+
+def _log_mgf(beta: np.ndarray, disturbance: str) -> np.ndarray:
+    """``log E exp(beta xi)``: ``xi`` uniform on [0, 1] (``log((e^b - 1) / b)``) or
+    a fair 0/1 coin (``vertex``: ``log((1 + e^b) / 2)``)."""
+    if disturbance == "vertex":
+        return np.logaddexp(0.0, beta) - math.log(2.0)
+    a = np.abs(beta)
+    small = a < 1e-6
+    safe = np.where(small, 1.0, a)
+    pos = safe + np.log(-np.expm1(-safe)) - np.log(safe)             # log M(|b|); log M(-a) = log M(a) - a
+    return np.where(small, beta / 2.0 + beta ** 2 / 24.0, np.where(beta >= 0, pos, pos - a))
+
+
+def _tilted_mean_var(beta: np.ndarray, disturbance: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and variance of ``xi`` under the tilt ``e^{beta xi} / M(beta)``."""
+    if disturbance == "vertex":
+        m = expit(beta)
+        return m, m * (1.0 - m)
+    a = np.abs(beta)
+    small = a < 1e-4
+    safe = np.where(small, 1.0, a)
+    mp = 1.0 / (-np.expm1(-safe)) - 1.0 / safe                        # mean at |b|
+    m = np.where(small, 0.5 + beta / 12.0, np.where(beta >= 0, mp, 1.0 - mp))
+    v = np.where(small, 1.0 / 12.0 - beta ** 2 / 240.0,
+                 1.0 / safe ** 2 - np.exp(-safe) / np.expm1(-safe) ** 2)
+    return m, v
+
+
+def tilted_draw(u: np.ndarray, beta: np.ndarray, disturbance: str) -> None:
+    """Turn uniform draws ``u`` in place into draws of the tilted law of ``xi``: the
+    inverse distribution function ``log(1 + u (e^b - 1)) / b`` (``u`` where ``b = 0``),
+    or the coin ``u < e^b / (1 + e^b)`` (``vertex``)."""
+    if disturbance == "vertex":
+        np.less(u, expit(beta), out=u, casting="unsafe")
+        return
+    nz = beta != 0.0
+    safe = np.where(nz, beta, 1.0)
+    np.copyto(u, np.log1p(u * np.expm1(safe)) / safe, where=nz)
+
+
+def _joint_facets(plan: SimulationPlan, N: np.ndarray, b: np.ndarray, sigma: np.ndarray, B: np.ndarray,
+                  exact_steps: int | None = None, iters: int = 60):
+    """The joint exponential tilt aimed at each facet ``a_j^T r <= b_j`` of ``R``: the
+    saddle point ``theta_j >= 0`` of ``S_j = a_j^T r_K`` (``E_theta S_j = b_j``, by
+    bisection; the Gaussian part shifted by ``theta sigma^2``, each bounded draw tilted
+    by ``beta = theta B_k^T a_j``) and the saddle-point estimate of ``log P(S_j > b_j)``,
+    ``K(theta) - theta b - log(theta sqrt(2 pi K''(theta)))`` with ``K`` the cumulant
+    function of ``S_j``.  With ``exact_steps`` only the draws of the last steps are
+    treated exactly and the older ones (whose weight in ``r_K`` has decayed) as a
+    Gaussian of their variance, a quick ranking of many facets.  Returns ``theta``
+    (F,), ``beta`` (F, K, p_b; the exact steps), ``log M`` (F,) and the log
+    probabilities (F,)."""
+    dist = plan.disturbance
+    K = B.shape[0]
+    first = 0 if exact_steps is None else max(K - exact_steps, 0)
+    h = np.einsum("kyl,fy->fkl", B[first:], N)                          # (F, steps, p_b)
+    var0 = 0.25 if dist == "vertex" else 1.0 / 12.0
+    old = np.einsum("kyl,kzl->yz", B[:first], B[:first])
+    s0 = N @ mean_residual(plan)
+    sig2 = sigma ** 2 + var0 * np.einsum("fy,yz,fz->f", N, old, N)
+    lo = np.zeros(len(b))
+    hi = np.maximum(b - s0, 0.0) / sig2                                # Gaussian alone: an upper end
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        m, _ = _tilted_mean_var(mid[:, None, None] * h, dist)
+        over = s0 + mid * sig2 + (h * (m - 0.5)).sum(axis=(1, 2)) >= b
+        hi, lo = np.where(over, mid, hi), np.where(over, lo, mid)
+    theta = hi
+    beta = theta[:, None, None] * h
+    log_m = _log_mgf(beta, dist).sum(axis=(1, 2))
+    _, v = _tilted_mean_var(beta, dist)
+    cum = theta * s0 + 0.5 * theta ** 2 * sig2 + log_m - (beta / 2.0).sum(axis=(1, 2))
+    curv = sig2 + (h ** 2 * v).sum(axis=(1, 2))
+    logp = np.where(theta > 0, cum - theta * b - np.log(np.maximum(theta, 1e-300) * np.sqrt(2 * np.pi * curv)),
+                    math.log(0.5))
+    return theta, beta, log_m, logp
+
+
 def _box_facets(analysis):
     """Unit normals and half-widths of the facets of the parallelotope ``R_g - mu``
     (both signs), or ``None`` when ``R_g`` is not full-dimensional."""
@@ -224,14 +369,20 @@ def _box_facets(analysis):
 
 
 def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIVE, box_share: float = BOX_SHARE,
-                  max_components: int = MAX_COMPONENTS, event: str = "alarm") -> TiltMixture:
+                  max_components: int = MAX_COMPONENTS, event: str = "alarm",
+                  bounded_tilt: bool = True) -> TiltMixture:
     """The defensive mixture of mean shifts for one configuration.
 
     For ``event = "miss"`` (a faulty run at ``f >= MDF``) only the box facets
     are aimed at: a miss ``r_K in R`` needs the Gaussian part outside the box
     ``R_g - mu`` (inside it, ``r_K`` lies in ``R + lambda f``, which meets ``R``
     at most on its boundary, Theorem 5.3), which is where the box components
-    bound the weights; the facets of ``R`` lie the other way."""
+    bound the weights; the facets of ``R`` lie the other way.
+
+    For alarms under ``uniform`` and ``vertex`` the components aimed at the facets
+    of ``R`` tilt the bounded draws too (see the module notes); ``bounded_tilt =
+    False`` shifts the Gaussian noises alone, from the worst-case bounded residual,
+    as under ``worst``."""
     if not 0.0 < defensive < 1.0:
         raise SimulationError(f"defensive must be in (0, 1), got {defensive}")
     if not 0.0 < box_share < 1.0 - defensive:
@@ -249,7 +400,11 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
             cand_N.append(A_h)
             cand_b.append(b_h)
     except TooManyFacetsError:
-        pass                                        # aim at the box facets only
+        if event == "alarm" and box is not None:
+            # Supporting half-spaces of R instead of its facets: beyond a^T r = h_R(a) is an
+            # alarm too.  In the directions of the box facets of R_g.
+            cand_N.append(box[0])
+            cand_b.append(analysis.R.support(box[0]))
     normals, t, is_box = [], [], []
 
     def sigma_of(Nm):
@@ -260,29 +415,50 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         normals.append(Nb)
         t.append(hb / sigma_of(Nb))
         is_box.append(np.ones(len(hb), bool))
+    joint = bounded_tilt and event == "alarm" and plan.disturbance in ("uniform", "vertex") and plan.p_b > 0
+    B = bounded_map(plan) if joint else None
+    extra_beta, extra_logm, logp_kept = [], [], []
     if cand_N:
         Nf, bf = np.vstack(cand_N), np.concatenate(cand_b)
         sf = sigma_of(Nf)
         ok = sf > 0
         Nf, bf, sf = Nf[ok], bf[ok], sf[ok]
-        tf = (bf - analysis.R_z.support(Nf) - Nf @ mu) / sf   # distance from the worst-case r_z
-        order = np.argsort(tf, kind="stable")
+        quick = joint and len(bf) > JOINT_CANDIDATES
+        if joint:
+            # Random bounded draws: tilt them too, towards the facet (the saddle point of a_j^T r_K);
+            # many facets are first ranked quickly, and the chosen ones then solved exactly.
+            theta, beta, log_m, logp = _joint_facets(plan, Nf, bf, sf, B, JOINT_RANK_STEPS if quick else None,
+                                                     30 if quick else 60)
+            tf = theta * sf
+        else:
+            tf = (bf - analysis.R_z.support(Nf) - Nf @ mu) / sf   # distance from the worst-case r_z
+            logp = -0.5 * tf ** 2
+        order = np.argsort(-logp, kind="stable")
         # Shifts m = (t / sigma) G^T a; in noise space <m_1, m_2> = (t_1 t_2 / s_1 s_2) a_1^T cov a_2.
         U = [a * (tt / s) for a, tt, s in zip(normals[0], t[0], sigma_of(normals[0]))] if box is not None else []
-        extra_N, extra_t = [], []
+        chosen = []
         for i in order:
-            if len(U) >= max_components or tf[i] ** 2 - tf[order[0]] ** 2 > -2.0 * math.log(FACET_RELATIVE_MASS):
+            if len(U) >= max_components or logp[order[0]] - logp[i] > -math.log(FACET_RELATIVE_MASS):
                 break
             u = Nf[i] * (tf[i] / sf[i])
             if U and min(float((u - x) @ cov @ (u - x)) for x in U) < MIN_SHIFT_GAP ** 2:
                 continue
             U.append(u)
-            extra_N.append(Nf[i])
-            extra_t.append(tf[i])
-        if extra_N:
-            normals.append(np.array(extra_N))
-            t.append(np.array(extra_t))
-            is_box.append(np.zeros(len(extra_N), bool))
+            chosen.append(i)
+        if chosen:
+            c = np.array(chosen)
+            if quick:
+                theta, beta, log_m, logp = _joint_facets(plan, Nf[c], bf[c], sf[c], B)
+                tf = np.zeros(len(bf))
+                tf[c] = theta * sf[c]
+                beta, log_m, logp = (dict(zip(chosen, x)) for x in (beta, log_m, logp))
+            normals.append(Nf[c])
+            t.append(tf[c])
+            is_box.append(np.zeros(len(c), bool))
+            logp_kept = [logp[i] for i in chosen]
+            if joint:
+                extra_beta = [beta[i] for i in chosen]
+                extra_logm = [log_m[i] for i in chosen]
     if not normals:
         raise SimulationError("importance sampling needs facets to aim at: R_g is flat and R has too many facets")
     Nm = np.vstack(normals)
@@ -294,7 +470,7 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
     probs = np.empty(len(tt))
     if n_box and n_other:
         probs[bx] = box_share / n_box
-        rel = np.exp(-0.5 * (tt[~bx] ** 2 - tt[~bx].min() ** 2))
+        rel = np.exp(np.asarray(logp_kept) - max(logp_kept))            # each facet's share of the alarms
         probs[~bx] = (tilted - box_share) * rel / rel.sum()
     else:
         probs[:] = tilted / len(tt)
@@ -306,8 +482,16 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         offset = transient_offset(plan)
         slack = np.where(bx, np.abs(Nm @ offset) / sg, 0.0)
     bound, source = _box_bound(defensive, probs, tt, bx, slack)
+    tilt = {}
+    if extra_beta:
+        K = plan.steps
+        bt = np.zeros((K, plan.p_b, len(tt) + 1))
+        bt[:, :, np.flatnonzero(~bx)] = np.moveaxis(np.array(extra_beta), 0, -1)
+        logm = np.zeros(len(tt))
+        logm[~bx] = extra_logm
+        tilt = {"bounded_tilt": bt, "bounded_log_mgf": logm, "joint": ~bx, "B_steps": B}
     return TiltMixture(Nm, tt, sg, probs, float(defensive), bx, step_shift, init_shift, G, G0, cov,
-                       bound, source)
+                       bound, source, **tilt)
 
 
 def _shifts(G: np.ndarray, G0: np.ndarray, normals: np.ndarray, t: np.ndarray, sigma: np.ndarray):
@@ -343,105 +527,6 @@ def _box_bound(defensive: float, probs: np.ndarray, t: np.ndarray, box: np.ndarr
             return b, "box facets of R_g, less the fault's transient at K"
         return b, "box facets of R_g"
     return 1.0 / defensive, "defensive component"
-
-
-def adapt_mixture(mix: TiltMixture, g: np.ndarray, y: np.ndarray, keep: float = ADAPT_KEEP) -> TiltMixture:
-    """One cross-entropy step on the mixture from pilot runs: their centred Gaussian
-    parts ``g`` (n_y, n) and ``y = w 1{event}`` (n,).
-
-    The optimal proposal is the law of the noises given the event; the step
-    moves the mixture towards it (Rubinstein and Kroese 2004).  Each run's
-    responsibility ``rho_ij`` for component ``j`` (its share of the mixture
-    density at the run, from ``g`` alone: the density ratio of component ``j``
-    is ``exp((t_j / sigma_j) a_j^T g - t_j^2 / 2)``) weighted by ``y_i`` gives
-
-    * the new probabilities of the facet components of ``R``, ``pi_j ∝ sum_i y_i rho_ij``
-      (``rho`` shared among the facet components only, so that they learn from
-      every run, also those the box components drew)
-      (mixed with the old ones, ``keep``), within their old total share;
-    * their new means, ``c_j = sum_i y_i rho_ij g_i / sum_i y_i rho_ij`` in the
-      space of ``g``, realised by the shortest shift of the noises that gives
-      ``g`` that mean, ``m = G^T Q^{-1} c`` (so ``t_j = |m|``, ``a_j ∝ Q^{-1} c_j``),
-      for a component carried by at least :data:`ADAPT_MIN_ESS` effective runs.
-
-    The defensive and the box components keep their probabilities and their
-    shifts, so the weight bound of the alarm runs (which rests on them alone)
-    stays what it was.  The mixture is fixed before the runs that estimate with
-    it (fresh ones), so the estimate stays unbiased and its interval valid.
-    """
-    y = np.asarray(y, dtype=float)
-    if not 0.0 <= keep <= 1.0:
-        raise SimulationError(f"keep must be in [0, 1], got {keep}")
-    facet = ~mix.box
-    if y.sum() <= 0 or not facet.any():
-        return mix
-    expo = (mix.t / mix.sigma)[:, None] * (mix.normals @ g) - 0.5 * (mix.t ** 2)[:, None]
-    logc = np.where(facet[:, None], np.log(mix.probs)[:, None] + expo, -np.inf)
-    rho = np.exp(logc - logsumexp(logc, axis=0))                     # (J, n): shares among the facet components
-    yr = rho * y[None, :]
-    mass = yr.sum(axis=1)
-    ess = np.divide(mass ** 2, (yr ** 2).sum(axis=1), out=np.zeros_like(mass), where=mass > 0)
-    Q = mix.covariance
-    c_old = (mix.t / mix.sigma)[:, None] * (mix.normals @ Q)          # g-space means, (J, n_y)
-    c = c_old.copy()
-    move = facet & ((ess >= ADAPT_MIN_ESS) & (mass > 0))
-    c[move] = (yr[move] @ g.T) / mass[move, None]
-    Qi_c = np.linalg.solve(Q, c.T).T                                  # Q^{-1} c_j
-    nrm = np.linalg.norm(Qi_c, axis=1)
-    ok = move & (nrm > 0)
-    normals, t, sigma = mix.normals.copy(), mix.t.copy(), mix.sigma.copy()
-    normals[ok] = Qi_c[ok] / nrm[ok, None]
-    t[ok] = np.sqrt(np.einsum("ij,ij->i", c[ok], Qi_c[ok]))
-    sigma[ok] = np.sqrt(np.einsum("ij,jk,ik->i", normals[ok], Q, normals[ok]))
-    probs = mix.probs.copy()
-    share = probs[facet].sum()
-    new = mass[facet] / mass[facet].sum() if mass[facet].sum() > 0 else probs[facet] / share
-    probs[facet] = share * ((1.0 - keep) * new + keep * probs[facet] / share)
-    step_shift, init_shift = _shifts(mix.G_steps, mix.G_init, normals, t, sigma)
-    bound, source = _box_bound(mix.defensive, probs, t, mix.box)
-    return TiltMixture(normals, t, sigma, probs, mix.defensive, mix.box, step_shift, init_shift, mix.G_steps,
-                       mix.G_init, Q, bound, source)
-
-
-def pilot_runs(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed, jobs: int = 2,
-               client=None) -> dict:
-    """The per-run records of ``runs`` pilot runs under ``mix``: ``g`` (n_y, runs),
-    ``r`` (n_y, runs), ``log_weight`` and ``alarm`` (the event), in block order
-    (so the same for any ``jobs``)."""
-    parts = []
-    map_blocks(lambda ss, first, n: (first, simulate_is_block(plan, detector, mix, ss, n, first, record=True)[1]),
-               block_seeds(seed, runs), jobs, parts.append, client=client)
-    parts.sort(key=lambda p: p[0])
-    return {k: np.concatenate([rec[k] for _, rec in parts], axis=-1) for k in ("g", "r", "log_weight", "alarm")}
-
-
-def adapt_by_levels(plan: SimulationPlan, detector, mix: TiltMixture, analysis, runs: int, seed, jobs: int = 2,
-                    client=None, rounds: int = ADAPT_ROUNDS, elite: float = ADAPT_ELITE) -> TiltMixture:
-    """The multilevel cross-entropy method (Rubinstein and Kroese 2004) on ``runs``
-    pilot runs in ``rounds`` rounds (round ``j`` from ``seed`` extended by ``j``):
-    each round scores its runs by how far ``r_K`` lies outside ``R``,
-    ``s = max_i (a_i^T r_K - b_i)`` over the facets of ``R`` (``s > 0``: an alarm),
-    takes the level ``gamma = min(0, the (1 - elite) quantile of s)``, and moves the
-    mixture (:func:`adapt_mixture`) towards the runs beyond it, weighted by their
-    likelihood ratios.  The intermediate levels let a proposal that rarely reaches
-    the alarms learn from the runs that come near them.  Healthy runs (alarms) only;
-    without the facets of ``R`` (too many) the score is the event itself."""
-    try:
-        A, b = analysis.R.halfspaces()
-    except TooManyFacetsError:
-        A = b = None
-    per = max(2, runs // rounds)
-    for j in range(rounds):
-        rec = pilot_runs(plan, detector, mix, per, [*seed, j], jobs, client)
-        w = np.exp(rec["log_weight"])
-        if A is None:
-            y = np.where(rec["alarm"], w, 0.0)
-        else:
-            score = np.max(A @ rec["r"] - b[:, None], axis=0)
-            gamma = min(0.0, float(np.quantile(score, 1.0 - elite)))
-            y = np.where(score >= gamma, w, 0.0)
-        mix = adapt_mixture(mix, rec["g"], y)
-    return mix
 
 
 @dataclass(frozen=True, eq=False)
@@ -523,8 +608,16 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
     X[:n_x] = e
     b0, b1 = n_x + 1, n_x + 1 + plan.p_b
     r = np.empty((n_y, n))
+    bt = mix.bounded_tilt
+    v = None if bt is None else np.zeros((n_y, n))
     for k in range(K):
-        _draw_bounded(plan, rng, X[b0:b1], k, vert)
+        if bt is None:
+            _draw_bounded(plan, rng, X[b0:b1], k, vert)
+        else:
+            u = X[b0:b1]
+            rng.random(out=u)
+            tilted_draw(u, bt[k][:, comp], plan.disturbance)
+            v += mix.B_steps[k] @ u
         z = X[b1:]
         rng.standard_normal(out=z)
         z += mix.step_shift[k][:, comp]
@@ -536,7 +629,7 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
             np.matmul(T[:n_x], X, out=Xn[:n_x])     # e_{k+1} (4)
             X, Xn = Xn, X
     alarm = detector.inside(r) if plan.fault is not None else ~detector.inside(r)
-    logw = mix.log_weights(g)
+    logw = mix.log_weights(g, v)
     w = np.exp(logw)
     y = np.where(alarm, w, 0.0)
     nv = plan.n_vertices
@@ -551,7 +644,7 @@ def simulate_is_block(plan: SimulationPlan, detector, mix: TiltMixture, seed: np
     blk = ISBlock(first_run, n, int(alarm.sum()), float(y.sum()), float((y * y).sum()), float(w.sum()),
                   float((w * w).sum()), float(w[alarm].max()) if alarm.any() else 0.0, vr, vy, vy2, va)
     if record:
-        return blk, {"component": comp, "log_weight": logw, "alarm": alarm, "r": r, "g": g, "J": J}
+        return blk, {"component": comp, "log_weight": logw, "alarm": alarm, "r": r, "g": g, "v": v, "J": J}
     return blk
 
 
@@ -643,8 +736,6 @@ class RareEstimate:
     event: str = "alarm"
     fault: str | None = None
     magnitude: float | None = None
-    #: Runs spent adapting the mixture before ``runs`` (:func:`adapt_mixture`); 0 without.
-    pilot_runs: int = 0
     #: Runs of the pooled ``rate`` (under the adversary: of the rounds before the first drop; else ``runs``).
     pooled_runs: int | None = None
 
@@ -843,19 +934,16 @@ def _eliminate(plan: SimulationPlan, detector, mix: TiltMixture, runs: int, seed
 
 def estimate_false_alarm(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
                          level: float = 0.99, jobs: int = 2, client=None, interval: str = "bernstein",
-                         mixture: TiltMixture | None = None, progress=None, pilot: int = 0) -> RareEstimate:
+                         mixture: TiltMixture | None = None, progress=None) -> RareEstimate:
     """Importance-sampling estimate of ``P(r_K not in R)`` for a healthy plan.
 
     ``detector`` is the hybrid set detector of ``analysis``; ``alpha`` the bound
     of the verdict.  Blocks are those of the plain engine (one SeedSequence
     child each), run on ``jobs`` threads or on the Dask ``client``; the result
-    does not depend on either.  With ``pilot`` runs (out of ``runs``) the mixture
-    is first adapted to the facets that carry the alarms (:func:`adapt_mixture`,
-    on runs from the seed extended by :data:`PILOT_KEY`), and the estimate uses
-    the other ``runs - pilot`` runs, fresh ones.
+    does not depend on either.
     """
     return _estimate(plan, detector, runs, seed, "alarm", analysis=analysis, alpha=alpha, level=level, jobs=jobs,
-                     client=client, interval=interval, mixture=mixture, progress=progress, pilot=pilot)
+                     client=client, interval=interval, mixture=mixture, progress=progress)
 
 
 def estimate_miss(plan: SimulationPlan, detector, runs: int, seed, *, analysis, alpha: float,
@@ -875,19 +963,12 @@ def estimate_miss(plan: SimulationPlan, detector, runs: int, seed, *, analysis, 
 
 
 def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs, client, interval, mixture,
-              progress, pilot: int = 0) -> RareEstimate:
+              progress) -> RareEstimate:
     check_plan(plan, event)
-    if not 0 <= pilot <= runs - 2:
-        raise SimulationError(f"pilot must be between 0 and runs - 2 = {runs - 2}, got {pilot}")
     if runs < 2:
         raise SimulationError(f"runs must be >= 2, got {runs}")
     mix = mixture if mixture is not None else build_mixture(plan, analysis, event=event)
     t0 = time.perf_counter()
-    if pilot:
-        if event != "alarm":
-            raise SimulationError("the adaptive pilot is for the false-alarm rate (event \"alarm\")")
-        mix = adapt_by_levels(plan, detector, mix, analysis, pilot, pilot_seed(seed), jobs, client)
-        runs -= pilot
     parts: list[ISBlock] = []
 
     def done(blk):
@@ -901,21 +982,12 @@ def _estimate(plan, detector, runs, seed, event, *, analysis, alpha, level, jobs
         map_blocks(lambda ss, first, n: simulate_is_block(plan, detector, mix, ss, n, first),
                    block_seeds(seed, runs), jobs, done, client=client)
         est = summarise(parts, mix, plan, alpha, level, interval)
-    return replace(est, seconds=time.perf_counter() - t0, pilot_runs=int(pilot))
-
-
-#: Extends the seed of a configuration for its pilot runs.
-PILOT_KEY = 0x70696C74
+    return replace(est, seconds=time.perf_counter() - t0)
 
 
 def extend_seed(seed, *key) -> list[int]:
     """``seed`` (an integer or a list of them) extended by ``key``."""
     return [*(seed if isinstance(seed, (list, tuple)) else [seed]), *key]
-
-
-def pilot_seed(seed) -> list[int]:
-    """The seed of the pilot runs: the configuration's seed extended by :data:`PILOT_KEY`."""
-    return extend_seed(seed, PILOT_KEY)
 
 
 #: Columns of ``false_alarm_is.csv`` (see docs/outputs.md).

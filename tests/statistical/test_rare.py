@@ -64,21 +64,39 @@ def test_shift_is_minimum_norm_and_puts_the_mean_on_the_facet(scenario):
     assert np.all(mix.step_shift[:, :, J] == 0) and np.all(mix.init_shift[:, J] == 0)
 
 
-def test_recorded_runs_have_the_tilted_means_and_weights_average_to_one(vehicle):
+@pytest.mark.parametrize("dist, steps", [("vertex", 25), ("uniform", 25), ("uniform", 3)])
+def test_recorded_runs_have_the_tilted_means_and_weights_average_to_one(vehicle, dist, steps):
     """Simulated, not computed: under component j the Gaussian part g has mean
-    (t_j / sigma_j) Q a_j, untilted mean 0, and E_q[w] = 1 (exact likelihood ratio)."""
-    an, det, plan = _setup(vehicle, 1e-6, 25, "vertex")
+    (t_j / sigma_j) Q a_j, untilted mean 0; the bounded part v = sum_k B_k xi_k of the
+    components aimed at a facet of R has mean sum_k B_k m(beta_jk) (the tilted means of
+    the draws), 1/2 each untilted; and E_q[w] = 1 (exact likelihood ratio)."""
+    an, det, plan = _setup(vehicle, 1e-6, 25, dist)
+    if steps < plan.steps:                                          # K = 3: every step's draws count in v
+        plan = make_plan(vehicle.model, an, steps=steps, onset=steps - 1, disturbance=dist)
     mix = build_mixture(plan, an)
+    assert mix.joint is not None and mix.joint.sum() > 0 and not mix.joint[mix.box].any()
     _, rec = simulate_is_block(plan, det, mix, np.random.SeedSequence(7), 60000, record=True)
-    g, comp, w = rec["g"], rec["component"], np.exp(rec["log_weight"])
+    g, v, comp, w = rec["g"], rec["v"], rec["component"], np.exp(rec["log_weight"])
     Q = an.gaussian.Q
     sd = np.sqrt(np.diag(Q))
+    B = mix.B_steps
+    sdv = np.sqrt(np.einsum("kyl,kyl->y", B, B) / 4.0)             # a bounded draw's sd is at most 1/2
+    checked = 0
     for j in range(mix.n_components + 1):
         sel = comp == j
-        assert sel.sum() > 300
+        if sel.sum() < 300:
+            assert j < mix.n_components and not mix.box[j]          # only facet components can be that rare
+            continue
+        checked += 1
         want = np.zeros(2) if j == mix.n_components else (mix.t[j] / mix.sigma[j]) * Q @ mix.normals[j]
         se = sd / math.sqrt(sel.sum())
         assert np.all(np.abs(g[:, sel].mean(axis=1) - want) <= 5 * se), j
+        beta = mix.bounded_tilt[:, :, j]
+        xi_mean = 1.0 / (1.0 + np.exp(-beta)) if dist == "vertex" else np.where(
+            np.abs(beta) < 1e-9, 0.5, 1.0 / -np.expm1(-np.where(beta == 0, 1.0, beta)) - 1.0 / np.where(beta == 0, 1.0, beta))
+        want_v = np.einsum("kyl,kl->y", B, xi_mean)
+        assert np.all(np.abs(v[:, sel].mean(axis=1) - want_v) <= 5 * sdv / math.sqrt(sel.sum())), j
+    assert checked >= mix.box.sum() + 2                              # the box, the untilted, a facet or more
     # w is bounded by 1/pi_0 = 10 and E_q[w] = 1; its standard error here is about 0.01.
     assert w.max() <= 1 / mix.defensive + 1e-12
     assert abs(w.mean() - 1.0) <= 5 * w.std() / math.sqrt(w.size)
@@ -433,3 +451,61 @@ def test_a_miss_still_in_its_transient_keeps_a_valid_weight_bound():
     assert steady < est.max_alarm_weight <= est.weight_bound               # the slack is needed, and enough
     assert est.alarm_runs > 100 and not est.notes
     assert est.verdict is Verdict.HOLDS and est.worst_vertex["max_ci_high"] < 1e-6
+
+
+@pytest.mark.parametrize("name", ["tank3", "tank4"])
+def test_tilting_the_bounded_draws_too_gives_many_effective_alarm_runs(name):
+    """At alpha = 1e-3 under uniform (rate about 1e-10) the alarms need a bounded part
+    near the worst vertex of R_z, which uniform draws rarely give: with the Gaussian
+    noises tilted alone a handful of runs carry the estimate (the negative control:
+    fewer than 30 effective alarm runs of 20000, flagged), while the components that
+    tilt the bounded draws too give hundreds, on three seeds each.  Both are unbiased,
+    so their intervals overlap.  tank4's R has too many facets to list: its components
+    aim at supporting half-spaces of R."""
+    import fdsim
+
+    sc = fdsim.load_scenario(f"tests/data/{name}.toml")
+    an, det, plan = _setup(sc, 1e-3, sc.simulation.steps, "uniform")
+    gauss_only = build_mixture(plan, an, bounded_tilt=False)
+    assert gauss_only.joint is None and build_mixture(plan, an).joint.any()
+    joint_ess, gauss_ess = [], []
+    for seed in (1, 2, 3):
+        joint = estimate_false_alarm(plan, det, 20000, [seed, 5], analysis=an, alpha=1e-3)
+        gauss = estimate_false_alarm(plan, det, 20000, [seed, 5], analysis=an, alpha=1e-3, mixture=gauss_only)
+        joint_ess.append(joint.ess_alarm)
+        gauss_ess.append(gauss.ess_alarm)
+        assert joint.verdict is gauss.verdict is Verdict.HOLDS
+        assert joint.ci_low <= gauss.ci_high and gauss.ci_low <= joint.ci_high
+        if not gauss_only.box.all():                   # both have facet components: the same box share
+            assert joint.weight_bound == gauss.weight_bound
+    assert np.median(joint_ess) >= 300, joint_ess
+    assert max(gauss_ess) < 30, gauss_ess
+
+
+@pytest.mark.parametrize("dist", ["uniform", "vertex"])
+def test_bounded_tilt_closed_forms_match_quadrature_and_sampling(dist):
+    """log M(beta), the tilted mean and variance of a bounded draw against direct sums
+    (a fine midpoint rule on [0, 1], or the two points of the coin), for small, large
+    and negative beta; and tilted_draw's samples have that mean."""
+    from fdsim.simulation.rare import _log_mgf, _tilted_mean_var, tilted_draw
+
+    beta = np.array([-40.0, -3.0, -1e-7, 0.0, 1e-5, 0.5, 3.0, 40.0])
+    if dist == "uniform":
+        x = (np.arange(200000) + 0.5) / 200000
+        dens = np.exp(beta[:, None] * x[None, :])                 # unnormalised tilted density
+        M = dens.mean(axis=1)
+        mean = (dens * x).mean(axis=1) / M
+        var = (dens * x ** 2).mean(axis=1) / M - mean ** 2
+    else:
+        M = (1.0 + np.exp(beta)) / 2.0
+        mean = np.exp(beta) / (1.0 + np.exp(beta))
+        var = mean * (1.0 - mean)
+    m, v = _tilted_mean_var(beta, dist)
+    assert np.allclose(_log_mgf(beta, dist), np.log(M), rtol=1e-6, atol=1e-9)
+    assert np.allclose(m, mean, rtol=1e-6, atol=1e-9)
+    assert np.allclose(v, var, rtol=1e-4, atol=1e-9)
+    rng = np.random.default_rng(3)
+    u = rng.random((beta.size, 40000))
+    tilted_draw(u, np.broadcast_to(beta[:, None], u.shape), dist)
+    assert np.all((u >= 0) & (u <= 1))
+    assert np.all(np.abs(u.mean(axis=1) - mean) <= 5 * np.sqrt(var / u.shape[1]) + 1e-12)
