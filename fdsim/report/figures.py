@@ -1095,8 +1095,12 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption
     with rc_context(STYLE):
         # Lay the figure out once, at the output resolution, and keep that layout
         # for every format (constrained layout would otherwise run per format).
+        # The layout engine alone: a whole draw without rendering would lay the
+        # artists out once more for nothing (the bytes are the same).
         fig.set_dpi(DPI)
-        fig.draw_without_rendering()
+        engine = fig.get_layout_engine()
+        if engine is not None:
+            engine.execute(fig)
         # No layout engine at all (not "none", which leaves a placeholder engine
         # that makes every savefig draw the figure once more before it prints).
         with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
