@@ -192,6 +192,16 @@ def analyse(
     if max_facets is not None:
         max_facets = as_int(max_facets, "max_facets", low=1)
     gaussian_scale = as_float(gaussian_scale, "gaussian_scale", low=0)
+    mrpi, gss, conf, R_z, R_g, R = healthy_sets(model, alpha, confidence_set, mrpi_rtol, mrpi_max_terms,
+                                                gaussian_scale)
+    faults, count, used = fault_mdfs(model, R, mdf_method, max_facets)
+    return Analysis(model, alpha, confidence_set, mrpi, gss, conf, R_z, R_g, R, faults, count, used)
+
+
+def healthy_sets(model, alpha: float, confidence_set: str, mrpi_rtol: float, mrpi_max_terms: int,
+                 gaussian_scale: float = 1.0):
+    """The sets of :func:`analyse` without the MDFs, from checked arguments:
+    ``(mrpi, steady state, confidence set, R_z, R_g, R)``, (6a) (7) (10) Theorem 5.1 (9)."""
     with np.errstate(over="ignore", invalid="ignore"):
         W = bounded_disturbance_set(model)
         _check_finite(W.generators, "the bounded disturbance set E_z W_z + (-L F_z) V_z")
@@ -209,8 +219,7 @@ def analyse(
         R_g = Zonotope(conf.set.center, gaussian_scale * conf.set.generators)
         R = (R_z + R_g).compact()
         _check_finite(R.generators, "the healthy residual set R")
-    faults, count, used = fault_mdfs(model, R, mdf_method, max_facets)
-    return Analysis(model, alpha, confidence_set, mrpi, gss, conf, R_z, R_g, R, faults, count, used)
+    return mrpi, gss, conf, R_z, R_g, R
 
 
 def fault_mdfs(model, R: Zonotope, mdf_method: str = "auto", max_facets: int | None = None):

@@ -77,11 +77,12 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from scipy import linalg, special
 
-from fdsim.analysis.core import Analysis, analyse
+from fdsim.analysis.core import Analysis, analyse, healthy_sets
 from fdsim.errors import SimulationError
+from fdsim.model.config import check_alpha
 from fdsim.sets.zonotope import Zonotope
 from fdsim.simulation.detectors import SetDetector
-from fdsim.tolerances import KALMAN_ITER_RTOL, SINGULAR_RTOL
+from fdsim.tolerances import KALMAN_ITER_RTOL, MRPI_MAX_TERMS, MRPI_RTOL, SINGULAR_RTOL
 
 #: Variance of one bounded generator coefficient under each disturbance model
 #: of :mod:`fdsim.simulation.engine` (``worst`` drives the inputs to vertices: variance 1).
@@ -214,6 +215,16 @@ def bounded_only_analysis(model, alpha: float, kappa: float = 3.0, mrpi_rtol: fl
     an = analyse(aug, alpha, confidence_set, mdf_method=mdf_method, **kw)
     base = {f.name: getattr(an, f.name) for f in fields(Analysis)}
     return BoundedOnlyAnalysis(**base, kappa=float(kappa), source_model=model, W_g_box=Wg, V_g_box=Vg)
+
+
+def bounded_only_set(model, alpha: float, kappa: float = 3.0, mrpi_rtol: float | None = None,
+                     confidence_set: str = "paper") -> Zonotope:
+    """``R_b`` (8) of the bounded-only method alone, without its MDFs: the set
+    :func:`bounded_only_analysis` finds, by the same computation."""
+    aug, _, _ = bounded_only_model(model, kappa)
+    confidence_set = "paper" if confidence_set == "calibrated" else confidence_set   # as bounded_only_analysis
+    return healthy_sets(aug, check_alpha(alpha, "alpha"), confidence_set,
+                        MRPI_RTOL if mrpi_rtol is None else mrpi_rtol, MRPI_MAX_TERMS)[-1]
 
 
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

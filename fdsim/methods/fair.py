@@ -46,13 +46,14 @@ from fdsim.analysis.gaussian import confidence_zonotope
 from fdsim.methods.compare import (
     CHI2_MATCHED_MODEL,
     Chi2Detector,
+    bounded_only_set,
     cached_bounded_analysis,
     check_kappa,
     residual_moments,
 )
 from fdsim.methods.paired import comparison_detectors, run_paired
 from fdsim.simulation.detectors import SetDetector
-from fdsim.simulation.engine import FaultInjection, config_seed, make_plan
+from fdsim.simulation.engine import FaultInjection, config_seed, make_plan, run
 from fdsim.stats import clopper_pearson, delay_summary, isolation_summary, steady_rate
 
 #: The common magnitude, in units of the larger of the hybrid and bounded-only MDFs.
@@ -220,9 +221,11 @@ def roc_detectors(sc, analysis, opts, dist: str, hybrid_alphas=HYBRID_ALPHAS, ka
         out.append(("hybrid", "alpha", a, math.isclose(a, sc.alpha), hybrid_at(analysis, a, f"hybrid@{a:g}")))
     kap = check_kappa(opts.kappa)
     for k in sorted(set(kappas) | {kap}):
-        b = cached_bounded_analysis(sc, k)                             # R_b(kappa), (8)
+        # R_b(kappa), (8); the MDFs only at the nominal kappa (the comparison's analysis).
+        Rb = (cached_bounded_analysis(sc, k).R if math.isclose(k, kap) else
+              bounded_only_set(sc.model, sc.alpha, k, sc.mrpi_rtol, sc.confidence_set))
         out.append(("bounded", "kappa", k, math.isclose(k, kap),
-                    SetDetector.from_sets(f"bounded@{k:g}", b.R, (), isolation="at-mdf")))
+                    SetDetector.from_sets(f"bounded@{k:g}", Rb, (), isolation="at-mdf")))
     mo = residual_moments(sc.model, None, CHI2_MATCHED_MODEL[dist])
     for a in sorted(set(chi2_alphas) | {float(sc.alpha)}, reverse=True):
         out.append(("chi2", "alpha", a, math.isclose(a, sc.alpha),
@@ -244,9 +247,11 @@ def roc_sweep(sc, analysis, opts, runs: int = ROC_RUNS, methods=("hybrid", "boun
     lvl = opts.level
 
     def rates(fault, key, n):
-        pr = run_paired(_plan(sc, analysis, opts, dist, fault), dets, n, config_seed(opts.seed, *key),
-                        opts.jobs, isolate=False)
-        return {d.name: steady_rate(pr.counts[d.name], lvl) for d in dets}
+        # The rates at K alone: every threshold's detector is memoryless, so it is
+        # evaluated at K only (the same counts there as at every step, far less work).
+        counts = run(_plan(sc, analysis, opts, dist, fault), dets, n, config_seed(opts.seed, *key), opts.jobs,
+                     isolate=False, final_only=True)
+        return {d.name: steady_rate(counts[d.name], lvl) for d in dets}
 
     healthy = rates(None, ("roc", "healthy", dist), healthy_runs)
     bnd = cached_bounded_analysis(sc, opts.kappa)

@@ -443,14 +443,18 @@ def _given_initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
 
 def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence, n: int,
                    first_run: int = 0, record: bool = False, isolate: bool = True,
-                   vertex_of_run: np.ndarray | None = None):
+                   vertex_of_run: np.ndarray | None = None, final_only: bool = False):
     """Simulate ``n`` runs with their own random stream and evaluate every detector
     on the same residuals.  Returns a dict name -> :class:`Counts` (and the
     trajectories when ``record``: a dict with the residuals ``r`` (K, n_y, n), the
     per-step ``draws`` (K, p_b + p_g, n) and the initial error ``e0``).  ``isolate`` evaluates the
     isolation decision at every step after the onset (otherwise at step K only).
     ``vertex_of_run``: the worst-case target of every run (indexed by run number),
-    instead of cycling through all of them."""
+    instead of cycling through all of them.  ``final_only`` evaluates the detectors
+    at step K alone (memoryless ones only): the counts of the earlier steps stay
+    zero, and the alarms and decisions at K are those of a full evaluation."""
+    if final_only:
+        _check_memoryless(detectors)
     rng = np.random.Generator(np.random.SFC64(seed))
     K, onset, n_x, n_y = plan.steps, plan.onset, plan.n_x, plan.n_y
     vert = None
@@ -487,10 +491,21 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
         if record:
             rec["r"][k] = r
             rec["draws"][k] = drawn[b0:]
+        if final_only and k < K - 1:
+            continue
         for t in trackers:
             t.update(k, r, isolate)
     out = {d.name: t.finish() for d, t in zip(detectors, trackers)}
     return (out, rec) if record else out
+
+
+def _check_memoryless(detectors) -> None:
+    """Refuse a detector whose step-K decision depends on the earlier steps (a
+    persistence rule, or a per-block state such as a Kalman filter's)."""
+    for d in detectors:
+        if Persistence.of(getattr(d, "persistence", 1)).n > 1 or hasattr(d, "fresh"):
+            raise SimulationError(f"detector {d.name} keeps a state over the steps: it needs every step, "
+                                  "not final_only")
 
 
 class _Tracker:
@@ -653,7 +668,7 @@ def block_seeds(seed, runs: int) -> BlockSeeds:
 
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
         isolate: bool = True, first_run: int = 0, client=None,
-        vertex_of_run: np.ndarray | None = None) -> dict[str, Counts]:
+        vertex_of_run: np.ndarray | None = None, final_only: bool = False) -> dict[str, Counts]:
     """Simulate ``runs`` runs in blocks on ``jobs`` threads (or on the Dask
     ``client``) and evaluate every detector.  The result does not depend on
     ``jobs``, the cluster or the completion order.  ``progress(done_runs)`` is
@@ -661,7 +676,7 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
     worst-case targets cycle on from it), so that a later round of a sequential
     study continues the cycle of the earlier ones.  ``vertex_of_run`` (``runs``
     vertex indices) sets the target of every run instead (the rounds of
-    :class:`fdsim.stats.Elimination`)."""
+    :class:`fdsim.stats.Elimination`).  ``final_only``: see :func:`simulate_block`."""
     if runs < 1:
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
@@ -685,8 +700,9 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
 
     def block(ss, first, n):
         if vertex_of_run is not None:
-            return simulate_block(plan, detectors, ss, n, first, isolate=isolate, vertex_of_run=vertex_of_run)
-        return simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate)
+            return simulate_block(plan, detectors, ss, n, first, isolate=isolate, vertex_of_run=vertex_of_run,
+                                  final_only=final_only)
+        return simulate_block(plan, detectors, ss, n, first_run + first, isolate=isolate, final_only=final_only)
 
     map_blocks(block,
                block_seeds(seed, runs), jobs, merge, client=client)

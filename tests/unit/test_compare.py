@@ -525,3 +525,16 @@ def test_cli_bad_input_one_line(tmp_path, capsys, args, message):
     assert rc == 2
     assert err.strip() == message
     assert not (tmp_path / "vehicle").exists()
+
+
+@pytest.mark.parametrize("kappa", [0.5, 3.0])
+def test_the_bounded_set_alone_is_the_analysis_set(manipulator, kappa):
+    """The threshold sweep takes R_b at every kappa of its grid without the MDFs
+    (cp.bounded_only_set): the very set the full bounded-only analysis finds, and not
+    the set of another kappa."""
+    sc = manipulator
+    an = cp.bounded_only_analysis(sc.model, sc.alpha, kappa, sc.mrpi_rtol, sc.confidence_set, sc.mdf_method)
+    alone = cp.bounded_only_set(sc.model, sc.alpha, kappa, sc.mrpi_rtol, sc.confidence_set)
+    assert np.array_equal(alone.center, an.R.center) and np.array_equal(alone.generators, an.R.generators)
+    other = cp.bounded_only_set(sc.model, sc.alpha, 2 * kappa, sc.mrpi_rtol, sc.confidence_set)
+    assert not np.array_equal(other.generators, an.R.generators)

@@ -106,6 +106,29 @@ def test_counts_do_not_depend_on_jobs(veh):
     assert not np.array_equal(a.alarms, c.alarms)        # another seed gives other numbers
 
 
+@pytest.mark.parametrize("dist", ["uniform", "worst"])
+def test_final_only_gives_the_same_decisions_at_K(veh, dist):
+    """Memoryless detectors evaluated at K alone (the threshold sweep's rates): the
+    alarms and final decisions at K equal a full evaluation's on the same runs, the
+    earlier steps are left at zero; a detector with a state over the steps (a
+    persistence rule, a Kalman filter) is refused."""
+    from fdsim.methods.compare import chi2_detector
+    from fdsim.simulation.detectors import SetDetector
+
+    sc, an = veh
+    det = hybrid_detector(an)
+    plan = make_plan(sc.model, an, steps=30, disturbance=dist, fault=FaultInjection("sensor", 1, 0.05))
+    full = run(plan, [det], 3000, [7, 3], jobs=2)["hybrid"]
+    last = run(plan, [det], 3000, [7, 3], jobs=2, final_only=True)["hybrid"]
+    assert full.alarms[-1] == last.alarms[-1] and 0 < full.alarms[-1] < 3000
+    assert np.array_equal(full.final_decision, last.final_decision)
+    assert np.all(last.alarms[:-1] == 0) and full.alarms[:-1].sum() > 0
+    with pytest.raises(SimulationError, match="keeps a state over the steps"):
+        run(plan, [SetDetector.from_sets("hybrid", an.R, an.faults, persistence=2)], 100, 1, final_only=True)
+    with pytest.raises(SimulationError, match="keeps a state over the steps"):
+        run(plan, [chi2_detector(sc.model, an.alpha, "chi2-kalman")], 100, 1, final_only=True)
+
+
 def test_block_seeds_are_prefix_stable():
     """Adding runs adds blocks; it does not change the earlier blocks' streams."""
     a = block_seeds(5, BLOCK_RUNS + 1)
