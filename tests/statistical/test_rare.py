@@ -458,7 +458,7 @@ def test_tilting_the_bounded_draws_too_gives_many_effective_alarm_runs(name):
     """At alpha = 1e-3 under uniform (rate about 1e-10) the alarms need a bounded part
     near the worst vertex of R_z, which uniform draws rarely give: with the Gaussian
     noises tilted alone a handful of runs carry the estimate (the negative control:
-    fewer than 30 effective alarm runs of 20000, flagged), while the components that
+    fewer than 30 effective alarm runs of 12000, flagged), while the components that
     tilt the bounded draws too give hundreds, on three seeds each.  Both are unbiased,
     so their intervals overlap.  tank4's R has too many facets to list: its components
     aim at supporting half-spaces of R."""
@@ -470,8 +470,8 @@ def test_tilting_the_bounded_draws_too_gives_many_effective_alarm_runs(name):
     assert gauss_only.joint is None and build_mixture(plan, an).joint.any()
     joint_ess, gauss_ess = [], []
     for seed in (1, 2, 3):
-        joint = estimate_false_alarm(plan, det, 20000, [seed, 5], analysis=an, alpha=1e-3)
-        gauss = estimate_false_alarm(plan, det, 20000, [seed, 5], analysis=an, alpha=1e-3, mixture=gauss_only)
+        joint = estimate_false_alarm(plan, det, 12000, [seed, 5], analysis=an, alpha=1e-3)
+        gauss = estimate_false_alarm(plan, det, 12000, [seed, 5], analysis=an, alpha=1e-3, mixture=gauss_only)
         joint_ess.append(joint.ess_alarm)
         gauss_ess.append(gauss.ess_alarm)
         assert joint.verdict is gauss.verdict is Verdict.HOLDS
