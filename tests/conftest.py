@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from fdsim.analysis.core import analyse
 from fdsim.model.linear import make_model
@@ -23,6 +24,15 @@ SCENARIOS = REPO / "scenarios"
 # At import time, before any test module is collected: module-level code and
 # every test then see the repository root as the working directory.
 os.chdir(REPO)
+
+# Parallel test workers (-n auto) share the cores: each keeps BLAS to one thread, as
+# the engine's worker threads do, and so do the commands the tests start.  Two
+# workers with a BLAS thread per core each spin against each other: the manipulator's
+# slow isolation test took 191 s as two copies at once, 36 s with one thread each.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = "1"
+    threadpool_limits(limits=1, user_api="blas")
 
 
 def random_schur(rng: np.random.Generator, n: int, rho: float = 0.7) -> np.ndarray:

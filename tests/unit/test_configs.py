@@ -6,7 +6,7 @@ import time
 
 import pandas as pd
 import pytest
-from threadpoolctl import threadpool_info
+from threadpoolctl import threadpool_info, threadpool_limits
 
 import fdsim
 from fdsim.simulation.configs import run_configs
@@ -79,14 +79,18 @@ def test_the_progress_callback_is_never_entered_by_two_threads_at_once():
 
 
 def test_blas_threads_are_put_back():
-    before = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
+    # From two BLAS threads (the test workers keep one), so that putting them back shows.
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = [(i["internal_api"], i["num_threads"]) for i in threadpool_info()]
+        if not any(i["user_api"] == "blas" and i["num_threads"] == 2 for i in threadpool_info()):
+            pytest.skip("this BLAS cannot run two threads")
 
-    def task(*, jobs, progress):
-        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+        def task(*, jobs, progress):
+            return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
 
-    inner = run_configs([task, task, task], 2)
-    assert all(n == 1 for x in inner for n in x)              # one BLAS thread while they share the cores
-    assert [(i["internal_api"], i["num_threads"]) for i in threadpool_info()] == before
+        inner = run_configs([task, task, task], 2)
+        assert all(n == 1 for x in inner for n in x)          # one BLAS thread while they share the cores
+        assert [(i["internal_api"], i["num_threads"]) for i in threadpool_info()] == before
 
 
 def test_a_whole_study_does_not_depend_on_the_threads():
