@@ -19,6 +19,12 @@ over the seeds, and the seconds per estimate.
     python benchmarks/bench_rare.py                   # alpha = 1e-6
     python benchmarks/bench_rare.py --agreement       # against plain Monte Carlo
     python benchmarks/bench_rare.py --ess             # effective sample sizes on the tanks
+    python benchmarks/bench_rare.py --mixtures        # the quick ranking of many facets
+
+``--mixtures`` builds the mixture under ``uniform`` of tank3 and the manipulator
+(more facets of R than ``JOINT_CANDIDATES``) with the quick ranking and with every
+facet solved exactly, and prints the seconds of each and whether they chose the
+same components.
     python benchmarks/bench_rare.py --json
 """
 from __future__ import annotations
@@ -46,6 +52,12 @@ DISTS = ("uniform", "vertex", "worst")
 
 def _scenario(name):
     return load_scenario(ROOT / "scenarios" / f"{name}.toml")
+
+
+def _plant(name):
+    """A test plant of ``tests/data`` (tank3, tank4, ...) or a shipped scenario."""
+    path = ROOT / "tests" / "data" / f"{name}.toml"
+    return load_scenario(path) if path.exists() else _scenario(name)
 
 
 def small_alpha(name, alpha, runs, scale=1.0, steps=None, jobs=2):
@@ -93,8 +105,7 @@ def proposal_quality(name, alpha=1e-3, runs=20_000, seeds=6, jobs=2):
     """The effective alarm runs and the spread of the estimate over seeds, for the
     mixture that tilts the bounded draws too and for the Gaussian-only one, the two
     interleaved seed by seed."""
-    path = ROOT / "tests" / "data" / f"{name}.toml"
-    sc = load_scenario(path) if path.exists() else _scenario(name)
+    sc = _plant(name)
     an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
     det = SetDetector.from_sets("hybrid", an.R, an.faults)
     plan = make_plan(sc.model, an, steps=sc.simulation.steps, disturbance="uniform")
@@ -114,6 +125,34 @@ def proposal_quality(name, alpha=1e-3, runs=20_000, seeds=6, jobs=2):
                      "ci_high_max": max(r[2] for r in res), "verdicts": ",".join(sorted({r[3] for r in res})),
                      "seconds": float(np.median([r[4] for r in res]))})
     return rows
+
+
+def mixture_ranking(name, alpha):
+    """Seconds of ``build_mixture`` with the quick ranking of the facets and with every
+    facet solved exactly, and whether both chose the same components."""
+    from fdsim.simulation import rare
+
+    sc = _plant(name)
+    an = analyse(sc.model, alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
+    plan = make_plan(sc.model, an, steps=sc.simulation.steps, disturbance="uniform")
+    out = {"plant": name, "alpha": alpha, "facets": len(an.R.halfspaces()[1])}
+    mixes = {}
+    for label, limit in (("quick", rare.JOINT_CANDIDATES), ("exact", 10 ** 9)):
+        saved, rare.JOINT_CANDIDATES = rare.JOINT_CANDIDATES, limit
+        try:
+            t0 = time.perf_counter()
+            mixes[label] = build_mixture(plan, an)
+            out[f"{label}_seconds"] = round(time.perf_counter() - t0, 2)
+        finally:
+            rare.JOINT_CANDIDATES = saved
+
+    def comps(m):
+        return sorted((tuple(np.round(a, 12)), round(float(t), 12), round(float(p), 15))
+                      for a, t, p in zip(m.normals, m.t, m.probs))
+
+    out["facet_components"] = int((~mixes["quick"].box).sum())
+    out["same_components"] = comps(mixes["quick"]) == comps(mixes["exact"])
+    return out
 
 
 def _print(rows, cols):
@@ -142,7 +181,16 @@ def main(argv=None):
     ap.add_argument("--ess", action="store_true", help="effective alarm runs on tank3 and tank4 at alpha = 1e-3")
     ap.add_argument("--plants", default="tank3,tank4", help="--ess: test plants or shipped scenarios")
     ap.add_argument("--seeds", type=int, default=6, help="--ess: seeds per mixture")
+    ap.add_argument("--mixtures", action="store_true", help="the quick ranking of many facets against the exact one")
     a = ap.parse_args(argv)
+    if a.mixtures:
+        rows = [mixture_ranking("tank3", a.alpha or 1e-3), mixture_ranking("manipulator", a.alpha or 1e-6)]
+        if a.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            _print(rows, ["plant", "alpha", "facets", "facet_components", "quick_seconds", "exact_seconds",
+                          "same_components"])
+        return 0
     if a.ess:
         rows = [r for name in a.plants.split(",")
                 for r in proposal_quality(name, a.alpha or 1e-3, a.runs or 20_000, a.seeds, a.jobs)]

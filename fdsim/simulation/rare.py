@@ -202,8 +202,6 @@ class TiltMixture:
     bounded_tilt: np.ndarray | None = None
     #: ``sum_{k,l} log M(beta_kl)`` per component (J,): the log normaliser of that tilt.
     bounded_log_mgf: np.ndarray | None = None
-    #: Which components tilt the bounded draws too (J,), ``beta_j = theta_j B_k^T a_j``.
-    joint: np.ndarray | None = None
     #: ``B[k]`` (n_y, p_b): how the step-``k`` bounded draws enter ``r_K``.
     B_steps: np.ndarray | None = None
 
@@ -212,12 +210,18 @@ class TiltMixture:
         """Number of tilted components (excluding the defensive one)."""
         return int(self.normals.shape[0])
 
+    @property
+    def joint(self) -> np.ndarray | None:
+        """Which components tilt the bounded draws too (J,): those aimed at a facet of
+        ``R``, when there is a bounded tilt (``beta_j = theta_j B_k^T a_j``)."""
+        return None if self.bounded_tilt is None else ~self.box
+
     def log_weights(self, g: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         """``log w`` for centred Gaussian parts ``g = G zeta`` (n_y, n) and, with a
         bounded tilt, ``v = sum_k B_k xi_k`` (n_y, n), the part of ``r_K`` from the
         step draws: component ``j``'s density ratio is
         ``exp(theta_j a_j^T (g + v) - t_j^2 / 2 - sum log M(beta_j))`` with
-        ``theta_j = t_j / sigma_j`` (``v`` only where ``beta_j != 0``)."""
+        ``theta_j = t_j / sigma_j`` (``v`` only for the components in :attr:`joint`)."""
         theta = (self.t / self.sigma)[:, None]
         expo = theta * (self.normals @ g) - 0.5 * (self.t ** 2)[:, None]
         if self.bounded_tilt is not None:
@@ -228,37 +232,34 @@ class TiltMixture:
         return -logsumexp(terms, axis=0)
 
 
+def _maps_to_r_K(plan: SimulationPlan, cols: slice) -> tuple[np.ndarray, np.ndarray]:
+    """How the step-``k`` inputs in the columns ``cols`` of the step matrices enter
+    ``r_K``, (K, n_y, len(cols)), by (4)-(5): the last step's directly (5), step ``k``'s
+    through ``e_{k+1}`` (4), ``C A_cl^{K-2-k}``; and ``C A_cl^{K-1}``, the initial error's map."""
+    n_x, K = plan.n_x, plan.steps
+    T = plan.T_healthy
+    A, C = T[:n_x, :n_x], T[n_x:, :n_x]
+    Me, Mr = T[:n_x, cols], T[n_x:, cols]
+    out = np.empty((K, plan.n_y, Mr.shape[1]))
+    out[K - 1] = Mr
+    M = C.copy()                                    # C A_cl^{K-1-k}
+    for k in range(K - 2, -1, -1):
+        out[k] = M @ Me
+        M = M @ A
+    return out, M
+
+
 def noise_map(plan: SimulationPlan) -> tuple[np.ndarray, np.ndarray]:
     """``G_k`` (K, n_y, p_g) and ``G_init`` (n_y, q_0): the Gaussian part of ``r_K``
     as a linear map of the step noises and of ``z_0``, from (4)-(5) (6b)."""
-    n_x, K = plan.n_x, plan.steps
-    T = plan.T_healthy
-    b1 = n_x + 1 + plan.p_b
-    A, C = T[:n_x, :n_x], T[n_x:, :n_x]
-    Me, Mr = T[:n_x, b1:], T[n_x:, b1:]
-    G = np.empty((K, plan.n_y, plan.p_g))
-    G[K - 1] = Mr                                   # z_K enters r_K directly (5)
-    M = C.copy()                                    # C A_cl^{K-1-k}
-    for k in range(K - 2, -1, -1):
-        G[k] = M @ Me                               # z_k enters e_{k+1} (4)
-        M = M @ A
+    G, M = _maps_to_r_K(plan, slice(plan.n_x + 1 + plan.p_b, None))
     return G, M @ plan.e_g_factor                   # M = C A_cl^{K-1}
 
 
 def bounded_map(plan: SimulationPlan) -> np.ndarray:
     """``B_k`` (K, n_y, p_b): the step-``k`` bounded draws ``xi_k`` (in [0, 1]) as they
     enter ``r_K``, from (4)-(5) (the columns of ``xi`` in the step matrices)."""
-    n_x, K = plan.n_x, plan.steps
-    T = plan.T_healthy
-    b0, b1 = n_x + 1, n_x + 1 + plan.p_b
-    A, C = T[:n_x, :n_x], T[n_x:, :n_x]
-    B = np.empty((K, plan.n_y, plan.p_b))
-    B[K - 1] = T[n_x:, b0:b1]
-    M = C.copy()
-    for k in range(K - 2, -1, -1):
-        B[k] = M @ T[:n_x, b0:b1]
-        M = M @ A
-    return B
+    return _maps_to_r_K(plan, slice(plan.n_x + 1, plan.n_x + 1 + plan.p_b))[0]
 
 
 def mean_residual(plan: SimulationPlan) -> np.ndarray:
@@ -417,7 +418,7 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         is_box.append(np.ones(len(hb), bool))
     joint = bounded_tilt and event == "alarm" and plan.disturbance in ("uniform", "vertex") and plan.p_b > 0
     B = bounded_map(plan) if joint else None
-    extra_beta, extra_logm, logp_kept = [], [], []
+    logp_kept, tilt_beta, tilt_logm = [], None, None
     if cand_N:
         Nf, bf = np.vstack(cand_N), np.concatenate(cand_b)
         sf = sigma_of(Nf)
@@ -427,8 +428,8 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         if joint:
             # Random bounded draws: tilt them too, towards the facet (the saddle point of a_j^T r_K);
             # many facets are first ranked quickly, and the chosen ones then solved exactly.
-            theta, beta, log_m, logp = _joint_facets(plan, Nf, bf, sf, B, JOINT_RANK_STEPS if quick else None,
-                                                     30 if quick else 60)
+            theta, _, _, logp = _joint_facets(plan, Nf, bf, sf, B, JOINT_RANK_STEPS if quick else None,
+                                              30 if quick else 60)
             tf = theta * sf
         else:
             tf = (bf - analysis.R_z.support(Nf) - Nf @ mu) / sf   # distance from the worst-case r_z
@@ -447,18 +448,15 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
             chosen.append(i)
         if chosen:
             c = np.array(chosen)
-            if quick:
-                theta, beta, log_m, logp = _joint_facets(plan, Nf[c], bf[c], sf[c], B)
-                tf = np.zeros(len(bf))
-                tf[c] = theta * sf[c]
-                beta, log_m, logp = (dict(zip(chosen, x)) for x in (beta, log_m, logp))
-            normals.append(Nf[c])
-            t.append(tf[c])
-            is_box.append(np.zeros(len(c), bool))
-            logp_kept = [logp[i] for i in chosen]
+            t_c, logp_kept = tf[c], logp[c]
             if joint:
-                extra_beta = [beta[i] for i in chosen]
-                extra_logm = [log_m[i] for i in chosen]
+                # The exact saddle points of the chosen facets (elementwise: the same as the
+                # full pass, when the ranking was not the quick one).
+                theta, tilt_beta, tilt_logm, logp_kept = _joint_facets(plan, Nf[c], bf[c], sf[c], B)
+                t_c = theta * sf[c]
+            normals.append(Nf[c])
+            t.append(t_c)
+            is_box.append(np.zeros(len(c), bool))
     if not normals:
         raise SimulationError("importance sampling needs facets to aim at: R_g is flat and R has too many facets")
     Nm = np.vstack(normals)
@@ -470,7 +468,7 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
     probs = np.empty(len(tt))
     if n_box and n_other:
         probs[bx] = box_share / n_box
-        rel = np.exp(np.asarray(logp_kept) - max(logp_kept))            # each facet's share of the alarms
+        rel = np.exp(logp_kept - logp_kept.max())                       # each facet's share of the alarms
         probs[~bx] = (tilted - box_share) * rel / rel.sum()
     else:
         probs[:] = tilted / len(tt)
@@ -483,13 +481,12 @@ def build_mixture(plan: SimulationPlan, analysis, *, defensive: float = DEFENSIV
         slack = np.where(bx, np.abs(Nm @ offset) / sg, 0.0)
     bound, source = _box_bound(defensive, probs, tt, bx, slack)
     tilt = {}
-    if extra_beta:
-        K = plan.steps
-        bt = np.zeros((K, plan.p_b, len(tt) + 1))
-        bt[:, :, np.flatnonzero(~bx)] = np.moveaxis(np.array(extra_beta), 0, -1)
+    if tilt_beta is not None:
+        bt = np.zeros((plan.steps, plan.p_b, len(tt) + 1))
+        bt[:, :, np.flatnonzero(~bx)] = np.moveaxis(tilt_beta, 0, -1)
         logm = np.zeros(len(tt))
-        logm[~bx] = extra_logm
-        tilt = {"bounded_tilt": bt, "bounded_log_mgf": logm, "joint": ~bx, "B_steps": B}
+        logm[~bx] = tilt_logm
+        tilt = {"bounded_tilt": bt, "bounded_log_mgf": logm, "B_steps": B}
     return TiltMixture(Nm, tt, sg, probs, float(defensive), bx, step_shift, init_shift, G, G0, cov,
                        bound, source, **tilt)
 

@@ -153,14 +153,13 @@ def run(source: Any, config: StudyConfig | None = None, *, analysis: Any = None,
                 if cfg.estimator == "is":
                     rare = rare_study(sc, an, cfg, client=cl, progress=prog)
                 else:
-                    if cfg.compare:
-                        # The comparison first: the study takes the configurations both simulate.
-                        comparison = run_comparison(sc, an, cfg, progress=prog)
-                        study = run_study(sc, an, cfg, progress=prog, client=cl,
-                                          shared=comparison.counts if shares_comparison_runs(cfg) else None)
+                    # The comparison first: the study takes the configurations both simulate
+                    # (shares_comparison_runs holds only with the comparison).
+                    comparison = run_comparison(sc, an, cfg, progress=prog) if cfg.compare else None
+                    study = run_study(sc, an, cfg, progress=prog, client=cl,
+                                      shared=comparison.counts if shares_comparison_runs(cfg) else None)
+                    if comparison is not None:
                         comparison.fair = run_fair(sc, an, cfg, comparison, study.false_alarm)
-                    else:
-                        study = run_study(sc, an, cfg, progress=prog, client=cl)
                 if cfg.horizon is not None:
                     mission = run_mission(sc, an, cfg, client=cl)
         except KeyboardInterrupt:

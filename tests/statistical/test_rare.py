@@ -509,3 +509,31 @@ def test_bounded_tilt_closed_forms_match_quadrature_and_sampling(dist):
     tilted_draw(u, np.broadcast_to(beta[:, None], u.shape), dist)
     assert np.all((u >= 0) & (u <= 1))
     assert np.all(np.abs(u.mean(axis=1) - mean) <= 5 * np.sqrt(var / u.shape[1]) + 1e-12)
+
+
+def _components(mix):
+    """The mixture's components as a sorted list of (normal, t, probability)."""
+    return sorted((tuple(np.round(a, 12)), round(float(t), 12), round(float(p), 15))
+                  for a, t, p in zip(mix.normals, mix.t, mix.probs))
+
+
+def test_the_quick_ranking_of_many_facets_chooses_what_the_exact_one_does(monkeypatch):
+    """tank3's R has 1156 facets, more than JOINT_CANDIDATES: the saddle points are
+    first found with the last JOINT_RANK_STEPS steps exact, then solved exactly for the
+    chosen facets.  The components (normals, shifts, probabilities) are those that
+    solving every facet exactly chooses.  Negative control: with no step exact the
+    quick ranking chooses other components."""
+    import fdsim
+    from fdsim.simulation import rare
+
+    sc = fdsim.load_scenario("tests/data/tank3.toml")
+    an, _, plan = _setup(sc, 1e-3, sc.simulation.steps, "uniform")
+    assert len(an.R.halfspaces()[1]) > rare.JOINT_CANDIDATES
+    quick = build_mixture(plan, an)
+    with monkeypatch.context() as m:
+        m.setattr(rare, "JOINT_CANDIDATES", 10 ** 9)
+        exact = build_mixture(plan, an)
+    assert _components(quick) == _components(exact) and quick.n_components > 2 * plan.n_y
+    with monkeypatch.context() as m:
+        m.setattr(rare, "JOINT_RANK_STEPS", 0)
+        assert _components(build_mixture(plan, an)) != _components(exact)
