@@ -6,6 +6,7 @@ started in, so that relative paths such as ``scenarios/vehicle.toml`` resolve.
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from fdsim.analysis.core import analyse
 from fdsim.model.linear import make_model
 from fdsim.model.scenario import load_scenario
 from fdsim.sets.zonotope import Zonotope
+from fdsim.study.result import RUN_FILES
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / "scenarios"
@@ -112,6 +114,23 @@ def manipulator():
 @pytest.fixture(scope="session")
 def vehicle():
     return load_scenario(SCENARIOS / "vehicle.toml")
+
+
+def run_set(folder: Path) -> dict[str, bytes]:
+    """The run files of ``fdsim run`` in ``folder``, by name; ``summary.json`` without
+    its provenance (which names the command)."""
+    out = {}
+    for name in RUN_FILES:
+        p = folder / name
+        if p.is_file():
+            data = p.read_bytes()
+            if name == "summary.json":
+                doc = json.loads(data)
+                assert set(doc["provenance"]) >= {"fdsim", "numpy", "seed"}
+                doc.pop("provenance")
+                data = json.dumps(doc, sort_keys=True).encode()
+            out[name] = data
+    return out
 
 
 def _analyse(sc):

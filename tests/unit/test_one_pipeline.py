@@ -12,18 +12,19 @@ import pytest
 import fdsim
 from fdsim import cli
 from fdsim.report.reproduce import reproduce_config
-from fdsim.study.result import RUN_FILES
+
+from conftest import run_set
 
 VEHICLE = Path("scenarios/vehicle.toml").read_text(encoding="utf-8")
 
-#: setting -> (changes to the vehicle file, what reproduce does with it: "same" files,
-#: "config": the same study configuration as ``fdsim run`` (reproduce then runs that
-#: configuration through the same ``run`` and ``write_into``, which "three-methods" shows
-#: byte for byte; each reproduction renders every figure, so one is enough), "refused",
-#: or None: not run.
+#: setting -> (changes to the vehicle file, what reproduce does with it: "config": the same
+#: study configuration as ``fdsim run`` (reproduce then runs that configuration through the
+#: same ``run`` and ``write_into``; that its folder then holds the same bytes as ``fdsim run``'s
+#: is shown on the reproduction that ``tests/unit/test_reproduce.py`` shares, since each
+#: reproduction renders every figure), "refused", or None: not run.
 SETTINGS = {
     "hybrid": ({"methods": '["hybrid"]'}, "config"),
-    "three-methods": ({}, "same"),
+    "three-methods": ({}, None),
     "truth": ({"methods": '["hybrid"]', "truth": "Q_v_scale = 4"}, "config"),
     "runs-auto": ({"methods": '["hybrid"]', "runs": '"auto"\nmax_runs = 2000'}, "config"),
     "estimator-is": ({"methods": '["hybrid"]', "estimator": True, "disturbance": '["uniform"]', "runs": "3000"},
@@ -49,22 +50,6 @@ def scenario_file(tmp_path: Path, name: str, changes: dict) -> Path:
     return path
 
 
-def run_set(folder: Path) -> dict[str, bytes]:
-    """The run files in ``folder``; ``summary.json`` without its provenance."""
-    out = {}
-    for name in RUN_FILES:
-        p = folder / name
-        if p.is_file():
-            data = p.read_bytes()
-            if name == "summary.json":
-                doc = json.loads(data)
-                assert set(doc["provenance"]) >= {"fdsim", "numpy", "seed"}
-                doc.pop("provenance")
-                data = json.dumps(doc, sort_keys=True).encode()
-            out[name] = data
-    return out
-
-
 @pytest.mark.parametrize("setting", list(SETTINGS))
 def test_validate_run_and_reproduce_write_the_same_files(tmp_path, capsys, setting):
     changes, with_reproduce = SETTINGS[setting]
@@ -84,12 +69,7 @@ def test_validate_run_and_reproduce_write_the_same_files(tmp_path, capsys, setti
         assert "Q_v x4" in json.loads(api["summary.json"])["truth"]["description"]
     if setting == "runs-auto":
         assert json.loads(api["summary.json"])["sampling"]["mode"] == "auto"
-    if with_reproduce == "same":
-        assert cli.main(["reproduce", "--scenarios", str(path), "--out", str(tmp_path / "rep")]) in (0, 1)
-        rep = run_set(tmp_path / "rep" / name)
-        rep.pop("power_own_mdf.csv", None)           # the report's addition to the run set
-        assert set(rep) == set(api) and rep == api
-    elif with_reproduce == "config":
+    if with_reproduce == "config":
         sc = fdsim.load_scenario(path)
         cfg, notes = reproduce_config(sc)
         assert cfg.check() == sc.config.check() and notes == []

@@ -18,7 +18,11 @@ from fdsim import cli  # noqa: E402
 from fdsim.report.markdown import (METHOD_TITLES, broken_links, detection_table, false_alarm_table,  # noqa: E402
                           markdown_links, num)
 
-from conftest import SCENARIOS  # noqa: E402
+from fdsim.model.scenario import load_scenario  # noqa: E402
+from fdsim.report.reproduce import reproduce_config  # noqa: E402
+from fdsim.study.pipeline import run  # noqa: E402
+
+from conftest import SCENARIOS, run_set  # noqa: E402
 
 MANIP, VEH = str(SCENARIOS / "manipulator.toml"), str(SCENARIOS / "vehicle.toml")
 FIGURES = ("mdf_actuator", "mdf_sensor", "separation_actuator", "separation_sensor", "fdi",
@@ -51,6 +55,21 @@ def test_result_files_of_mdf_run_and_comparison(reproduced):
         fa = pd.read_csv(d / "false_alarm.csv")
         assert set(fa["disturbance"]) == {"uniform", "vertex", "worst"}
         assert "hybrid" in set(fa["method"])
+
+
+def test_a_scenario_folder_holds_the_run_files_of_its_configuration(reproduced, tmp_path):
+    # One pipeline (tests/unit/test_one_pipeline.py): the study of reproduce's configuration,
+    # run and written as `fdsim run` does, gives the run files of reproduce's folder, byte for
+    # byte (the provenance aside); power_own_mdf.csv is the report's addition.
+    sc = load_scenario(VEH)
+    cfg, notes = reproduce_config(sc, runs=512, power_runs=64)
+    assert len(notes) == 1 and "--runs (512" in notes[0] and cfg.compare and set(cfg.methods) == {"hybrid", "bounded", "chi2"}
+    run(sc, cfg, progress=False).to_files(tmp_path)
+    own = run_set(tmp_path)
+    rep = run_set(reproduced / "vehicle")
+    assert rep.pop("power_own_mdf.csv", None) is not None
+    assert {"comparison.csv", "comparison_per_step.csv", "power.csv", "false_alarm.csv"} <= set(own)
+    assert set(rep) == set(own) and rep == own
 
 
 def test_report_exists_and_links_only_to_existing_files(reproduced):
@@ -218,7 +237,6 @@ def test_plot_computes_what_is_missing_then_reads_it(tmp_path, capsys):
         assert (tmp_path / "vehicle" / "figures" / f"{fig}.png").stat().st_size > 0
     from fdsim.cli.plot import check_mdf_file, read_study_tables
     from fdsim.analysis.core import analyse
-    from fdsim.model.scenario import load_scenario
 
     sc = load_scenario(VEH)
     an = analyse(sc.model, sc.alpha, sc.confidence_set, sc.mrpi_rtol, sc.mdf_method)
