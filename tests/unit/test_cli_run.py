@@ -143,12 +143,31 @@ def test_reproduce_checks_every_scenario_before_running(tmp_path, capsys):
     assert not any(tmp_path.rglob("*.csv")) and not (tmp_path / "REPORT.md").exists()
 
 
-def test_reproduce_accepts_shipped_names_and_records_no_paths(tmp_path, capsys):
-    rc, out, err = _run(capsys, "reproduce", "--scenarios", "vehicle,vehicle", "--runs", "64",
-                        "--power-runs", "16", "--out", str(tmp_path), "--strict")
-    # 64 runs decide no verdict: the report is written, and --strict exits with status 3.
+def test_strict_exits_3_when_a_verdict_is_inconclusive(tmp_path, capsys):
+    tiny = ["--runs", "64", "--steps", "30", "--methods", "hybrid", "--no-power"]
+    # 64 runs decide no verdict: the files are written, and only --strict says so in the status.
+    rc, out, err = _run(capsys, "run", "vehicle", *tiny, "--out", str(tmp_path / "a"), "--strict")
     assert rc == 3, err
-    report = (tmp_path / "REPORT.md").read_text()
-    assert "inconclusive" in report and "VIOLATED" not in report
-    assert report.count("\n## vehicle") == 1
-    assert "--scenarios vehicle.toml" in report and str(tmp_path) not in report
+    assert "inconclusive" in out and "VIOLATED" not in out and (tmp_path / "a" / "vehicle" / "summary.json").is_file()
+    assert _run(capsys, "run", "vehicle", *tiny, "--out", str(tmp_path / "b"))[0] == 0
+
+
+@pytest.mark.parametrize("counts, strict, status", [
+    ({"holds": 5, "violated": 0, "inconclusive": 1}, True, 3),
+    ({"holds": 5, "violated": 0, "inconclusive": 1}, False, 0),
+    ({"holds": 5, "violated": 1, "inconclusive": 1}, True, 1),
+    ({"holds": 6, "violated": 0, "inconclusive": 0}, True, 0),
+])
+def test_reproduce_exit_status_counts_the_verdicts_of_every_scenario(monkeypatch, capsys, tmp_path,
+                                                                       counts, strict, status):
+    # The status of reproduce from the verdicts of its scenarios, here two with half the counts
+    # each (a whole reproduction is in tests/unit/test_reproduce.py, with --strict and status 0).
+    import fdsim.report.reproduce as rep
+    from types import SimpleNamespace
+
+    halves = [{k: v // 2 for k, v in counts.items()}, {k: v - v // 2 for k, v in counts.items()}]
+    results = [SimpleNamespace(study=SimpleNamespace(verdict_counts=lambda h=h: h)) for h in halves]
+    monkeypatch.setattr(rep, "reproduce", lambda *a, **k: (tmp_path / "REPORT.md", results))
+    monkeypatch.setattr(rep, "summary_rows", lambda res: [])
+    argv = ["reproduce", "--out", str(tmp_path)] + (["--strict"] if strict else [])
+    assert _run(capsys, *argv)[0] == status

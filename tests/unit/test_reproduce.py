@@ -1,7 +1,7 @@
 """`fdsim reproduce` and `fdsim plot`: every figure file, the report and its links.
 
 One small reproduction (512 runs, power curve 64 runs per point) of both shipped
-scenarios is shared by the module.
+scenarios, named as shipped, is shared by the module.
 """
 from __future__ import annotations
 
@@ -32,10 +32,19 @@ FIGURES = ("mdf_actuator", "mdf_sensor", "separation_actuator", "separation_sens
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    rc = cli.main(["reproduce", "--runs", "512", "--power-runs", "64", "--scenarios", f"{MANIP},{VEH}",
-                   "--out", str(out)])
+    # Shipped names, one of them twice (reproduced once); --strict: at this size no verdict is
+    # inconclusive, so the status is still 0 (tests/unit/test_cli_run.py shows the 3).
+    rc = cli.main(["reproduce", "--runs", "512", "--power-runs", "64", "--scenarios", "manipulator,vehicle,vehicle",
+                   "--strict", "--out", str(out)])
     assert rc == 0
     return out
+
+
+def test_the_report_names_each_shipped_file_once_and_no_local_path(reproduced):
+    report = (reproduced / "REPORT.md").read_text(encoding="utf-8")
+    assert "--scenarios manipulator.toml,vehicle.toml`" in report
+    assert report.count("\n## vehicle") == 1 and report.count("\n## manipulator") == 1
+    assert str(reproduced) not in report and str(SCENARIOS) not in report
 
 
 def test_every_figure_file_exists_and_is_not_empty(reproduced):
