@@ -6,7 +6,7 @@ width of one column (3.5 in) or of the text (7 in) and at most 9 in tall, no
 text under 7 pt at print size, every text inside the figure, no empty axes,
 and a unit in brackets on every axis label (or the label declared
 dimensionless).  It runs over every figure of both shipped scenarios at both
-widths; negative controls show that it fails figures with each fault.
+widths (two of the four pairs with ``-m slow``); negative controls show that it fails figures with each fault.
 """
 from __future__ import annotations
 
@@ -159,8 +159,13 @@ NAMES = ("mdf_actuator", "mdf_sensor", "separation_actuator", "separation_sensor
          "coverage_bounded", "coverage_chi2", "power", "mdf_delay", "tradeoff")
 
 
-@pytest.mark.parametrize("width", ["double", "single"])
-@pytest.mark.parametrize("scenario", ["vehicle", "manipulator"])
+# Both scenarios and both widths in the default run; the other two pairs, the same checks on
+# the same figures drawn at the other width, with -m slow.
+@pytest.mark.parametrize("scenario, width", [
+    ("vehicle", "single"), ("manipulator", "double"),
+    pytest.param("vehicle", "double", marks=pytest.mark.slow),
+    pytest.param("manipulator", "single", marks=pytest.mark.slow),
+])
 def test_every_report_figure_is_fit_for_a_journal(scenario, width, request):
     sc = request.getfixturevalue(scenario)
     an = request.getfixturevalue("vehicle_analysis" if scenario == "vehicle" else "manip_analysis")
