@@ -17,10 +17,15 @@ On one scenario (default the manipulator) at the size of ``fdsim reproduce``:
   seconds and the speed-up, for the healthy and the faulty configuration;
 * with ``--parts``, the three parts of ``fdsim run``: the study, the paired
   comparison and the fair comparison, each once, with the peak resident memory
-  after each.
+  after each;
+* with ``--power``, the study's power curves (every simulable fault at every
+  magnitude, ``runs / 4`` runs per point, uniform disturbances, two configurations
+  at once): the points of a fault from one shared simulation
+  (:func:`fdsim.simulation.engine.run_shifted`, what the study does) against one
+  simulation per point (what it did before), in turns, medians.
 
     python benchmarks/bench_study.py [--scenario manipulator] [--runs 20000] [--repeat 3]
-                                     [--block-runs 16384,8192,4096,2048] [--parts]
+                                     [--block-runs 16384,8192,4096,2048] [--parts] [--power] [--only-power]
 """
 from __future__ import annotations
 
@@ -137,6 +142,45 @@ def parts(a) -> None:
     P.run(sc, cfg, progress=False)
 
 
+def power(a) -> None:
+    import functools
+
+    from fdsim.choices import POWER_FRACTION
+    from fdsim.simulation.configs import run_configs
+
+    sc = fdsim.load_scenario(a.scenario)
+    an = analyse_scenario(sc)
+    cfg, _ = reproduce_config(sc, runs=a.runs)
+    runs = cfg.power_runs or max(1, cfg.runs // POWER_FRACTION)
+    dets = build_detectors(sc, an, cfg, disturbance="uniform")
+    kw = dict(steps=cfg.steps, onset=cfg.onset, disturbance="uniform", init=cfg.init)
+    base = make_plan(sc.model, an, **kw)
+    curves = [[make_plan(sc.model, an, fault=FaultInjection(f.kind, f.index, mm * f.mdf), **kw)
+               for mm in cfg.magnitudes] for f in an.faults if f.simulable]
+
+    def shared(plans, *, jobs, progress):
+        return engine.run_shifted(base, plans, dets, runs, [1], jobs, isolate=False)
+
+    def apart(plan, *, jobs, progress):
+        return run(plan, dets, runs, [1], jobs, None, False)
+
+    ways = {"one simulation per fault": [functools.partial(shared, c) for c in curves],
+            "one per point": [functools.partial(apart, p) for c in curves for p in c]}
+    shared(curves[0][:1], jobs=1, progress=None)            # the compile and the caches
+    t = {k: [] for k in ways}
+    for _ in range(a.repeat):
+        for name, tasks in ways.items():
+            t0 = time.perf_counter()
+            run_configs(tasks, 2)
+            t[name].append(time.perf_counter() - t0)
+    n_pts = sum(len(c) for c in curves)
+    print(f"power curves of {a.scenario}: {len(curves)} faults x {len(cfg.magnitudes)} magnitudes, {runs} runs per "
+          f"point, methods {', '.join(d.name for d in dets)}, 2 threads: "
+          + "; ".join(f"{k} {_median(v)}" for k, v in t.items())
+          + f"; speed-up {statistics.median(t['one per point']) / statistics.median(t['one simulation per fault']):.2f}"
+          + f" ({n_pts} points)")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="manipulator")
@@ -145,12 +189,17 @@ def main(argv=None) -> None:
     ap.add_argument("--block-runs", type=lambda v: [int(x) for x in v.split(",")], default=[engine.BLOCK_RUNS],
                     help="comma-separated block sizes to time the threads with (default: the engine's)")
     ap.add_argument("--parts", action="store_true", help="also time the parts of fdsim run")
+    ap.add_argument("--power", action="store_true", help="also time the power curves, shared against per point")
+    ap.add_argument("--only-power", action="store_true", help="time the power curves only")
     a = ap.parse_args(argv)
-    threads(a)
-    configs(a)
-    processes(a)
-    if a.parts:
-        parts(a)
+    if not a.only_power:
+        threads(a)
+        configs(a)
+        processes(a)
+        if a.parts:
+            parts(a)
+    if a.power or a.only_power:
+        power(a)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from fdsim.methods.registry import DETECTOR_BUILDERS
 from fdsim.model.config import config_from_kwargs
 from fdsim.report.tables import write_mdf
 from fdsim.simulation.configs import run_configs
-from fdsim.simulation.engine import FaultInjection, make_plan, run, simulate_block
+from fdsim.simulation.engine import FaultInjection, make_plan, run_power_curve, simulate_block
 from fdsim.stats import steady_rate
 from fdsim.study.core import build_detectors, config_seed, options_from_scenario
 from fdsim.study.files import check_study_tables
@@ -140,26 +140,33 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     mags = sorted(set(float(m) for m in power["magnitude_mdf"]))
     s = sc.simulation
 
-    def simulate(f, mm, *, jobs, progress):
-        plan = make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist,
-                         init=opts.init, mode=opts.mode, fault=FaultInjection(f.kind, f.index, mm * f.mdf),
+    def make(f, mm):
+        return make_plan(sc.model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
+                         mode=opts.mode, fault=None if f is None else FaultInjection(f.kind, f.index, mm * f.mdf),
                          feedback=None, u_ref=None if s.u_ref is None else np.array(s.u_ref),
                          initial=sc.initial if opts.init == "given" else None)
-        key = f"power own {f.label} x{mm:g}"
-        cb = (lambda done: progress(key, done, runs)) if progress else None
-        return run(plan, dets, runs, config_seed(opts.seed, "power-own-mdf", f.label, mm, dist), jobs, cb, False)
 
-    points = [(own[label], mm) for label in dict.fromkeys(power["fault"])
-              if label in own and math.isfinite(own[label].mdf) and own[label].mdf > 0 for mm in mags]
-    # One configuration per point, several at once (fdsim.simulation.configs).
-    counts = run_configs([functools.partial(simulate, f, mm) for f, mm in points], opts.jobs, progress)
+    def curve(f, *, jobs, progress):
+        # One simulation shared by the points where the fault only shifts the residuals
+        # (fdsim.simulation.engine.run_power_curve), else one per point.
+        return run_power_curve(make(None, 0.0), [make(f, mm) for mm in mags], dets, runs,
+                               config_seed(opts.seed, "power-own-mdf", f.label, dist),
+                               [config_seed(opts.seed, "power-own-mdf", f.label, mm, dist) for mm in mags],
+                               jobs, progress, label=f"power own {f.label}")
+
+    faults = [own[label] for label in dict.fromkeys(power["fault"])
+              if label in own and math.isfinite(own[label].mdf) and own[label].mdf > 0]
+    # One curve per fault, several at once (fdsim.simulation.configs).
+    curves = run_configs([functools.partial(curve, f) for f in faults], opts.jobs, progress)
     rows = []
-    for (f, mm), res in zip(points, counts):
-        for d in dets:
-            st = steady_rate(res[d.name], opts.level)
-            rows.append({"method": d.name, "disturbance": dist, "fault": f.label, "magnitude_mdf": mm,
-                         "magnitude": mm * f.mdf, "mdf": f.mdf, "alarms": st["alarms"], "runs": st["runs"],
-                         "rate": st["rate"], "ci_low": st["lo"], "ci_high": st["upper"], "level": opts.level})
+    for f, counts in zip(faults, curves):
+        for mm, res in zip(mags, counts):
+            for d in dets:
+                st = steady_rate(res[d.name], opts.level)
+                rows.append({"method": d.name, "disturbance": dist, "fault": f.label, "magnitude_mdf": mm,
+                             "magnitude": mm * f.mdf, "mdf": f.mdf, "alarms": st["alarms"], "runs": st["runs"],
+                             "rate": st["rate"], "ci_low": st["lo"], "ci_high": st["upper"],
+                             "level": opts.level})
     return pd.DataFrame(rows, columns=cols)
 
 

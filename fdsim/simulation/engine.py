@@ -443,7 +443,8 @@ def _given_initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
 
 def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence, n: int,
                    first_run: int = 0, record: bool = False, isolate: bool = True,
-                   vertex_of_run: np.ndarray | None = None, final_only: bool = False):
+                   vertex_of_run: np.ndarray | None = None, final_only: bool = False,
+                   shifted: Sequence[tuple[SimulationPlan, np.ndarray]] = ()):
     """Simulate ``n`` runs with their own random stream and evaluate every detector
     on the same residuals.  Returns a dict name -> :class:`Counts` (and the
     trajectories when ``record``: a dict with the residuals ``r`` (K, n_y, n), the
@@ -452,7 +453,11 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     ``vertex_of_run``: the worst-case target of every run (indexed by run number),
     instead of cycling through all of them.  ``final_only`` evaluates the detectors
     at step K alone (memoryless ones only): the counts of the earlier steps stay
-    zero, and the alarms and decisions at K are those of a full evaluation."""
+    zero, and the alarms and decisions at K are those of a full evaluation.
+
+    ``shifted``: ``(plan_i, offsets_i)`` pairs (:func:`fault_offsets`); the detectors are
+    also evaluated, with the tallies of ``plan_i``, on the residuals plus ``offsets_i[k]``
+    at every step (:func:`run_shifted`), and ``(counts, [counts_i, ...])`` is returned."""
     if final_only:
         _check_memoryless(detectors)
     rng = np.random.Generator(np.random.SFC64(seed))
@@ -462,6 +467,8 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
         vert = ((first_run + np.arange(n)) % plan.n_vertices if vertex_of_run is None
                 else np.asarray(vertex_of_run[first_run:first_run + n], dtype=np.int64))
     trackers = [_Tracker(d, plan, n, vert) for d in detectors]
+    groups = [(off, [_Tracker(d, p, n, vert) for d in detectors]) for p, off in shifted]
+    moved = np.empty((n_y, n)) if groups else None
     # State rows [r; e; 1; xi; z]: one product of [T_r; T_e] with the rows [e; 1; xi; z]
     # gives [r_k; e_{k+1}], (5) and (4), straight into the other buffer.
     ne = n_x + n_y
@@ -495,7 +502,13 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
             continue
         for t in trackers:
             t.update(k, r, isolate)
+        for off, ts in groups:
+            np.add(r, off[k][:, None], out=moved)
+            for t in ts:
+                t.update(k, moved, isolate)
     out = {d.name: t.finish() for d, t in zip(detectors, trackers)}
+    if groups:
+        out = (out, [{d.name: t.finish() for d, t in zip(detectors, ts)} for _, ts in groups])
     return (out, rec) if record else out
 
 
@@ -707,6 +720,93 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
     map_blocks(block,
                block_seeds(seed, runs), jobs, merge, client=client)
     return totals
+
+
+def shifts_apply(plan: SimulationPlan) -> bool:
+    """Whether a fault changes the residuals of ``plan``'s runs only by its own noise-free
+    residual (:func:`fault_offsets`): the error equation (4)-(5) is propagated (error
+    mode: the fault sits in the constant column of the step matrix, so the residual is
+    affine in it) and the draws do not depend on the fault (a uniform or vertex
+    disturbance; the adversary aims at each fault)."""
+    return plan.mode == "error" and plan.disturbance in ("uniform", "vertex")
+
+
+def fault_offsets(plan: SimulationPlan) -> np.ndarray:
+    """``(K, n_y)``: the fault's own residual at every step, by (4)-(5) from a zero error:
+    ``d_{k+1} = A_cl d_k + f_e``, ``r_k = C d_k + f_r`` for ``k > onset`` (``f_e``, ``f_r``
+    the fault's columns of :attr:`SimulationPlan.T_faulty`).  The residuals of ``plan`` are
+    those of its healthy plan plus these, on the same draws (:func:`shifts_apply`)."""
+    n_x, K = plan.n_x, plan.steps
+    A_cl, C = plan.T_healthy[:n_x, :n_x], plan.T_healthy[n_x:, :n_x]
+    fe = plan.T_faulty[:n_x, n_x] - plan.T_healthy[:n_x, n_x]
+    fr = plan.T_faulty[n_x:, n_x] - plan.T_healthy[n_x:, n_x]
+    out = np.zeros((K, plan.n_y))
+    d = np.zeros(n_x)
+    for k in range(plan.onset, K):          # step k+1, faulty from the onset on
+        out[k] = C @ d + fr
+        d = A_cl @ d + fe
+    return out
+
+
+def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
+                jobs: int = 2, progress=None, isolate: bool = True, client=None) -> list[dict[str, Counts]]:
+    """The counts of every plan in ``plans`` (the faults of ``base``'s healthy plan) from one
+    set of ``runs`` runs of ``base``: common random numbers, each plan's residuals those of
+    ``base`` plus its :func:`fault_offsets` (exact where :func:`shifts_apply` holds, and
+    refused otherwise).  A power curve so costs one simulation and a detector evaluation
+    per point, and its points share their runs.  Arguments as :func:`run`; the result does
+    not depend on ``jobs`` or the cluster."""
+    if base.fault is not None or not shifts_apply(base):
+        raise SimulationError("run_shifted needs the healthy plan of an error-mode study under a uniform or "
+                              f"vertex disturbance, got mode {base.mode}, disturbance {base.disturbance}")
+    for p in plans:
+        same = (p.steps, p.onset, p.disturbance, p.init, p.mode) == (base.steps, base.onset, base.disturbance,
+                                                                      base.init, base.mode)
+        if not same or not np.array_equal(p.T_healthy, base.T_healthy):
+            raise SimulationError("run_shifted: every plan must be a fault of the base plan's healthy model")
+    if runs < 1:
+        raise SimulationError(f"runs must be >= 1, got {runs}")
+    if jobs < 1:
+        raise SimulationError(f"jobs must be >= 1, got {jobs}")
+    need = run_memory(steps=base.steps, onset=base.onset, n_x=base.n_x, n_y=base.n_y,
+                      p_draws=base.p_b + base.p_g, n_labels=max((len(d.labels) for d in detectors), default=0),
+                      n_vertices=0, n_detectors=len(detectors) * (1 + len(plans)), runs=runs, jobs=jobs,
+                      block_runs=BLOCK_RUNS)
+    check_run_memory(need, steps=base.steps, runs=runs, jobs=jobs)
+    shifted = [(p, fault_offsets(p)) for p in plans]
+    totals = [{d.name: Counts.zeros(base.steps, base.onset, len(d.labels), 0) for d in detectors} for _ in plans]
+
+    def merge(part):
+        for tot, cnt in zip(totals, part[1]):
+            for name, c in cnt.items():
+                tot[name].add(c)
+        if progress:
+            progress(next(iter(totals[0].values())).runs)
+
+    def block(ss, first, n):
+        return simulate_block(base, detectors, ss, n, first, isolate=isolate, shifted=shifted)
+
+    map_blocks(block, block_seeds(seed, runs), jobs, merge, client=client)
+    return totals
+
+
+def run_power_curve(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
+                    point_seeds: Sequence, jobs: int = 2, progress=None, client=None,
+                    label: str = "power") -> list[dict[str, Counts]]:
+    """The counts of every point of a power curve (``plans``: a fault of the healthy plan
+    ``base`` at each magnitude), isolation not evaluated.  Where :func:`shifts_apply` holds,
+    from one simulation of ``base`` with ``seed`` (:func:`run_shifted`); otherwise one
+    simulation per point, point ``i`` with ``point_seeds[i]``.  ``progress(label, done,
+    total)`` counts runs times points in either case."""
+    n_pts = len(plans)
+    if shifts_apply(base):
+        cb = (lambda n: progress(label, n * n_pts, runs * n_pts)) if progress else None
+        return run_shifted(base, plans, detectors, runs, seed, jobs, cb, isolate=False, client=client)
+    out = []
+    for i, (plan, s) in enumerate(zip(plans, point_seeds)):
+        cb = (lambda n, d0=i * runs: progress(label, d0 + n, runs * n_pts)) if progress else None
+        out.append(run(plan, detectors, runs, s, jobs, cb, False, client=client))
+    return out
 
 
 def map_blocks(fn, blocks, jobs: int, on_result, client=None) -> None:

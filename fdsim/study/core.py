@@ -49,6 +49,7 @@ from fdsim.simulation.engine import (  # noqa: F401
     fault_transient,
     make_plan,
     run,
+    run_power_curve,
 )
 from fdsim.stats import (  # noqa: F401  (re-exported)
     AUTO_FIRST_RUNS,
@@ -421,10 +422,14 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                               progress=progress, notes=local)
         return res, taken, local
 
-    def power_task(label, fault, key, dist, runs, *, jobs, progress):
-        res, _ = simulate(label, make(fault, dist), key, isolate=False, totals=(runs,), jobs=jobs,
-                          progress=progress, notes=[])
-        return res
+    def power_task(label, spec, faults, dist, runs, *, jobs, progress):
+        """The power curve of one fault, its counts at every magnitude: one simulation of the
+        healthy plan shared by the points where the fault only shifts the residuals (common
+        random numbers, a seed key without the magnitude), else one per point."""
+        return run_power_curve(make(None, dist), [make(f, dist) for f in faults], dets_for(dist), runs,
+                               config_seed(opts.seed, "power", spec.label, dist),
+                               [config_seed(opts.seed, "power", spec.label, mm, dist) for mm in opts.magnitudes],
+                               jobs, progress, client, label)
 
     # Every configuration of the study, in the order of its tables.
     tasks = [functools.partial(healthy_task, dist) for dist in opts.disturbances]
@@ -456,11 +461,10 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             m = mdfs[(spec.kind, spec.index)]
             if not m.simulable:
                 continue
-            for mm in opts.magnitudes:
-                powered.append((spec, mm, m.mdf))
-                tasks.append(functools.partial(power_task, f"power {spec.label} x{mm:g}",
-                                               FaultInjection(spec.kind, spec.index, mm * m.mdf),
-                                               ("power", spec.label, mm, dist), dist, runs))
+            powered.append((spec, m.mdf))
+            tasks.append(functools.partial(power_task, f"power {spec.label}", spec,
+                                           [FaultInjection(spec.kind, spec.index, mm * m.mdf)
+                                            for mm in opts.magnitudes], dist, runs))
     results = iter(run_configs(tasks, opts.jobs, progress, concurrent=concurrent))
 
     for dist in opts.disturbances:
@@ -522,15 +526,15 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                 })
                 conf_rows.append(_confusion_row(d, c, spec.label, dist, mag))
 
-    for spec, mm, mdf in powered:
-        res = next(results)
-        for d in dets:
-            c = res[d.name]
-            k = int(c.alarms[-1])         # one look, so the nominal level; no verdict
-            lo, hi = clopper_pearson(k, c.runs, opts.level)
-            pow_rows.append({"method": d.name, "disturbance": opts.disturbances[0], "fault": spec.label,
-                             "magnitude_mdf": mm, "magnitude": mm * mdf, "alarms": k, "runs": c.runs,
-                             "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
+    for spec, mdf in powered:
+        for mm, res in zip(opts.magnitudes, next(results)):
+            for d in dets:
+                c = res[d.name]
+                k = int(c.alarms[-1])         # one look, so the nominal level; no verdict
+                lo, hi = clopper_pearson(k, c.runs, opts.level)
+                pow_rows.append({"method": d.name, "disturbance": opts.disturbances[0], "fault": spec.label,
+                                 "magnitude_mdf": mm, "magnitude": mm * mdf, "alarms": k, "runs": c.runs,
+                                 "rate": k / c.runs, "ci_low": lo, "ci_high": hi, "level": opts.level})
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)

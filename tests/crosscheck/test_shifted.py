@@ -1,0 +1,103 @@
+"""A power curve from one simulation: the points of a fault share the runs of its
+healthy plan (:func:`fdsim.simulation.engine.run_shifted`).
+
+In error mode the fault enters the step matrix only through its constant column,
+so a faulty run's residual is the healthy run's plus the fault's own noise-free
+residual (:func:`fault_offsets`), on the same draws.  The check: the counts of
+every point equal, array for array, those of simulating that point on its own with
+the same seed; the residual difference of two recorded runs equals the offsets.
+Negative controls: offsets one step late, and the offsets of another magnitude,
+give other counts.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fdsim.errors import SimulationError
+from fdsim.simulation import engine
+from fdsim.simulation.engine import (FaultInjection, block_seeds, fault_offsets, make_plan, run, run_power_curve,
+                                     run_shifted, shifts_apply, simulate_block)
+from fdsim.study.core import build_detectors, options_from_scenario
+
+FIELDS = ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision")
+
+
+def _setup(request, name, disturbance):
+    sc = request.getfixturevalue(name)
+    an = request.getfixturevalue("vehicle_analysis" if name == "vehicle" else "manip_analysis")
+    dets = build_detectors(sc, an, options_from_scenario(sc), disturbance=disturbance)
+
+    def make(kind=None, index=None, mag=0.0, dist=disturbance, mode="error"):
+        fault = None if kind is None else FaultInjection(kind, index, mag)
+        return make_plan(sc.model, an, steps=sc.simulation.steps, onset=sc.simulation.onset, disturbance=dist,
+                         init="stationary", mode=mode, fault=fault)
+    return sc, an, dets, make
+
+
+def _same(a, b) -> bool:
+    return set(a) == set(b) and all(np.array_equal(getattr(a[n], f), getattr(b[n], f)) for n in a for f in FIELDS)
+
+
+@pytest.mark.parametrize("name, disturbance", [("vehicle", "uniform"), ("vehicle", "vertex"),
+                                               ("manipulator", "uniform")])
+def test_every_point_has_the_counts_of_its_own_simulation_on_the_same_seed(request, name, disturbance):
+    sc, an, dets, make = _setup(request, name, disturbance)
+    # An actuator and a sensor fault, below, at and above the MDF; isolation tallied too.
+    plans = [make(f.kind, f.index, x * f.mdf) for f in (an.faults[0], an.faults[-1]) for x in (0.5, 1.0, 1.5)]
+    assert {p.fault.kind for p in plans} == {"actuator", "sensor"}
+    shared = run_shifted(make(), plans, dets, 1200, [11], jobs=2)
+    alarms = []
+    for p, got in zip(plans, shared):
+        own = run(p, dets, 1200, [11], 2)
+        assert _same(got, own), p.fault
+        alarms.append(int(got["hybrid"].alarms[-1]))
+    assert len(set(alarms)) > 2                             # the points differ: the check has something to see
+
+
+def test_the_offsets_are_the_residual_a_fault_adds(request):
+    sc, an, dets, make = _setup(request, "vehicle", "uniform")
+    f = an.faults[-1]
+    p = make(f.kind, f.index, f.mdf)
+    ss = block_seeds([3], 200)[0][0]
+    _, faulty = simulate_block(p, dets, ss, 200, record=True)
+    _, healthy = simulate_block(make(), dets, ss, 200, record=True)
+    off = fault_offsets(p)
+    assert np.allclose(faulty["r"] - healthy["r"], off[:, :, None], rtol=0, atol=1e-12)
+    onset = sc.simulation.onset
+    assert not off[:onset].any() and np.abs(off[onset]).max() > 0
+    assert np.allclose(off[-1], engine.fault_residual_at(sc.model, p.fault, p.steps, p.onset), atol=1e-12)
+
+
+@pytest.mark.parametrize("bug", ["one step late", "another magnitude"])
+def test_negative_control_wrong_offsets_give_other_counts(request, monkeypatch, bug):
+    sc, an, dets, make = _setup(request, "vehicle", "uniform")
+    f = an.faults[0]
+    plans = [make(f.kind, f.index, f.mdf)]
+    right = fault_offsets
+    wrong = {"one step late": lambda p: np.roll(right(p), 1, axis=0),
+             "another magnitude": lambda p: 0.9 * right(p)}[bug]
+    monkeypatch.setattr(engine, "fault_offsets", wrong)
+    got = run_shifted(make(), plans, dets, 1200, [11], jobs=1)[0]
+    assert not _same(got, run(plans[0], dets, 1200, [11], 1))
+
+
+def test_where_a_fault_is_more_than_a_shift_the_points_are_simulated_apart(request):
+    sc, an, dets, make = _setup(request, "vehicle", "worst")
+    f = an.faults[0]
+    plans = [make(f.kind, f.index, x * f.mdf) for x in (0.5, 1.0)]
+    assert not shifts_apply(make()) and shifts_apply(make(dist="uniform")) and not shifts_apply(make(dist="uniform", mode="plant"))
+    with pytest.raises(SimulationError, match="uniform or vertex"):
+        run_shifted(make(), plans, dets, 100, [1])
+    seeds = [[21], [22]]
+    got = run_power_curve(make(), plans, dets, 300, [20], seeds, jobs=1)
+    for p, s, c in zip(plans, seeds, got):
+        assert _same(c, run(p, dets, 300, s, 1, None, False))
+
+
+def test_a_plan_of_another_model_is_refused(request):
+    sc, an, dets, make = _setup(request, "vehicle", "uniform")
+    f = an.faults[0]
+    other = make(f.kind, f.index, f.mdf, dist="vertex")
+    with pytest.raises(SimulationError, match="a fault of the base plan"):
+        run_shifted(make(), [other], dets, 100, [1])
