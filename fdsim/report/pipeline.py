@@ -149,7 +149,7 @@ def own_mdf_power(sc, analysis, power: pd.DataFrame, *, jobs: int | None = None,
     def curve(f, *, jobs, progress):
         # One simulation shared by the points where the fault only shifts the residuals
         # (fdsim.simulation.engine.run_power_curve), else one per point.
-        return run_power_curve(make(None, 0.0), [make(f, mm) for mm in mags], dets, runs,
+        return run_power_curve(lambda: make(None, 0.0), [make(f, mm) for mm in mags], dets, runs,
                                config_seed(opts.seed, "power-own-mdf", f.label, dist),
                                [config_seed(opts.seed, "power-own-mdf", f.label, mm, dist) for mm in mags],
                                jobs, progress, label=f"power own {f.label}")

@@ -790,18 +790,19 @@ def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors
     return totals
 
 
-def run_power_curve(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
+def run_power_curve(base, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
                     point_seeds: Sequence, jobs: int = 2, progress=None, client=None,
                     label: str = "power") -> list[dict[str, Counts]]:
-    """The counts of every point of a power curve (``plans``: a fault of the healthy plan
-    ``base`` at each magnitude), isolation not evaluated.  Where :func:`shifts_apply` holds,
-    from one simulation of ``base`` with ``seed`` (:func:`run_shifted`); otherwise one
-    simulation per point, point ``i`` with ``point_seeds[i]``.  ``progress(label, done,
-    total)`` counts runs times points in either case."""
+    """The counts of every point of a power curve (``plans``: one fault at each magnitude),
+    isolation not evaluated.  Where :func:`shifts_apply` holds, from one simulation of the
+    healthy plan ``base()`` (a callable: the plan is built only then) with ``seed``
+    (:func:`run_shifted`); otherwise one simulation per point, point ``i`` with
+    ``point_seeds[i]``.  ``progress(label, done, total)`` counts runs times points in
+    either case."""
     n_pts = len(plans)
-    if shifts_apply(base):
+    if shifts_apply(plans[0]):
         cb = (lambda n: progress(label, n * n_pts, runs * n_pts)) if progress else None
-        return run_shifted(base, plans, detectors, runs, seed, jobs, cb, isolate=False, client=client)
+        return run_shifted(base(), plans, detectors, runs, seed, jobs, cb, isolate=False, client=client)
     out = []
     for i, (plan, s) in enumerate(zip(plans, point_seeds)):
         cb = (lambda n, d0=i * runs: progress(label, d0 + n, runs * n_pts)) if progress else None

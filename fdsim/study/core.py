@@ -426,7 +426,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
         """The power curve of one fault, its counts at every magnitude: one simulation of the
         healthy plan shared by the points where the fault only shifts the residuals (common
         random numbers, a seed key without the magnitude), else one per point."""
-        return run_power_curve(make(None, dist), [make(f, dist) for f in faults], dets_for(dist), runs,
+        return run_power_curve(lambda: make(None, dist), [make(f, dist) for f in faults], dets_for(dist), runs,
                                config_seed(opts.seed, "power", spec.label, dist),
                                [config_seed(opts.seed, "power", spec.label, mm, dist) for mm in opts.magnitudes],
                                jobs, progress, client, label)

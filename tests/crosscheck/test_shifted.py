@@ -90,7 +90,9 @@ def test_where_a_fault_is_more_than_a_shift_the_points_are_simulated_apart(reque
     with pytest.raises(SimulationError, match="uniform or vertex"):
         run_shifted(make(), plans, dets, 100, [1])
     seeds = [[21], [22]]
-    got = run_power_curve(make(), plans, dets, 300, [20], seeds, jobs=1)
+    built = []
+    got = run_power_curve(lambda: built.append(1) or make(), plans, dets, 300, [20], seeds, jobs=1)
+    assert built == []                                  # the healthy plan under worst is not even built
     for p, s, c in zip(plans, seeds, got):
         assert _same(c, run(p, dets, 300, s, 1, None, False))
 
@@ -101,3 +103,13 @@ def test_a_plan_of_another_model_is_refused(request):
     other = make(f.kind, f.index, f.mdf, dist="vertex")
     with pytest.raises(SimulationError, match="a fault of the base plan"):
         run_shifted(make(), [other], dets, 100, [1])
+
+
+def test_the_power_curve_shares_one_simulation_where_it_can(request):
+    sc, an, dets, make = _setup(request, "vehicle", "uniform")
+    f = an.faults[1]
+    plans = [make(f.kind, f.index, x * f.mdf) for x in (0.5, 1.0)]
+    got = run_power_curve(make, plans, dets, 500, [30], [[31], [32]], jobs=1)
+    want = run_shifted(make(), plans, dets, 500, [30], jobs=1, isolate=False)
+    assert all(_same(g, w) for g, w in zip(got, want))
+    assert not _same(got[0], run(plans[0], dets, 500, [31], 1, None, False))     # not the per-point seeds
