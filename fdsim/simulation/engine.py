@@ -752,9 +752,10 @@ def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors
                 jobs: int = 2, progress=None, isolate: bool = True, client=None) -> list[dict[str, Counts]]:
     """The counts of every plan in ``plans`` (the faults of ``base``'s healthy plan) from one
     set of ``runs`` runs of ``base``: common random numbers, each plan's residuals those of
-    ``base`` plus its :func:`fault_offsets` (exact where :func:`shifts_apply` holds, and
-    refused otherwise).  A power curve so costs one simulation and a detector evaluation
-    per point, and its points share their runs.  Arguments as :func:`run`; the result does
+    ``base`` plus its :func:`fault_offsets` (the residuals of simulating the plan itself on
+    the same seed, up to the rounding of the sum, where :func:`shifts_apply` holds; refused
+    otherwise).  A power curve so costs one simulation and a detector evaluation per
+    point, and its points share their runs.  Arguments as :func:`run`; the result does
     not depend on ``jobs`` or the cluster."""
     if base.fault is not None or not shifts_apply(base):
         raise SimulationError("run_shifted needs the healthy plan of an error-mode study under a uniform or "
