@@ -679,6 +679,20 @@ def block_seeds(seed, runs: int) -> BlockSeeds:
     return BlockSeeds(seed, runs)
 
 
+def _check_run(plan: SimulationPlan, detectors, runs: int, jobs: int, n_tallies: int) -> None:
+    """Refuse a run of fewer than one run or thread, or one whose estimated memory
+    (:func:`fdsim.simulation.budget.run_memory`, ``n_tallies`` sets of detector tallies)
+    exceeds what the machine has."""
+    if runs < 1:
+        raise SimulationError(f"runs must be >= 1, got {runs}")
+    if jobs < 1:
+        raise SimulationError(f"jobs must be >= 1, got {jobs}")
+    need = run_memory(steps=plan.steps, onset=plan.onset, n_x=plan.n_x, n_y=plan.n_y, p_draws=plan.p_b + plan.p_g,
+                      n_labels=max((len(d.labels) for d in detectors), default=0), n_vertices=plan.n_vertices,
+                      n_detectors=n_tallies, runs=runs, jobs=jobs, block_runs=BLOCK_RUNS)
+    check_run_memory(need, steps=plan.steps, runs=runs, jobs=jobs)
+
+
 def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progress=None,
         isolate: bool = True, first_run: int = 0, client=None,
         vertex_of_run: np.ndarray | None = None, final_only: bool = False) -> dict[str, Counts]:
@@ -690,15 +704,7 @@ def run(plan: SimulationPlan, detectors, runs: int, seed, jobs: int = 2, progres
     study continues the cycle of the earlier ones.  ``vertex_of_run`` (``runs``
     vertex indices) sets the target of every run instead (the rounds of
     :class:`fdsim.stats.Elimination`).  ``final_only``: see :func:`simulate_block`."""
-    if runs < 1:
-        raise SimulationError(f"runs must be >= 1, got {runs}")
-    if jobs < 1:
-        raise SimulationError(f"jobs must be >= 1, got {jobs}")
-
-    need = run_memory(steps=plan.steps, onset=plan.onset, n_x=plan.n_x, n_y=plan.n_y, p_draws=plan.p_b + plan.p_g,
-                      n_labels=max((len(d.labels) for d in detectors), default=0), n_vertices=plan.n_vertices,
-                      n_detectors=len(detectors), runs=runs, jobs=jobs, block_runs=BLOCK_RUNS)
-    check_run_memory(need, steps=plan.steps, runs=runs, jobs=jobs)
+    _check_run(plan, detectors, runs, jobs, len(detectors))
     totals = {d.name: Counts.zeros(plan.steps, plan.onset, len(d.labels), plan.n_vertices) for d in detectors}
 
     def merge(part):
@@ -765,15 +771,7 @@ def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors
                                                                       base.init, base.mode)
         if not same or not np.array_equal(p.T_healthy, base.T_healthy):
             raise SimulationError("run_shifted: every plan must be a fault of the base plan's healthy model")
-    if runs < 1:
-        raise SimulationError(f"runs must be >= 1, got {runs}")
-    if jobs < 1:
-        raise SimulationError(f"jobs must be >= 1, got {jobs}")
-    need = run_memory(steps=base.steps, onset=base.onset, n_x=base.n_x, n_y=base.n_y,
-                      p_draws=base.p_b + base.p_g, n_labels=max((len(d.labels) for d in detectors), default=0),
-                      n_vertices=0, n_detectors=len(detectors) * (1 + len(plans)), runs=runs, jobs=jobs,
-                      block_runs=BLOCK_RUNS)
-    check_run_memory(need, steps=base.steps, runs=runs, jobs=jobs)
+    _check_run(base, detectors, runs, jobs, len(detectors) * (1 + len(plans)))
     shifted = [(p, fault_offsets(p)) for p in plans]
     totals = [{d.name: Counts.zeros(base.steps, base.onset, len(d.labels), 0) for d in detectors} for _ in plans]
 

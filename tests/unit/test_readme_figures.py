@@ -5,7 +5,7 @@ Each scenario's study is run here as reproduce runs it: its configuration
 (:func:`fdsim.study.pipeline.run`), whose files are reproduce's byte for byte
 (``tests/unit/test_reproduce.py``); the figures, which these numbers do not need,
 are not drawn.  One test per scenario, so that two test workers share the work.
-About a minute each, so marked slow:
+Under a minute each (the manipulator's is the longer), so marked slow:
 ``python -m pytest -m slow tests/unit/test_readme_figures.py``.
 """
 from __future__ import annotations
