@@ -20,9 +20,9 @@ from fdsim.methods.claim import Claim, paper_claim, render_claim
 from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnlyAnalysis, ComparisonError,
                                    cached_bounded_analysis, check_kappa, check_methods, chi2_detector)
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
-from fdsim.simulation.configs import run_configs
-from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, config_seed, make_plan, map_blocks,
-                                     simulate_block)
+from fdsim.simulation.configs import run_configs, split_evenly
+from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, check_shifted, config_seed, fault_offsets,
+                                     grouped_faults, make_plan, map_blocks, simulate_block)
 from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
 
 
@@ -81,11 +81,30 @@ class PairedRuns:
     isolation_delay: dict
 
 
-def run_paired(plan, detectors, runs: int, seed, jobs: int = 2, progress=None, isolate: bool = True) -> PairedRuns:
-    """Like :func:`fdsim.simulation.engine.run` (same blocks, same seeds, so the same
-    numbers), and also per-run first-detection and first-isolation delays of
-    every detector.  Detectors with a ``fresh()`` method get a new instance
-    per block (stateful tests such as :class:`KalmanChi2Detector`)."""
+class _PairedTotals:
+    """The counts and per-run delays of one configuration, block by block."""
+
+    def __init__(self, plan, detectors, runs: int):
+        self.counts = {d.name: Counts.zeros(plan.steps, plan.onset, len(d.labels), plan.n_vertices)
+                       for d in detectors}
+        self.det = {d.name: np.full(runs, np.inf) for d in detectors}
+        self.iso = {d.name: np.full(runs, np.inf) for d in detectors}
+
+    def add(self, first: int, n: int, out: dict, probes) -> None:
+        for p in probes:
+            self.counts[p.name].add(out[p.name])
+            self.det[p.name][first:first + n] = p.det
+            self.iso[p.name][first:first + n] = p.iso
+
+    @property
+    def runs(self) -> int:
+        return next(iter(self.counts.values())).runs
+
+    def result(self) -> PairedRuns:
+        return PairedRuns(self.counts, self.det, self.iso)
+
+
+def _check_paired(detectors, runs: int, jobs: int) -> None:
     if runs < 1:
         raise SimulationError(f"runs must be >= 1, got {runs}")
     if jobs < 1:
@@ -93,25 +112,66 @@ def run_paired(plan, detectors, runs: int, seed, jobs: int = 2, progress=None, i
     names = [d.name for d in detectors]
     if len(set(names)) != len(names):
         raise ComparisonError(f"detector names must be unique, got {', '.join(names)}")
-    totals = {d.name: Counts.zeros(plan.steps, plan.onset, len(d.labels), plan.n_vertices) for d in detectors}
-    det = {n: np.full(runs, np.inf) for n in names}
-    iso = {n: np.full(runs, np.inf) for n in names}
+
+
+def _probes(detectors, plan, n: int) -> list:
+    # Detectors with a per-block state (a Kalman filter) start afresh in every block and configuration.
+    return [_Probe(d.fresh() if hasattr(d, "fresh") else d, plan, n) for d in detectors]
+
+
+def run_paired(plan, detectors, runs: int, seed, jobs: int = 2, progress=None, isolate: bool = True) -> PairedRuns:
+    """Like :func:`fdsim.simulation.engine.run` (same blocks, same seeds, so the same
+    numbers), and also per-run first-detection and first-isolation delays of
+    every detector.  Detectors with a ``fresh()`` method get a new instance
+    per block (stateful tests such as :class:`KalmanChi2Detector`)."""
+    _check_paired(detectors, runs, jobs)
+    tot = _PairedTotals(plan, detectors, runs)
+
     def one(ss, first, n):
-        probes = [_Probe(d.fresh() if hasattr(d, "fresh") else d, plan, n) for d in detectors]
-        out = simulate_block(plan, probes, ss, n, first, isolate=isolate)
-        return first, n, out, probes
+        probes = _probes(detectors, plan, n)
+        return first, n, simulate_block(plan, probes, ss, n, first, isolate=isolate), probes
 
     def merge(part):
-        first, n, out, probes = part
-        for p in probes:
-            totals[p.name].add(out[p.name])
-            det[p.name][first:first + n] = p.det
-            iso[p.name][first:first + n] = p.iso
+        tot.add(*part)
         if progress:
-            progress(next(iter(totals.values())).runs)
+            progress(tot.runs)
 
     map_blocks(one, block_seeds(seed, runs), jobs, merge)
-    return PairedRuns(totals, det, iso)
+    return tot.result()
+
+
+def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, progress=None, isolate: bool = True,
+                     with_base: bool = True) -> tuple[PairedRuns | None, list[PairedRuns]]:
+    """:func:`run_paired` of the healthy plan ``base`` (``None`` unless ``with_base``) and of
+    each fault plan in ``plans``, from one set of runs of ``base``: each fault's residuals
+    are ``base``'s plus its noise-free residual (:func:`fdsim.simulation.engine.run_group`,
+    where :func:`~fdsim.simulation.engine.shifts_apply` holds).  ``base``'s result is that of
+    :func:`run_paired` on the same seed; every configuration's detectors start afresh."""
+    _check_paired(detectors, runs, jobs)
+    check_shifted(base, plans, "run_paired_group")
+    if not (with_base or plans):
+        raise SimulationError("run_paired_group needs the healthy plan's runs or at least one fault plan")
+    offsets = [fault_offsets(p) for p in plans]
+    tallied = [base] * with_base + list(plans)
+    totals = [_PairedTotals(p, detectors, runs) for p in tallied]
+
+    def one(ss, first, n):
+        own = _probes(detectors, base, n) if with_base else []
+        groups = [(p, off, _probes(detectors, p, n)) for p, off in zip(plans, offsets)]
+        out = simulate_block(base, own, ss, n, first, isolate=isolate, shifted=groups)
+        outs, cnts = (out if groups else (out, []))
+        return first, n, [own] * with_base + [g[2] for g in groups], [outs] * with_base + cnts
+
+    def merge(part):
+        first, n, probes, outs = part
+        for tot, ps, o in zip(totals, probes, outs):
+            tot.add(first, n, o, ps)
+        if progress:
+            progress(totals[0].runs)
+
+    map_blocks(one, block_seeds(seed, runs), jobs, merge)
+    res = [t.result() for t in totals]
+    return (res[0], res[1:]) if with_base else (None, res)
 
 
 # ------------------------------------------------------ comparison table
@@ -195,10 +255,14 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     One disturbance model (``opts.disturbances[0]``).  A healthy run (seed key
     ``("healthy", dist)``, as in :func:`fdsim.study.core.run_study`) gives each
     method's steady false-alarm rate at the evaluation step.  Then each fault
-    is injected once at its hybrid MDF and once at its bounded-only MDF (seed
-    key ``("fault", label, magnitude, dist)``) and *every* method is evaluated
-    on the same residuals: the same magnitude and the same noise draws, so that
-    delays are paired run by run.  Detection delays count steps after the
+    is injected once at its hybrid MDF and once at its bounded-only MDF and
+    *every* method is evaluated on the same residuals: the same magnitude and
+    the same noise draws, so that delays are paired run by run.  Under a uniform
+    or vertex disturbance in error mode each faulty configuration is the healthy
+    runs plus the fault's noise-free residual (:func:`run_paired_group`: common
+    random numbers, one simulation per group of configurations); otherwise it
+    has its own seed key ``("fault", label, magnitude, dist)``, as before.
+    Detection delays count steps after the
     onset (1 = the first faulty step); the paired columns compare each method
     with ``hybrid`` run by run (never detected counts as later than any
     detection; ``paired_delay_diff`` is method minus hybrid over the runs both
@@ -215,16 +279,32 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     u_ref = None if sc.simulation.u_ref is None else np.array(sc.simulation.u_ref)
     level, alpha = opts.level, sc.alpha
 
-    def simulate(label, fault, key, *, jobs, progress):
-        plan = make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
+    def plan_of(fault):
+        return make_plan(model, analysis, steps=opts.steps, onset=opts.onset, disturbance=dist, init=opts.init,
                          mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref,
                          initial=sc.initial if opts.init == "given" else None)
-        cb = (lambda done: progress(label, done, opts.runs)) if progress else None
-        return run_paired(plan, dets, opts.runs, config_seed(opts.seed, *key), jobs, cb)
 
-    # The healthy configuration, then each fault at each basis: run several at once
-    # (fdsim.simulation.configs), each on its own seed.
-    tasks = [functools.partial(simulate, f"compare healthy/{dist}", None, ("healthy", dist))]
+    def simulate(label, fault, key, *, jobs, progress):
+        cb = (lambda done: progress(label, done, opts.runs)) if progress else None
+        return [run_paired(plan_of(fault), dets, opts.runs, config_seed(opts.seed, *key), jobs, cb)]
+
+    def simulate_group(items, *, jobs, progress):
+        """The healthy runs (seed key ``("healthy", dist)``), with each fault of ``items``
+        ``(label, fault or None)`` as a shift of their residuals."""
+        faults_here = [f for _, f in items if f is not None]
+        with_base = len(faults_here) < len(items)
+
+        def cb(done):
+            for label, _ in items:
+                progress(label, done, opts.runs)
+
+        head, rest = run_paired_group(plan_of(None), [plan_of(f) for f in faults_here], dets, opts.runs,
+                                      config_seed(opts.seed, "healthy", dist), jobs, cb if progress else None,
+                                      with_base=with_base)
+        return [head] * with_base + rest
+
+    # The healthy configuration, then each fault at each basis.
+    items = [(f"compare healthy/{dist}", None, ("healthy", dist))]
     faults = []
     seen = set()
     for spec in sc.all_faults():
@@ -237,9 +317,17 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
             if not (math.isfinite(mag) and mag > 0):
                 continue
             faults.append((spec, basis, mag))
-            tasks.append(functools.partial(simulate, f"compare {label}@{basis}",
-                                           FaultInjection(spec.kind, spec.index, mag), ("fault", label, mag, dist)))
-    healthy, *paired = run_configs(tasks, opts.jobs, progress)
+            items.append((f"compare {label}@{basis}", FaultInjection(spec.kind, spec.index, mag),
+                          ("fault", label, mag, dist)))
+    if grouped_faults(opts.mode, dist):
+        # Every fault a shift of the healthy runs (common random numbers): in ``jobs``
+        # groups, each simulating the healthy runs once (fdsim.simulation.configs).
+        tasks = [functools.partial(simulate_group, [(label, f) for label, f, _ in part])
+                 for part in split_evenly(items, opts.jobs)]
+    else:
+        # Each configuration on its own seed, several at once.
+        tasks = [functools.partial(simulate, label, f, key) for label, f, key in items]
+    healthy, *paired = [r for part in run_configs(tasks, opts.jobs, progress) for r in part]
 
     steps_frames = []
     fa = {}

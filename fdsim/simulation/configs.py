@@ -21,7 +21,20 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["run_configs"]
+__all__ = ["run_configs", "split_evenly"]
+
+
+def split_evenly(items: Sequence, parts: int) -> list[list]:
+    """``items`` in at most ``parts`` consecutive runs of nearly equal length (none empty).
+
+    >>> split_evenly(list("abcdefg"), 2)
+    [['a', 'b', 'c', 'd'], ['e', 'f', 'g']]
+    """
+    items = list(items)
+    k = max(1, min(int(parts), len(items)))
+    q, r = divmod(len(items), k)
+    cuts = [i * q + min(i, r) for i in range(k + 1)]
+    return [items[a:b] for a, b in zip(cuts, cuts[1:])]
 
 
 class _Stopped(Exception):

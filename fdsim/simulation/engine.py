@@ -455,9 +455,11 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     at step K alone (memoryless ones only): the counts of the earlier steps stay
     zero, and the alarms and decisions at K are those of a full evaluation.
 
-    ``shifted``: ``(plan_i, offsets_i)`` pairs (:func:`fault_offsets`); the detectors are
+    ``shifted``: ``(plan_i, offsets_i)`` pairs (:func:`fault_offsets`), or triples
+    ``(plan_i, offsets_i, detectors_i)``; the detectors (``detectors_i`` if given) are
     also evaluated, with the tallies of ``plan_i``, on the residuals plus ``offsets_i[k]``
-    at every step (:func:`run_shifted`), and ``(counts, [counts_i, ...])`` is returned."""
+    at every step (:func:`run_shifted`), and ``(counts, [counts_i, ...])`` is returned
+    (``detectors`` may then be empty: the residuals of ``plan`` itself are not tallied)."""
     if final_only:
         _check_memoryless(detectors)
     rng = np.random.Generator(np.random.SFC64(seed))
@@ -467,7 +469,8 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
         vert = ((first_run + np.arange(n)) % plan.n_vertices if vertex_of_run is None
                 else np.asarray(vertex_of_run[first_run:first_run + n], dtype=np.int64))
     trackers = [_Tracker(d, plan, n, vert) for d in detectors]
-    groups = [(off, [_Tracker(d, p, n, vert) for d in detectors]) for p, off in shifted]
+    groups = [(g[1], [_Tracker(d, g[0], n, vert) for d in (g[2] if len(g) > 2 else detectors)])
+              for g in shifted]
     moved = np.empty((n_y, n)) if groups else None
     # State rows [r; e; 1; xi; z]: one product of [T_r; T_e] with the rows [e; 1; xi; z]
     # gives [r_k; e_{k+1}], (5) and (4), straight into the other buffer.
@@ -508,7 +511,7 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
                 t.update(k, moved, isolate)
     out = {d.name: t.finish() for d, t in zip(detectors, trackers)}
     if groups:
-        out = (out, [{d.name: t.finish() for d, t in zip(detectors, ts)} for _, ts in groups])
+        out = (out, [{t.d.name: t.finish() for t in ts} for _, ts in groups])
     return (out, rec) if record else out
 
 
@@ -734,7 +737,14 @@ def shifts_apply(plan: SimulationPlan) -> bool:
     mode: the fault sits in the constant column of the step matrix, so the residual is
     affine in it) and the draws do not depend on the fault (a uniform or vertex
     disturbance; the adversary aims at each fault)."""
-    return plan.mode == "error" and plan.disturbance in ("uniform", "vertex")
+    return grouped_faults(plan.mode, plan.disturbance)
+
+
+def grouped_faults(mode: str, disturbance: str) -> bool:
+    """Whether a study simulates its faulty configurations under ``disturbance`` as shifts
+    of the healthy runs (:func:`run_group`): where :func:`shifts_apply` holds, that is in
+    error mode under a uniform or a vertex disturbance."""
+    return mode == "error" and disturbance in ("uniform", "vertex")
 
 
 def fault_offsets(plan: SimulationPlan) -> np.ndarray:
@@ -754,39 +764,62 @@ def fault_offsets(plan: SimulationPlan) -> np.ndarray:
     return out
 
 
-def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
-                jobs: int = 2, progress=None, isolate: bool = True, client=None) -> list[dict[str, Counts]]:
-    """The counts of every plan in ``plans`` (the faults of ``base``'s healthy plan) from one
-    set of ``runs`` runs of ``base``: common random numbers, each plan's residuals those of
-    ``base`` plus its :func:`fault_offsets` (the residuals of simulating the plan itself on
-    the same seed, up to the rounding of the sum, where :func:`shifts_apply` holds; refused
-    otherwise).  A power curve so costs one simulation and a detector evaluation per
-    point, and its points share their runs.  Arguments as :func:`run`; the result does
-    not depend on ``jobs`` or the cluster."""
+def check_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], what: str = "run_shifted") -> None:
+    """Refuse ``plans`` that are not faults of ``base``'s healthy plan under :func:`shifts_apply`."""
     if base.fault is not None or not shifts_apply(base):
-        raise SimulationError("run_shifted needs the healthy plan of an error-mode study under a uniform or "
+        raise SimulationError(f"{what} needs the healthy plan of an error-mode study under a uniform or "
                               f"vertex disturbance, got mode {base.mode}, disturbance {base.disturbance}")
     for p in plans:
         same = (p.steps, p.onset, p.disturbance, p.init, p.mode) == (base.steps, base.onset, base.disturbance,
                                                                       base.init, base.mode)
         if not same or not np.array_equal(p.T_healthy, base.T_healthy):
-            raise SimulationError("run_shifted: every plan must be a fault of the base plan's healthy model")
-    _check_run(base, detectors, runs, jobs, len(detectors) * (1 + len(plans)))
-    shifted = [(p, fault_offsets(p)) for p in plans]
-    totals = [{d.name: Counts.zeros(base.steps, base.onset, len(d.labels), 0) for d in detectors} for _ in plans]
+            raise SimulationError(f"{what}: every plan must be a fault of the base plan's healthy model")
+
+
+def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
+              jobs: int = 2, progress=None, isolate: bool = True, client=None,
+              with_base: bool = True) -> tuple[dict[str, Counts] | None, list[dict[str, Counts]]]:
+    """The counts of the healthy plan ``base`` (``None`` unless ``with_base``) and of every
+    plan in ``plans`` (its faults) from one set of ``runs`` runs of ``base`` on ``seed``:
+    common random numbers, each plan's residuals those of ``base`` plus its
+    :func:`fault_offsets` (the residuals of simulating the plan itself on the same seed,
+    up to the rounding of the sum, where :func:`shifts_apply` holds; refused otherwise).
+    ``base``'s counts are those of :func:`run` on the same seed, count for count.  A study's
+    faults so cost one simulation and a detector evaluation each, and share their runs
+    with the healthy configuration.  ``progress(done_runs)``; other arguments as
+    :func:`run`; the result does not depend on ``jobs`` or the cluster."""
+    check_shifted(base, plans, "run_group")
+    if not (with_base or plans):
+        raise SimulationError("run_group needs the healthy plan's counts or at least one fault plan")
+    _check_run(base, detectors, runs, jobs, len(detectors) * (int(with_base) + len(plans)))
+    shifted = [(p, fault_offsets(p), detectors) for p in plans]
+    tallied = [base] * with_base + list(plans)
+    totals = [{d.name: Counts.zeros(base.steps, base.onset, len(d.labels), 0) for d in detectors} for _ in tallied]
 
     def merge(part):
-        for tot, cnt in zip(totals, part[1]):
+        own, cnts = part if shifted else (part, [])
+        for tot, cnt in zip(totals, [own] * with_base + cnts):
             for name, c in cnt.items():
                 tot[name].add(c)
         if progress:
             progress(next(iter(totals[0].values())).runs)
 
     def block(ss, first, n):
-        return simulate_block(base, detectors, ss, n, first, isolate=isolate, shifted=shifted)
+        return simulate_block(base, detectors if with_base else [], ss, n, first, isolate=isolate, shifted=shifted)
 
     map_blocks(block, block_seeds(seed, runs), jobs, merge, client=client)
-    return totals
+    return (totals[0], totals[1:]) if with_base else (None, totals)
+
+
+def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
+                jobs: int = 2, progress=None, isolate: bool = True, client=None) -> list[dict[str, Counts]]:
+    """The counts of every plan in ``plans`` by :func:`run_group`, without those of ``base``
+    (whose residuals are then not tallied).  A power curve so costs one simulation and a
+    detector evaluation per point, and its points share their runs."""
+    if not plans:
+        raise SimulationError("run_shifted needs at least one plan")
+    check_shifted(base, plans)
+    return run_group(base, plans, detectors, runs, seed, jobs, progress, isolate, client, with_base=False)[1]
 
 
 def run_power_curve(base, plans: Sequence[SimulationPlan], detectors, runs: int, seed,

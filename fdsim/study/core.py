@@ -2,7 +2,11 @@
 and the verdicts that say whether the guarantee of Theorem 5.2 holds.
 
 Configurations (each with its own seed derived from the scenario seed and a
-stable key, the same for every detector so that comparisons are paired):
+stable key, the same for every detector so that comparisons are paired; with a
+fixed number of runs, in error mode under a uniform or vertex disturbance, each
+fault's runs are instead the healthy runs of that model plus the fault's
+noise-free residual, :func:`fdsim.simulation.engine.run_group`, so that a model's
+healthy and faulty configurations share one simulation):
 
 * healthy runs under each bounded-disturbance model: the steady false-alarm
   rate at the evaluation step ``K`` against ``alpha`` (under ``worst``, the
@@ -29,7 +33,9 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -39,7 +45,7 @@ from fdsim.analysis.core import simulation_analysis
 from fdsim.analysis.transient import per_step_hybrid
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors, hybrid_detector  # noqa: F401  (re-exported)
 from fdsim.model.config import StudyConfig, config_from_kwargs
-from fdsim.simulation.configs import run_configs
+from fdsim.simulation.configs import run_configs, split_evenly
 from fdsim.simulation.engine import (  # noqa: F401
     DISTURBANCES,
     INITS,
@@ -47,8 +53,10 @@ from fdsim.simulation.engine import (  # noqa: F401
     FaultInjection,
     config_seed,
     fault_transient,
+    grouped_faults,
     make_plan,
     run,
+    run_group,
     run_power_curve,
 )
 from fdsim.stats import (  # noqa: F401  (re-exported)
@@ -208,11 +216,12 @@ def false_alarm_check(c, plan, alpha: float, level: float, elimination=None, scr
 def shares_comparison_runs(opts: StudyConfig) -> bool:
     """Whether the study can take, from the paired comparison (:func:`fdsim.methods.paired.run_comparison`),
     the configurations both simulate: the healthy one and each fault at 1 x its MDF under the
-    first disturbance model, with the same seed key, plan, blocks and detectors, so the same
-    counts.  Only with a fixed number of runs, the nominal model in error mode, a random start
-    and a random disturbance model (the adversary's rounds differ)."""
-    return (opts.compare and opts.truth is None and opts.mode == "error" and opts.init != "given"
-            and not opts.sequential and opts.budget is None and opts.disturbances[0] in ("uniform", "vertex"))
+    first disturbance model, both with the healthy runs of the same seed key, plan, blocks and
+    detectors and each fault a shift of them (:func:`fdsim.simulation.engine.run_group`), so
+    the same counts.  Only with a fixed number of runs, the nominal model in error mode, a
+    random start and a random disturbance model (the adversary aims at each fault)."""
+    return (opts.compare and opts.truth is None and opts.init != "given" and not opts.sequential
+            and opts.budget is None and grouped_faults(opts.mode, opts.disturbances[0]))
 
 
 def shared_configurations(sc, analysis, opts: StudyConfig) -> int:
@@ -295,10 +304,6 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
         budget would be exceeded; returns the counts and the number of looks taken.
         ``need(counts)``: the runs that would decide, for the note when above the cap."""
         totals = looks.totals if totals is None else totals
-        given = (shared or {}).get(key)
-        if given is not None and len(totals) == 1 and next(iter(given.values())).runs == totals[0]:
-            # The same seed key, plan, blocks and detectors: the counts the comparison has.
-            return {d.name: _copy_counts(given[d.name]) for d in dets_for(plan.disturbance)}, 1
         counts, done = None, 0
         for j, target in enumerate(totals):
             if j and opts.budget is not None:
@@ -431,8 +436,35 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                                [config_seed(opts.seed, "power", spec.label, mm, dist) for mm in opts.magnitudes],
                                jobs, progress, client, label)
 
+    def from_comparison(key, dist):
+        """The counts of ``key`` that the comparison has (the same healthy runs and shifts,
+        the same detectors: the same counts), if it has them at this size."""
+        got = (shared or {}).get(key)
+        if got is None or len(looks.totals) != 1 or next(iter(got.values())).runs != looks.totals[0]:
+            return None
+        return {d.name: _copy_counts(got[d.name]) for d in dets_for(dist)}
+
+    def group_task(dist, part, *, jobs, progress):
+        """The configurations ``part`` (the healthy one and faults) under ``dist`` from one
+        simulation of the healthy runs (seed key ``("healthy", dist)``): each fault's
+        residuals are the healthy ones plus its noise-free residual (:func:`run_group`)."""
+        base = make(None, dist)
+        faults_here = [c for c in part if c.fault is not None]
+        with_base = len(faults_here) < len(part)
+
+        def cb(done):
+            for c in part:
+                progress(c.label, done, looks.totals[0])
+
+        head, rest = run_group(base, [make(c.fault, dist) for c in faults_here], dets_for(dist), looks.totals[0],
+                               config_seed(opts.seed, "healthy", dist), jobs, cb if progress else None, True,
+                               client, with_base)
+        rest = iter(rest)
+        return [(base, head, 1, None, None, None, []) if c.fault is None else (next(rest), 1, []) for c in part]
+
     # Every configuration of the study, in the order of its tables.
-    tasks = [functools.partial(healthy_task, dist) for dist in opts.disturbances]
+    configs = [_Config(f"healthy/{dist}", ("healthy", dist), dist, None, functools.partial(healthy_task, dist))
+               for dist in opts.disturbances]
     mdfs = {(f.kind, f.index): f for f in analysis.faults}
     faulty = []
     for spec in sc.all_faults():
@@ -451,8 +483,9 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
         judged = [n for n in guaranteed if mag_mdf >= 1.0 and transient <= TRANSIENT_RTOL]
         faulty.append((spec, mag, mag_mdf, unit, transient, judged))
         for dist in opts.disturbances:
-            tasks.append(functools.partial(fault_task, f"{spec.label}/{dist}", fault,
-                                           ("fault", spec.label, mag, dist), dist, judged))
+            key = ("fault", spec.label, mag, dist)
+            configs.append(_Config(f"{spec.label}/{dist}", key, dist, fault,
+                                   functools.partial(fault_task, f"{spec.label}/{dist}", fault, key, dist, judged)))
     powered = []
     if opts.power and opts.magnitudes:
         dist = opts.disturbances[0]
@@ -462,10 +495,37 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             if not m.simulable:
                 continue
             powered.append((spec, m.mdf))
-            tasks.append(functools.partial(power_task, f"power {spec.label}", spec,
-                                           [FaultInjection(spec.kind, spec.index, mm * m.mdf)
-                                            for mm in opts.magnitudes], dist, runs))
-    results = iter(run_configs(tasks, opts.jobs, progress, concurrent=concurrent))
+            configs.append(_Config(f"power {spec.label}", None, dist, None, functools.partial(
+                power_task, f"power {spec.label}", spec,
+                [FaultInjection(spec.kind, spec.index, mm * m.mdf) for mm in opts.magnitudes], dist, runs)))
+    # With a fixed number of runs, the faults under a uniform or vertex disturbance are shifts
+    # of the healthy runs: in ``jobs`` groups per model, each simulating them once.
+    results: list = [None] * len(configs)
+    tasks, filled = [], []
+    for dist in opts.disturbances:
+        if not (grouped_faults(opts.mode, dist) and not looks.sequential and opts.budget is None):
+            continue
+        todo = []
+        for i, c in enumerate(configs):
+            if c.key is None or c.dist != dist:
+                continue
+            got = from_comparison(c.key, dist)
+            if got is None:
+                todo.append(i)
+            else:
+                results[i] = (make(None, dist), got, 1, None, None, None, []) if c.fault is None else (got, 1, [])
+        for part in split_evenly(todo, opts.jobs if concurrent else 1) if todo else []:
+            tasks.append(functools.partial(group_task, dist, [configs[i] for i in part]))
+            filled.append(part)
+    grouped = {i for part in filled for i in part} | {i for i, r in enumerate(results) if r is not None}
+    for i, c in enumerate(configs):
+        if i not in grouped:
+            tasks.append(functools.partial(_one, c.task))
+            filled.append([i])
+    for part, res in zip(filled, run_configs(tasks, opts.jobs, progress, concurrent=concurrent)):
+        for i, r in zip(part, res):
+            results[i] = r
+    results = iter(results)
 
     for dist in opts.disturbances:
         plan, res, taken, screen, elim, rounds, local = next(results)
@@ -538,6 +598,22 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
     return StudyResult(sc.name, alpha, opts, pd.concat(steps_frames, ignore_index=True),
                        pd.DataFrame(fa_rows), pd.DataFrame(det_rows), pd.DataFrame(conf_rows),
                        pd.DataFrame(pow_rows), worst, skipped, notes=notes, transient_misses=transient_misses)
+
+
+class _Config(NamedTuple):
+    """One configuration of a study: its progress label, seed key (``None``: a power
+    curve), disturbance model, fault (``None``: healthy) and the task that runs it alone."""
+
+    label: str
+    key: tuple | None
+    dist: str
+    fault: FaultInjection | None
+    task: Callable
+
+
+def _one(task, *, jobs, progress):
+    """A task's result as the one-element list of a group of configurations."""
+    return [task(jobs=jobs, progress=progress)]
 
 
 def _cap_note(label: str, need: int, cap: int) -> str:

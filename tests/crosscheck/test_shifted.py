@@ -113,3 +113,65 @@ def test_the_power_curve_shares_one_simulation_where_it_can(request):
     want = run_shifted(make(), plans, dets, 500, [30], jobs=1, isolate=False)
     assert all(_same(g, w) for g, w in zip(got, want))
     assert not _same(got[0], run(plans[0], dets, 500, [31], 1, None, False))     # not the per-point seeds
+
+
+# ------------------------------------------------- a study's faults as shifts of its healthy runs
+@pytest.mark.parametrize("with_base", [True, False])
+def test_a_group_has_the_healthy_counts_of_run_and_each_fault_those_of_its_own_simulation(request, with_base):
+    sc, an, dets, make = _setup(request, "vehicle", "vertex")
+    plans = [make(f.kind, f.index, x * f.mdf) for f in an.faults for x in (0.3, 1.0)]
+    head, rest = engine.run_group(make(), plans, dets, 1500, [12], jobs=2, with_base=with_base)
+    if with_base:
+        assert _same(head, run(make(), dets, 1500, [12], 2))
+    else:
+        assert head is None
+    assert len(rest) == len(plans)
+    for p, got in zip(plans, rest):
+        assert _same(got, run(p, dets, 1500, [12], 2)), p.fault
+    assert len({int(c["hybrid"].alarms[-1]) for c in rest}) > 1
+
+
+def _paired_setup(request):
+    from fdsim.methods.paired import comparison_detectors
+
+    sc, an, _, make = _setup(request, "vehicle", "uniform")
+    cfg = options_from_scenario(sc, methods=("hybrid", "bounded", "chi2"))
+    dets = comparison_detectors(sc, an, cfg)
+    assert any(hasattr(d, "fresh") for d in dets)               # a Kalman filter with a state per block
+    return an, dets, make
+
+
+def _same_paired(a, b) -> bool:
+    return (_same(a.counts, b.counts)
+            and all(np.array_equal(a.detection_delay[n], b.detection_delay[n]) for n in a.counts)
+            and all(np.array_equal(a.isolation_delay[n], b.isolation_delay[n]) for n in a.counts))
+
+
+def test_a_paired_group_gives_each_configuration_its_paired_runs_on_the_same_seed(request):
+    """Counts and per-run delays of every method, the Kalman filters' included, equal those
+    of run_paired of each configuration alone on the healthy seed; on two threads, in
+    blocks of fewer runs than the runs."""
+    from fdsim.methods.paired import run_paired, run_paired_group
+
+    an, dets, make = _paired_setup(request)
+    plans = [make(f.kind, f.index, f.mdf) for f in an.faults[:2]]
+    runs = 700
+    head, rest = run_paired_group(make(), plans, dets, runs, [13], jobs=2)
+    assert _same_paired(head, run_paired(make(), dets, runs, [13], 2))
+    for p, got in zip(plans, rest):
+        assert _same_paired(got, run_paired(p, dets, runs, [13], 2)), p.fault
+        assert np.isfinite(got.detection_delay["hybrid"]).any()
+
+
+def test_negative_control_a_filter_state_shared_by_the_configurations_changes_their_runs(request, monkeypatch):
+    from fdsim.methods import compare
+    from fdsim.methods.paired import run_paired, run_paired_group
+
+    an, dets, make = _paired_setup(request)
+    plans = [make(f.kind, f.index, f.mdf) for f in an.faults[:2]]
+    want = [run_paired(p, dets, 700, [13], 1) for p in plans]
+    one: dict = {}
+    real = compare.KalmanChi2Detector.fresh
+    monkeypatch.setattr(compare.KalmanChi2Detector, "fresh", lambda self: one.setdefault(self.name, real(self)))
+    _, rest = run_paired_group(make(), plans, dets, 700, [13], jobs=1)
+    assert not all(_same_paired(g, w) for g, w in zip(rest, want))

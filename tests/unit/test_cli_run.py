@@ -95,27 +95,35 @@ def test_plant_mode_on_unstable_plant_without_feedback(tmp_path, capsys):
 
 @pytest.mark.parametrize("jobs", ["1", "2"])
 def test_interrupted_run_writes_nothing(tmp_path, capsys, monkeypatch, jobs):
-    """Ctrl-C during the second configuration: exit 130, no result file, and the
-    message says what was completed.  With one job the configurations run one
-    after another, so the first was completed; with two they run at once and the
+    """Ctrl-C during the second simulation: exit 130, no result file, and the
+    message says what was completed.  The first simulation is the group of the
+    uniform model's configurations (the healthy runs and each fault as a shift of
+    them; two groups with two jobs).  With one job the simulations run one after
+    another, so that group was completed; with two they run at once and the
     interruption stops the first at its next block (named only if it finished)."""
     import fdsim.study.core as study
 
-    real = study.run
     calls = {"n": 0}
 
-    def interrupting(*a, **k):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt
-        return real(*a, **k)
+    def interrupting(real):
+        def f(*a, **k):
+            calls["n"] += 1
+            if calls["n"] == 2:
+                raise KeyboardInterrupt
+            return real(*a, **k)
+        return f
 
-    monkeypatch.setattr(study, "run", interrupting)
+    for name in ("run", "run_group"):
+        monkeypatch.setattr(study, name, interrupting(getattr(study, name)))
     rc, out, err = _run(capsys, "run", VEH, *SMALL, "--jobs", jobs, "--out", str(tmp_path))
     assert rc == 130 and len(err.strip().splitlines()) == 1
     assert "interrupted" in err and "no result file was written" in err
     done = err.split("completed configurations: ")[1].split(";")[0]
-    assert done == "healthy/uniform" if jobs == "1" else done in ("healthy/uniform", "none")
+    group = ["healthy/uniform"] + [f"{f}/uniform" for f in ("f1", "f2", "s1", "s2")]
+    if jobs == "1":
+        assert done.split(", ") == group
+    else:
+        assert done == "none" or done.split(", ") in (group[:3], group[3:])       # either group may finish
     assert not any(tmp_path.rglob("*"))
 
 

@@ -133,9 +133,10 @@ def test_the_own_mdf_power_and_the_mission_curves_do_not_depend_on_the_threads()
 
 def test_the_study_takes_the_configurations_it_shares_with_the_comparison(monkeypatch):
     """With a comparison method the paired comparison runs first, and the study takes
-    its healthy and 1 x MDF configurations under the first model (the same seed key,
-    plan, blocks and detectors): the tables are those of the study alone, with five
-    configurations fewer simulated, and the bar's total is what was simulated."""
+    its healthy and 1 x MDF configurations under the first model (the same healthy runs,
+    plan, blocks and detectors, each fault a shift of them): the tables are those of the
+    study alone, which simulates the healthy runs of each model once per group of
+    configurations (two groups on two threads), and the bar's total is what was tallied."""
     import fdsim.study.core as core
     from fdsim.model.config import config_from_kwargs
     from fdsim.study.pipeline import run as run_pipeline
@@ -144,21 +145,25 @@ def test_the_study_takes_the_configurations_it_shares_with_the_comparison(monkey
     sc = fdsim.load_scenario("vehicle")
     an = fdsim.analyse(sc)
     cfg = config_from_kwargs(sc.config, runs=600, steps=30, seed=8, methods=("hybrid", "bounded", "chi2"),
-                             power=False, disturbances=("uniform", "vertex"))
+                             power=False, disturbances=("uniform", "vertex"), jobs=2)
     assert core.shares_comparison_runs(cfg) and core.shared_configurations(sc, an, cfg) == 5
-    calls, real = [0], core.run
+    calls = {"run": 0, "run_group": 0}
 
-    def counting(*a, **k):
-        calls[0] += 1
-        return real(*a, **k)
+    def counting(name, real):
+        def f(*a, **k):
+            calls[name] += 1
+            return real(*a, **k)
+        return f
 
-    monkeypatch.setattr(core, "run", counting)
+    for name in calls:
+        monkeypatch.setattr(core, name, counting(name, getattr(core, name)))
     seen: dict = {}
     res = run_pipeline(sc, cfg, analysis=an, progress=lambda label, done, total: seen.__setitem__(label, done))
-    taken = calls[0]
-    calls[0] = 0
+    taken = dict(calls)
+    calls.update(run=0, run_group=0)
     alone = core.run_study(sc, an, cfg)
-    assert (taken, calls[0]) == (5, 10)                     # 2 models x (healthy + 4 faults), 5 of them shared
+    # 2 models x (healthy + 4 faults) in two groups each; the first model's 5 are shared.
+    assert (taken, calls) == ({"run": 0, "run_group": 2}, {"run": 0, "run_group": 4})
     for name in ("false_alarm", "detection", "per_step", "confusion"):
         pd.testing.assert_frame_equal(getattr(res.study, name), getattr(alone, name))
     assert sum(seen.values()) == study_runs(sc, an, cfg, comparison=True)
