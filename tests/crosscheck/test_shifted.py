@@ -175,3 +175,43 @@ def test_negative_control_a_filter_state_shared_by_the_configurations_changes_th
     monkeypatch.setattr(compare.KalmanChi2Detector, "fresh", lambda self: one.setdefault(self.name, real(self)))
     _, rest = run_paired_group(make(), plans, dets, 700, [13], jobs=1)
     assert not all(_same_paired(g, w) for g, w in zip(rest, want))
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_each_row_of_the_study_is_its_fault_simulated_alone_on_the_healthy_seed(jobs):
+    """The study's detection rows (every fault, both random models) and false-alarm rows
+    are those of simulating that configuration alone on the seed of its model's healthy
+    runs: no row takes another configuration's counts, whatever the groups."""
+    import fdsim
+    from fdsim.simulation.engine import config_seed
+    from fdsim.stats import delay_summary, isolation_summary
+    from fdsim.study.core import run_study
+
+    sc = fdsim.load_scenario("vehicle")
+    an = fdsim.analyse(sc)
+    cfg = options_from_scenario(sc, runs=400, steps=30, seed=5, methods=("hybrid", "bounded"), power=False,
+                                disturbances=("uniform", "vertex"), jobs=jobs)
+    res = run_study(sc, an, cfg)
+    mags = dict(zip(res.detection["fault"], res.detection["magnitude"]))
+    faults = {f.label: f for f in an.faults}
+    assert len(res.detection) == 2 * 2 * len(faults)
+    for dist in cfg.disturbances:
+        dets = build_detectors(sc, an, cfg, disturbance=dist)
+        seed = config_seed(cfg.seed, "healthy", dist)
+
+        def plan(fault=None):
+            return make_plan(sc.model, an, steps=cfg.steps, onset=cfg.onset, disturbance=dist, init=cfg.init,
+                             mode=cfg.mode, fault=fault)
+        alone = run(plan(), dets, cfg.runs, seed, 1)
+        fa = res.false_alarm.set_index(["method", "disturbance"])
+        for d in dets:
+            assert fa.loc[(d.name, dist), "alarms"] == alone[d.name].alarms[-1]
+        for label, f in faults.items():
+            alone = run(plan(FaultInjection(f.kind, f.index, mags[label])), dets, cfg.runs, seed, 1)
+            rows = res.detection[(res.detection["fault"] == label) & (res.detection["disturbance"] == dist)]
+            for _, r in rows.iterrows():
+                c = alone[r["method"]]
+                assert r["misses"] == c.runs - c.alarms[-1], (label, dist, r["method"])
+                ds = delay_summary(c, cfg.onset)
+                assert (r["mean_delay"], r["median_isolation_delay"]) == pytest.approx(
+                    (ds["mean_delay"], isolation_summary(c)["median_isolation_delay"]), nan_ok=True)
