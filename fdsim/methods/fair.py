@@ -36,6 +36,7 @@ Roman and Xu (2019) (:mod:`fdsim.methods.compare`).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -51,9 +52,10 @@ from fdsim.methods.compare import (
     check_kappa,
     residual_moments,
 )
-from fdsim.methods.paired import comparison_detectors, run_paired
+from fdsim.methods.paired import comparison_detectors, paired_configs
+from fdsim.simulation.configs import run_configs, split_evenly
 from fdsim.simulation.detectors import SetDetector
-from fdsim.simulation.engine import FaultInjection, config_seed, make_plan, run
+from fdsim.simulation.engine import FaultInjection, config_seed, grouped_faults, make_plan, run, run_group
 from fdsim.stats import clopper_pearson, delay_summary, isolation_summary, steady_rate
 
 #: The common magnitude, in units of the larger of the hybrid and bounded-only MDFs.
@@ -162,20 +164,24 @@ def _plan(sc, analysis, opts, dist, fault):
 def common_rows(sc, analysis, opts, fa_rates: dict, runs: int = FAIR_RUNS,
                 factor: float = COMMON_FACTOR) -> pd.DataFrame:
     """Every method (no chi-square variants) with each fault at
-    :func:`common_magnitude`, paired on the same runs (seed key
-    ``("fair-common", label, dist)``); ``fa_rates``: method -> steady false-alarm rate."""
+    :func:`common_magnitude`, paired on the same runs: under a uniform or vertex
+    disturbance (error mode) each fault a shift of one set of healthy runs (seed key
+    ``("fair-common", dist)``, :func:`fdsim.methods.paired.paired_configs`), otherwise
+    each on its own (``("fair-common", label, dist)``); ``fa_rates``: method -> steady
+    false-alarm rate."""
     dist = opts.disturbances[0]
     bnd = cached_bounded_analysis(sc, opts.kappa)
     dets = comparison_detectors(sc, analysis, opts, variants=False)
     bo = {f.label: f.mdf for f in bnd.faults}
     mdf_of = {"hybrid": {f.label: f.mdf for f in analysis.faults}, "bounded": bo}
+    cases = [(f, mag) for f in analysis.faults
+             if math.isfinite(mag := common_magnitude(f.mdf, bo.get(f.label, math.nan), factor)) and mag > 0]
+    paired = paired_configs(lambda fault: _plan(sc, analysis, opts, dist, fault),
+                            [FaultInjection(f.kind, f.index, mag) for f, mag in cases], dets, runs,
+                            [config_seed(opts.seed, "fair-common", f.label, dist) for f, _ in cases],
+                            config_seed(opts.seed, "fair-common", dist), opts.jobs)
     rows = []
-    for f in analysis.faults:
-        mag = common_magnitude(f.mdf, bo.get(f.label, math.nan), factor)
-        if not (math.isfinite(mag) and mag > 0):
-            continue
-        plan = _plan(sc, analysis, opts, dist, FaultInjection(f.kind, f.index, mag))
-        pr = run_paired(plan, dets, runs, config_seed(opts.seed, "fair-common", f.label, dist), opts.jobs)
+    for (f, mag), pr in zip(cases, paired):
         for d in dets:
             c = pr.counts[d.name]
             st, ds, iso = steady_rate(c, opts.level), delay_summary(c, opts.onset), isolation_summary(c)
@@ -237,40 +243,53 @@ def roc_sweep(sc, analysis, opts, runs: int = ROC_RUNS, methods=("hybrid", "boun
               healthy_runs: int = ROC_HEALTHY_RUNS, magnitudes=ROC_MAGNITUDES, **grids) -> pd.DataFrame:
     """The threshold sweep (module docstring) under ``opts.disturbances[0]``.
 
-    One healthy simulation (seed key ``("roc", "healthy", dist)``) and one per
-    fault and magnitude basis (``("roc", label, basis, dist)``), every
-    threshold of every method evaluated on the same residuals.
+    One healthy simulation (seed key ``("roc", "healthy", dist)``) and, under a
+    uniform or vertex disturbance in error mode, one set of ``runs`` runs of the
+    healthy plan (``("roc", "faults", dist)``) of which each fault and magnitude basis
+    is a shift (:func:`fdsim.simulation.engine.run_group`), otherwise one simulation
+    per fault and basis (``("roc", label, basis, dist)``); every threshold of every
+    method evaluated on the same residuals, at ``K`` alone (every threshold's detector
+    is memoryless: the same counts there as at every step, far less work).
     """
     dist = opts.disturbances[0]
     specs = [s for s in roc_detectors(sc, analysis, opts, dist, **grids) if s[0] in methods]
     dets = [s[4] for s in specs]
     lvl = opts.level
-
-    def rates(fault, key, n):
-        # The rates at K alone: every threshold's detector is memoryless, so it is
-        # evaluated at K only (the same counts there as at every step, far less work).
-        counts = run(_plan(sc, analysis, opts, dist, fault), dets, n, config_seed(opts.seed, *key), opts.jobs,
-                     isolate=False, final_only=True)
-        return {d.name: steady_rate(counts[d.name], lvl) for d in dets}
-
-    healthy = rates(None, ("roc", "healthy", dist), healthy_runs)
     bnd = cached_bounded_analysis(sc, opts.kappa)
     bo = {f.label: f.mdf for f in bnd.faults}
+    cases = [(f, basis, mag) for f in analysis.faults for basis, scale in magnitudes
+             if math.isfinite(mag := bo.get(f.label, math.nan) if scale is None else scale * f.mdf) and mag > 0]
+
+    def plan(fault):
+        return _plan(sc, analysis, opts, dist, fault)
+
+    def alone(fault, key, n, *, jobs, progress):
+        return [run(plan(fault), dets, n, config_seed(opts.seed, *key), jobs, isolate=False, final_only=True)]
+
+    def group(part, *, jobs, progress):
+        return run_group(plan(None), [plan(FaultInjection(f.kind, f.index, mag)) for f, _, mag in part], dets, runs,
+                         config_seed(opts.seed, "roc", "faults", dist), jobs, isolate=False, final_only=True,
+                         with_base=False)[1]
+
+    # The healthy runs and the faults' groups (or each fault alone) several at once.
+    tasks = [functools.partial(alone, None, ("roc", "healthy", dist), healthy_runs)]
+    if grouped_faults(opts.mode, dist):
+        tasks += [functools.partial(group, part) for part in split_evenly(cases, opts.jobs)] if cases else []
+    else:
+        tasks += [functools.partial(alone, FaultInjection(f.kind, f.index, mag), ("roc", f.label, basis, dist), runs)
+                  for f, basis, mag in cases]
+    healthy, *faulty = [{d.name: steady_rate(c[d.name], lvl) for d in dets}
+                        for part in run_configs(tasks, opts.jobs) for c in part]
     rows = []
-    for f in analysis.faults:
-        for basis, scale in magnitudes:
-            mag = bo.get(f.label, math.nan) if scale is None else scale * f.mdf
-            if not (math.isfinite(mag) and mag > 0):
-                continue
-            det = rates(FaultInjection(f.kind, f.index, mag), ("roc", f.label, basis, dist), runs)
-            for (m, par, val, nom, d) in specs:
-                h, x = healthy[d.name], det[d.name]
-                rows.append({"method": m, "parameter": par, "value": val, "nominal": nom, "disturbance": dist,
-                             "fault": f.label, "kind": f.kind, "magnitude_basis": basis, "magnitude": mag,
-                             "runs": runs, "healthy_runs": healthy_runs, "false_alarm_rate": h["rate"],
-                             "false_alarm_ci_low": float(h["lo"]),
-                             "false_alarm_ci_high": float(h["upper"]), "detection_rate": x["rate"],
-                             "detection_ci_low": float(x["lo"]), "detection_ci_high": float(x["upper"])})
+    for (f, basis, mag), det in zip(cases, faulty):
+        for (m, par, val, nom, d) in specs:
+            h, x = healthy[d.name], det[d.name]
+            rows.append({"method": m, "parameter": par, "value": val, "nominal": nom, "disturbance": dist,
+                         "fault": f.label, "kind": f.kind, "magnitude_basis": basis, "magnitude": mag,
+                         "runs": runs, "healthy_runs": healthy_runs, "false_alarm_rate": h["rate"],
+                         "false_alarm_ci_low": float(h["lo"]),
+                         "false_alarm_ci_high": float(h["upper"]), "detection_rate": x["rate"],
+                         "detection_ci_low": float(x["lo"]), "detection_ci_high": float(x["upper"])})
     return pd.DataFrame(rows, columns=list(ROC_COLUMNS))
 
 

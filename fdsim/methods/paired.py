@@ -22,7 +22,7 @@ from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnl
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
 from fdsim.simulation.configs import run_configs, split_evenly
 from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, check_shifted, config_seed, fault_offsets,
-                                     grouped_faults, make_plan, map_blocks, simulate_block)
+                                     make_plan, map_blocks, shifts_apply, simulate_block)
 from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
 
 
@@ -174,6 +174,46 @@ def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, pro
     return (res[0], res[1:]) if with_base else (None, res)
 
 
+def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: int, progress=None,
+                   labels=None) -> list[PairedRuns]:
+    """:func:`run_paired` of the plan ``make(fault)`` of every fault of ``faults`` (``None``,
+    first if at all: the healthy plan), in order.  Where a fault only shifts the healthy
+    residuals (:func:`~fdsim.simulation.engine.shifts_apply` of the healthy plan), in
+    ``jobs`` groups, each from the healthy runs of ``group_seed`` (:func:`run_paired_group`;
+    the healthy plan's result is then that of :func:`run_paired` on ``group_seed``);
+    otherwise each plan alone on its ``seeds[i]``, built in its own task.  Several at
+    once (:func:`~fdsim.simulation.configs.run_configs`); ``progress(labels[i], done,
+    runs)``.  The result does not depend on ``jobs``."""
+    labels = list(labels) if labels is not None else [f"config {i}" for i in range(len(faults))]
+    if any(f is None for f in faults[1:]):
+        raise SimulationError("paired_configs: the healthy configuration (None) can only come first")
+    healthy = make(None) if faults else None
+    grouped = healthy is not None and shifts_apply(healthy)
+
+    def alone(i, *, jobs, progress):
+        cb = (lambda done: progress(labels[i], done, runs)) if progress else None
+        plan = healthy if faults[i] is None else make(faults[i])
+        return [run_paired(plan, detectors, runs, seeds[i], jobs, cb)]
+
+    def group(part, *, jobs, progress):
+        plans = [make(faults[i]) for i in part if faults[i] is not None]
+        with_base = len(plans) < len(part)
+
+        def cb(done):
+            for i in part:
+                progress(labels[i], done, runs)
+
+        head, rest = run_paired_group(healthy, plans, detectors, runs, group_seed, jobs,
+                                      cb if progress else None, with_base=with_base)
+        return [head] * with_base + rest
+
+    if grouped:
+        tasks = [functools.partial(group, part) for part in split_evenly(range(len(faults)), jobs)]
+    else:
+        tasks = [functools.partial(alone, i) for i in range(len(faults))]
+    return [r for part in run_configs(tasks, jobs, progress) for r in part]
+
+
 # ------------------------------------------------------ comparison table
 MAGNITUDE_BASES = ("hybrid_mdf", "bounded_mdf")
 COLUMNS = ("fault", "kind", "index", "magnitude_basis", "magnitude", "method", "mdf", "magnitude_over_mdf",
@@ -284,25 +324,6 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
                          mode=opts.mode, fault=fault, feedback=None, u_ref=u_ref,
                          initial=sc.initial if opts.init == "given" else None)
 
-    def simulate(label, fault, key, *, jobs, progress):
-        cb = (lambda done: progress(label, done, opts.runs)) if progress else None
-        return [run_paired(plan_of(fault), dets, opts.runs, config_seed(opts.seed, *key), jobs, cb)]
-
-    def simulate_group(items, *, jobs, progress):
-        """The healthy runs (seed key ``("healthy", dist)``), with each fault of ``items``
-        ``(label, fault or None)`` as a shift of their residuals."""
-        faults_here = [f for _, f in items if f is not None]
-        with_base = len(faults_here) < len(items)
-
-        def cb(done):
-            for label, _ in items:
-                progress(label, done, opts.runs)
-
-        head, rest = run_paired_group(plan_of(None), [plan_of(f) for f in faults_here], dets, opts.runs,
-                                      config_seed(opts.seed, "healthy", dist), jobs, cb if progress else None,
-                                      with_base=with_base)
-        return [head] * with_base + rest
-
     # The healthy configuration, then each fault at each basis.
     items = [(f"compare healthy/{dist}", None, ("healthy", dist))]
     faults = []
@@ -319,15 +340,10 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
             faults.append((spec, basis, mag))
             items.append((f"compare {label}@{basis}", FaultInjection(spec.kind, spec.index, mag),
                           ("fault", label, mag, dist)))
-    if grouped_faults(opts.mode, dist):
-        # Every fault a shift of the healthy runs (common random numbers): in ``jobs``
-        # groups, each simulating the healthy runs once (fdsim.simulation.configs).
-        tasks = [functools.partial(simulate_group, [(label, f) for label, f, _ in part])
-                 for part in split_evenly(items, opts.jobs)]
-    else:
-        # Each configuration on its own seed, several at once.
-        tasks = [functools.partial(simulate, label, f, key) for label, f, key in items]
-    healthy, *paired = [r for part in run_configs(tasks, opts.jobs, progress) for r in part]
+    healthy, *paired = paired_configs(plan_of, [f for _, f, _ in items], dets, opts.runs,
+                                      [config_seed(opts.seed, *key) for _, _, key in items],
+                                      config_seed(opts.seed, "healthy", dist), opts.jobs, progress,
+                                      [label for label, _, _ in items])
 
     steps_frames = []
     fa = {}

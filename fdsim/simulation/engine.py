@@ -461,7 +461,7 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     at every step (:func:`run_shifted`), and ``(counts, [counts_i, ...])`` is returned
     (``detectors`` may then be empty: the residuals of ``plan`` itself are not tallied)."""
     if final_only:
-        _check_memoryless(detectors)
+        _check_memoryless([*detectors, *(d for g in shifted if len(g) > 2 for d in g[2])])
     rng = np.random.Generator(np.random.SFC64(seed))
     K, onset, n_x, n_y = plan.steps, plan.onset, plan.n_x, plan.n_y
     vert = None
@@ -778,7 +778,8 @@ def check_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], what: s
 
 def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
               jobs: int = 2, progress=None, isolate: bool = True, client=None,
-              with_base: bool = True) -> tuple[dict[str, Counts] | None, list[dict[str, Counts]]]:
+              with_base: bool = True, final_only: bool = False) -> tuple[dict[str, Counts] | None,
+                                                                           list[dict[str, Counts]]]:
     """The counts of the healthy plan ``base`` (``None`` unless ``with_base``) and of every
     plan in ``plans`` (its faults) from one set of ``runs`` runs of ``base`` on ``seed``:
     common random numbers, each plan's residuals those of ``base`` plus its
@@ -787,7 +788,8 @@ def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, 
     ``base``'s counts are those of :func:`run` on the same seed, count for count.  A study's
     faults so cost one simulation and a detector evaluation each, and share their runs
     with the healthy configuration.  ``progress(done_runs)``; other arguments as
-    :func:`run`; the result does not depend on ``jobs`` or the cluster."""
+    :func:`run` (``final_only``: see :func:`simulate_block`); the result does not depend
+    on ``jobs`` or the cluster."""
     check_shifted(base, plans, "run_group")
     if not (with_base or plans):
         raise SimulationError("run_group needs the healthy plan's counts or at least one fault plan")
@@ -805,7 +807,8 @@ def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, 
             progress(next(iter(totals[0].values())).runs)
 
     def block(ss, first, n):
-        return simulate_block(base, detectors if with_base else [], ss, n, first, isolate=isolate, shifted=shifted)
+        return simulate_block(base, detectors if with_base else [], ss, n, first, isolate=isolate, shifted=shifted,
+                              final_only=final_only)
 
     map_blocks(block, block_seeds(seed, runs), jobs, merge, client=client)
     return (totals[0], totals[1:]) if with_base else (None, totals)

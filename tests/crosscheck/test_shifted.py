@@ -18,6 +18,7 @@ from fdsim.errors import SimulationError
 from fdsim.simulation import engine
 from fdsim.simulation.engine import (FaultInjection, block_seeds, fault_offsets, make_plan, run, run_power_curve,
                                      run_shifted, shifts_apply, simulate_block)
+from fdsim.stats import delay_summary
 from fdsim.study.core import build_detectors, options_from_scenario
 
 FIELDS = ("alarms", "first_alarm", "first_detection", "first_isolation", "final_decision")
@@ -184,7 +185,7 @@ def test_each_row_of_the_study_is_its_fault_simulated_alone_on_the_healthy_seed(
     runs: no row takes another configuration's counts, whatever the groups."""
     import fdsim
     from fdsim.simulation.engine import config_seed
-    from fdsim.stats import delay_summary, isolation_summary
+    from fdsim.stats import isolation_summary
     from fdsim.study.core import run_study
 
     sc = fdsim.load_scenario("vehicle")
@@ -215,3 +216,48 @@ def test_each_row_of_the_study_is_its_fault_simulated_alone_on_the_healthy_seed(
                 ds = delay_summary(c, cfg.onset)
                 assert (r["mean_delay"], r["median_isolation_delay"]) == pytest.approx(
                     (ds["mean_delay"], isolation_summary(c)["median_isolation_delay"]), nan_ok=True)
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_the_sweep_and_the_common_magnitude_rows_are_their_faults_simulated_alone(vehicle, vehicle_analysis, jobs):
+    """The threshold sweep's detection rates and the common-magnitude rows of the fair
+    comparison equal those of each fault simulated alone on the seed of the faults' shared
+    healthy runs; the sweep's false-alarm rates keep the healthy runs of their own key."""
+    from fdsim.methods import fair
+    from fdsim.methods.paired import comparison_detectors, run_paired
+    from fdsim.simulation.engine import config_seed
+
+    sc, an = vehicle, vehicle_analysis
+    cfg = options_from_scenario(sc, runs=300, steps=30, seed=4, disturbances=("uniform",), power=False,
+                                methods=("hybrid", "bounded", "chi2"), jobs=jobs)
+
+    def plan(fault=None):
+        return make_plan(sc.model, an, steps=cfg.steps, onset=cfg.onset, disturbance="uniform", init=cfg.init,
+                         mode=cfg.mode, fault=fault)
+    roc = fair.roc_sweep(sc, an, cfg, runs=300, healthy_runs=400, hybrid_alphas=(0.01, 0.05), kappas=(3.0,),
+                         chi2_alphas=(0.05,))
+    specs = fair.roc_detectors(sc, an, cfg, "uniform", hybrid_alphas=(0.01, 0.05), kappas=(3.0,), chi2_alphas=(0.05,))
+    dets = [s[4] for s in specs]
+    healthy = run(plan(), dets, 400, config_seed(cfg.seed, "roc", "healthy", "uniform"), 1, final_only=True,
+                  isolate=False)
+    seed = config_seed(cfg.seed, "roc", "faults", "uniform")
+    checked = 0
+    for (label, mag), rows in roc.groupby(["fault", "magnitude"], sort=False):
+        f = next(x for x in an.faults if x.label == label)
+        alone = run(plan(FaultInjection(f.kind, f.index, mag)), dets, 300, seed, 1, final_only=True, isolate=False)
+        for (m, par, val, nom, d), (_, r) in zip(specs, rows.iterrows()):
+            assert (r["detection_rate"], r["false_alarm_rate"]) == pytest.approx(
+                (alone[d.name].alarms[-1] / 300, healthy[d.name].alarms[-1] / 400)), (label, d.name)
+            checked += 1
+    assert checked == len(roc) and roc["detection_rate"].nunique() > 2
+    common = fair.common_rows(sc, an, cfg, {}, runs=300)
+    dets = comparison_detectors(sc, an, cfg, variants=False)
+    seed = config_seed(cfg.seed, "fair-common", "uniform")
+    for label, rows in common.groupby("fault", sort=False):
+        f = next(x for x in an.faults if x.label == label)
+        pr = run_paired(plan(FaultInjection(f.kind, f.index, float(rows["magnitude"].iloc[0]))), dets, 300, seed, 1)
+        for _, r in rows.iterrows():
+            c = pr.counts[r["method"]]
+            assert r["detected_fraction"] == pytest.approx(1.0 - delay_summary(c, cfg.onset)["never_detected_fraction"])
+            assert r["mean_detection_delay"] == pytest.approx(float(np.mean(
+                pr.detection_delay[r["method"]][np.isfinite(pr.detection_delay[r["method"]])])), nan_ok=True)
