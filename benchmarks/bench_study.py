@@ -26,6 +26,7 @@ On one scenario (default the manipulator) at the size of ``fdsim reproduce``:
 
     python benchmarks/bench_study.py [--scenario manipulator] [--runs 20000] [--repeat 3]
                                      [--block-runs 16384,8192,4096,2048] [--parts] [--power] [--only-power]
+                                     [--only-parts]
 """
 from __future__ import annotations
 
@@ -191,7 +192,10 @@ def main(argv=None) -> None:
     ap.add_argument("--parts", action="store_true", help="also time the parts of fdsim run")
     ap.add_argument("--power", action="store_true", help="also time the power curves, shared against per point")
     ap.add_argument("--only-power", action="store_true", help="time the power curves only")
+    ap.add_argument("--only-parts", action="store_true", help="time the parts of fdsim run only")
     a = ap.parse_args(argv)
+    if a.only_parts:
+        return parts(a)
     if not a.only_power:
         threads(a)
         configs(a)
