@@ -179,7 +179,8 @@ def common_rows(sc, analysis, opts, fa_rates: dict, runs: int = FAIR_RUNS,
     paired = paired_configs(lambda fault: _plan(sc, analysis, opts, dist, fault),
                             [FaultInjection(f.kind, f.index, mag) for f, mag in cases], dets, runs,
                             [config_seed(opts.seed, "fair-common", f.label, dist) for f, _ in cases],
-                            config_seed(opts.seed, "fair-common", dist), opts.jobs)
+                            config_seed(opts.seed, "fair-common", dist), opts.jobs,
+                            grouped=grouped_faults(opts.mode, dist))
     rows = []
     for (f, mag), pr in zip(cases, paired):
         for d in dets:

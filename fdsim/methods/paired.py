@@ -22,7 +22,7 @@ from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnl
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
 from fdsim.simulation.configs import run_configs, split_evenly
 from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, check_shifted, config_seed, fault_offsets,
-                                     make_plan, map_blocks, shifts_apply, simulate_block)
+                                     grouped_faults, make_plan, map_blocks, shifts_apply, simulate_block)
 from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
 
 
@@ -175,27 +175,28 @@ def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, pro
 
 
 def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: int, progress=None,
-                   labels=None) -> list[PairedRuns]:
+                   labels=None, *, grouped: bool) -> list[PairedRuns]:
     """:func:`run_paired` of the plan ``make(fault)`` of every fault of ``faults`` (``None``,
-    first if at all: the healthy plan), in order.  Where a fault only shifts the healthy
-    residuals (:func:`~fdsim.simulation.engine.shifts_apply` of the healthy plan), in
-    ``jobs`` groups, each from the healthy runs of ``group_seed`` (:func:`run_paired_group`;
-    the healthy plan's result is then that of :func:`run_paired` on ``group_seed``);
-    otherwise each plan alone on its ``seeds[i]``, built in its own task.  Several at
-    once (:func:`~fdsim.simulation.configs.run_configs`); ``progress(labels[i], done,
-    runs)``.  The result does not depend on ``jobs``."""
+    first if at all: the healthy plan), in order.  ``grouped`` (where a fault only shifts
+    the healthy residuals, :func:`~fdsim.simulation.engine.grouped_faults`): in ``jobs``
+    groups, each from the healthy runs of ``group_seed`` (:func:`run_paired_group`; the
+    healthy plan's result is then that of :func:`run_paired` on ``group_seed``); otherwise
+    each plan alone on its ``seeds[i]``.  Every plan is built in the task that simulates
+    it; the tasks run several at once (:func:`~fdsim.simulation.configs.run_configs`);
+    ``progress(labels[i], done, runs)``.  The result does not depend on ``jobs``."""
     labels = list(labels) if labels is not None else [f"config {i}" for i in range(len(faults))]
     if any(f is None for f in faults[1:]):
         raise SimulationError("paired_configs: the healthy configuration (None) can only come first")
-    healthy = make(None) if faults else None
-    grouped = healthy is not None and shifts_apply(healthy)
 
     def alone(i, *, jobs, progress):
         cb = (lambda done: progress(labels[i], done, runs)) if progress else None
-        plan = healthy if faults[i] is None else make(faults[i])
-        return [run_paired(plan, detectors, runs, seeds[i], jobs, cb)]
+        return [run_paired(make(faults[i]), detectors, runs, seeds[i], jobs, cb)]
 
     def group(part, *, jobs, progress):
+        healthy = make(None)
+        if not shifts_apply(healthy):
+            raise SimulationError(f"paired_configs: the faults of a {healthy.disturbance} study in {healthy.mode} "
+                                  "mode are not shifts of its healthy runs")
         plans = [make(faults[i]) for i in part if faults[i] is not None]
         with_base = len(plans) < len(part)
 
@@ -208,7 +209,7 @@ def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: 
         return [head] * with_base + rest
 
     if grouped:
-        tasks = [functools.partial(group, part) for part in split_evenly(range(len(faults)), jobs)]
+        tasks = [functools.partial(group, part) for part in split_evenly(range(len(faults)), jobs)] if faults else []
     else:
         tasks = [functools.partial(alone, i) for i in range(len(faults))]
     return [r for part in run_configs(tasks, jobs, progress) for r in part]
@@ -343,7 +344,7 @@ def run_comparison(sc, analysis, opts, progress=None, variants: bool = True) -> 
     healthy, *paired = paired_configs(plan_of, [f for _, f, _ in items], dets, opts.runs,
                                       [config_seed(opts.seed, *key) for _, _, key in items],
                                       config_seed(opts.seed, "healthy", dist), opts.jobs, progress,
-                                      [label for label, _, _ in items])
+                                      [label for label, _, _ in items], grouped=grouped_faults(opts.mode, dist))
 
     steps_frames = []
     fa = {}

@@ -460,7 +460,12 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                                config_seed(opts.seed, "healthy", dist), jobs, cb if progress else None, True,
                                client, with_base)
         rest = iter(rest)
-        return [(base, head, 1, None, None, None, []) if c.fault is None else (next(rest), 1, []) for c in part]
+        return [one_look(base, head) if c.fault is None else one_look(None, next(rest)) for c in part]
+
+    def one_look(plan, counts):
+        """The result of a configuration sampled in one look, as :func:`healthy_task` (with
+        its ``plan``) or :func:`fault_task` (``plan`` None) returns it."""
+        return (counts, 1, []) if plan is None else (plan, counts, 1, None, None, None, [])
 
     # Every configuration of the study, in the order of its tables.
     configs = [_Config(f"healthy/{dist}", ("healthy", dist), dist, None, functools.partial(healthy_task, dist))
@@ -513,7 +518,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
             if got is None:
                 todo.append(i)
             else:
-                results[i] = (make(None, dist), got, 1, None, None, None, []) if c.fault is None else (got, 1, [])
+                results[i] = one_look(make(None, dist) if c.fault is None else None, got)
         for part in split_evenly(todo, opts.jobs if concurrent else 1) if todo else []:
             tasks.append(functools.partial(group_task, dist, [configs[i] for i in part]))
             filled.append(part)
