@@ -15,6 +15,7 @@ peak resident memory of a run of 10^7 runs x 100 steps in a child process.
     python benchmarks/bench_engine.py            # full
     python benchmarks/bench_engine.py --quick    # smaller memory run
     python benchmarks/bench_engine.py --json
+    python benchmarks/bench_engine.py --block-runs 4096 --no-rss    # another block size
 
 ``OPENBLAS_CORETYPE`` forces an OpenBLAS kernel and can slow every product;
 the benchmark removes it from its own environment (it re-executes itself
@@ -43,6 +44,7 @@ from fdsim import _jit  # noqa: E402
 from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.simulation.reference import reference_residuals  # noqa: E402
 from fdsim.model.scenario import load_scenario  # noqa: E402
+from fdsim.simulation import engine as engine_module  # noqa: E402
 from fdsim.simulation.engine import block_seeds, make_plan, run, simulate_block  # noqa: E402
 from fdsim.study.core import hybrid_detector  # noqa: E402
 
@@ -117,7 +119,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="memory run with 10^6 instead of 10^7 runs")
     ap.add_argument("--no-rss", action="store_true", help="skip the memory run")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--block-runs", type=int, default=None,
+                    help="runs per block for every timing, engine and draw-only loop alike (default: the "
+                         "engine's BLOCK_RUNS; another size draws other numbers, the same amount of work)")
     a = ap.parse_args(argv)
+    if a.block_runs is not None:
+        engine_module.BLOCK_RUNS = a.block_runs
 
     sc = load_scenario(ROOT / "scenarios/manipulator.toml")
     t0 = time.perf_counter()
