@@ -275,7 +275,7 @@ def roc_sweep(sc, analysis, opts, runs: int = ROC_RUNS, methods=("hybrid", "boun
     # The healthy runs and the faults' groups (or each fault alone) several at once.
     tasks = [functools.partial(alone, None, ("roc", "healthy", dist), healthy_runs)]
     if grouped_faults(opts.mode, dist):
-        tasks += [functools.partial(group, part) for part in split_evenly(cases, opts.jobs)] if cases else []
+        tasks += [functools.partial(group, part) for part in split_evenly(cases, opts.jobs)]
     else:
         tasks += [functools.partial(alone, FaultInjection(f.kind, f.index, mag), ("roc", f.label, basis, dist), runs)
                   for f, basis, mag in cases]

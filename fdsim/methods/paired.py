@@ -22,7 +22,7 @@ from fdsim.methods.compare import (CHI2_VARIANTS, COMPARISON_METHODS, BoundedOnl
 from fdsim.methods.registry import DETECTOR_BUILDERS, build_detectors
 from fdsim.simulation.configs import run_configs, split_evenly
 from fdsim.simulation.engine import (Counts, FaultInjection, block_seeds, check_shifted, config_seed, fault_offsets,
-                                     grouped_faults, make_plan, map_blocks, shifts_apply, simulate_block)
+                                     grouped_faults, make_plan, map_blocks, simulate_block)
 from fdsim.stats import check_rate, delay_summary, isolation_summary, per_step_table, steady_rate
 
 
@@ -125,19 +125,7 @@ def run_paired(plan, detectors, runs: int, seed, jobs: int = 2, progress=None, i
     every detector.  Detectors with a ``fresh()`` method get a new instance
     per block (stateful tests such as :class:`KalmanChi2Detector`)."""
     _check_paired(detectors, runs, jobs)
-    tot = _PairedTotals(plan, detectors, runs)
-
-    def one(ss, first, n):
-        probes = _probes(detectors, plan, n)
-        return first, n, simulate_block(plan, probes, ss, n, first, isolate=isolate), probes
-
-    def merge(part):
-        tot.add(*part)
-        if progress:
-            progress(tot.runs)
-
-    map_blocks(one, block_seeds(seed, runs), jobs, merge)
-    return tot.result()
+    return _paired_blocks(plan, [], detectors, runs, seed, jobs, progress, isolate, True)[0]
 
 
 def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, progress=None, isolate: bool = True,
@@ -148,18 +136,24 @@ def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, pro
     where :func:`~fdsim.simulation.engine.shifts_apply` holds).  ``base``'s result is that of
     :func:`run_paired` on the same seed; every configuration's detectors start afresh."""
     _check_paired(detectors, runs, jobs)
-    check_shifted(base, plans, "run_paired_group")
+    check_shifted(base, plans)
     if not (with_base or plans):
-        raise SimulationError("run_paired_group needs the healthy plan's runs or at least one fault plan")
+        raise SimulationError("nothing to tally: neither the healthy plan's runs nor a fault plan")
+    res = _paired_blocks(base, plans, detectors, runs, seed, jobs, progress, isolate, with_base)
+    return (res[0], res[1:]) if with_base else (None, res)
+
+
+def _paired_blocks(base, plans, detectors, runs, seed, jobs, progress, isolate, with_base) -> list[PairedRuns]:
+    """The paired runs of ``base`` (first, if ``with_base``) and of each of ``plans`` as a
+    shift of ``base``'s residuals, block by block."""
     offsets = [fault_offsets(p) for p in plans]
-    tallied = [base] * with_base + list(plans)
-    totals = [_PairedTotals(p, detectors, runs) for p in tallied]
+    totals = [_PairedTotals(p, detectors, runs) for p in [base] * with_base + list(plans)]
 
     def one(ss, first, n):
         own = _probes(detectors, base, n) if with_base else []
         groups = [(p, off, _probes(detectors, p, n)) for p, off in zip(plans, offsets)]
         out = simulate_block(base, own, ss, n, first, isolate=isolate, shifted=groups)
-        outs, cnts = (out if groups else (out, []))
+        outs, cnts = out if groups else (out, [])
         return first, n, [own] * with_base + [g[2] for g in groups], [outs] * with_base + cnts
 
     def merge(part):
@@ -170,8 +164,7 @@ def run_paired_group(base, plans, detectors, runs: int, seed, jobs: int = 2, pro
             progress(totals[0].runs)
 
     map_blocks(one, block_seeds(seed, runs), jobs, merge)
-    res = [t.result() for t in totals]
-    return (res[0], res[1:]) if with_base else (None, res)
+    return [t.result() for t in totals]
 
 
 def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: int, progress=None,
@@ -193,10 +186,6 @@ def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: 
         return [run_paired(make(faults[i]), detectors, runs, seeds[i], jobs, cb)]
 
     def group(part, *, jobs, progress):
-        healthy = make(None)
-        if not shifts_apply(healthy):
-            raise SimulationError(f"paired_configs: the faults of a {healthy.disturbance} study in {healthy.mode} "
-                                  "mode are not shifts of its healthy runs")
         plans = [make(faults[i]) for i in part if faults[i] is not None]
         with_base = len(plans) < len(part)
 
@@ -204,12 +193,12 @@ def paired_configs(make, faults, detectors, runs: int, seeds, group_seed, jobs: 
             for i in part:
                 progress(labels[i], done, runs)
 
-        head, rest = run_paired_group(healthy, plans, detectors, runs, group_seed, jobs,
+        head, rest = run_paired_group(make(None), plans, detectors, runs, group_seed, jobs,
                                       cb if progress else None, with_base=with_base)
         return [head] * with_base + rest
 
     if grouped:
-        tasks = [functools.partial(group, part) for part in split_evenly(range(len(faults)), jobs)] if faults else []
+        tasks = [functools.partial(group, part) for part in split_evenly(range(len(faults)), jobs)]
     else:
         tasks = [functools.partial(alone, i) for i in range(len(faults))]
     return [r for part in run_configs(tasks, jobs, progress) for r in part]

@@ -1002,7 +1002,9 @@ def caption_coverage(method: str, runs: int | None = None, level: float | None =
             f"healthy runs {alpha}per disturbance model, with {band}Clopper-Pearson bands, on a scale zoomed on the "
             f"rates (a value above it is written at the top edge); the dotted line is the step k = K the worst-case "
             f"adversary aims at. Below: one panel per fault, the detection rate after the fault at the simulated "
-            f"magnitude given in its title." + _transient_caption(method, transient))
+            f"magnitude given in its title, in units of the hybrid MDF"
+            + ("" if method == "hybrid" else " (not of this detector's own MDF, which can be much larger, so that "
+               "it may not detect there at all)") + "." + _transient_caption(method, transient))
 
 
 def _transient_caption(method: str, transient) -> str:

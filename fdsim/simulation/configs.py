@@ -25,12 +25,17 @@ __all__ = ["run_configs", "split_evenly"]
 
 
 def split_evenly(items: Sequence, parts: int) -> list[list]:
-    """``items`` in at most ``parts`` consecutive runs of nearly equal length (none empty).
+    """``items`` in at most ``parts`` consecutive runs of nearly equal length (none empty;
+    no run at all for no items).
 
     >>> split_evenly(list("abcdefg"), 2)
     [['a', 'b', 'c', 'd'], ['e', 'f', 'g']]
+    >>> split_evenly([], 2)
+    []
     """
     items = list(items)
+    if not items:
+        return []
     k = max(1, min(int(parts), len(items)))
     q, r = divmod(len(items), k)
     cuts = [i * q + min(i, r) for i in range(k + 1)]

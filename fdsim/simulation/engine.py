@@ -455,13 +455,13 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     at step K alone (memoryless ones only): the counts of the earlier steps stay
     zero, and the alarms and decisions at K are those of a full evaluation.
 
-    ``shifted``: ``(plan_i, offsets_i)`` pairs (:func:`fault_offsets`), or triples
-    ``(plan_i, offsets_i, detectors_i)``; the detectors (``detectors_i`` if given) are
-    also evaluated, with the tallies of ``plan_i``, on the residuals plus ``offsets_i[k]``
-    at every step (:func:`run_shifted`), and ``(counts, [counts_i, ...])`` is returned
-    (``detectors`` may then be empty: the residuals of ``plan`` itself are not tallied)."""
+    ``shifted``: ``(plan_i, offsets_i, detectors_i)`` triples (:func:`fault_offsets`); the
+    detectors ``detectors_i`` are also evaluated, with the tallies of ``plan_i``, on the
+    residuals plus ``offsets_i[k]`` at every step (:func:`run_group`), and ``(counts,
+    [counts_i, ...])`` is returned (``detectors`` may then be empty: the residuals of
+    ``plan`` itself are not tallied)."""
     if final_only:
-        _check_memoryless([*detectors, *(d for g in shifted if len(g) > 2 for d in g[2])])
+        _check_memoryless([*detectors, *(d for _, _, dets in shifted for d in dets)])
     rng = np.random.Generator(np.random.SFC64(seed))
     K, onset, n_x, n_y = plan.steps, plan.onset, plan.n_x, plan.n_y
     vert = None
@@ -469,8 +469,7 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
         vert = ((first_run + np.arange(n)) % plan.n_vertices if vertex_of_run is None
                 else np.asarray(vertex_of_run[first_run:first_run + n], dtype=np.int64))
     trackers = [_Tracker(d, plan, n, vert) for d in detectors]
-    groups = [(g[1], [_Tracker(d, g[0], n, vert) for d in (g[2] if len(g) > 2 else detectors)])
-              for g in shifted]
+    groups = [(off, [_Tracker(d, p, n, vert) for d in dets]) for p, off, dets in shifted]
     moved = np.empty((n_y, n)) if groups else None
     # State rows [r; e; 1; xi; z]: one product of [T_r; T_e] with the rows [e; 1; xi; z]
     # gives [r_k; e_{k+1}], (5) and (4), straight into the other buffer.
@@ -764,16 +763,17 @@ def fault_offsets(plan: SimulationPlan) -> np.ndarray:
     return out
 
 
-def check_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], what: str = "run_shifted") -> None:
+def check_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan]) -> None:
     """Refuse ``plans`` that are not faults of ``base``'s healthy plan under :func:`shifts_apply`."""
     if base.fault is not None or not shifts_apply(base):
-        raise SimulationError(f"{what} needs the healthy plan of an error-mode study under a uniform or "
-                              f"vertex disturbance, got mode {base.mode}, disturbance {base.disturbance}")
+        raise SimulationError("faults are shifts of the healthy runs only for the healthy plan of an error-mode "
+                              f"study under a uniform or vertex disturbance, got mode {base.mode}, disturbance "
+                              f"{base.disturbance}")
     for p in plans:
         same = (p.steps, p.onset, p.disturbance, p.init, p.mode) == (base.steps, base.onset, base.disturbance,
                                                                       base.init, base.mode)
         if not same or not np.array_equal(p.T_healthy, base.T_healthy):
-            raise SimulationError(f"{what}: every plan must be a fault of the base plan's healthy model")
+            raise SimulationError("every shifted plan must be a fault of the base plan's healthy model")
 
 
 def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, runs: int, seed,
@@ -790,9 +790,9 @@ def run_group(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors, 
     with the healthy configuration.  ``progress(done_runs)``; other arguments as
     :func:`run` (``final_only``: see :func:`simulate_block`); the result does not depend
     on ``jobs`` or the cluster."""
-    check_shifted(base, plans, "run_group")
+    check_shifted(base, plans)
     if not (with_base or plans):
-        raise SimulationError("run_group needs the healthy plan's counts or at least one fault plan")
+        raise SimulationError("nothing to tally: neither the healthy plan's counts nor a fault plan")
     _check_run(base, detectors, runs, jobs, len(detectors) * (int(with_base) + len(plans)))
     shifted = [(p, fault_offsets(p), detectors) for p in plans]
     tallied = [base] * with_base + list(plans)
@@ -819,9 +819,6 @@ def run_shifted(base: SimulationPlan, plans: Sequence[SimulationPlan], detectors
     """The counts of every plan in ``plans`` by :func:`run_group`, without those of ``base``
     (whose residuals are then not tallied).  A power curve so costs one simulation and a
     detector evaluation per point, and its points share their runs."""
-    if not plans:
-        raise SimulationError("run_shifted needs at least one plan")
-    check_shifted(base, plans)
     return run_group(base, plans, detectors, runs, seed, jobs, progress, isolate, client, with_base=False)[1]
 
 

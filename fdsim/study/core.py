@@ -519,7 +519,7 @@ def run_study(sc, analysis, opts: StudyConfig, progress=None, detectors=None, cl
                 todo.append(i)
             else:
                 results[i] = one_look(make(None, dist) if c.fault is None else None, got)
-        for part in split_evenly(todo, opts.jobs if concurrent else 1) if todo else []:
+        for part in split_evenly(todo, opts.jobs if concurrent else 1):
             tasks.append(functools.partial(group_task, dist, [configs[i] for i in part]))
             filled.append(part)
     grouped = {i for part in filled for i in part} | {i for i, r in enumerate(results) if r is not None}

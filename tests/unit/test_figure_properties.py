@@ -271,6 +271,9 @@ def test_coverage_shades_the_transient_windows_of_its_method(vehicle, vehicle_an
     assert not any(out["transient"].values()) and "Shaded" not in pl.caption_coverage("hybrid", 100, 0.99)
     assert not any("transient" in t.get_text() for t in fig.legends[0].get_texts())
     assert "Shaded" not in pl.caption_coverage("bounded", 100, 0.99, windows)
+    # The panels' magnitudes are the hybrid MDF's for every method, and the caption says so.
+    assert "in units of the hybrid MDF (not of this detector's own MDF" in pl.caption_coverage("bounded", 100)
+    assert "in units of the hybrid MDF." in pl.caption_coverage("hybrid", 100)
 
 
 # ------------------------------------------------------------ negative controls
