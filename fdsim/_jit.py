@@ -13,7 +13,13 @@ single call that releases the lock for its whole length:
 * :func:`advance_pending`: the first-event tally of the engine's tracker
   (:class:`fdsim.simulation.engine._Tracker`);
 * :func:`lookup_classify`: the direction lookup of the membership in three
-  and four dimensions (its undecided points still go through the bracket).
+  and four dimensions (its undecided points still go through the bracket);
+* :func:`chi2_statistic`: the chi-square statistic ``|W (r - m)|^2`` of every run
+  (:meth:`fdsim.methods.compare.Chi2Detector.statistic`), which the comparison
+  evaluates three times per step (the test on the residual and on two Kalman
+  innovations);
+* :func:`kalman_step`: one step of the comparison's Kalman predictor, its
+  innovation and next state (:meth:`fdsim.methods.compare._KalmanBlock.inside`).
 
 Each kernel performs the same floating-point operations, in the same order, as
 its numpy reference, with no fast-math and numpy's division semantics, so the
@@ -50,7 +56,8 @@ def _enabled_from_env() -> bool:
 #: on the first use of that kernel, not with this module.
 ENABLED: bool = _enabled_from_env()
 
-_SOURCES = ("angular_contains", "advance_pending", "lookup_classify", "observer_residuals")
+_SOURCES = ("angular_contains", "advance_pending", "lookup_classify", "observer_residuals", "chi2_statistic",
+            "kalman_step")
 
 
 _COMPILE_LOCK = threading.Lock()
@@ -188,6 +195,60 @@ def _lookup_classify(P, W, shift, cells, pass_s, fail_s, out, amb):  # pragma: n
             amb[j0 + jj] = undecided
             n_amb += undecided
     return n_amb
+
+
+def _chi2_statistic(r, W, m, out):  # pragma: no cover - compiled
+    """``out[j] = sum_i (sum_l W[i, l] (r[l, j] - m[l]))^2``, the sums from 0 in
+    increasing ``l`` and ``i``: the operations, in their order, of
+    :func:`fdsim.methods.compare.chi2_statistic_reference`.  Row by row, so that
+    the innermost loops run along the runs."""
+    n_y, n = r.shape
+    z = np.empty(n)
+    for j in range(n):
+        out[j] = 0.0
+    for i in range(n_y):
+        for j in range(n):
+            z[j] = 0.0
+        for k in range(n_y):
+            rk = r[k]
+            w = W[i, k]
+            mk = m[k]
+            for j in range(n):
+                z[j] += w * (rk[j] - mk)
+        for j in range(n):
+            out[j] += z[j] * z[j]
+
+
+def _kalman_step(r, C, A_K, G, d, e, dn):  # pragma: no cover - compiled
+    """For every run: the innovation ``e = r - C d`` and the next state
+    ``dn = A_K d + G r``, every sum in increasing index order, as
+    :func:`fdsim.methods.compare.kalman_step_reference` does."""
+    n_y, n = r.shape
+    n_x = d.shape[0]
+    for i in range(n_y):
+        ei = e[i]
+        ri = r[i]
+        for j in range(n):
+            ei[j] = ri[j]
+        for k in range(n_x):
+            c = C[i, k]
+            dk = d[k]
+            for j in range(n):
+                ei[j] -= c * dk[j]
+    for i in range(n_x):
+        di = dn[i]
+        for j in range(n):
+            di[j] = 0.0
+        for k in range(n_x):
+            a = A_K[i, k]
+            dk = d[k]
+            for j in range(n):
+                di[j] += a * dk[j]
+        for k in range(n_y):
+            g = G[i, k]
+            rk = r[k]
+            for j in range(n):
+                di[j] += g * rk[j]
 
 
 def _observer_residuals(A, B, C, L, U, Y, x, skip, R):  # pragma: no cover - compiled

@@ -77,6 +77,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 from scipy import linalg, special
 
+from fdsim import _jit
 from fdsim.analysis.core import Analysis, analyse, healthy_sets
 from fdsim.errors import SimulationError
 from fdsim.model.config import check_alpha
@@ -359,6 +360,39 @@ def _linear_combination(v: np.ndarray) -> str:
     return out
 
 
+def chi2_statistic_reference(r: np.ndarray, W: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``|W (r - m)|^2`` of every column of ``r`` (n_y, n): each product added
+    to a sum started at 0, in increasing order, as the compiled
+    ``fdsim._jit.chi2_statistic`` does (so that both give the same bits)."""
+    acc = np.zeros(r.shape[1])
+    with np.errstate(invalid="ignore", over="ignore"):     # a non-finite residual: a non-finite statistic
+        d = r - m[:, None]
+        for i in range(r.shape[0]):
+            z = np.zeros(r.shape[1])
+            for j in range(r.shape[0]):
+                z += W[i, j] * d[j]
+            acc += z * z
+    return acc
+
+
+def kalman_step_reference(r, C, A_K, G, d):
+    """One step of the Kalman predictor of every run: the innovation ``r - C d`` and
+    the next state ``A_K d + G r``, the sums in the order of the compiled
+    ``fdsim._jit.kalman_step``."""
+    e = np.array(r, dtype=np.float64)
+    dn = np.zeros_like(d)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for i in range(r.shape[0]):
+            for j in range(d.shape[0]):
+                e[i] -= C[i, j] * d[j]
+        for i in range(d.shape[0]):
+            for j in range(d.shape[0]):
+                dn[i] += A_K[i, j] * d[j]
+            for j in range(r.shape[0]):
+                dn[i] += G[i, j] * r[j]
+    return e, dn
+
+
 @dataclass(frozen=True, eq=False)
 class Chi2Detector:
     """Alarm when ``(r - m)^T S^{-1} (r - m) > chi2_{n_y}(1 - alpha)``.
@@ -409,8 +443,12 @@ class Chi2Detector:
         -------
         ndarray, shape (n_runs,)
         """
-        z = self.W @ (r - self.mean[:, None])
-        return np.einsum("ij,ij->j", z, z)
+        r = np.asarray(r, dtype=np.float64)
+        if not _jit.ENABLED:
+            return chi2_statistic_reference(r, self.W, self.mean)
+        out = np.empty(r.shape[1])
+        _jit.chi2_statistic(np.ascontiguousarray(r), self.W, self.mean, out)   # one call without the lock
+        return out
 
     def inside(self, r: np.ndarray) -> np.ndarray:
         """Boolean array of shape ``(n_runs,)``: no alarm (statistic at most the threshold) for each column of
@@ -480,10 +518,15 @@ class _KalmanBlock:
             ``True`` where the innovation raises no alarm.
         """
         s = self.spec
+        r = np.ascontiguousarray(r, dtype=np.float64)
         if self.d is None:
             self.d = np.zeros((s.A_K.shape[0], r.shape[1]))
-        innov = r - s.C @ self.d
-        self.d = s.A_K @ self.d + s.K_minus_L @ r
+        if _jit.ENABLED:                      # one call without the interpreter lock (fdsim._jit)
+            innov, dn = np.empty_like(r), np.empty_like(self.d)
+            _jit.kalman_step(r, s.C, s.A_K, s.K_minus_L, self.d, innov, dn)
+        else:
+            innov, dn = kalman_step_reference(r, s.C, s.A_K, s.K_minus_L, self.d)
+        self.d = dn
         return s.test.inside(innov)
 
     def decide(self, r: np.ndarray, inside: np.ndarray) -> np.ndarray:

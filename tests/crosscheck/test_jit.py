@@ -227,3 +227,94 @@ def test_lookup_decisions_are_bit_identical(n, m):
     _jit._lookup_classify(P[:, :4000], o._whiten, o._whiten @ centre, o._cells, o._pass_s[::-1].copy(),
                           o._fail_s[::-1].copy(), bad_in[:4000], bad_und[:4000])
     assert not (np.array_equal(bad_in[:4000], ref_in[:4000]) and np.array_equal(bad_und[:4000], ref_und[:4000]))
+
+
+# ------------------------------------------------------------------ the chi-square statistic
+def _chi2_case(n: int, rng):
+    """A whitening W (inverse Cholesky factor of a random covariance), a mean and residuals at
+    several scales, with signed zeros and non-finite values."""
+    from fdsim.methods.compare import Chi2Detector
+
+    M = rng.standard_normal((n, n))
+    det = Chi2Detector.from_moments("chi2", rng.standard_normal(n), M @ M.T + 0.1 * np.eye(n), 0.01)
+    r = np.hstack([s * rng.standard_normal((n, 50_000)) for s in (1e-3, 1.0, 30.0)])
+    special = np.zeros((n, 4))
+    special[0, 1] = -0.0
+    special[:, 2] = np.inf
+    special[-1, 3] = np.nan
+    return det, np.hstack([r, special])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_chi2_kernel_is_bit_identical(n, monkeypatch):
+    from fdsim.methods.compare import chi2_statistic_reference
+
+    det, r = _chi2_case(n, np.random.default_rng(300 + n))
+    monkeypatch.setattr(_jit, "ENABLED", True)
+    fast = det.statistic(r)
+    strided = det.statistic(np.repeat(r, 2, axis=1)[:, ::2])     # a non-contiguous view of r: the same
+    monkeypatch.setattr(_jit, "ENABLED", False)
+    ref = det.statistic(r)
+    assert np.array_equal(fast, ref, equal_nan=True)
+    assert np.array_equal(strided, ref, equal_nan=True)
+    assert np.array_equal(ref, chi2_statistic_reference(r, det.W, det.mean), equal_nan=True)
+    # It is the statistic (r - m)^T S^-1 (r - m), to rounding.
+    d = r[:, :-2] - det.mean[:, None]
+    want = np.einsum("ij,ij->j", d, np.linalg.solve(det.S, d))
+    assert np.allclose(fast[:-2], want, rtol=1e-9, atol=1e-12)
+    # A non-finite residual has no finite statistic and raises an alarm.
+    assert not np.isfinite(fast[-2:]).any() and not det.inside(r[:, -2:]).any()
+
+
+def test_a_transposed_whitening_is_caught():
+    # The bit-for-bit comparison above catches a kernel that reads W transposed.
+    det, r = _chi2_case(2, np.random.default_rng(302))
+    good, bad = np.empty(r.shape[1]), np.empty(r.shape[1])
+    _jit.chi2_statistic(np.ascontiguousarray(r), det.W, det.mean, good)
+    _jit.chi2_statistic(np.ascontiguousarray(r), np.ascontiguousarray(det.W.T), det.mean, bad)
+    assert np.count_nonzero(good[:-2] != bad[:-2]) > 1000
+
+
+def test_comparison_runs_are_identical_without_the_kernels(shipped, monkeypatch):
+    # Every method of the comparison (the chi-square test and its Kalman variants included),
+    # count for count and run for run.
+    from fdsim.methods.paired import comparison_detectors, run_paired
+    from fdsim.study.core import options_from_scenario
+
+    sc, an = shipped["vehicle"]
+    dets = comparison_detectors(sc, an, options_from_scenario(sc, methods=("hybrid", "bounded", "chi2")))
+    f = an.faults[0]
+    plan = make_plan(sc.model, an, steps=40, disturbance="uniform", fault=FaultInjection(f.kind, f.index, f.mdf))
+    monkeypatch.setattr(_jit, "ENABLED", True)
+    fast = run_paired(plan, dets, 3000, [8], 2)
+    monkeypatch.setattr(_jit, "ENABLED", False)
+    ref = run_paired(plan, dets, 3000, [8], 2)
+    assert len(fast.counts) >= 4
+    for name, c in fast.counts.items():
+        for field in ("alarms", "first_alarm", "first_detection", "final_decision"):
+            assert np.array_equal(getattr(c, field), getattr(ref.counts[name], field)), (name, field)
+        assert np.array_equal(fast.detection_delay[name], ref.detection_delay[name]), name
+        assert c.alarms.sum() > 0, name
+
+
+@pytest.mark.parametrize("n_x, n_y", [(2, 1), (4, 2), (3, 3)])
+def test_kalman_kernel_is_bit_identical_over_many_steps(n_x, n_y):
+    from fdsim.methods.compare import kalman_step_reference
+
+    rng = np.random.default_rng(400 + n_x)
+    C, G = rng.standard_normal((n_y, n_x)), rng.standard_normal((n_x, n_y))
+    A_K = 0.9 * np.linalg.qr(rng.standard_normal((n_x, n_x)))[0]           # stable: spectral radius 0.9
+    n = 20_000
+    d_fast = d_ref = d_plain = np.zeros((n_x, n))
+    for _ in range(30):
+        r = rng.standard_normal((n_y, n))
+        e, dn = np.empty_like(r), np.empty_like(d_fast)
+        _jit.kalman_step(r, C, A_K, G, d_fast, e, dn)
+        e_ref, dn_ref = kalman_step_reference(r, C, A_K, G, d_ref)
+        assert np.array_equal(e, e_ref) and np.array_equal(dn, dn_ref)
+        # ... and it is the predictor's innovation and next state, to rounding.
+        e_plain = r - C @ d_plain
+        d_plain = A_K @ d_plain + G @ r
+        assert np.allclose(e, e_plain, rtol=1e-9, atol=1e-12)
+        assert np.allclose(dn, d_plain, rtol=1e-9, atol=1e-12)
+        d_fast, d_ref = dn, dn_ref
