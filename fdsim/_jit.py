@@ -20,6 +20,10 @@ single call that releases the lock for its whole length:
   innovations);
 * :func:`kalman_step`: one step of the comparison's Kalman predictor, its
   innovation and next state (:meth:`fdsim.methods.compare._KalmanBlock.inside`).
+* :func:`swept_labels`: the isolation labels of planar residuals against every
+  swept set of a detector (:meth:`fdsim.simulation.detectors.SetDetector.decide_rows`:
+  per fault, :meth:`fdsim.sets.swept.SweptSetOracle.contains`, then the angular
+  membership), one call for all the faults.
 
 Each kernel performs the same floating-point operations, in the same order, as
 its numpy reference, with no fast-math and numpy's division semantics, so the
@@ -57,7 +61,7 @@ def _enabled_from_env() -> bool:
 ENABLED: bool = _enabled_from_env()
 
 _SOURCES = ("angular_contains", "advance_pending", "lookup_classify", "observer_residuals", "chi2_statistic",
-            "kalman_step")
+            "kalman_step", "swept_labels")
 
 
 _COMPILE_LOCK = threading.Lock()
@@ -118,6 +122,59 @@ def _angular_contains(x, y, cx, cy, keys, tx, ty, bucket, n_buckets, out):  # pr
                     hi = mid
             idx = lo
         out[j] = tx[idx] * a + ty[idx] * b <= 1.0
+
+
+def _swept_labels(x, y, lx, ly, cx, cy, nn, width, fmin, zcx, zcy, keys, tx, ty, bucket, koff, toff, boff,
+                  n_buckets, out):  # pragma: no cover - compiled
+    """``out[j]``: the label of the point ``(x_j, y_j)`` against the ``F`` swept sets:
+    ``i + 1`` if only set ``i`` holds it, ``F + 1`` if none, ``F + 2`` if several.
+
+    Per set ``i``, the steps of :meth:`fdsim.sets.swept.SweptSetOracle.contains`:
+    ``tau = (lx (x - cx) + ly (y - cy)) / nn``, ``s = max(tau - width, fmin)`` (NaN
+    kept), ``q = p - lambda s``; then those of :func:`_angular_contains` for ``q``
+    against the tables of set ``i`` (``keys[koff[i]:koff[i + 1]]``, ``tx``/``ty``
+    from ``toff[i]``, ``bucket`` from ``boff[i]``, centre ``(zcx[i], zcy[i])``).
+    """
+    F = lx.shape[0]
+    for j in range(x.shape[0]):
+        hits = 0
+        which = 0
+        for i in range(F):
+            tau = (lx[i] * (x[j] - cx[i]) + ly[i] * (y[j] - cy[i])) / nn[i]
+            sh = tau - width[i]
+            if sh < fmin[i]:
+                sh = fmin[i]
+            px = (x[j] - lx[i] * sh) - zcx[i]
+            py = (y[j] - ly[i] * sh) - zcy[i]
+            a = math.copysign(px, px * py)
+            b = abs(py)
+            c = a / (abs(a) + b)
+            v = c + 3.0
+            nb = n_buckets[i]
+            if v != v:
+                t = nb + 1
+            else:
+                t = int((v * 0.5 - 1.0) * nb)
+            idx = bucket[boff[i] + t]
+            if idx < 0:
+                lo = koff[i]
+                hi = koff[i + 1]
+                while lo < hi:
+                    mid = (lo + hi) >> 1
+                    if keys[mid] < c:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                idx = lo - koff[i]
+            if tx[toff[i] + idx] * a + ty[toff[i] + idx] * b <= 1.0:
+                hits += 1
+                which = i + 1
+        if hits == 1:
+            out[j] = which
+        elif hits == 0:
+            out[j] = F + 1
+        else:
+            out[j] = F + 2
 
 
 def _advance_pending(inside, pending):  # pragma: no cover - compiled

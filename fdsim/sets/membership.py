@@ -665,6 +665,19 @@ class MembershipOracle:
         with self._lock:
             return MembershipStats(self._method, self._points, self._n_exact, self._exact_method)
 
+    def angular_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+        """``(centre, keys, tx, ty, bucket, n_buckets)`` of the ``"angular"`` method, for a
+        compiled caller that tests many points against several oracles in one call
+        (:func:`fdsim._jit.swept_labels`); it reports its points by :meth:`count`."""
+        if self._method != "angular":
+            raise ShapeError(f"angular_tables needs the 'angular' method, this oracle uses {self._method!r}")
+        return self._c, self._keys, self._tx, self._ty, self._bucket, int(self._n_buckets)
+
+    def count(self, points: int) -> None:
+        """Add ``points`` tested elsewhere on this oracle's tables to its :attr:`stats`."""
+        with self._lock:
+            self._points += int(points)
+
     def reset_stats(self) -> None:
         """Reset the counts of points tested and of exact tests."""
         with self._lock:

@@ -82,9 +82,15 @@ class SweptSetOracle:
 
     def tau(self, points: np.ndarray) -> np.ndarray:
         """``lambda^T (r - c) / |lambda|^2`` of every column: the magnitude whose
-        shift best explains ``r`` along ``lambda``."""
-        lam = self.direction
-        return (lam @ (points - self.center[:, None])) / float(lam @ lam)
+        shift best explains ``r`` along ``lambda``.  The dot product is summed over
+        the coordinates in order, element by element (the operations of
+        :func:`fdsim._jit.swept_labels`)."""
+        lam, c = self.direction, self.center
+        with np.errstate(over="ignore", invalid="ignore"):          # non-finite points are outside
+            t = lam[0] * (points[0] - c[0])
+            for i in range(1, lam.size):
+                t = t + lam[i] * (points[i] - c[i])
+            return t / float(lam @ lam)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """Whether each column of ``points`` (n, N) lies in the swept set; bool (N,).

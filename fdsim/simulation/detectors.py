@@ -7,10 +7,12 @@ between methods are paired (same noise, same fault).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
+from fdsim import _jit
 from fdsim.choices import ISOLATIONS
 from fdsim.errors import SimulationError
 from fdsim.model.persistence import Persistence
@@ -80,6 +82,32 @@ class SetDetector:
         return cls(name, oracle, np.array(shifts, dtype=float).reshape(-1, R.dim), tuple(labels), tuple(swept),
                    isolation, Persistence.of(persistence))
 
+    @functools.cached_property
+    def _swept_tables(self) -> tuple | None:
+        """The arguments of :func:`fdsim._jit.swept_labels` after the points: the swept
+        sets' directions, centres and widths and their oracles' angular tables, packed;
+        ``None`` unless the rule is ``"swept"`` in the plane with angular oracles."""
+        if self.isolation != "swept" or not self.swept or self.swept[0].direction.size != 2 or any(
+                sw.oracle.method != "angular" for sw in self.swept):
+            return None
+        tables = [sw.oracle.angular_tables() for sw in self.swept]
+
+        def col(values):
+            return np.array(values, dtype=np.float64)
+
+        def offsets(arrays):
+            return np.concatenate([[0], np.cumsum([a.size for a in arrays])]).astype(np.int64)
+
+        lam = [sw.direction for sw in self.swept]
+        return (col([d[0] for d in lam]), col([d[1] for d in lam]),
+                col([sw.center[0] for sw in self.swept]), col([sw.center[1] for sw in self.swept]),
+                col([float(d @ d) for d in lam]), col([sw.width for sw in self.swept]),
+                col([sw.f_min for sw in self.swept]), col([t[0][0] for t in tables]), col([t[0][1] for t in tables]),
+                np.concatenate([t[1] for t in tables]), np.concatenate([t[2] for t in tables]),
+                np.concatenate([t[3] for t in tables]), np.concatenate([t[4] for t in tables]),
+                offsets([t[1] for t in tables]), offsets([t[2] for t in tables]), offsets([t[4] for t in tables]),
+                np.array([t[5] for t in tables], dtype=np.int64))
+
     @property
     def labels(self) -> tuple[str, ...]:
         """Decision labels: ``healthy``, one per fault, ``unknown`` and ``ambiguous``."""
@@ -116,6 +144,14 @@ class SetDetector:
         point is tested on its own, so a subset gets the labels it has in the whole."""
         sub = r if rows.size == r.shape[1] else np.ascontiguousarray(r[:, rows])
         F = self.shifts.shape[0]
+        packed = self._swept_tables if _jit.ENABLED else None
+        if packed is not None:
+            # One compiled call for every fault (the same operations as the loop below).
+            out = np.empty(rows.size, dtype=np.int64)
+            _jit.swept_labels(sub[0], sub[1], *packed, out)
+            for sw in self.swept:
+                sw.oracle.count(rows.size)
+            return out
         hits = np.zeros(rows.size, dtype=np.int64)
         which = np.zeros(rows.size, dtype=np.int64)
         for j in range(F):

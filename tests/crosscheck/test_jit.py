@@ -122,6 +122,52 @@ def test_a_shifted_bucket_is_caught(shipped):
     assert np.count_nonzero(good != bad) > 100
 
 
+def _swept_points(det, an, rng) -> np.ndarray:
+    """Points for the isolation labels: those of :func:`hard_points` for ``R``, and for
+    each swept set the boundary points of its zonotope ``Z = R + lambda [0, 2 w]``
+    (within a few ulps) moved along ``lambda`` to the start of the sweep and beyond."""
+    blocks = [hard_points(an.R, rng)]
+    for sw in det.swept:
+        Z = sw.oracle.zonotope
+        V = Z.vertices_2d()
+        for f in (1 - 4e-16, 1.0, 1 + 4e-16):
+            B = Z.center + f * (V - Z.center)
+            for shift in (sw.f_min, 1.5 * sw.f_min, 4.0 * sw.f_min):
+                blocks.append((B + shift * sw.direction).T)
+    return np.ascontiguousarray(np.hstack(blocks))
+
+
+@pytest.mark.parametrize("name", ["vehicle", "manipulator"])
+@pytest.mark.parametrize("method", ["hybrid", "bounded"])
+def test_the_isolation_labels_of_every_swept_set_in_one_call_are_those_of_numpy(shipped, name, method, monkeypatch):
+    """swept_labels (every fault's swept set in one compiled call) against the numpy
+    reference (each swept set by SweptSetOracle.contains, the angular membership in
+    numpy), label for label, on the boundary and non-finite points too."""
+    from fdsim.methods.compare import cached_bounded_analysis
+    from fdsim.simulation.detectors import SetDetector
+
+    sc, an = shipped[name]
+    det = (hybrid_detector(an) if method == "hybrid" else
+           SetDetector.from_sets("bounded", cached_bounded_analysis(sc, 3.0).R, cached_bounded_analysis(sc, 3.0).faults))
+    assert det._swept_tables is not None                    # the compiled path is the one taken
+    P = _swept_points(det, an, np.random.default_rng(8))
+    rows = np.arange(P.shape[1])
+    monkeypatch.setattr(_jit, "ENABLED", True)
+    fast = det.decide_rows(P, rows)
+    monkeypatch.setattr(_jit, "ENABLED", False)
+    ref = det.decide_rows(P, rows)
+    assert np.array_equal(fast, ref)
+    F = len(det.fault_labels)
+    assert len(np.unique(fast)) >= 3 and (fast == F + 1).any()  # several labels: the comparison sees something
+    # Negative control: one fault's sweep starting 10 % earlier changes labels.
+    packed = list(det._swept_tables)
+    packed[6] = packed[6].copy()
+    packed[6][0] *= 0.9
+    bad = np.empty_like(fast)
+    _jit.swept_labels(P[0], P[1], *packed, bad)
+    assert np.count_nonzero(bad != fast) > 0
+
+
 def test_advance_pending_matches_numpy():
     rng = np.random.default_rng(0)
     inside = rng.random(10_001) < 0.9
