@@ -293,25 +293,43 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
                  width: str = "double") -> list[FigureFile]:
     """Draw and write every figure of one scenario, ``width`` (``single`` or
     ``double``) wide, each with its caption beside it (``name.txt``); returns
-    what was written.
+    what was written: those of :func:`draw_analysis_figures` (the steps and the
+    onset of the study in ``tables``), then those of :func:`draw_study_figures`.
 
     ``writer``: a :class:`fdsim.report.figures.FigureWriter` (its workers render
     while this goes on; the files exist once it is closed), else each figure is
     written here before the next is drawn."""
-    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
-
-    pl.figure_width(width)
-    s = sc.simulation
     summary = tables.get("summary", {}) or {}
-    onset = int(summary.get("onset", s.onset))
-    steps = int(summary.get("steps", s.steps))
-    runs = summary.get("runs")
-    written: list[FigureFile] = []
+    s = sc.simulation
+    early = draw_analysis_figures(sc, analysis, fig_dir, steps=int(summary.get("steps", s.steps)),
+                                  onset=int(summary.get("onset", s.onset)), fdi_scale=fdi_scale,
+                                  disturbance=disturbance, seed=seed, writer=writer, width=width)
+    return early + draw_study_figures(sc, analysis, tables, fig_dir, writer=writer, width=width)
+
+
+def _saver(fig_dir: Path, writer, written: list):
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
 
     def save(fig, name, caption):
         paths = (writer.save if writer is not None else pl.save_figure)(fig, fig_dir, name, caption=caption)
         written.append(FigureFile(name, caption, paths[0], paths[1]))
 
+    return save
+
+
+def draw_analysis_figures(sc, analysis, fig_dir: Path, *, steps: int, onset: int, fdi_scale: float = 1.0,
+                          disturbance: str = "uniform", seed: int | None = None, writer=None,
+                          width: str = "double") -> list[FigureFile]:
+    """The figures that need no study (:func:`draw_figures`): the MDF of each
+    fault kind (``mdf_<kind>``), and on one seeded trajectory per fault of
+    ``steps`` steps with the fault after ``onset``, the separation of the sets
+    (``separation_<kind>``) and the decisions (``fdi``).  ``fdsim reproduce``
+    draws them before its study, so that they render while it runs."""
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
+
+    pl.figure_width(width)
+    written: list[FigureFile] = []
+    save = _saver(fig_dir, writer, written)
     units, fault_units = getattr(sc, "output_units", None), getattr(sc, "fault_units", None) or {}
     kinds = [k for k in ("actuator", "sensor") if any(f.kind == k for f in analysis.faults)]
     for kind in kinds:
@@ -343,7 +361,22 @@ def draw_figures(sc, analysis, tables: dict, fig_dir: Path, *, fdi_scale: float 
         save(fig, "fdi", f"Detection and isolation decisions against k on the trajectories of the separation "
                          f"figures, {' vs '.join(methods)} (Fig. 7 style), over the 50 steps after the fault. "
                          f"Unknown: an alarm with r_k in no faulty set; ambiguous: r_k in several. {note}{missing}")
+    return written
 
+
+def draw_study_figures(sc, analysis, tables: dict, fig_dir: Path, *, writer=None,
+                       width: str = "double") -> list[FigureFile]:
+    """The figures of the study in ``tables`` (:func:`draw_figures`): the per-step
+    coverage of each method (``coverage_<method>``) and the power curves (``power``)."""
+    from fdsim.report import figures as pl  # deferred: matplotlib, only when figures are drawn
+
+    pl.figure_width(width)
+    written: list[FigureFile] = []
+    save = _saver(fig_dir, writer, written)
+    fault_units = getattr(sc, "fault_units", None) or {}
+    summary = tables.get("summary", {}) or {}
+    onset = int(summary.get("onset", sc.simulation.onset))
+    runs = summary.get("runs")
     per_step, power = tables["per_step"], tables["power"]
     # The level the per-step bands were computed at (per look under --runs auto).
     level = float(per_step["level"].iloc[0]) if "level" in per_step and len(per_step) else summary.get("level")

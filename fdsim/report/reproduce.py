@@ -30,7 +30,8 @@ from fdsim.report.delays import delay_note, write_delay_mdf
 from fdsim.report.design import write_design
 from fdsim.report.discussion import confidence_options
 from fdsim.report.markdown import ScenarioResults, render_report, verdicts, write_report
-from fdsim.report.pipeline import FigureFile, available_methods, draw_fair_figures, draw_figures, own_mdf_power
+from fdsim.report.pipeline import (FigureFile, available_methods, draw_analysis_figures, draw_fair_figures,
+                                   draw_study_figures, own_mdf_power)
 from fdsim.report.tables import write_isolability, write_mdf
 from fdsim.simulation.engine import DISTURBANCES
 from fdsim.study.io import result_sets, shown, write_csv
@@ -95,6 +96,14 @@ def reproduce_config(sc, *, runs: int | None = None, power_runs: int | None = No
     return cfg, notes
 
 
+def study_size(sc, cfg) -> int:
+    """Trajectory-steps of the Monte Carlo study of ``cfg`` on ``sc``, the healthy
+    configuration and one per fault under each disturbance model (the comparison and
+    the power curves grow with it): the order in which :func:`reproduce` runs the scenarios."""
+    runs = cfg.max_runs if cfg.sequential else cfg.runs
+    return int(cfg.steps) * int(runs) * (1 + len(sc.all_faults())) * len(cfg.disturbances)
+
+
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
                        progress=None, command: str | None = None, isolation: str | None = None, writer=None,
@@ -122,6 +131,10 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
                              width=width)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
     notes = [delay_note(delays, sc.name), *notes]
+    # The figures that need no study first: they render on the figure workers while it runs.
+    log(f"{sc.name}: figures of the MDF and of one trajectory per fault", t0)
+    figures = draw_analysis_figures(sc, an, out / "figures", steps=cfg.steps, onset=cfg.onset, fdi_scale=scale,
+                                    writer=writer, width=width)
     size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
     log(f"{sc.name}: Monte Carlo study, {size} runs x {cfg.steps} steps per configuration, "
         f"disturbances {', '.join(cfg.disturbances)}, methods {', '.join(cfg.methods)}, power "
@@ -135,8 +148,8 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
         if len(own):
             write_csv(out / "power_own_mdf.csv", own)
             tables["power_own_mdf"] = own
-    log(f"{sc.name}: figures", t0)
-    figures = draw_figures(sc, an, tables, out / "figures", fdi_scale=scale, writer=writer, width=width)
+    log(f"{sc.name}: figures of the study", t0)
+    figures += draw_study_figures(sc, an, tables, out / "figures", writer=writer, width=width)
     if res.comparison is not None:
         figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer, width=width)
     mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer, width=width)
@@ -223,17 +236,20 @@ def reproduce(scenarios: str | None = None, out: str | Path = "results", *, runs
     # while the next scenario runs; all are written before the report.
     with result_sets(Path(out), [*names, "REPORT.md"]) as out_base, \
             FigureWriter(max(c.jobs for c in configs)) as writer:
-        results = []
+        done: dict[int, object] = {}
         try:
-            for sc in loaded:
-                results.append(reproduce_scenario(sc, out_base, runs=runs, power_runs=power_runs, jobs=jobs,
-                                                  scale=scale, t0=t0, progress=progress, command=command,
-                                                  isolation=isolation, writer=writer, width=width))
+            # The smallest studies first: their figures render on the workers while the
+            # larger ones run.  The report keeps the order of --scenarios.
+            for i in sorted(range(len(loaded)), key=lambda i: study_size(loaded[i], configs[i])):
+                done[i] = reproduce_scenario(loaded[i], out_base, runs=runs, power_runs=power_runs, jobs=jobs,
+                                             scale=scale, t0=t0, progress=progress, command=command,
+                                             isolation=isolation, writer=writer, width=width)
+            results = [done[i] for i in range(len(loaded))]
             writer.wait()
             log(f"figures written ({sum(len(r.figures) for r in results)})", t0)
         except KeyboardInterrupt:
-            done = ", ".join(r.scenario.name for r in results) or "none"
-            raise Interrupted(f"interrupted; completed scenarios: {done}; REPORT.md was not written") from None
+            names_done = ", ".join(loaded[i].name for i in sorted(done)) or "none"
+            raise Interrupted(f"interrupted; completed scenarios: {names_done}; REPORT.md was not written") from None
         report = out_base / "REPORT.md"
         text = render_report(results, report.parent, command=command, seconds=time.perf_counter() - t0,
                              version=_version())

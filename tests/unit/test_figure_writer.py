@@ -64,3 +64,47 @@ def test_leaving_on_an_error_writes_nothing_more(tmp_path, vehicle_analysis):
             w.save(_figure(vehicle_analysis), tmp_path, "first")
             raise RuntimeError("the study failed")
     assert w._pool is None
+
+
+class _Names:
+    """A figure writer that records the names it is given, in order, and writes nothing."""
+
+    def __init__(self):
+        self.names = []
+
+    def save(self, fig, out_dir, name, formats=("png", "pdf"), caption=None):
+        import matplotlib.pyplot as plt
+
+        self.names.append(name)
+        plt.close(fig)
+        return [out_dir / f"{name}.{f}" for f in formats] + [out_dir / f"{name}.txt"]
+
+
+def test_reproduce_hands_over_the_analysis_figures_before_its_study(tmp_path, vehicle, monkeypatch):
+    # The figures that need no study go to the workers first, so that they render while the
+    # study runs; the scenario's figure list keeps the order of draw_figures.
+    import fdsim.report.reproduce as rp
+    from fdsim.report.pipeline import draw_analysis_figures, draw_figures, read_study_tables
+
+    writer = _Names()
+    before_study = []
+    real_run = rp.run
+
+    def run(*args, **kwargs):
+        before_study.append(list(writer.names))
+        return real_run(*args, **kwargs)
+
+    monkeypatch.setattr(rp, "run", run)
+    res = rp.reproduce_scenario(vehicle, tmp_path, runs=64, power_runs=16, progress=False, writer=writer)
+    an = res.analysis
+    early = _Names()
+    draw_analysis_figures(vehicle, an, tmp_path, steps=vehicle.simulation.steps, onset=vehicle.simulation.onset,
+                          writer=early)
+    assert early.names == ["mdf_actuator", "mdf_sensor", "separation_actuator", "separation_sensor", "fdi"]
+    assert before_study == [["mdf_delay", *early.names]]
+    # The rest after it, in the order draw_figures gives them from the files written.
+    whole = _Names()
+    draw_figures(vehicle, an, read_study_tables(tmp_path / "vehicle"), tmp_path, writer=whole)
+    got = [f.name for f in res.figures]
+    assert got[:len(whole.names)] == whole.names
+    assert "coverage_hybrid" in got and got.index("coverage_hybrid") > got.index("fdi")

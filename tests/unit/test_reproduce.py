@@ -44,6 +44,8 @@ def test_the_report_names_each_shipped_file_once_and_no_local_path(reproduced):
     report = (reproduced / "REPORT.md").read_text(encoding="utf-8")
     assert "--scenarios manipulator.toml,vehicle.toml`" in report
     assert report.count("\n## vehicle") == 1 and report.count("\n## manipulator") == 1
+    # In the order of --scenarios, though the smaller vehicle study ran first.
+    assert report.index("\n## manipulator") < report.index("\n## vehicle")
     assert str(reproduced) not in report and str(SCENARIOS) not in report
 
 
@@ -289,3 +291,26 @@ def test_a_small_reproduction_runs_a_small_mission_study(reproduced):
     assert text.count(want) == 2, want
     assert text.count("the Gaussian bound from 1024 fresh Gaussian paths") == 2
     assert MISSION_SAMPLES > 1024                   # so the line above shows the scaling, not the default
+
+
+def test_the_smallest_study_runs_first(tmp_path, monkeypatch):
+    import fdsim.report.reproduce as rp
+    from fdsim.errors import Interrupted
+
+    calls = []
+
+    def fake(sc, out_base, **kwargs):
+        calls.append(sc.name)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return object()
+
+    monkeypatch.setattr(rp, "reproduce_scenario", fake)
+    with pytest.raises(Interrupted, match="completed scenarios: vehicle; REPORT.md was not written"):
+        rp.reproduce("manipulator,vehicle", tmp_path / "out", progress=False)
+    assert calls == ["vehicle", "manipulator"]
+    assert not (tmp_path / "out" / "REPORT.md").exists()
+    sizes = {n: rp.study_size(sc, rp.reproduce_config(sc)[0])
+             for n, sc in ((n, load_scenario(SCENARIOS / f"{n}.toml")) for n in ("vehicle", "manipulator"))}
+    # 20000 runs x 60 steps x 5 configurations x 3 models against 20000 x 300 x 7 x 3
+    assert sizes == {"vehicle": 20000 * 60 * 5 * 3, "manipulator": 20000 * 300 * 7 * 3}
