@@ -314,3 +314,26 @@ def test_the_smallest_study_runs_first(tmp_path, monkeypatch):
              for n, sc in ((n, load_scenario(SCENARIOS / f"{n}.toml")) for n in ("vehicle", "manipulator"))}
     # 20000 runs x 60 steps x 5 configurations x 3 models against 20000 x 300 x 7 x 3
     assert sizes == {"vehicle": 20000 * 60 * 5 * 3, "manipulator": 20000 * 300 * 7 * 3}
+
+
+def test_the_background_analysis_returns_its_value_or_raises_its_error():
+    from fdsim.report.reproduce import _Background
+
+    assert _Background(lambda a, b: a + b, 2, 3).result() == 5
+    with pytest.raises(ValueError, match="no such set"):
+        _Background(lambda: (_ for _ in ()).throw(ValueError("no such set"))).result()
+
+
+def test_the_conservatism_table_is_that_of_the_confidence_sets_analysed_directly(reproduced):
+    # The calibrated set is analysed on a thread of its own while the study runs: the report's
+    # table is the one of the sets analysed here, in the main thread.
+    from fdsim.analysis.core import analyse_scenario
+    from fdsim.report.discussion import confidence_options
+
+    report = (reproduced / "REPORT.md").read_text(encoding="utf-8")
+    sc = load_scenario(SCENARIOS / "manipulator.toml")
+    options = confidence_options(sc, analyse_scenario(sc))
+    cal = next(o for o in options if o.name == "calibrated")
+    row = next(line for line in report.splitlines() if line.startswith("| `calibrated` |")
+               and report.index(line) > report.index("\n## manipulator"))
+    assert f"| {cal.min_coverage:.4f} |" in row and f"| {cal.probability:.4f} |" in row
