@@ -4,7 +4,15 @@ both methods (facet enumeration and zonotope-norm LP); then large systems whose
 bounded input has exactly n generators (E_z = 0.01 I, L = 0), the parallelotope
 case (target: n = 300 within 10 s).
 
+With ``--calibrated``, instead: each shipped scenario analysed with the
+calibrated confidence set (Brent's search over the planar coverage of R_z's
+vertices), the median seconds and the peak of the traced allocations of one
+analysis; ``--point-chunk`` sets how many points the planar coverage evaluates
+at a time (``fdsim.analysis.coverage._POINT_CHUNK``), so that two sizes can be
+compared in one run.
+
     python benchmarks/bench_analysis.py [--repeat 7] [--square 150,300] [--json]
+    python benchmarks/bench_analysis.py --calibrated [--point-chunk 16,64] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -36,12 +44,48 @@ def square_w_system(n: int):
                   Q_v=1e-6 * np.eye(2))
 
 
+def calibrated(repeat: int, chunks: list[int]) -> None:
+    """Seconds (median of ``repeat``, the chunk sizes in turns) and traced peak memory of the
+    calibrated analysis of each shipped scenario."""
+    import tracemalloc
+
+    from fdsim.analysis import coverage
+
+    chunks = chunks or [coverage._POINT_CHUNK]
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        sc = load_scenario(path)
+        analyse(sc.model, sc.alpha, sc.confidence_set, 1e-6)            # warm: imports, caches
+        times = {c: [] for c in chunks}
+        peak, radius = {}, {}
+        for _ in range(repeat):
+            for c in chunks:
+                coverage._POINT_CHUNK = c
+                t = time.perf_counter()
+                an = analyse(sc.model, sc.alpha, "calibrated", 1e-6)
+                times[c].append(time.perf_counter() - t)
+                radius[c] = an.confidence.radius
+        for c in chunks:
+            coverage._POINT_CHUNK = c
+            tracemalloc.start()
+            analyse(sc.model, sc.alpha, "calibrated", 1e-6)
+            peak[c] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+            tracemalloc.stop()
+        for c in chunks:
+            print(f"{sc.name:<12} calibrated, {c:3d} points at a time: median {statistics.median(times[c]):.3f} s "
+                  f"over {repeat}, traced peak {peak[c]:.0f} MB, half-width c = {radius[c]!r}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--square", default="150,300", help="state dimensions of the square-W systems")
+    ap.add_argument("--calibrated", action="store_true", help="time the calibrated confidence set instead")
+    ap.add_argument("--point-chunk", default=None, help="with --calibrated: points per planar evaluation, e.g. 16,64")
     a = ap.parse_args(argv)
+    if a.calibrated:
+        calibrated(a.repeat, [int(x) for x in (a.point_chunk or "").split(",") if x])
+        return
     out = []
     for path in sorted((ROOT / "scenarios").glob("*.toml")):
         sc = load_scenario(path)

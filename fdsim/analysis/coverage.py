@@ -68,7 +68,7 @@ COVERAGE_METHODS = {1: "erf", 2: "owens-t"}
 #: Owen's T terms with |h| above this are dropped (each is below Phi(-|h|)).
 OWENS_T_CUT = 12.0
 #: Points evaluated together in the planar method (bounds the memory).
-_POINT_CHUNK = 64
+_POINT_CHUNK = 16
 #: Direction-by-facet entries per block of the spherical-radial method.
 _RQMC_CHUNK = 1 << 20
 

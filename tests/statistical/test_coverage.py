@@ -147,3 +147,23 @@ def test_local_search_in_three_dimensions_is_no_worse_than_random_directions(mak
     assert w.method == "local-search"
     assert w.coverage <= gp.coverage(V).value.min() + 1e-15
     assert an.R_z.contains(w.point)
+
+
+def test_planar_values_do_not_depend_on_the_points_evaluated_with_them():
+    # The planar method evaluates its points in chunks (to bound its memory; a chunk of points
+    # all inside R takes the one-turn formula): every point's value is that of the point alone
+    # within the two stated errors, across chunk edges, and so is its gradient, to rounding.
+    from fdsim.analysis import coverage as cov
+
+    rng = np.random.default_rng(5)
+    R = Zonotope(np.zeros(2), 0.1 * rng.standard_normal((2, 40)))
+    gp = GaussianPolytope.prepare(R, np.zeros(2), np.array([[2.0, 0.3], [0.3, 1.0]]))
+    X = rng.standard_normal((3 * cov._POINT_CHUNK + 5, 2)) * 2
+    whole = gp.coverage(X, gradient=True)
+    alone = [gp.coverage(x, gradient=True) for x in X]
+    v_alone, e_alone = np.array([a.value[0] for a in alone]), np.array([a.error[0] for a in alone])
+    assert np.all(np.abs(whole.value - v_alone) <= whole.error + e_alone)
+    assert whole.error.max() < 1e-11 and e_alone.max() < 1e-11
+    assert whole.value.min() < 0.1 and whole.value.max() > 0.9       # points far from R and near its centre
+    assert np.allclose(whole.gradient, np.vstack([a.gradient for a in alone]), rtol=1e-9, atol=1e-15)
+    assert np.abs(whole.gradient).max() > 1e-3                # something to compare
