@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import sys
 import time
-import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -105,29 +104,6 @@ def study_size(sc, cfg) -> int:
     return int(cfg.steps) * int(runs) * (1 + len(sc.all_faults())) * len(cfg.disturbances)
 
 
-class _Background:
-    """``fn(*args)`` on a daemon thread, started at once: an interrupt of the caller
-    does not wait for it.  :meth:`result` waits for it and returns its value or
-    raises its exception."""
-
-    def __init__(self, fn, *args):
-        self._value = self._error = None
-        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True)
-        self._thread.start()
-
-    def _run(self, fn, args):
-        try:
-            self._value = fn(*args)
-        except BaseException as exc:      # handed to the caller by result()
-            self._error = exc
-
-    def result(self):
-        self._thread.join()
-        if self._error is not None:
-            raise self._error
-        return self._value
-
-
 def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_runs: int | None = None,
                        jobs: int | None = None, scale: float = 1.0, t0: float | None = None,
                        progress=None, command: str | None = None, isolation: str | None = None, writer=None,
@@ -155,13 +131,14 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
                              width=width)
     log(f"{sc.name}: MDF within d = 1..{delays.delays} steps -> {shown(out / 'mdf_delay.csv')}", t0)
     notes = [delay_note(delays, sc.name), *notes]
-    # The confidence sets of the conservatism section (the calibrated one takes seconds) are
-    # analysed on a thread of their own while the study runs (the result is the same).
-    pending_options = _Background(confidence_options, sc, an)
-    # The figures that need no study first: they render on the figure workers while it runs.
+    # The figures that need no study first: they render on the figure workers while the
+    # confidence sets of the conservatism section (the calibrated one takes seconds) are
+    # analysed and the study runs.
     log(f"{sc.name}: figures of the MDF and of one trajectory per fault", t0)
     figures = draw_analysis_figures(sc, an, out / "figures", steps=cfg.steps, onset=cfg.onset,
                                     fdi_scale=scale, writer=writer, width=width)
+    options = confidence_options(sc, an)
+    log(f"{sc.name}: confidence sets {', '.join(o.name for o in options)} analysed for the conservatism section", t0)
     size = f"{cfg.runs} to {cfg.max_runs} (auto)" if cfg.sequential else str(cfg.runs)
     log(f"{sc.name}: Monte Carlo study, {size} runs x {cfg.steps} steps per configuration, "
         f"disturbances {', '.join(cfg.disturbances)}, methods {', '.join(cfg.methods)}, power "
@@ -181,8 +158,6 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
     if res.comparison is not None:
         figures += draw_fair_figures(sc, an, res.comparison, out / "figures", writer=writer, width=width)
     mission = reproduce_mission(sc, an, cfg, out / "figures", t0, writer=writer, width=width)
-    options = pending_options.result()
-    log(f"{sc.name}: confidence sets {', '.join(o.name for o in options)} analysed for the conservatism section", t0)
     seconds = time.perf_counter() - start
     log(f"{sc.name}: done in {seconds:.1f} s ({len(figures) + 1} figures)", t0)
     return ScenarioResults(sc, an, rows, res.study, res.comparison, figures, out, seconds, notes + list(res.notes),

@@ -316,17 +316,9 @@ def test_the_smallest_study_runs_first(tmp_path, monkeypatch):
     assert sizes == {"vehicle": 20000 * 60 * 5 * 3, "manipulator": 20000 * 300 * 7 * 3}
 
 
-def test_the_background_analysis_returns_its_value_or_raises_its_error():
-    from fdsim.report.reproduce import _Background
-
-    assert _Background(lambda a, b: a + b, 2, 3).result() == 5
-    with pytest.raises(ValueError, match="no such set"):
-        _Background(lambda: (_ for _ in ()).throw(ValueError("no such set"))).result()
-
-
 def test_the_conservatism_table_is_that_of_the_confidence_sets_analysed_directly(reproduced):
-    # The calibrated set is analysed on a thread of its own while the study runs: the report's
-    # table is the one of the sets analysed here, in the main thread.
+    # The calibrated set is analysed before the study, while the first figures render: the
+    # report's table is the one of the sets analysed here.
     from fdsim.analysis.core import analyse_scenario
     from fdsim.report.discussion import confidence_options
 
