@@ -66,8 +66,9 @@ def register(sub) -> None:
     p.add_argument("--scale", help="fault magnitude of the figure trajectories in MDF units (default: 1)")
     p.add_argument("--width", default="double", choices=("single", "double"),
                    help="figure width: single (3.5 in, one column) or double (7 in, the text width; default)")
-    p.add_argument("--scenarios", help="comma-separated scenario files or shipped names (default: every shipped "
-                                       "scenario: manipulator, vehicle)")
+    p.add_argument("--scenarios", help="comma-separated scenario files or shipped names, reported in this order "
+                                       "(the smallest study runs first, so that its figures render while the "
+                                       "others run; default: every shipped scenario: manipulator, vehicle)")
     add_analysis_options(p)
     add_isolation_option(p)
     p.add_argument("--out", help="results folder (default: results/)")
