@@ -156,8 +156,8 @@ def _swept_labels(x, y, lx, ly, cx, cy, nn, width, fmin, zcx, zcy, keys, tx, ty,
             else:
                 t = int((v * 0.5 - 1.0) * nb)
             idx = bucket[boff[i] + t]
-            if idx < 0:
-                lo = koff[i]
+            if idx < 0:                       # the search of _angular_contains, written out: the
+                lo = koff[i]                  # kernels call no helper functions
                 hi = koff[i + 1]
                 while lo < hi:
                     mid = (lo + hi) >> 1

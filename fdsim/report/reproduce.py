@@ -145,8 +145,7 @@ def reproduce_scenario(sc, out_base: Path, *, runs: int | None = None, power_run
         f"{cfg.power_runs or max(1, cfg.runs // POWER_FRACTION)} runs per point", t0)
     res = run(sc, cfg, analysis=an, progress=progress, command=command)
     res.write_into(out)
-    tables = {"per_step": res.per_step, "power": res.power, "summary": res.study.summary(),
-              "power_own_mdf": None}
+    tables = {"per_step": res.per_step, "power": res.power, "summary": res.study.summary(), "power_own_mdf": None}
     if len(res.power):
         log(f"{sc.name}: power curves at each method's own MDF", t0)
         own = own_mdf_power(sc, an, res.power, jobs=jobs)
