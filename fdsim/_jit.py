@@ -19,7 +19,7 @@ single call that releases the lock for its whole length:
   evaluates three times per step (the test on the residual and on two Kalman
   innovations);
 * :func:`kalman_step`: one step of the comparison's Kalman predictor, its
-  innovation and next state (:meth:`fdsim.methods.compare._KalmanBlock.inside`).
+  innovation and next state (:meth:`fdsim.methods.compare._KalmanBlock.inside`);
 * :func:`swept_labels`: the isolation labels of planar residuals against every
   swept set of a detector (:meth:`fdsim.simulation.detectors.SetDetector.decide_rows`:
   per fault, :meth:`fdsim.sets.swept.SweptSetOracle.contains`, then the angular
