@@ -25,6 +25,31 @@ if TYPE_CHECKING:  # pandas loads on use (start-up time)
 from fdsim._format import percent
 
 
+def binomial_quantile(q: float, n: int, p: float) -> int:
+    """The ``q`` quantile of ``Bin(n, p)``: the least ``k`` with ``P(X <= k) >= q``.
+
+    ``scipy.stats.binom.ppf(q, n, p)`` by its definition, found by bisection on
+    the exact binomial distribution function ``scipy.special.bdtr``, so that
+    scipy.stats (slow to import, 40 MB resident) is not loaded for one quantile.
+
+    >>> binomial_quantile(0.95, 1000, 0.95)
+    961
+    """
+    from scipy.special import bdtr  # deferred: the scenario loader uses this module, and needs no scipy
+
+    n = int(n)
+    if not (0.0 < q < 1.0 and 0.0 <= p <= 1.0 and n >= 0):
+        raise ValueError(f"binomial quantile needs 0 < q < 1, 0 <= p <= 1 and n >= 0, got q={q}, p={p}, n={n}")
+    lo, hi = -1, n                  # P(X <= lo) < q (P(X <= -1) = 0), P(X <= hi) = 1 >= q
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if bdtr(mid, n, p) >= q:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def clopper_pearson(k, n, level: float = 0.99):
     """Two-sided exact binomial interval for ``k`` successes in ``n`` trials.
 

@@ -621,9 +621,25 @@ class Zonotope:
         v = self._vector(other)
         if v is None:
             return NotImplemented
-        return Zonotope(self._c + v, self._H)
+        return self._translated(v)
 
     __radd__ = __add__
+
+    def _translated(self, v):
+        """``self + v``, sharing this zonotope's read-only generator matrix.
+
+        A translate keeps the generators, so it holds the same array instead of
+        a copy: the MDF sets ``R + f lambda`` of a long MDF-within-d table would
+        otherwise copy every ``H_R``.  Only the new centre is checked.
+        """
+        c = np.ascontiguousarray(self._c + v, dtype=np.float64)
+        _check_finite(c, "center")
+        c.setflags(write=False)
+        Z = object.__new__(Zonotope)
+        object.__setattr__(Z, "_c", c)
+        object.__setattr__(Z, "_H", self._H)
+        object.__setattr__(Z, "_cache", {})
+        return Z
 
     def __sub__(self, other):
         if isinstance(other, Zonotope):
@@ -633,7 +649,7 @@ class Zonotope:
         v = self._vector(other)
         if v is None:
             return NotImplemented
-        return Zonotope(self._c - v, self._H)
+        return self._translated(-v)
 
     def __rsub__(self, other):
         v = self._vector(other)

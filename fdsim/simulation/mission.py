@@ -68,7 +68,7 @@ from fdsim.model.config import check_beta, check_horizon, check_persistence
 from fdsim.model.persistence import Persistence
 from fdsim.simulation.engine import _sqrt_factor, _worst_case_tables, block_seeds, config_seed, map_blocks
 from fdsim.simulation.engine import worst_case_directions
-from fdsim.stats import clopper_pearson
+from fdsim.stats import binomial_quantile, clopper_pearson
 
 #: Gaussian paths of the quantile estimate (at least, and per unit of 1 / beta), and the
 #: confidence of its upper bound.
@@ -140,9 +140,7 @@ def order_statistic_bound(x: np.ndarray, p: float, confidence: float) -> tuple[f
     ``X_(ceil(n p))`` and the order statistic ``X_(j)``, ``j - 1`` the ``confidence``
     quantile of ``Bin(n, p)``, so that ``P(X_(j) >= q_p) >= confidence``."""
     n = x.size
-    from scipy import stats  # deferred: scipy.stats is slow to import and heavy; only this quantile needs it
-
-    j = int(stats.binom.ppf(confidence, n, p)) + 1
+    j = binomial_quantile(confidence, n, p) + 1
     if j > n:
         raise SimulationError(f"{n} Gaussian samples cannot bound the {p:g} quantile at confidence "
                               f"{confidence:g}; use at least {int(np.ceil(3.0 / (1.0 - p)))} samples")

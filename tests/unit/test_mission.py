@@ -57,6 +57,31 @@ def test_order_statistic_is_the_binomial_bound():
     assert stats.binom.cdf(j - 1, 1000, 0.95) >= 0.95 > stats.binom.cdf(j - 2, 1000, 0.95)
 
 
+def test_binomial_quantile_is_scipys_binomial_quantile():
+    # The least k with P(X <= k) >= q, on a grid of sizes, rates and levels: the
+    # defining property on the exact distribution function, and scipy.stats'
+    # value wherever P(X <= k - 1) is not within rounding of q (the one exact
+    # tie, Bin(999, 1/2) at q = 1/2, may land on either side).
+    from scipy.special import bdtr
+
+    from fdsim.stats import binomial_quantile
+
+    checked = 0
+    for n in (1, 3, 40, 999, 1000, 20000, 10**6):
+        for p in (0.0, 1e-6, 0.05, 0.5, 0.95, 0.999, 1.0):
+            for q in (1e-9, 0.05, 0.5, 0.95, 0.999, 1 - 1e-9):
+                k = binomial_quantile(q, n, p)
+                assert 0 <= k <= n and bdtr(k, n, p) >= q
+                assert k == 0 or bdtr(k - 1, n, p) < q
+                if k == 0 or abs(bdtr(k - 1, n, p) - q) > 1e-12:
+                    assert k == stats.binom.ppf(q, n, p), (n, p, q)
+                    checked += 1
+    assert checked >= 290
+    for bad in ((0.0, 10, 0.5), (1.0, 10, 0.5), (0.5, 10, 1.5), (0.5, -1, 0.5)):
+        with pytest.raises(ValueError, match="binomial quantile needs"):
+            binomial_quantile(*bad)
+
+
 @pytest.mark.parametrize("T", [1, 2, 5])
 def test_white_residual_has_the_closed_form_window_quantile(T):
     # Exact for i.i.d. steps; a window maximum over one step fewer would give the T - 1 value.

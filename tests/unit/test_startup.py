@@ -75,6 +75,16 @@ def test_detect_on_a_log_loads_no_scipy_stats(tmp_path):
     assert (tmp_path / "out" / "vehicle" / "detect" / "detections.csv").is_file()
 
 
+def test_a_mission_radius_loads_no_scipy_stats(tmp_path):
+    # The mission's order-statistic bound needs one binomial quantile
+    # (fdsim.stats.binomial_quantile); scipy.stats would add about 40 MB to the
+    # peak memory of fdsim reproduce.
+    code = ("import fdsim\nm = fdsim.mission(fdsim.load_scenario('vehicle'), T=20, beta=0.05, samples=400, seed=1)\n"
+            "assert m.radius('m=1') > 0\n")
+    got = loaded(code, tmp_path)
+    assert "scipy.stats" not in got and "pandas" in got
+
+
 def test_the_probe_sees_a_heavy_import(tmp_path):
     # Negative control: the probe reports what was loaded.
     assert "pandas" in loaded("import pandas", tmp_path)

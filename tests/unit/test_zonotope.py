@@ -429,6 +429,25 @@ class TestOperations:
                                    z.support(-D) + D @ v, rtol=1e-12)
         np.testing.assert_array_equal((-z).generators, -z.generators)
 
+    def test_translate_shares_read_only_generators(self, setup):
+        # A translate holds its parent's generator array, not a copy (the MDF
+        # sets of a long MDF-within-d table), and stays as immutable as it.
+        _, z, _ = setup
+        v = np.array([1.0, -2.0, 0.5])
+        for t in (z + v, z - v, v + z):
+            assert np.shares_memory(t.generators, z.generators)
+            assert not t.generators.flags.writeable and not t.center.flags.writeable
+            with pytest.raises(ValueError):
+                t.generators[0, 0] = 1.0
+        back = pickle.loads(pickle.dumps(z + v))
+        np.testing.assert_array_equal(back.center, z.center + v)
+        assert not np.shares_memory(back.generators, z.generators)
+        for bad in (np.array([np.inf, 0.0, 0.0]), np.array([np.nan, 0.0, 0.0])):
+            with pytest.raises(ScenarioError, match="center contains NaN or infinite"):
+                z + bad
+            with pytest.raises(ScenarioError, match="center contains NaN or infinite"):
+                z - bad
+
     def test_minkowski_difference_rejected(self, setup):
         _, z, w = setup
         with pytest.raises(TypeError, match="Minkowski difference"):
