@@ -7,9 +7,11 @@ phase.  With ``--trim`` the C allocator returns the memory freed so far to the
 system (``malloc_trim(0)``, glibc) before each line: how much of the resident set
 is memory freed but kept.  With ``--tracemalloc`` the peak of Python's own
 allocations (numpy's arrays included) is printed at the end, beside the peak resident
-set (slower: every allocation is traced).
+set (slower: every allocation is traced).  With ``--top N`` as well, every line
+of the log is followed by the ``N`` allocation sites that hold the most traced
+memory at that moment, each with its last frames: what a phase keeps alive.
 
-    python benchmarks/bench_memory.py [--scenarios manipulator,vehicle] [--trim] [--tracemalloc]
+    python benchmarks/bench_memory.py [--scenarios manipulator,vehicle] [--trim] [--tracemalloc [--top N]]
 """
 from __future__ import annotations
 
@@ -42,9 +44,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scenarios", default=None, help="as fdsim reproduce --scenarios (default: every shipped one)")
     ap.add_argument("--trim", action="store_true", help="malloc_trim(0) before each line of the log")
     ap.add_argument("--tracemalloc", action="store_true", help="print the peak of the traced Python allocations")
+    ap.add_argument("--top", type=int, default=0,
+                    help="with --tracemalloc: after each line, the N sites holding the most traced memory")
     a = ap.parse_args(argv)
+    if a.top and not a.tracemalloc:
+        ap.error("--top needs --tracemalloc")
     if a.tracemalloc:
-        tracemalloc.start()
+        tracemalloc.start(8 if a.top else 1)
     trim = ctypes.CDLL("libc.so.6").malloc_trim if a.trim else None
     log = rp.log
 
@@ -52,6 +58,12 @@ def main(argv=None) -> int:
         if trim is not None:
             trim(0)
         log(f"{msg}   [{status()}]", t0)
+        if a.top:
+            cur = tracemalloc.get_traced_memory()[0]
+            print(f"    traced now {cur / 1e6:.0f} MB; the {a.top} largest sites:")
+            for st in tracemalloc.take_snapshot().statistics("traceback")[:a.top]:
+                frames = [f"{Path(fr.filename).name}:{fr.lineno}" for fr in st.traceback[-4:]]
+                print(f"    {st.size / 1e6:7.1f} MB in {st.count:6d} blocks  {' < '.join(reversed(frames))}")
 
     rp.log = logged
     with tempfile.TemporaryDirectory() as tmp:

@@ -30,7 +30,10 @@ def binomial_quantile(q: float, n: int, p: float) -> int:
 
     ``scipy.stats.binom.ppf(q, n, p)`` by its definition, found by bisection on
     the exact binomial distribution function ``scipy.special.bdtr``, so that
-    scipy.stats (slow to import, 40 MB resident) is not loaded for one quantile.
+    scipy.stats (slow to import, about 40 MB resident) is not loaded for one
+    quantile.  At an exact tie (``P(X <= k) = q`` in exact arithmetic, as for
+    ``Bin(999, 1/2)`` at ``q = 1/2``) rounding may give ``k + 1``: the larger,
+    conservative order statistic.
 
     >>> binomial_quantile(0.95, 1000, 0.95)
     961
