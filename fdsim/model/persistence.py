@@ -30,6 +30,8 @@ __all__ = ["Persistence", "AlarmState", "MAX_PERSISTENCE_WINDOW"]
 
 #: The longest stretch ``n`` of an ``m``-of-``n`` rule (its ring buffer holds ``n`` steps per run).
 MAX_PERSISTENCE_WINDOW = 1000
+#: Runs per pass of :meth:`Persistence.window_statistic` (its temporaries are steps x this).
+WINDOW_COLUMNS = 4096
 
 _TEXT = re.compile(r"^\s*(\d+)\s*(?:/\s*(\d+)\s*)?$")
 
@@ -117,11 +119,16 @@ class Persistence:
             return np.full(s.shape[1:], -np.inf)
         if self.m == 1:
             return s.max(axis=0)
+        if s.ndim == 2 and s.shape[1] > WINDOW_COLUMNS:
+            # Runs are independent: a few thousand at a time, so that the stretches'
+            # minima of a long window (T x runs each) stay small (the same values).
+            return np.concatenate([self.window_statistic(s[:, j: j + WINDOW_COLUMNS])
+                                   for j in range(0, s.shape[1], WINDOW_COLUMNS)])
         w = min(self.n, T)          # the stretches ending before step w lie inside the first full one
         if self.consecutive:
-            run = s[: T - w + 1]
-            for i in range(1, w):
-                run = np.minimum(run, s[i: T - w + 1 + i])
+            run = np.minimum(s[: T - w + 1], s[1: T - w + 2])      # w >= m >= 2
+            for i in range(2, w):
+                np.minimum(run, s[i: T - w + 1 + i], out=run)
             return run.max(axis=0)
         out = np.full(s.shape[1:], -np.inf)
         for j in range(T - w + 1):

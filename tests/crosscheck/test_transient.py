@@ -188,6 +188,20 @@ def test_delay_mdf_converges_to_the_steady_mdf(vehicle_analysis):
     assert max(r.agreement for r in rec) < 1e-7
 
 
+def test_steady_delay_mdf_sets_share_the_generators_of_r(vehicle_analysis):
+    # Every faulty set of a steady MDF_d table is R + f lambda_d: it holds R's own
+    # generator array, not a copy (the manipulator's 290-step table kept 88 MB of them).
+    # (A fault undetectable within d steps has an infinite MDF_d and no set.)
+    tab = delay_mdf(vehicle_analysis, 12)
+    recs = [r for rs in tab.records.values() for r in rs if r.faulty_set is not None]
+    assert len(recs) >= 40
+    H = vehicle_analysis.R.generators
+    for r in recs:
+        assert np.shares_memory(r.faulty_set.generators, H)
+        np.testing.assert_allclose(r.faulty_set.center, vehicle_analysis.R.center + r.mdf * r.direction,
+                                   rtol=1e-12, atol=1e-15)
+
+
 def test_time_varying_delay_mdf_reaches_the_steady_one():
     sc = load_scenario(GIVEN)
     an = analyse(sc.model, sc.alpha)

@@ -55,6 +55,23 @@ def test_window_statistic_is_the_radius_free_form_of_the_rule(m, n):
         assert np.array_equal(alarm.any(axis=0), stat > rho)
 
 
+@pytest.mark.parametrize("m, n", [(2, 2), (3, 3), (2, 3), (3, 5), (4, 6)])
+def test_window_statistic_in_column_chunks_is_the_same(m, n, monkeypatch):
+    # The statistic of many runs is taken WINDOW_COLUMNS runs at a time (its memory);
+    # with 7 per pass, 300 runs cross 42 chunk edges and give the same values.
+    import fdsim.model.persistence as pm
+
+    rng = np.random.default_rng(m * 10 + n)
+    s = rng.random((23, 300))
+    rule = Persistence(m, n)
+    whole = rule.window_statistic(s)
+    monkeypatch.setattr(pm, "WINDOW_COLUMNS", 7)
+    chunked = rule.window_statistic(s)
+    assert chunked.shape == (300,) and np.array_equal(chunked, whole)
+    for rho in np.quantile(s, [0.5, 0.9]):
+        assert np.array_equal(loop_alarms(s > rho, m, n).any(axis=0), chunked > rho)
+
+
 def test_engine_alarms_are_the_rule_on_the_recorded_exits():
     sc = fdsim.load_scenario("vehicle")
     an = fdsim.analyse(sc)
