@@ -455,6 +455,10 @@ class Zonotope:
                     f"generators must have shape ({n}, m), got {H.shape}")
         _check_finite(c, "center")
         _check_finite(H, "generators")
+        self._hold(c, H)
+
+    def _hold(self, c, H):
+        """Keep the checked centre and generators, read-only, with an empty cache."""
         c.setflags(write=False)
         H.setflags(write=False)
         object.__setattr__(self, "_c", c)
@@ -632,13 +636,10 @@ class Zonotope:
         a copy: the MDF sets ``R + f lambda`` of a long MDF-within-d table would
         otherwise copy every ``H_R``.  Only the new centre is checked.
         """
-        c = np.ascontiguousarray(self._c + v, dtype=np.float64)
+        c = self._c + v                               # a new float64 vector (v is one)
         _check_finite(c, "center")
-        c.setflags(write=False)
         Z = object.__new__(Zonotope)
-        object.__setattr__(Z, "_c", c)
-        object.__setattr__(Z, "_H", self._H)
-        object.__setattr__(Z, "_cache", {})
+        Z._hold(c, self._H)
         return Z
 
     def __sub__(self, other):

@@ -80,9 +80,11 @@ def test_a_mission_radius_loads_no_scipy_stats(tmp_path):
     # (fdsim.stats.binomial_quantile); scipy.stats would add about 40 MB to the
     # peak memory of fdsim reproduce.
     code = ("import fdsim\nm = fdsim.mission(fdsim.load_scenario('vehicle'), T=20, beta=0.05, samples=400, seed=1)\n"
-            "assert m.radius('m=1') > 0\n")
+            "open('radius.txt', 'w').write(repr(m.radius('horizon')))\n")
     got = loaded(code, tmp_path)
     assert "scipy.stats" not in got and "pandas" in got
+    # The probe reports the modules even if the code failed: the horizon radius was computed.
+    assert float((tmp_path / "radius.txt").read_text()) > 0
 
 
 def test_the_probe_sees_a_heavy_import(tmp_path):

@@ -441,7 +441,7 @@ class TestOperations:
                 t.generators[0, 0] = 1.0
         back = pickle.loads(pickle.dumps(z + v))
         np.testing.assert_array_equal(back.center, z.center + v)
-        assert not np.shares_memory(back.generators, z.generators)
+        np.testing.assert_array_equal(back.generators, z.generators)
         for bad in (np.array([np.inf, 0.0, 0.0]), np.array([np.nan, 0.0, 0.0])):
             with pytest.raises(ScenarioError, match="center contains NaN or infinite"):
                 z + bad
