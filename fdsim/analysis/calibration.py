@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, special
+from scipy import special
 
 from fdsim import tolerances as tol
 from fdsim.analysis.coverage import GaussianPolytope, VertexCoverage, min_vertex_coverage
@@ -122,7 +122,9 @@ def calibrated_confidence(R_z, mu, Q, alpha: float, *, atol: float = tol.CALIBRA
         f_lo = restricted(lo) if lo > 0 else -1.0
         if not f_lo < 0:
             return lo
-        return optimize.brentq(restricted, lo, hi, xtol=atol, rtol=4 * np.finfo(float).eps)
+        from scipy.optimize import brentq  # deferred: fdsim mdf loads this module and needs no scipy.optimize
+
+        return brentq(restricted, lo, hi, xtol=atol, rtol=4 * np.finfo(float).eps)
 
     lo = 0.0
     # At c = 0, R_z - x lies in a half-space through 0 for every vertex x, so the
@@ -167,7 +169,9 @@ def _calibrated_1d(R_z, mu, Q, alpha: float, c_hi: float, atol: float) -> Confid
     if cover(0.0) >= target:
         c, lo = 0.0, 0.0
     else:
-        root = optimize.brentq(lambda c: cover(c) - target, 0.0, c_hi, xtol=atol, rtol=4 * np.finfo(float).eps)
+        from scipy.optimize import brentq  # deferred: as above
+
+        root = brentq(lambda c: cover(c) - target, 0.0, c_hi, xtol=atol, rtol=4 * np.finfo(float).eps)
         c, lo = min(root + atol, c_hi), max(0.0, root - atol)
     worst = VertexCoverage(point=np.array([z + rho]), coverage=cover(c), error=0.0, method="exact (one output)",
                            direction=np.array([1.0]), evaluated=2, screened=0)

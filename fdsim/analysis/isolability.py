@@ -52,7 +52,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import linprog
 
 from fdsim import tolerances as tol
 
@@ -60,6 +59,7 @@ if TYPE_CHECKING:  # pandas loads on use (fdsim mdf's start-up time)
     import pandas as pd
 from fdsim.analysis.core import Analysis, analyse
 from fdsim.errors import FdsimError, SimulationError
+from fdsim.sets import lp
 
 __all__ = ["Isolability", "IsolablePair", "isolability", "min_isolable_magnitude", "overlap_witness",
            "NeverIsolableWarning"]
@@ -174,10 +174,10 @@ def _programme(G: np.ndarray, lam_i: np.ndarray, lam_j: np.ndarray, g_min: float
     A_eq = np.hstack([lam_i[:, None], -lam_j[:, None], -2.0 * G])
     c = np.zeros(m + 2)
     c[0] = -1.0
-    f_bounds = (None, None) if f_fixed is None else (f_fixed, f_fixed)
-    bounds = [f_bounds, (g_min, None)] + [(-1.0, 1.0)] * m
-    return linprog(c if f_fixed is None else np.zeros(m + 2), A_eq=A_eq, b_eq=np.zeros(n), bounds=bounds,
-                   method="highs")
+    f_lo, f_hi = (-np.inf, np.inf) if f_fixed is None else (f_fixed, f_fixed)
+    lower = np.r_[f_lo, g_min, np.full(m, -1.0)]
+    upper = np.r_[f_hi, np.inf, np.full(m, 1.0)]
+    return lp.solve(c if f_fixed is None else np.zeros(m + 2), A_eq, np.zeros(n), lower, upper)
 
 
 def min_isolable_magnitude(R, lam_i, lam_j, g_min: float) -> float:

@@ -17,10 +17,9 @@ import numpy as np
 
 from itertools import combinations
 
-from scipy.optimize import linprog
-
 from fdsim import tolerances as tol
 from fdsim.errors import FdsimError
+from fdsim.sets import lp
 from fdsim.sets.zonotope import Zonotope, nx_cross
 
 from fdsim.choices import FAULT_KINDS  # noqa: E402  (re-exported)
@@ -247,14 +246,13 @@ def mdf_lp_certified(D: Zonotope, direction: np.ndarray, *, width: int = 16, rou
     A_eq = np.hstack([G / scale, -lam_bar[:, None]])
     cost = np.zeros(m + 1)
     cost[m] = -1.0
-    bounds = [(-1.0, 1.0)] * m + [(0.0, None)]
-    opts = {"primal_feasibility_tolerance": tol.LP_FEASIBILITY_TOL,
-            "dual_feasibility_tolerance": tol.LP_FEASIBILITY_TOL}
-    res = linprog(cost, A_eq=A_eq, b_eq=np.zeros(n), bounds=bounds, method="highs", options=opts)
+    lower = np.r_[np.full(m, -1.0), 0.0]
+    upper = np.r_[np.full(m, 1.0), np.inf]
+    res = lp.solve(cost, A_eq, np.zeros(n), lower, upper, feasibility_tol=tol.LP_FEASIBILITY_TOL)
     if res.status != 0:
         raise FdsimError(f"MDF linear programme failed: {res.message}")
     raw = float(res.x[m]) * scale / nrm
-    y = np.asarray(res.eqlin.marginals, float)
+    y = res.eq_duals
     if not np.any(y):
         y = lam_bar.copy()
     y = y if y @ lam > 0 else -y

@@ -1075,8 +1075,8 @@ class Zonotope:
         ``d = v / ||v||``, the linear programme ``max s`` subject to
         ``H xi = s d``, ``-1 <= xi <= 1``, ``s >= 0`` gives the distance
         ``s*`` from ``c`` to the boundary along ``d``, and the norm is
-        ``||v|| / s*``.  It is solved with ``scipy.optimize.linprog``
-        (``method="highs"``) on the compacted, scaled generators; several
+        ``||v|| / s*``.  It is solved by HiGHS (:func:`fdsim.sets.lp.solve`)
+        on the compacted, scaled generators; several
         points are solved together as one block-diagonal programme.
 
         Parameters
@@ -1197,14 +1197,13 @@ def _boundary_distance(G, D):
         If HiGHS does not report an optimal solution.
     """
     from scipy import sparse  # deferred: loading a scenario needs no LP solver (fdsim's start-up time)
-    from scipy.optimize import linprog  # deferred: as above
+
+    from fdsim.sets import lp  # deferred: as above
 
     r, m = G.shape
     k = D.shape[0]
     width = m + 1
     per_chunk = max(1, _LP_MAX_VARIABLES // width)
-    options = {"primal_feasibility_tolerance": tolerances.LP_FEASIBILITY_TOL,
-               "dual_feasibility_tolerance": tolerances.LP_FEASIBILITY_TOL}
     out = np.empty(k)
     for start in range(0, k, per_chunk):
         Dc = D[start:start + per_chunk]
@@ -1221,11 +1220,10 @@ def _boundary_distance(G, D):
             shape=(kc * r, kc * width))
         cost = np.zeros(kc * width)
         cost[m::width] = -1.0
-        bounds = np.empty((kc * width, 2))
-        bounds[:, 0], bounds[:, 1] = -1.0, 1.0
-        bounds[m::width] = (0.0, np.inf)
-        result = linprog(cost, A_eq=A_eq, b_eq=np.zeros(kc * r),
-                         bounds=bounds, method="highs", options=options)
+        lower, upper = np.full(kc * width, -1.0), np.full(kc * width, 1.0)
+        lower[m::width], upper[m::width] = 0.0, np.inf
+        result = lp.solve(cost, A_eq, np.zeros(kc * r), lower, upper,
+                          feasibility_tol=tolerances.LP_FEASIBILITY_TOL)
         if result.status != 0:
             raise FdsimError(
                 f"zonotope norm linear programme failed: {result.message}")

@@ -14,7 +14,7 @@ import pytest
 
 from fdsim.study.io import records_csv
 
-HEAVY = ("pandas", "matplotlib", "dask", "distributed", "numba", "scipy.stats", "pyarrow")
+HEAVY = ("pandas", "matplotlib", "dask", "distributed", "numba", "scipy.stats", "scipy.optimize", "pyarrow")
 
 #: Runs ``code`` and prints the heavy modules loaded by then (as a JSON list).
 PROBE = """
@@ -57,8 +57,9 @@ def test_a_bad_scenario_fails_before_any_heavy_module_loads(tmp_path):
 
 
 def test_mdf_loads_neither_pandas_nor_the_plotting_stack(tmp_path):
-    # It writes mdf.csv and prints the table: the analysis needs scipy.linalg,
-    # scipy.optimize and scipy.special, nothing else heavy.
+    # It writes mdf.csv and prints the table: the analysis needs scipy.linalg and
+    # scipy.special, and its LPs go to HiGHS directly (fdsim.sets.lp); scipy.optimize
+    # would take about 0.2 s to import.
     got = loaded(cli("mdf", "vehicle", "--out", str(tmp_path / "out")), tmp_path)
     assert got == []
     assert (tmp_path / "out" / "vehicle" / "mdf.csv").is_file()

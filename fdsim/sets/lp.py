@@ -1,0 +1,130 @@
+"""Linear programmes with equality constraints and bounds, solved by HiGHS.
+
+``minimize c^T x  subject to  A x = b,  lower <= x <= upper``.
+
+Every LP of fdsim goes through :func:`solve`: the MDF certificate (proof of
+Theorem 5.3), the isolability programme and the zonotope norm.  HiGHS is called
+through its own Python binding, ``highspy``, which loads in a few milliseconds;
+``scipy.optimize``, which wraps the same solver, takes some 0.2 s to import and
+would be most of the start-up time of ``fdsim mdf``.
+
+The statuses are those of ``scipy.optimize.linprog``: 0 optimal, 1 an iteration
+or time limit, 2 infeasible, 3 unbounded, 4 anything else.  ``eq_duals`` are the
+Lagrange multipliers of ``A x = b`` (the partial derivatives of the optimal value
+with respect to ``b``), as ``linprog``'s ``eqlin.marginals``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import highspy
+import numpy as np
+
+from fdsim.errors import FdsimError
+
+__all__ = ["LPResult", "solve"]
+
+_S = highspy.HighsModelStatus
+_STATUS = {
+    _S.kOptimal: 0,
+    _S.kTimeLimit: 1,
+    _S.kIterationLimit: 1,
+    _S.kInfeasible: 2,
+    _S.kModelError: 2,
+    _S.kUnbounded: 3,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class LPResult:
+    """The outcome of :func:`solve`.
+
+    Attributes
+    ----------
+    status : int
+        0 optimal, 1 a limit reached, 2 infeasible, 3 unbounded, 4 otherwise.
+    x : ndarray or None
+        The primal solution (``None`` unless ``status == 0``).
+    eq_duals : ndarray or None
+        The multipliers of ``A x = b`` (``None`` unless ``status == 0``).
+    message : str
+        HiGHS's name of its model status.
+    """
+
+    status: int
+    x: np.ndarray | None
+    eq_duals: np.ndarray | None
+    message: str
+
+
+def _columns(A) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A`` (dense, or any scipy sparse matrix) in compressed-column form:
+    ``start, index, value``, without explicit zeros."""
+    if hasattr(A, "tocsc"):
+        A = A.tocsc()
+        A.eliminate_zeros()
+        A.sort_indices()
+        return (A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                np.asarray(A.data, dtype=float))
+    A = np.asarray(A, dtype=float)
+    cols, rows = np.nonzero(A.T)
+    start = np.zeros(A.shape[1] + 1, dtype=np.int32)
+    np.cumsum(np.bincount(cols, minlength=A.shape[1]), out=start[1:])
+    return start, rows.astype(np.int32), A.T[cols, rows]
+
+
+def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None) -> LPResult:
+    """``min c^T x`` over ``A x = b``, ``lower <= x <= upper`` (``+-inf``: no bound).
+
+    Parameters
+    ----------
+    c : array_like, shape (n,)
+    A : array_like or scipy sparse matrix, shape (m, n)
+    b : array_like, shape (m,)
+    lower, upper : array_like, shape (n,)
+    feasibility_tol : float, optional
+        HiGHS's primal and dual feasibility tolerances (its default, 1e-7, when
+        omitted).
+
+    Returns
+    -------
+    LPResult
+
+    Raises
+    ------
+    FdsimError
+        If HiGHS refuses an option (a tolerance out of its range).
+    """
+    c = np.asarray(c, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n, m = c.size, b.size
+    start, index, value = _columns(A)
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n, m
+    lp.col_cost_ = c
+    lp.col_lower_ = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).copy()
+    lp.col_upper_ = np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy()
+    lp.row_lower_ = b
+    lp.row_upper_ = b
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n, m
+    lp.a_matrix_.start_ = start
+    lp.a_matrix_.index_ = index
+    lp.a_matrix_.value_ = value
+    h = highspy.Highs()
+    options = {"output_flag": False}
+    if feasibility_tol is not None:
+        options["primal_feasibility_tolerance"] = options["dual_feasibility_tolerance"] = float(feasibility_tol)
+    for key, val in options.items():
+        if h.setOptionValue(key, val) != highspy.HighsStatus.kOk:
+            raise FdsimError(f"HiGHS option {key}: expected a value it accepts, found {val!r}")
+    h.passModel(lp)
+    h.run()
+    model_status = h.getModelStatus()
+    status = _STATUS.get(model_status, 4)
+    message = h.modelStatusToString(model_status)
+    if status != 0:
+        return LPResult(status, None, None, message)
+    solution = h.getSolution()
+    return LPResult(0, np.array(solution.col_value, dtype=float), np.array(solution.row_dual, dtype=float),
+                    message)
