@@ -5,7 +5,7 @@
 Every LP of fdsim goes through :func:`solve`: the MDF certificate (proof of
 Theorem 5.3), the isolability programme and the zonotope norm.  HiGHS is called
 through its own Python binding, ``highspy``, which loads in a few milliseconds;
-``scipy.optimize``, which wraps the same solver, takes some 0.2 s to import and
+``scipy.optimize``, which wraps the same solver, takes some 0.15 s to import and
 would be most of the start-up time of ``fdsim mdf``.
 
 The statuses are those of ``scipy.optimize.linprog``: 0 optimal, 1 an iteration

@@ -59,7 +59,7 @@ def test_a_bad_scenario_fails_before_any_heavy_module_loads(tmp_path):
 def test_mdf_loads_neither_pandas_nor_the_plotting_stack(tmp_path):
     # It writes mdf.csv and prints the table: the analysis needs scipy.linalg and
     # scipy.special, and its LPs go to HiGHS directly (fdsim.sets.lp); scipy.optimize
-    # would take about 0.2 s to import.
+    # would take about 0.15 s more to import.
     got = loaded(cli("mdf", "vehicle", "--out", str(tmp_path / "out")), tmp_path)
     assert got == []
     assert (tmp_path / "out" / "vehicle" / "mdf.csv").is_file()
