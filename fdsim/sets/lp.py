@@ -4,9 +4,9 @@
 
 Every LP of fdsim goes through :func:`solve`: the MDF certificate (proof of
 Theorem 5.3), the isolability programme and the zonotope norm.  HiGHS is called
-through its own Python binding, ``highspy``, which loads in a few milliseconds;
-``scipy.optimize``, which wraps the same solver, takes some 0.15 s to import and
-would be most of the start-up time of ``fdsim mdf``.
+through its own Python binding, ``highspy``, which loads in about 0.01 s;
+``scipy.optimize``, which wraps the same solver, loads all of its solvers and would
+add about 0.15 s to the start-up of ``fdsim mdf``.
 
 The statuses are those of ``scipy.optimize.linprog``: 0 optimal, 1 an iteration
 or time limit, 2 infeasible, 3 unbounded, 4 anything else.  ``eq_duals`` are the
