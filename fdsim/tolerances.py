@@ -84,6 +84,10 @@ CALIBRATION_ATOL = 1e-9
 COVERAGE_VERTEX_DELTA = 1e-8
 #: Tolerance of the inner polygon used to screen vertices (whitened units).
 COVERAGE_SCREEN_DELTA = 1e-4
+#: ``R`` counts as centred at ``c_z + mu`` (so that the coverage is the same at a
+#: vertex of R_z and at its mirror image, and one half of the polygon is searched)
+#: when the whitened centres differ by at most this, relative to the set's extent.
+COVERAGE_MIRROR_RTOL = 1e-12
 #: Frank-Wolfe duality gap, in log-coverage, at which the faulty adversary stops.
 ADVERSARY_GAP_TOL = 1e-6
 #: Largest facet count of R for which healthy worst-case runs with n_y >= 3 search

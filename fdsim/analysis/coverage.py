@@ -410,19 +410,22 @@ def _lipschitz(n: int) -> float:
     return sqrt(2.0) * gamma((n + 1) / 2.0) / gamma(n / 2.0)
 
 
-def decimate_polygon(V: np.ndarray, delta: float) -> np.ndarray:
+def decimate_polygon(V: np.ndarray, delta: float, closed: bool = True) -> np.ndarray:
     """Indices of a subset of the vertices of the convex polygon ``V`` (CCW)
     such that every dropped vertex lies within ``delta`` of the chord joining
-    the kept vertices around it (greedy, one pass)."""
+    the kept vertices around it (greedy, one pass).  With ``closed=False``,
+    ``V`` is a chain of the boundary from ``V[0]`` to ``V[-1]``, and both ends
+    are kept."""
     E = V.shape[0]
     if E <= 3 or delta <= 0:
         return np.arange(E)
+    last = E if closed else E - 1
     keep = [0]
     i = 0
-    while i < E:
+    while i < last:
         j = i + 2
         a = V[i]
-        while j <= E:
+        while j <= last:
             b = V[j % E]
             mid = V[i + 1:j]
             d = b - a
@@ -438,6 +441,34 @@ def decimate_polygon(V: np.ndarray, delta: float) -> np.ndarray:
         if i < E:
             keep.append(i)
     return np.asarray(keep)
+
+
+def _decimated(Vw: np.ndarray, q: np.ndarray | None, delta: float) -> tuple[np.ndarray, int]:
+    """The decimated polygon of the zonotope polygon ``Vw`` (:func:`decimate_polygon`),
+    and how many of its first vertices are to be evaluated: all of them, or with
+    ``q`` (the centre, when the coverage is mirror-symmetric) the first half.
+
+    ``Vw[m + k] = 2 q - Vw[k]`` (:func:`_zonotope_polygon`, 2 m vertices): the chain
+    ``Vw[0..m]`` is decimated and the other half is its mirror image, so the decimated
+    polygon is symmetric too, and its first half stands for the whole."""
+    m = Vw.shape[0] // 2
+    if q is None or m < 3:
+        Z = Vw[decimate_polygon(Vw, delta)]
+        return Z, Z.shape[0]
+    H = Vw[decimate_polygon(Vw[:m + 1], delta, closed=False)[:-1]]     # up to, not with, Vw[m] = 2 q - Vw[0]
+    return np.vstack([H, 2.0 * q - H]), H.shape[0]
+
+
+def _mirror_centre(gp: GaussianPolytope, Rz) -> np.ndarray | None:
+    """The whitened centre ``q`` of ``R_z`` when ``R`` is centred at ``c_z + mu``, else ``None``.
+
+    Then ``P(x + r_g in R) = P(2 c_z - x + r_g in R)`` for every ``x``: ``R - mu`` and
+    ``N(0, Q)`` are both symmetric about the origin once shifted by ``c_z``, so the
+    coverage at a vertex of ``R_z`` equals that at its mirror vertex.
+    """
+    q = gp.W @ Rz.center
+    scale = max(1.0, float(np.abs(q).max()), float(np.abs(gp.generators).sum(axis=1).max(initial=0.0)))
+    return q if float(np.abs(gp.center - q).max()) <= tol.COVERAGE_MIRROR_RTOL * scale else None
 
 
 def _area(V: np.ndarray) -> float:
@@ -456,7 +487,9 @@ class VertexCoverage:
     chord it is at least its smaller end value).  ``method`` is ``exhaustive``
     (every vertex, n <= 2) or ``local-search`` (n >= 3: descent over vertices
     from support directions, a local minimum).  ``evaluated``: vertices
-    evaluated exactly; ``screened``: vertices bounded in the screening pass.
+    evaluated exactly; ``screened``: vertices bounded in the screening pass (in
+    the plane, when ``R`` is centred at ``c_z + mu``, those of one half of the
+    polygon: the other half are their mirror images, of the same coverage).
     ``direction`` is a support direction of ``R_z`` whose support point is
     ``point``.
     """
@@ -475,8 +508,10 @@ class VertexCoverage:
 #: The cheaper rule that screens vertices in n >= 3 (Sobol points per scrambling, scramblings).
 SCREEN_POINTS = 32
 SCREEN_REPEATS = 2
-#: Vertices kept in :attr:`VertexCoverage.candidates`.
-CANDIDATES_KEPT = 64
+#: Vertices kept in :attr:`VertexCoverage.candidates`.  In the plane they are taken
+#: from one half of the polygon, whose other half has the same coverages
+#: (:func:`_mirror_centre`): 32 stand for the 64 lowest vertices of the whole polygon.
+CANDIDATES_KEPT = 32
 
 
 def _support_points(R_z, D: np.ndarray) -> np.ndarray:
@@ -498,7 +533,10 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
     In the plane every vertex is bounded in a screening pass on an inner
     polygon of ``R`` (a subset of its vertices, lost mass ``area / (2 pi)``
     exactly), and only those whose lower bound is below the smallest upper
-    bound are evaluated on ``R`` itself.  In higher dimension: the support
+    bound are evaluated on ``R`` itself.  When ``R`` is centred at ``c_z + mu``
+    (as ``R_z ⊕ R_g`` is) the coverage takes the same value at a vertex and at its
+    mirror image through ``c_z`` (:func:`_mirror_centre`), so only one half of the
+    polygon is screened and evaluated.  In higher dimension: the support
     points of ``n_random`` seeded directions are evaluated, and from the
     ``starts`` lowest the descent ``x <- support point of R_z in -grad c(x)``
     is iterated until it repeats a vertex.
@@ -513,8 +551,7 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
                               np.array([2.0 * i - 1.0]), 2, 2)
     if n == 2:
         Vw = _zonotope_polygon(gp.W @ Rz.center, gp.W @ Rz.generators)
-        keep = decimate_polygon(Vw, vertex_delta)
-        Zw = Vw[keep]
+        Zw, half = _decimated(Vw, _mirror_centre(gp, Rz), vertex_delta)
         Winv = np.linalg.inv(gp.W)
         X = Zw @ Winv.T
         # Screening on an inner polygon of R.
@@ -522,11 +559,11 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
         sub = decimate_polygon(Vr, screen_delta)
         lost = max(_area(Vr) - _area(Vr[sub]), 0.0) / (2.0 * np.pi)
         if sub.size < Vr.shape[0]:
-            val, err, _ = _planar(Vr[sub], Zw, False)
+            val, err, _ = _planar(Vr[sub], Zw[:half], False)
             lo, hi = val - err, val + err + lost + gp.reduce_error
             cand = np.flatnonzero(lo <= hi.min())
         else:
-            cand = np.arange(Zw.shape[0])
+            cand = np.arange(half)
         cv = gp.coverage(X[cand])
         i = int(np.argmin(cv.value))
         v = int(cand[i])
@@ -538,7 +575,7 @@ def min_vertex_coverage(R_z, gp: GaussianPolytope, *, vertex_delta: float = tol.
         err = float(cv.error[i]) + _lipschitz(2) * vertex_delta
         low = X[cand[np.argsort(cv.value)[:CANDIDATES_KEPT]]]
         return VertexCoverage(X[v], float(cv.value[i]), err, "exhaustive", d / np.linalg.norm(d),
-                              int(cand.size), int(Zw.shape[0]), low)
+                              int(cand.size), int(half), low)
     rng = np.random.default_rng(seed)
     D = rng.standard_normal((n_random, n))
     D /= np.linalg.norm(D, axis=1, keepdims=True)

@@ -167,3 +167,118 @@ def test_planar_values_do_not_depend_on_the_points_evaluated_with_them():
     assert whole.value.min() < 0.1 and whole.value.max() > 0.9       # points far from R and near its centre
     assert np.allclose(whole.gradient, np.vstack([a.gradient for a in alone]), rtol=1e-9, atol=1e-15)
     assert np.abs(whole.gradient).max() > 1e-3                # something to compare
+
+
+def _shifted(R, mu, Q, sign=1.0):
+    """``R`` moved off ``c_z + mu`` by a third of its extent: the coverage is no longer mirror-symmetric."""
+    shift = sign * np.abs(R.generators).sum(axis=1) / 3.0
+    return GaussianPolytope.prepare(Zonotope(R.center + shift, R.generators), mu, Q)
+
+
+def test_the_coverage_at_a_vertex_equals_that_at_its_mirror(manip_analysis, vehicle_analysis):
+    # R = R_z ⊕ R_g is centred at c_z + mu, so P(x + r_g in R) = P(2 c_z - x + r_g in R).
+    from fdsim.analysis.coverage import _mirror_centre
+
+    for an in (vehicle_analysis, manip_analysis):
+        g = an.gaussian
+        gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
+        V = an.R_z.vertices_2d()[::max(1, an.R_z.vertices_2d().shape[0] // 200)]
+        a, b = gp.coverage(V), gp.coverage(2.0 * an.R_z.center - V)
+        assert np.all(np.abs(a.value - b.value) <= a.error + b.error)
+        assert _mirror_centre(gp, an.R_z.compact()) is not None
+        # Negative control: off centre, the two differ and the symmetry is not assumed.
+        off = _shifted(an.R, g.mu, g.Q)
+        a, b = off.coverage(V), off.coverage(2.0 * an.R_z.center - V)
+        assert np.abs(a.value - b.value).max() > 1e-3
+        assert _mirror_centre(off, an.R_z.compact()) is None
+
+
+def test_the_half_polygon_search_is_the_whole_polygons(manip_analysis, vehicle_analysis, monkeypatch):
+    from fdsim.analysis import coverage as cov
+
+    for an in (vehicle_analysis, manip_analysis):
+        g = an.gaussian
+        gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
+        half = min_vertex_coverage(an.R_z, gp)
+        with monkeypatch.context() as m:
+            m.setattr(cov, "_mirror_centre", lambda gp, Rz: None)
+            whole = min_vertex_coverage(an.R_z, gp)
+        assert abs(half.coverage - whole.coverage) <= half.error + whole.error
+        # Half the vertices screened, each standing for itself and its mirror image.
+        assert abs(2 * half.screened - whole.screened) <= 2
+        assert half.evaluated < whole.evaluated
+        # The same vertex, or its mirror image, with the same (or the opposite) support direction.
+        c = an.R_z.center
+        same = np.allclose(half.point, whole.point, atol=1e-9)
+        mirror = np.allclose(half.point, 2.0 * c - whole.point, atol=1e-9)
+        assert same or mirror
+        assert np.allclose(half.direction, whole.direction if same else -whole.direction, atol=1e-9)
+
+
+def test_off_centre_sets_are_searched_whole(vehicle_analysis, monkeypatch):
+    # Off centre, the search takes every vertex; assuming the symmetry there would miss the
+    # lowest vertex (the negative control: the check that decides it matters).
+    from fdsim.analysis import coverage as cov
+
+    an = vehicle_analysis
+    g = an.gaussian
+    V = an.R_z.vertices_2d()
+    missed = []
+    for sign in (1.0, -1.0):            # the lowest vertex is in one half or the other
+        off = _shifted(an.R, g.mu, g.Q, sign)
+        every = off.coverage(V)
+        w = min_vertex_coverage(an.R_z, off)
+        assert abs(w.coverage - every.value.min()) <= w.error + every.error.max()
+        q = off.W @ an.R_z.center
+        with monkeypatch.context() as m:
+            m.setattr(cov, "_mirror_centre", lambda gp, Rz: q)
+            wrong = min_vertex_coverage(an.R_z, off)
+        missed.append(wrong.coverage - wrong.error > every.value.min() + every.error.max())
+    assert any(missed)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_decimated_chain_keeps_its_ends_and_every_dropped_vertex_is_near_its_chord(seed):
+    from fdsim.analysis.coverage import _zonotope_polygon, decimate_polygon
+
+    rng = np.random.default_rng(seed)
+    V = _zonotope_polygon(np.zeros(2), rng.standard_normal((2, 60)))
+    chain = V[: V.shape[0] // 2 + 1]
+    delta = 0.05
+    keep = decimate_polygon(chain, delta, closed=False)
+    assert keep[0] == 0 and keep[-1] == chain.shape[0] - 1 and np.all(np.diff(keep) > 0)
+    assert keep.size < chain.shape[0]                       # something was dropped
+    for a, b in zip(keep[:-1], keep[1:]):
+        d = chain[b] - chain[a]
+        mid = chain[a + 1:b] - chain[a]
+        dist = np.abs(d[0] * mid[:, 1] - d[1] * mid[:, 0]) / np.hypot(d[0], d[1])
+        assert dist.size == 0 or dist.max() <= delta
+    # Closed, the same polygon wraps round to its first vertex.
+    closed = decimate_polygon(V, delta)
+    assert closed[0] == 0 and closed[-1] < V.shape[0]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_symmetric_decimation_is_a_decimation_and_symmetric(seed):
+    # The polygon searched in the plane when the coverage is mirror-symmetric: its second
+    # half is the mirror image of its first, it is convex and counter-clockwise, and every
+    # vertex of the zonotope is within delta of it (the stated error of the search).
+    from fdsim.analysis.coverage import _decimated, _zonotope_polygon
+
+    rng = np.random.default_rng(seed)
+    c = rng.standard_normal(2)
+    Vw = _zonotope_polygon(c, rng.standard_normal((2, 80)))
+    delta = 0.02
+    Z, half = _decimated(Vw, c, delta)
+    assert Z.shape[0] == 2 * half and half < Vw.shape[0] // 2
+    np.testing.assert_allclose(Z[half:], 2.0 * c - Z[:half], atol=1e-12)
+    e = np.roll(Z, -1, axis=0) - Z
+    assert np.all(e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0] > 0)   # CCW, convex
+    # Every vertex of Vw is inside Z grown by delta: its signed distance to each edge line.
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    outside = np.einsum("vzk,zk->vz", Vw[:, None, :] - Z[None, :, :], nrm)
+    assert outside.max() <= delta + 1e-12
+    assert outside.max() > 0.1 * delta                  # the decimation dropped something
+    # Without the symmetry, the whole polygon is decimated and searched.
+    Z2, n2 = _decimated(Vw, None, delta)
+    assert n2 == Z2.shape[0]
