@@ -13,6 +13,13 @@ compared in one run.
 
     python benchmarks/bench_analysis.py [--repeat 7] [--square 150,300] [--json]
     python benchmarks/bench_analysis.py --calibrated [--point-chunk 16,64] [--repeat 3]
+
+With ``--lp``, instead: the linear programmes of each shipped scenario (the certified
+MDF of every fault, the isolability matrix, the zonotope norm of 200 seeded points)
+solved by HiGHS with its presolve off (fdsim's default) and on, in interleaved
+repetitions, with the medians and the largest difference of the results.
+
+    python benchmarks/bench_analysis.py --lp [--repeat 5]
 """
 from __future__ import annotations
 
@@ -75,6 +82,48 @@ def calibrated(repeat: int, chunks: list[int]) -> None:
                   f"over {repeat}, traced peak {peak[c]:.0f} MB, half-width c = {radius[c]!r}")
 
 
+def linear_programmes(repeat: int) -> None:
+    """``--lp``: the LPs of each shipped scenario with HiGHS's presolve off and on."""
+    import functools
+
+    import numpy as np
+
+    from fdsim.analysis.isolability import isolability
+    from fdsim.analysis.mdf import mdf_lp_certified
+    from fdsim.sets import lp
+    from fdsim.sets.zonotope import Zonotope
+
+    solve = lp.solve
+    for path in sorted((ROOT / "scenarios").glob("*.toml")):
+        sc = load_scenario(path)
+        an = analyse(sc.model, sc.alpha, sc.confidence_set, 1e-6)
+        pts = an.R.center + 0.5 * np.random.default_rng(0).standard_normal((200, an.R.dim))
+        D = Zonotope(np.zeros(an.R.dim), 2.0 * an.R.generators)           # R ⊕ (-R), as the analysis
+        tasks = {
+            "MDF LPs": lambda: [mdf_lp_certified(D, f.direction).mdf for f in an.faults if np.isfinite(f.mdf)],
+            "isolability": lambda: [p.min_isolable_magnitude for p in isolability(sc, analysis=an, warn=False).pairs],
+            "norm of 200 points": lambda: list(an.R.norm(pts)),
+        }
+        for name, task in tasks.items():
+            times = {False: [], True: []}
+            values = {}
+            for _ in range(repeat):
+                for presolve in (False, True):
+                    lp.solve = functools.partial(solve, presolve=presolve)
+                    try:
+                        t = time.perf_counter()
+                        values[presolve] = np.array(task(), dtype=float)
+                        times[presolve].append(time.perf_counter() - t)
+                    finally:
+                        lp.solve = solve
+            a, b = values[False], values[True]
+            fin = np.isfinite(a) & np.isfinite(b)
+            rel = float(np.max(np.abs(a[fin] - b[fin]) / np.maximum(np.abs(b[fin]), 1e-300), initial=0.0))
+            off, on = statistics.median(times[False]), statistics.median(times[True])
+            print(f"{sc.name:<12} {name:<20} presolve off {off:7.3f} s, on {on:7.3f} s (ratio {off / on:.2f}), "
+                  f"largest relative difference {rel:.1e}, same infinities: {bool(np.all(np.isfinite(a) == np.isfinite(b)))}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
@@ -82,7 +131,11 @@ def main(argv=None):
     ap.add_argument("--square", default="150,300", help="state dimensions of the square-W systems")
     ap.add_argument("--calibrated", action="store_true", help="time the calibrated confidence set instead")
     ap.add_argument("--point-chunk", default=None, help="with --calibrated: points per planar evaluation, e.g. 16,64")
+    ap.add_argument("--lp", action="store_true", help="time the LPs with HiGHS's presolve off and on instead")
     a = ap.parse_args(argv)
+    if a.lp:
+        linear_programmes(a.repeat if a.repeat != 7 else 5)
+        return
     if a.calibrated:
         calibrated(a.repeat, [int(x) for x in (a.point_chunk or "").split(",") if x])
         return

@@ -8,6 +8,13 @@ through its own Python binding, ``highspy``, which loads in about 0.01 s;
 ``scipy.optimize``, which wraps the same solver, loads all of its solvers and would
 add about 0.15 s to the start-up of ``fdsim mdf``.
 
+HiGHS's presolve is off by default.  fdsim's programmes have a few equality rows (``n_y``, or
+``n_y`` per point of a block) and thousands of bounded columns, nothing for presolve
+to remove, and it took most of the time: on the manipulator (R with 3182 generators)
+its six MDF programmes take about a sixth of the time, its 30 isolability programmes a
+third and the zonotope norm a fifth, with results equal to within HiGHS's tolerances
+(``python benchmarks/bench_analysis.py --lp`` prints the times and the differences).
+
 The statuses are those of ``scipy.optimize.linprog``: 0 optimal, 1 an iteration
 or time limit, 2 infeasible, 3 unbounded, 4 anything else.  ``eq_duals`` are the
 Lagrange multipliers of ``A x = b`` (the partial derivatives of the optimal value
@@ -73,7 +80,7 @@ def _columns(A) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return start, rows.astype(np.int32), A.T[cols, rows]
 
 
-def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None) -> LPResult:
+def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None, presolve: bool = False) -> LPResult:
     """``min c^T x`` over ``A x = b``, ``lower <= x <= upper`` (``+-inf``: no bound).
 
     Parameters
@@ -85,6 +92,8 @@ def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None) -> LPR
     feasibility_tol : float, optional
         HiGHS's primal and dual feasibility tolerances (its default, 1e-7, when
         omitted).
+    presolve : bool
+        Run HiGHS's presolve (off by default: the module docstring).
 
     Returns
     -------
@@ -112,7 +121,7 @@ def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None) -> LPR
     lp.a_matrix_.index_ = index
     lp.a_matrix_.value_ = value
     h = highspy.Highs()
-    options = {"output_flag": False}
+    options = {"output_flag": False, "presolve": "on" if presolve else "off"}
     if feasibility_tol is not None:
         options["primal_feasibility_tolerance"] = options["dual_feasibility_tolerance"] = float(feasibility_tol)
     for key, val in options.items():

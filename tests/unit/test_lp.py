@@ -83,3 +83,14 @@ def test_the_feasibility_tolerance_reaches_the_solver():
     assert lp.solve(c, A, b, lower, upper, feasibility_tol=1e-9).status == 0
     with pytest.raises(FdsimError, match=r"primal_feasibility_tolerance: expected .* found -1\.0"):
         lp.solve(c, A, b, lower, upper, feasibility_tol=-1.0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_presolve_off_and_on_agree(seed):
+    # fdsim solves with HiGHS's presolve off (the module docstring): the same optimum as
+    # with it, on programmes of fdsim's shape (a few rows, many bounded columns).
+    rng = np.random.default_rng(100 + seed)
+    c, A, b, lower, upper = _random_lp(rng, int(rng.integers(2, 4)), 400)
+    off, on = lp.solve(c, A, b, lower, upper), lp.solve(c, A, b, lower, upper, presolve=True)
+    assert off.status == on.status == 0
+    assert c @ off.x == pytest.approx(c @ on.x, rel=1e-9, abs=1e-9)
