@@ -8,12 +8,13 @@ through its own Python binding, ``highspy``, which loads in about 0.01 s;
 ``scipy.optimize``, which wraps the same solver, loads all of its solvers and would
 add about 0.15 s to the start-up of ``fdsim mdf``.
 
-HiGHS's presolve is off by default.  fdsim's programmes have a few equality rows (``n_y``, or
-``n_y`` per point of a block) and thousands of bounded columns, nothing for presolve
-to remove, and it took most of the time: on the manipulator (R with 3182 generators)
-its six MDF programmes take about a sixth of the time, its 30 isolability programmes a
-third and the zonotope norm a fifth, with results equal to within HiGHS's tolerances
-(``python benchmarks/bench_analysis.py --lp`` prints the times and the differences).
+HiGHS's presolve is off by default.  fdsim's programmes have a few equality rows
+(``n_y``, or ``n_y`` per point of a block) and thousands of bounded columns, nothing
+for presolve to remove, and it took most of the time: without it, on the manipulator
+(R with 3182 generators), the six MDF programmes take about a sixth of the time, the
+30 isolability programmes a third and the zonotope norm a fifth, with results equal
+to within HiGHS's tolerances (``python benchmarks/bench_analysis.py --lp`` prints the
+times and the differences).
 
 The statuses are those of ``scipy.optimize.linprog``: 0 optimal, 1 an iteration
 or time limit, 2 infeasible, 3 unbounded, 4 anything else.  ``eq_duals`` are the
@@ -108,18 +109,18 @@ def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None, presol
     b = np.asarray(b, dtype=float)
     n, m = c.size, b.size
     start, index, value = _columns(A)
-    lp = highspy.HighsLp()
-    lp.num_col_, lp.num_row_ = n, m
-    lp.col_cost_ = c
-    lp.col_lower_ = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).copy()
-    lp.col_upper_ = np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy()
-    lp.row_lower_ = b
-    lp.row_upper_ = b
-    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n, m
-    lp.a_matrix_.start_ = start
-    lp.a_matrix_.index_ = index
-    lp.a_matrix_.value_ = value
+    model = highspy.HighsLp()
+    model.num_col_, model.num_row_ = n, m
+    model.col_cost_ = c
+    model.col_lower_ = np.broadcast_to(np.asarray(lower, dtype=float), (n,)).copy()
+    model.col_upper_ = np.broadcast_to(np.asarray(upper, dtype=float), (n,)).copy()
+    model.row_lower_ = b
+    model.row_upper_ = b
+    model.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    model.a_matrix_.num_col_, model.a_matrix_.num_row_ = n, m
+    model.a_matrix_.start_ = start
+    model.a_matrix_.index_ = index
+    model.a_matrix_.value_ = value
     h = highspy.Highs()
     options = {"output_flag": False, "presolve": "on" if presolve else "off"}
     if feasibility_tol is not None:
@@ -127,7 +128,7 @@ def solve(c, A, b, lower, upper, *, feasibility_tol: float | None = None, presol
     for key, val in options.items():
         if h.setOptionValue(key, val) != highspy.HighsStatus.kOk:
             raise FdsimError(f"HiGHS option {key}: expected a value it accepts, found {val!r}")
-    h.passModel(lp)
+    h.passModel(model)
     h.run()
     model_status = h.getModelStatus()
     status = _STATUS.get(model_status, 4)
