@@ -487,6 +487,7 @@ def provenance_section(results: list[ScenarioResults], command: str) -> str:
     p = provenance(command=command)
     lines = ["## Provenance", "",
              f"fdsim {p['fdsim']}, Python {p['python']}, numpy {p['numpy']}, scipy {p['scipy']}, "
+             f"highspy {p['highspy']}, "
              f"{'numba ' + p['numba'] if p['numba'] else 'no compiled kernels'} "
              f"({p['platform']}); command `{command}`.", ""]
     rows = []

@@ -1,8 +1,8 @@
 """Provenance of a result: what produced it, so that it can be produced again.
 
 Recorded in ``summary.json`` (key ``provenance``) and in ``REPORT.md``: the
-fdsim version, the Python, numpy and scipy versions, the numba version of the
-compiled kernels (``None`` when they are off, :mod:`fdsim._jit`), the SHA-256 of the
+fdsim version, the Python, numpy and scipy versions, the version of HiGHS's binding
+``highspy`` (which solves the LPs), the numba version of the compiled kernels (``None`` when they are off, :mod:`fdsim._jit`), the SHA-256 of the
 scenario file (or of the system's matrices when it was defined in code), the
 seed and the command line.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import platform
+from importlib import metadata
 import shlex
 import sys
 from pathlib import Path
@@ -96,7 +97,7 @@ def provenance(*, scenario_path: str | Path | None = None, model: Any = None, se
     --------
     >>> p = provenance(seed=1)
     >>> sorted(p)
-    ['command', 'fdsim', 'numba', 'numpy', 'platform', 'python', 'scenario_sha256', 'scipy', 'seed', 'system_sha256']
+    ['command', 'fdsim', 'highspy', 'numba', 'numpy', 'platform', 'python', 'scenario_sha256', 'scipy', 'seed', 'system_sha256']
     """
 
 
@@ -105,6 +106,7 @@ def provenance(*, scenario_path: str | Path | None = None, model: Any = None, se
         "python": platform.python_version(),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
+        "highspy": metadata.version("highspy"),
         "numba": _jit.numba_version(),
         "platform": f"{platform.system()} {platform.machine()}",
         "scenario_sha256": None if scenario_path is None else file_sha256(scenario_path),

@@ -194,6 +194,10 @@ def test_validation_repr_is_short_and_summary_has_provenance(tmp_path):
 
     assert prov["scenario_sha256"] == hashlib.sha256(res.scenario.path.read_bytes()).hexdigest()
     assert len(prov["system_sha256"]) == 64 and prov["numpy"] == np.__version__
+    # The LPs' solver: the installed highspy distribution's version.
+    from importlib import metadata
+
+    assert prov["highspy"] == metadata.version("highspy")
 
 
 def test_system_sha256_changes_with_any_matrix():
