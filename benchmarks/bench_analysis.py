@@ -126,7 +126,7 @@ def linear_programmes(repeat: int) -> None:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=None, help="repetitions (default 7; 5 with --lp)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--square", default="150,300", help="state dimensions of the square-W systems")
     ap.add_argument("--calibrated", action="store_true", help="time the calibrated confidence set instead")
@@ -134,8 +134,9 @@ def main(argv=None):
     ap.add_argument("--lp", action="store_true", help="time the LPs with HiGHS's presolve off and on instead")
     a = ap.parse_args(argv)
     if a.lp:
-        linear_programmes(a.repeat if a.repeat != 7 else 5)
+        linear_programmes(a.repeat or 5)
         return
+    a.repeat = a.repeat or 7
     if a.calibrated:
         calibrated(a.repeat, [int(x) for x in (a.point_chunk or "").split(",") if x])
         return

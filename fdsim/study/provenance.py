@@ -1,8 +1,9 @@
 """Provenance of a result: what produced it, so that it can be produced again.
 
 Recorded in ``summary.json`` (key ``provenance``) and in ``REPORT.md``: the
-fdsim version, the Python, numpy and scipy versions, the version of HiGHS's binding
-``highspy`` (which solves the LPs), the numba version of the compiled kernels (``None`` when they are off, :mod:`fdsim._jit`), the SHA-256 of the
+fdsim version, the Python, numpy and scipy versions, the version of HiGHS's
+binding ``highspy`` (which solves the LPs), the numba version of the compiled
+kernels (``None`` when they are off, :mod:`fdsim._jit`), the SHA-256 of the
 scenario file (or of the system's matrices when it was defined in code), the
 seed and the command line.
 """
@@ -10,9 +11,9 @@ from __future__ import annotations
 
 import hashlib
 import platform
-from importlib import metadata
 import shlex
 import sys
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 

@@ -182,7 +182,8 @@ def test_the_coverage_at_a_vertex_equals_that_at_its_mirror(manip_analysis, vehi
     for an in (vehicle_analysis, manip_analysis):
         g = an.gaussian
         gp = GaussianPolytope.prepare(an.R, g.mu, g.Q)
-        V = an.R_z.vertices_2d()[::max(1, an.R_z.vertices_2d().shape[0] // 200)]
+        V = an.R_z.vertices_2d()
+        V = V[::max(1, V.shape[0] // 200)]
         a, b = gp.coverage(V), gp.coverage(2.0 * an.R_z.center - V)
         assert np.all(np.abs(a.value - b.value) <= a.error + b.error)
         assert _mirror_centre(gp, an.R_z.compact()) is not None
@@ -273,7 +274,8 @@ def test_the_symmetric_decimation_is_a_decimation_and_symmetric(seed):
     assert Z.shape[0] == 2 * half and half < Vw.shape[0] // 2
     np.testing.assert_allclose(Z[half:], 2.0 * c - Z[:half], atol=1e-12)
     e = np.roll(Z, -1, axis=0) - Z
-    assert np.all(e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0] > 0)   # CCW, convex
+    f = np.roll(e, -1, axis=0)                          # the next edge
+    assert np.all(e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0] > 0)   # CCW, convex
     # Every vertex of Vw is inside Z grown by delta: its signed distance to each edge line.
     nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
     outside = np.einsum("vzk,zk->vz", Vw[:, None, :] - Z[None, :, :], nrm)
