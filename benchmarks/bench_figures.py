@@ -8,11 +8,18 @@ the 300-dpi PNG and the PDF with embedded fonts) and prints the median seconds
 per figure and their sum: the CPU time the figure workers spend per scenario,
 whatever the number of runs.
 
-    python benchmarks/bench_figures.py [--scenario manipulator] [--runs 2000] [--repeat 3]
+``--compare`` renders every pass twice, in turns whose order alternates: as
+``save_figure`` does, and with matplotlib's own text handling
+(:func:`fdsim.report.text_cost.lean_text` replaced by a context that does
+nothing).  Each pass starts with an empty parse cache, as a fresh figure worker
+does, and the PNG files of both must be the same bytes.
+
+    python benchmarks/bench_figures.py [--scenario manipulator] [--runs 2000] [--repeat 3] [--compare]
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import pickle
 import statistics
 import sys
@@ -23,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fdsim.report import figures  # noqa: E402
+from fdsim.report import figures, text_cost  # noqa: E402
 
 
 def collect(scenario: str, runs: int, work: Path) -> dict[str, bytes]:
@@ -50,25 +57,43 @@ def main(argv=None) -> None:
     ap.add_argument("--scenario", default="manipulator")
     ap.add_argument("--runs", type=int, default=2000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--compare", action="store_true",
+                    help="also render with matplotlib's own text handling, in alternating turns")
     a = ap.parse_args(argv)
+    modes = ["lean", "own"] if a.compare else ["lean"]
+    lean = figures.lean_text
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         kept = collect(a.scenario, a.runs, work)
-        out = work / "figures"
         for name, data in kept.items():                    # warm: fonts, caches, first imports
-            figures.save_figure(pickle.loads(data), out, name)
-        times = {name: [] for name in kept}
-        for _ in range(a.repeat):
-            for name, data in kept.items():
-                fig = pickle.loads(data)
-                t0 = time.perf_counter()
-                figures.save_figure(fig, out, name)
-                times[name].append(time.perf_counter() - t0)
-    print(f"{len(kept)} figures of {a.scenario}, PNG at {figures.DPI} dpi and PDF, median of {a.repeat}:")
-    for name, t in times.items():
-        print(f"  {name:<24} {statistics.median(t):5.2f} s")
-    total = sum(statistics.median(t) for t in times.values())
-    print(f"  {'all':<24} {total:5.2f} s ({total / len(kept):.2f} s per figure)")
+            figures.save_figure(pickle.loads(data), work / "warm", name)
+        times = {m: {name: [] for name in kept} for m in modes}
+        try:
+            for rep in range(a.repeat):
+                for mode in (modes if rep % 2 == 0 else modes[::-1]):
+                    figures.lean_text = lean if mode == "lean" else contextlib.nullcontext
+                    text_cost._shared_parse.cache_clear()
+                    for name, data in kept.items():
+                        fig = pickle.loads(data)
+                        t0 = time.perf_counter()
+                        figures.save_figure(fig, work / mode, name)
+                        times[mode][name].append(time.perf_counter() - t0)
+        finally:
+            figures.lean_text = lean
+        if a.compare:
+            same = all((work / "lean" / f"{n}.png").read_bytes() == (work / "own" / f"{n}.png").read_bytes()
+                       for n in kept)
+    print(f"{len(kept)} figures of {a.scenario}, PNG at {figures.DPI} dpi and PDF, median of {a.repeat}"
+          + (" (save_figure | matplotlib's own text handling):" if a.compare else ":"))
+    med = {m: {n: statistics.median(t) for n, t in times[m].items()} for m in modes}
+    for name in kept:
+        print(f"  {name:<24} " + " | ".join(f"{med[m][name]:5.2f} s" for m in modes))
+    total = {m: sum(med[m].values()) for m in modes}
+    print(f"  {'all':<24} " + " | ".join(f"{total[m]:5.2f} s" for m in modes)
+          + f" ({total['lean'] / len(kept):.2f} s per figure)")
+    if a.compare:
+        print(f"ratio save_figure / matplotlib's own: {total['lean'] / total['own']:.2f}; "
+              f"PNG files the same bytes: {same}")
 
 
 if __name__ == "__main__":

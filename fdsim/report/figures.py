@@ -56,6 +56,7 @@ from matplotlib.patches import Patch, Polygon
 from fdsim._format import percent
 from fdsim.sets.zonotope import Zonotope
 from fdsim.errors import FdsimError
+from fdsim.report.text_cost import lean_text
 from fdsim.study.io import atomic_write_bytes
 
 __all__ = [
@@ -1094,7 +1095,7 @@ def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption
     out_dir = Path(out_dir)
     _figure_paths(out_dir, name, formats)
     paths = []
-    with rc_context(STYLE):
+    with rc_context(STYLE), lean_text():
         # Lay the figure out once, at the output resolution, and keep that layout
         # for every format (constrained layout would otherwise run per format).
         # The layout engine alone: a whole draw without rendering would lay the
