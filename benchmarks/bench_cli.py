@@ -11,12 +11,15 @@ and, with ``--reproduce``, one ``fdsim reproduce`` into a fresh folder: its
 wall time, its user + system CPU time over the wall time (how well it uses
 the cores) and its peak resident memory: that of its largest process, read
 from the child's ``rusage``, and (on Linux) that of the whole process tree,
-the command and its figure workers together, sampled every 0.2 s.
+the command and its figure workers together, sampled every 0.2 s.  With
+``--cold`` it runs with an empty numba cache of its own, so that every kernel
+is compiled, as on a fresh clone.
 The commands run in the order given, repeated in turns (version, help, ...,
 version, help, ...), so that a load on the machine weighs on all alike.
 
     python benchmarks/bench_cli.py                 # start-up only, 5 repeats
     python benchmarks/bench_cli.py --reproduce     # and one reproduce
+    python benchmarks/bench_cli.py --reproduce --cold
     python benchmarks/bench_cli.py --json
 """
 from __future__ import annotations
@@ -39,13 +42,14 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {"--version": 0.25, "--help": 0.25, "run --help": 0.25, "bad input": 0.4, "mdf vehicle": 0.6}
 
 
-def _timed(argv: list[str], cwd: Path, tree: dict | None = None) -> tuple[float, int, float, float]:
+def _timed(argv: list[str], cwd: Path, tree: dict | None = None,
+           env: dict | None = None) -> tuple[float, int, float, float]:
     """Wall seconds, exit status, user + system CPU seconds and peak RSS (MB, the largest
     process) of one child; with ``tree``, ``tree["peak_mb"]`` is set to the peak of the
     child and all its descendants together."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=_env())
+    p = subprocess.Popen(argv, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env or _env())
     if tree is not None:
         done = threading.Event()
         sampler = threading.Thread(target=_sample_tree, args=(p.pid, done, tree), daemon=True)
@@ -125,17 +129,23 @@ def startup(repeat: int, work: Path) -> dict:
                    "target_s": TARGETS[name], "runs": len(t)} for name, t in times.items()}
 
 
-def reproduce(work: Path, extra: list[str]) -> dict:
-    """One ``fdsim reproduce`` into a fresh folder under ``work``: wall, CPU/wall and peak RSS."""
+def reproduce(work: Path, extra: list[str], cold: bool = False) -> dict:
+    """One ``fdsim reproduce`` into a fresh folder under ``work``: wall, CPU/wall and peak RSS.
+    ``cold``: with an empty numba cache of its own (``NUMBA_CACHE_DIR``), so that every
+    compiled kernel is compiled again, as on a fresh clone."""
     out = work / "reproduce"
     tree: dict = {}
+    env = _env()
+    if cold:
+        env["NUMBA_CACHE_DIR"] = str(work / "numba-cache")
     wall, code, cpu, rss = _timed([sys.executable, "-m", "fdsim", "reproduce", "--out", str(out), *extra], work,
-                                  tree)
+                                  tree, env)
     if code not in (0, 3):
         raise SystemExit(f"fdsim reproduce: exit status {code}")
     return {"wall_s": wall, "cpu_s": cpu, "cpu_over_wall": cpu / wall, "peak_rss_mb": rss,
             "tree_peak_rss_mb": tree.get("peak_mb"),
-            "targets": {"wall_s": 45.0, "cpu_over_wall": 1.6, "peak_rss_mb": 350.0}, "options": extra}
+            "targets": {"wall_s": 45.0, "cpu_over_wall": 1.6, "peak_rss_mb": 350.0}, "options": extra,
+            "numba_cache": "cold" if cold else "as found"}
 
 
 def main(argv=None) -> int:
@@ -143,13 +153,15 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="turns of the start-up commands (default 5)")
     ap.add_argument("--reproduce", action="store_true", help="also time one fdsim reproduce")
     ap.add_argument("--reproduce-args", default="", help="extra options of fdsim reproduce, e.g. '--runs 2000'")
+    ap.add_argument("--cold", action="store_true",
+                    help="reproduce with an empty numba cache of its own (every kernel compiled, as on a fresh clone)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         res = {"cores": os.cpu_count(), "startup": startup(args.repeat, work)}
         if args.reproduce:
-            res["reproduce"] = reproduce(work, args.reproduce_args.split())
+            res["reproduce"] = reproduce(work, args.reproduce_args.split(), args.cold)
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
@@ -160,7 +172,7 @@ def main(argv=None) -> int:
               f"target <= {r['target_s']:.2f} s: {flag})")
     if "reproduce" in res:
         r = res["reproduce"]
-        print(f"fdsim reproduce {' '.join(r['options'])}: {r['wall_s']:.1f} s wall, (user + sys) / wall = "
+        print(f"fdsim reproduce {' '.join(r['options'])} (numba cache {r['numba_cache']}): {r['wall_s']:.1f} s wall, (user + sys) / wall = "
               f"{r['cpu_over_wall']:.2f}, peak RSS {r['peak_rss_mb']:.0f} MB (its largest process), "
               + (f"{r['tree_peak_rss_mb']:.0f} MB (with its figure workers) " if r["tree_peak_rss_mb"] else "")
               + "(targets: <= 45 s, >= 1.6, <= 350 MB)")
