@@ -30,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fdsim.report import figures, text_cost  # noqa: E402
+from fdsim.report import figure_files, figures, text_cost  # noqa: E402
 
 
 def collect(scenario: str, runs: int, work: Path) -> dict[str, bytes]:
@@ -61,7 +61,7 @@ def main(argv=None) -> None:
                     help="also render with matplotlib's own text handling, in alternating turns")
     a = ap.parse_args(argv)
     modes = ["lean", "own"] if a.compare else ["lean"]
-    lean = figures.lean_text
+    lean = figure_files.lean_text
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         kept = collect(a.scenario, a.runs, work)
@@ -71,7 +71,7 @@ def main(argv=None) -> None:
         try:
             for rep in range(a.repeat):
                 for mode in (modes if rep % 2 == 0 else modes[::-1]):
-                    figures.lean_text = lean if mode == "lean" else contextlib.nullcontext
+                    figure_files.lean_text = lean if mode == "lean" else contextlib.nullcontext
                     text_cost._shared_parse.cache_clear()
                     for name, data in kept.items():
                         fig = pickle.loads(data)
@@ -79,7 +79,7 @@ def main(argv=None) -> None:
                         figures.save_figure(fig, work / mode, name)
                         times[mode][name].append(time.perf_counter() - t0)
         finally:
-            figures.lean_text = lean
+            figure_files.lean_text = lean
         if a.compare:
             same = all((work / "lean" / f"{n}.png").read_bytes() == (work / "own" / f"{n}.png").read_bytes()
                        for n in kept)

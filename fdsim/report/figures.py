@@ -1,7 +1,7 @@
 """Figures in the style of Figs. 1-7 of the paper, coverage and power plots.
 
-This is the only module that imports matplotlib, and no numerical module
-imports it.  Two layers:
+Only the report modules import matplotlib, and no numerical module imports
+it.  Two layers:
 
 * axes-level functions (``plot_*``) take ``ax=None`` (then the current pyplot
   axes) and return a small record of the artists they drew, so that a caller
@@ -9,8 +9,8 @@ imports it.  Two layers:
 * figure-level functions (``figure_*``) lay out one publication figure from an
   :class:`~fdsim.analysis.Analysis` and the result tables of a study.  They
   build :class:`matplotlib.figure.Figure` objects directly (no pyplot state), and
-  :func:`save_figure` writes each one as PNG (300 dpi) and PDF, with its caption
-  (``caption_*``) beside it as ``name.txt``.
+  :func:`save_figure` (:mod:`fdsim.report.figure_files`) writes each one as PNG
+  (300 dpi) and PDF, with its caption (``caption_*``) beside it as ``name.txt``.
 
 A figure carries no title or caption sentence of its own; it is drawn at its
 print size, one column (``width="single"``, 3.5 in) or the text width
@@ -39,11 +39,9 @@ References
 """
 from __future__ import annotations
 
-import io
 import itertools
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -56,8 +54,8 @@ from matplotlib.patches import Patch, Polygon
 from fdsim._format import percent
 from fdsim.sets.zonotope import Zonotope
 from fdsim.errors import FdsimError
-from fdsim.report.text_cost import lean_text
-from fdsim.study.io import atomic_write_bytes
+# The style and the writing of the figure files (re-exported here).
+from fdsim.report.figure_files import DPI, STYLE, FigureWriter, save_figure  # noqa: F401
 
 __all__ = [
     "OKABE_ITO", "COLORS", "METHOD_COLORS", "DISTURBANCE_COLORS", "FAULT_COLORS", "STYLE", "DPI",
@@ -68,7 +66,7 @@ __all__ = [
     "figure_mdf", "figure_separation", "figure_fdi", "figure_coverage", "figure_power",
     "caption_mdf", "caption_separation", "caption_coverage", "caption_power",
     "WIDTHS", "MAX_HEIGHT", "MIN_FONT", "DIMENSIONLESS", "figure_width", "dimensionless", "fault_unit",
-    "save_figure",
+    "save_figure", "FigureWriter",
 ]
 
 #: The Okabe-Ito palette.
@@ -100,7 +98,6 @@ SET_NAMES = {"healthy": r"healthy set $\mathbf{R}$", "difference": r"$\mathbf{R}
 METHOD_NAMES = {"hybrid": "hybrid (this method)", "bounded": "bounded-only", "chi2": r"$\chi^2$ test"}
 SHORT_METHOD_NAMES = {"hybrid": "hybrid", "bounded": "bounded", "chi2": r"$\chi^2$"}
 TRAJECTORY_CMAP = "viridis"
-DPI = 300
 #: Text width of a two-column journal page, inches (the ``double`` width).
 WIDTH = 7.0
 #: Figure widths, inches: one column of a two-column page, and the text width.
@@ -109,13 +106,6 @@ WIDTHS = {"single": 3.5, "double": WIDTH}
 MAX_HEIGHT = 9.0
 #: The smallest font at print size, points (figures are drawn at their print size).
 MIN_FONT = 7.0
-STYLE = {
-    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "legend.fontsize": 7.5,
-    "xtick.labelsize": 7, "ytick.labelsize": 7, "figure.titlesize": 8.5,
-    "axes.linewidth": 0.6, "lines.linewidth": 1.2, "grid.linewidth": 0.4, "grid.alpha": 0.35,
-    "savefig.dpi": DPI, "pdf.fonttype": 42, "ps.fonttype": 42, "mathtext.fontset": "dejavusans",
-    "legend.frameon": False,
-}
 
 
 # ------------------------------------------------------------------ helpers
@@ -1067,128 +1057,3 @@ def caption_power(disturbance: str | None = None, runs: int | None = None) -> st
             "method in units of its own MDF; the dotted line in each panel marks the MDF of its scale, the dashed one "
             "1 - alpha (not for the bounded-only method, which has no alpha)"
             + (f" ({extra})" if extra else "") + ".")
-
-
-#: Undated files, so that the same results give the same bytes.
-_METADATA = {"png": {"Software": None}, "pdf": {"CreationDate": None, "Producer": None}}
-
-
-def _figure_paths(out_dir, name: str, formats) -> list[Path]:
-    out_dir = Path(out_dir)
-    if not isinstance(name, str) or not name or name in (".", "..") or Path(name).name != name or "\\" in name:
-        raise FdsimError(f"name must be a plain file name inside {out_dir}, got {name!r}")
-    return [out_dir / f"{name}.{fmt}" for fmt in formats]
-
-
-def _write_caption(out_dir: Path, name: str, caption: str) -> Path:
-    """``out_dir/name.txt``: the caption, one paragraph ending in a newline, atomically."""
-    path = out_dir / f"{name}.txt"
-    atomic_write_bytes(path, (" ".join(str(caption).split()) + "\n").encode("utf-8"))
-    return path
-
-
-def save_figure(fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption: str | None = None) -> list[Path]:
-    """Write ``fig`` as ``out_dir/name.png`` (300 dpi) and ``.pdf``, each atomically,
-    and with ``caption`` its caption as ``name.txt`` (the figure itself carries
-    no title or caption sentence); ``name`` is a plain file name (one that would
-    leave ``out_dir`` is refused).  Returns the image paths, then the caption's."""
-    out_dir = Path(out_dir)
-    _figure_paths(out_dir, name, formats)
-    paths = []
-    with rc_context(STYLE), lean_text():
-        # Lay the figure out once, at the output resolution, and keep that layout
-        # for every format (constrained layout would otherwise run per format).
-        # The layout engine alone: a whole draw without rendering would lay the
-        # artists out once more for nothing (the bytes are the same).
-        fig.set_dpi(DPI)
-        engine = fig.get_layout_engine()
-        if engine is not None:
-            engine.execute(fig)
-        # No layout engine at all (not "none", which leaves a placeholder engine
-        # that makes every savefig draw the figure once more before it prints).
-        with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
-            fig.set_layout_engine(None)
-        for fmt in formats:
-            buf = io.BytesIO()
-            fig.savefig(buf, format=fmt, dpi=DPI, metadata=_METADATA.get(fmt))
-            path = out_dir / f"{name}.{fmt}"
-            atomic_write_bytes(path, buf.getvalue())
-            paths.append(path)
-    if caption is not None:
-        paths.append(_write_caption(out_dir, name, caption))
-    return paths
-
-
-def _render_pickled(data: bytes, out_dir: str, name: str, formats) -> list[str]:
-    """In a worker process: unpickle a figure and write it by :func:`save_figure`."""
-    import pickle  # deferred: only the figure workers unpickle
-
-    return [str(p) for p in save_figure(pickle.loads(data), out_dir, name, formats)]
-
-
-def _ignore_interrupts() -> None:
-    # A Ctrl-C reaches the whole process group: the parent alone handles it (it
-    # cancels the figures not started and discards its staged results).
-    import signal  # deferred: the figure workers' initialiser
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-class FigureWriter:
-    """Writes figures by :func:`save_figure`: in this process (``jobs = 1``), or
-    on ``jobs`` worker processes, which lay out and render while the caller goes
-    on (the next figure, the next scenario's simulation).
-
-    A figure travels to its worker pickled, so the bytes written are those
-    :func:`save_figure` writes here (a test holds them equal).  Use it as a
-    context manager: leaving it waits for every figure and raises the first
-    error; leaving it on an exception cancels the figures not yet started.
-    """
-
-    def __init__(self, jobs: int = 1):
-        self.jobs = max(1, int(jobs))
-        self._pool = None
-        self._pending: list = []
-
-    def save(self, fig: Figure, out_dir, name: str, formats=("png", "pdf"), caption: str | None = None) -> list[Path]:
-        """Write ``fig`` (now, or on a worker) and its ``caption`` (``name.txt``, here);
-        returns the paths it will have written, as :func:`save_figure`."""
-        paths = _figure_paths(out_dir, name, formats)
-        if self.jobs == 1:
-            return save_figure(fig, out_dir, name, formats, caption)
-        if caption is not None:
-            paths.append(_write_caption(Path(out_dir), name, caption))
-        import pickle  # deferred: figures go to their workers pickled
-
-        if self._pool is None:
-            import multiprocessing  # deferred: worker processes only with jobs > 1
-            from concurrent.futures import ProcessPoolExecutor  # deferred: as above
-
-            self._pool = ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_ignore_interrupts)
-        data = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
-        self._pending.append(self._pool.submit(_render_pickled, data, str(out_dir), name, tuple(formats)))
-        return paths
-
-    def wait(self) -> None:
-        """Block until every figure submitted is written; raises the first worker's error."""
-        pending, self._pending = self._pending, []
-        for fut in pending:
-            fut.result()
-
-    def close(self, cancel: bool = False) -> None:
-        """Wait for the figures (or, with ``cancel``, drop those not started) and stop the workers."""
-        try:
-            if not cancel:
-                self.wait()
-        finally:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True, cancel_futures=True)
-                self._pool = None
-            self._pending = []
-
-    def __enter__(self) -> "FigureWriter":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self.close(cancel=exc_type is not None)

@@ -1,6 +1,6 @@
 """Two text costs that matplotlib pays again for every figure, paid once.
 
-:func:`fdsim.report.figures.save_figure` lays a figure out and writes it as PNG
+:func:`fdsim.report.figure_files.save_figure` lays a figure out and writes it as PNG
 and PDF.  ``python benchmarks/bench_figures.py`` puts about two fifths of that
 time on text, in two places, and :func:`lean_text` removes the part of each
 that repeats:

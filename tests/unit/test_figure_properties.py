@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import pickle
 import re
+from pathlib import Path
 
 import matplotlib
 
@@ -144,7 +145,7 @@ def _report_figures(sc, an, width):
     key = (sc.name, width)
     if key not in _CACHE:
         cap = Capture()
-        draw_figures(sc, an, _tables(sc, an), pl.Path("unused"), writer=cap, width=width)
+        draw_figures(sc, an, _tables(sc, an), Path("unused"), writer=cap, width=width)
         frame = scenario_delay_mdf(sc, an, 20).to_frame()
         cap.figures["mdf_delay"] = tf.figure_delay_mdf(frame, fault_units=sc.fault_units, width=width)
         labels = [f.label for f in an.faults]

@@ -128,3 +128,25 @@ def test_mdf_csv_reads_back_as_the_analysis(tmp_path):
     assert text == mdf_frame(mdf_rows(sc, an)).to_csv(index=False, float_format="%.10g", lineterminator="\n")
     back = pd.read_csv(tmp_path / "mdf.csv")
     assert np.allclose(back["mdf"], [r["mdf"] for r in rows], rtol=1e-9)
+
+
+def test_a_figure_worker_loads_matplotlib_alone(tmp_path, vehicle_analysis):
+    # What a worker of fdsim.report.figure_files.FigureWriter runs: its task by name,
+    # on a pickled figure.  Neither pandas, scipy nor the figure code is loaded.
+    import pickle
+
+    from fdsim.report import figure_files
+    from fdsim.report.figures import figure_mdf
+
+    fig, _ = figure_mdf("vehicle", vehicle_analysis, "actuator")
+    (tmp_path / "fig.pickle").write_bytes(pickle.dumps(fig))
+    task = figure_files.FigureWriter._TASK
+    assert (task.__module__, task.__name__) == ("fdsim.report.figure_files", "_render_pickled")
+    code = ("import json, sys\nfrom fdsim.report.figure_files import _render_pickled\n"
+            "_render_pickled(open('fig.pickle', 'rb').read(), 'out', 'mdf', ('png', 'pdf'))\n"
+            "json.dump(sorted(m for m in sys.modules if m.startswith(('scipy', 'fdsim.'))), open('mods.json', 'w'))")
+    assert loaded(code, tmp_path) == ["matplotlib"]
+    assert (tmp_path / "out" / "mdf.png").stat().st_size > 10_000
+    mods = json.loads((tmp_path / "mods.json").read_text())
+    assert "fdsim.report.figure_files" in mods
+    assert not [m for m in mods if m.startswith("scipy") or m == "fdsim.report.figures"], mods

@@ -14,7 +14,7 @@ from matplotlib import mathtext, rc_context
 from matplotlib.figure import Figure
 
 from fdsim.report import figures as pl
-from fdsim.report import text_cost
+from fdsim.report import figure_files, text_cost
 
 pdfium = pytest.importorskip("pypdfium2")
 
@@ -32,7 +32,7 @@ def _figure(label: str = r"$f_{1}$") -> Figure:
 
 
 def _write(tmp_path, name: str, lean: bool, label: str = r"$f_{1}$", monkeypatch=None) -> dict[str, bytes]:
-    monkeypatch.setattr(pl, "lean_text", text_cost.lean_text if lean else contextlib.nullcontext)
+    monkeypatch.setattr(figure_files, "lean_text", text_cost.lean_text if lean else contextlib.nullcontext)
     paths = pl.save_figure(_figure(label), tmp_path, name)
     return {p.suffix: p.read_bytes() for p in paths}
 
