@@ -68,16 +68,19 @@ def main(argv=None) -> None:
         for name, data in kept.items():                    # warm: fonts, caches, first imports
             figures.save_figure(pickle.loads(data), work / "warm", name)
         times = {m: {name: [] for name in kept} for m in modes}
+        cpu = {m: [] for m in modes}                       # CPU seconds of each whole pass
         try:
             for rep in range(a.repeat):
                 for mode in (modes if rep % 2 == 0 else modes[::-1]):
                     figure_files.lean_text = lean if mode == "lean" else contextlib.nullcontext
                     text_cost._shared_parse.cache_clear()
+                    c0 = time.process_time()
                     for name, data in kept.items():
                         fig = pickle.loads(data)
                         t0 = time.perf_counter()
                         figures.save_figure(fig, work / mode, name)
                         times[mode][name].append(time.perf_counter() - t0)
+                    cpu[mode].append(time.process_time() - c0)
         finally:
             figure_files.lean_text = lean
         if a.compare:
@@ -91,9 +94,11 @@ def main(argv=None) -> None:
     total = {m: sum(med[m].values()) for m in modes}
     print(f"  {'all':<24} " + " | ".join(f"{total[m]:5.2f} s" for m in modes)
           + f" ({total['lean'] / len(kept):.2f} s per figure)")
+    cpu_med = {m: statistics.median(cpu[m]) for m in modes}
+    print(f"  {'CPU seconds of a pass':<24} " + " | ".join(f"{cpu_med[m]:5.2f} s" for m in modes))
     if a.compare:
-        print(f"ratio save_figure / matplotlib's own: {total['lean'] / total['own']:.2f}; "
-              f"PNG files the same bytes: {same}")
+        print(f"ratio save_figure / matplotlib's own: {total['lean'] / total['own']:.2f} (wall), "
+              f"{cpu_med['lean'] / cpu_med['own']:.2f} (CPU); PNG files the same bytes: {same}")
 
 
 if __name__ == "__main__":
