@@ -77,6 +77,18 @@ def reach_generators(model, analysis, steps: int) -> np.ndarray:
     return np.hstack(blocks)
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    """``v / |v|``, also where the squares of ``v``'s entries underflow (a gradient of
+    ``log c`` far out in the tail, about 1e-258) or overflow: then ``v`` is first
+    divided by its largest entry."""
+    with np.errstate(over="ignore", under="ignore"):
+        n = np.linalg.norm(v)
+    if 0.0 < n < np.inf:
+        return v / n
+    w = v / np.max(np.abs(v))
+    return w / np.linalg.norm(w)
+
+
 def support_point(center: np.ndarray, G: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Support point of the zonotope ``(center, G)`` in direction ``d``: the vertex
     maximising ``d^T x``."""
@@ -211,7 +223,7 @@ def _faulty_target(model, analysis, fault_mdf, magnitude, steps, gap_tol, max_it
         if not np.any(grad):
             gap = 0.0
             break
-        d = grad / np.linalg.norm(grad)
+        d = _unit(grad)
         s = support_point(c, G, d)
         gap = float(grad @ (s - x))
         if gap <= gap_tol:
@@ -297,7 +309,7 @@ def _faulty_target_sampled(model, analysis, fault_mdf, magnitude, steps, gap_tol
         if not cval > 0 or not np.any(grad):
             break
         grad = grad / cval                                             # grad log c
-        s_pt = support_point(c, G, grad / np.linalg.norm(grad))
+        s_pt = support_point(c, G, _unit(grad))
         gap = float(grad @ (s_pt - x))
         if gap <= gap_tol:
             break

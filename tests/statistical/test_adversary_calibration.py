@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -48,7 +49,7 @@ def test_calibrated_set_is_tight_and_every_mdf_is_15_percent_smaller(calibrated,
 def test_calibrated_is_a_scenario_choice():
     assert list(CONFIDENCE_SETS) == ["paper", "exact-box", "calibrated"]
     import tomllib
-    doc = tomllib.loads(open("scenarios/vehicle.toml").read())
+    doc = tomllib.loads(Path("scenarios/vehicle.toml").read_text(encoding="utf-8"))
     doc["analysis"]["confidence_set"] = "calibrated"
     assert scenario_from_dict(doc).confidence_set == "calibrated"
     doc["analysis"]["confidence_set"] = "calibrate"
@@ -112,6 +113,28 @@ def test_faulty_target_is_optimal_and_realised(calibrated, name):
         x = _realised(sc.model, paper, 60, plan.worst_signs, plan.worst_init)
         np.testing.assert_allclose(x, t.point, rtol=0, atol=1e-9 * np.abs(paper.R_z.generators).sum())
     assert max(gains) > 1.2            # the facet-normal point is clearly not the hardest for some fault
+
+
+def test_far_out_in_the_tail_the_target_is_the_facet_point_without_a_floating_point_error(manipulator,
+                                                                                         manip_analysis):
+    # f2 of the manipulator at 5.1 x its MDF, 14 steps: the miss probability is about
+    # 1e-17 and the gradient of its log about 1e-258, whose squares underflow.  The
+    # direction is still a unit vector, the gap is (near) zero, so the start is kept.
+    from fdsim import isolability
+    from fdsim.simulation.adversary import _start, _unit
+
+    fm = manip_analysis.fault("actuator", 2)
+    magnitude = 1.1 * isolability(None, analysis=manip_analysis, warn=False).isolation_magnitude(fm.label)
+    with np.errstate(divide="raise", invalid="raise"):
+        t = faulty_target(manipulator.model, manip_analysis, fm, magnitude, 14)
+    assert t.converged and t.iterations == 1 and t.coverage == t.facet_coverage < 1e-12
+    np.testing.assert_array_equal(t.point, _start(manipulator.model, manip_analysis, fm, magnitude, 14)[4])
+    tiny = np.array([-5.3e-275, -7.4e-276])
+    assert np.linalg.norm(tiny) == 0.0                     # the plain division would divide by zero
+    u = _unit(tiny)
+    assert np.linalg.norm(u) == pytest.approx(1.0) and np.all(np.sign(u) == np.sign(tiny))
+    np.testing.assert_array_equal(_unit(np.array([3.0, -4.0])), [0.6, -0.8])
+    np.testing.assert_allclose(_unit(np.array([3e200, -4e200])), [0.6, -0.8], rtol=1e-15)
 
 
 @pytest.fixture(scope="module")
