@@ -5,6 +5,9 @@ its thousands of generators), trajectory-steps per second of
 
 * the engine (healthy runs, uniform bounded disturbance, stationary start);
 * a loop that only draws the same random numbers and does nothing else;
+* a loop that draws them and does the engine's state products on them (the
+  burn-in and the per-step product), without membership or tallies: its ratio
+  to the draw-only loop bounds what the engine can reach;
 * the filterpy per-trajectory reference;
 * the engine with its numpy membership and tally instead of the compiled
   kernels (``fdsim._jit``), the same answers;
@@ -62,14 +65,50 @@ def draw_only_block(plan, seed, n):
         rng.standard_normal(out=z)
 
 
-def draw_only(plan, runs, seed, jobs):
+def products_block(plan, seed, n):
+    """The draws of :func:`draw_only_block` and the engine's state products on them
+    (the burn-in step (4) and the per-step ``[r_k; e_{k+1}]``), on the same buffers, and
+    nothing else: no membership, no tallies.  A healthy, uniform, stationary plan."""
+    rng = np.random.Generator(np.random.SFC64(seed))
+    n_x, n_y, p_b = plan.n_x, plan.n_y, plan.p_b
+    T = np.hstack([plan.model.A_cl, (plan.c_W - plan.H_W.sum(axis=1))[:, None], 2.0 * plan.H_W])
+    B, Bn = np.empty((n_x + 1 + p_b, n)), np.empty((n_x + 1 + p_b, n))
+    B[:n_x] = 0.0
+    B[n_x] = Bn[n_x] = 1.0
+    for _ in range(plan.burn_in):
+        rng.random(out=B[n_x + 1:])
+        np.matmul(T, B, out=Bn[:n_x])
+        B, Bn = Bn, B
+    e = B[:n_x] + plan.e_g_mean[:, None] + plan.e_g_factor @ rng.standard_normal((plan.e_g_factor.shape[1], n))
+    ne = n_x + n_y
+    rows = ne + 1 + p_b + plan.p_g
+    X, Xn = np.empty((rows, n)), np.empty((rows, n))
+    X[ne] = Xn[ne] = 1.0
+    X[n_y:ne] = e
+    fused = np.ascontiguousarray(np.vstack([plan.T_healthy[n_x:], plan.T_healthy[:n_x]]))
+    for _ in range(plan.steps):
+        rng.random(out=X[ne + 1:ne + 1 + p_b])
+        rng.standard_normal(out=X[ne + 1 + p_b:])
+        np.matmul(fused, X[n_y:], out=Xn[:ne])
+        X, Xn = Xn, X
+
+
+def _blocks(f, plan, runs, seed, jobs):
     blocks = block_seeds(seed, runs)
     if jobs == 1:
         for ss, _, n in blocks:
-            draw_only_block(plan, ss, n)
+            f(plan, ss, n)
         return
     with ThreadPoolExecutor(jobs) as ex:
-        list(ex.map(lambda b: draw_only_block(plan, b[0], b[2]), blocks))
+        list(ex.map(lambda b: f(plan, b[0], b[2]), blocks))
+
+
+def draw_only(plan, runs, seed, jobs):
+    _blocks(draw_only_block, plan, runs, seed, jobs)
+
+
+def products_only(plan, runs, seed, jobs):
+    _blocks(products_block, plan, runs, seed, jobs)
 
 
 def timed(f):
@@ -133,7 +172,7 @@ def main(argv=None):
     det = hybrid_detector(an)
     plan = make_plan(sc.model, an, steps=a.steps, disturbance="uniform", init="stationary")
     work = a.runs * a.steps
-    rows = {k: [] for k in ("engine_2", "engine_1", "draws_2", "draws_1", "engine_2_numpy")}
+    rows = {k: [] for k in ("engine_2", "engine_1", "draws_2", "draws_1", "engine_2_numpy", "products_2")}
     jit = _jit.ENABLED
     with threadpool_limits(limits=1, user_api="blas"):
         run(plan, [det], 8192, [0], jobs=2, isolate=False)          # warm-up
@@ -148,6 +187,7 @@ def main(argv=None):
                 finally:
                     _jit.ENABLED = True
             rows["draws_2"].append(work / timed(lambda: draw_only(plan, a.runs, seed, 2)))
+            rows["products_2"].append(work / timed(lambda: products_only(plan, a.runs, seed, 2)))
             rows["engine_1"].append(work / timed(lambda: run(plan, [det], a.runs, seed, jobs=1, isolate=False)))
             rows["draws_1"].append(work / timed(lambda: draw_only(plan, a.runs, seed, 1)))
     med = {k: statistics.median(v) if v else None for k, v in rows.items()}
@@ -164,6 +204,9 @@ def main(argv=None):
         "analysis_seconds": t_an, "runs": a.runs, "steps": a.steps, "repeat": a.repeat,
         "engine_2_cores": med["engine_2"], "engine_1_core": med["engine_1"],
         "draw_only_2_cores": med["draws_2"], "draw_only_1_core": med["draws_1"],
+        "draws_and_products_2_cores": med["products_2"],
+        "ratio_products2_to_draws2": med["products_2"] / med["draws_2"],
+        "ratio_engine2_to_products2": med["engine_2"] / med["products_2"],
         "ratio_engine2_to_draws1": med["engine_2"] / med["draws_1"],
         "ratio_engine2_to_draws2": med["engine_2"] / med["draws_2"],
         "ratio_engine1_to_draws1": med["engine_1"] / med["draws_1"],
@@ -186,6 +229,7 @@ def main(argv=None):
     for k, label in [("engine_2_cores", "engine, 2 cores"), ("engine_1_core", "engine, 1 core"),
                      ("engine_2_cores_numpy_kernels", "engine, 2 cores, numpy kernels"),
                      ("draw_only_2_cores", "draw-only loop, 2 cores"), ("draw_only_1_core", "draw-only loop, 1 core"),
+                     ("draws_and_products_2_cores", "draws and products, 2 cores"),
                      ("filterpy_reference", "filterpy reference, 1 core")]:
         if out[k] is not None:
             print(f"  {label:<31} {out[k]:12.4g}")
@@ -193,6 +237,9 @@ def main(argv=None):
           f"engine(2)/draws(2) = {out['ratio_engine2_to_draws2']:.2f}, "
           f"engine(1)/draws(1) = {out['ratio_engine1_to_draws1']:.2f}, "
           f"engine(2)/filterpy = {out['ratio_engine2_to_filterpy']:.0f}")
+    print(f"the draws and the state products alone: their loop / draw-only loop = "
+          f"{out['ratio_products2_to_draws2']:.2f} (the most the engine could reach), "
+          f"engine / their loop = {out['ratio_engine2_to_products2']:.2f} (membership and tallies), both on 2 cores")
     if out["ratio_compiled_to_numpy_kernels"]:
         print(f"compiled kernels (numba {out['compiled_kernels']}) / numpy kernels, both on 2 cores: "
               f"{out['ratio_compiled_to_numpy_kernels']:.2f}")
