@@ -1,9 +1,10 @@
 """Two text costs that matplotlib pays again for every figure, paid once.
 
 :func:`fdsim.report.figure_files.save_figure` lays a figure out and writes it as PNG
-and PDF.  ``python benchmarks/bench_figures.py`` puts about two fifths of that
-time on text, in two places, and :func:`lean_text` removes the part of each
-that repeats:
+and PDF.  A profile of it on the figures of ``benchmarks/bench_figures.py`` puts
+about two fifths of that time on text, in two places, and :func:`lean_text`
+removes the part of each that repeats (``bench_figures.py --compare`` measures
+it):
 
 * **Mathtext parses.**  Matplotlib caches a parsed expression (``$f_{1}$``,
   ``$\\mathdefault{10^{-2}}$``) per parser, in one cache of 50 entries, and
@@ -43,7 +44,7 @@ __all__ = ["lean_text", "active", "LAYOUT_TABLES", "PARSE_CACHE_SIZE"]
 
 #: The OpenType layout tables left out of embedded font subsets.
 LAYOUT_TABLES = ("GSUB", "GPOS", "GDEF")
-#: Parsed expressions kept, per process (a reproduction of both scenarios uses about 200).
+#: Parsed expressions kept, per process (the 14 figures of the manipulator parse 204).
 PARSE_CACHE_SIZE = 2048
 
 _LOCK = threading.RLock()
@@ -91,17 +92,17 @@ def active() -> dict[str, bool]:
 def lean_text():
     """Within the context, mathtext parses are shared between figures and the
     PDF font subsets leave out the layout tables (see the module docstring).
-    Re-entrant and thread-safe; everything is restored when the outermost
-    context ends."""
+    Re-entrant, and safe to enter from several threads; while any context is
+    open the change applies to the whole process, and everything is restored
+    when the outermost one ends."""
     global _depth
     with _LOCK:
         if _depth == 0:
-            on = active()
-            if on["mathtext_cache"]:
-                _saved["parse"] = _ORIGINAL_PARSE
+            if _PARSE is not None:
+                _saved["parse"] = mathtext.MathTextParser._parse_cached
                 mathtext.MathTextParser._parse_cached = _parse_cached
             options = _subset_options()
-            if on["lean_font_subsets"]:
+            if options is not None:
                 _saved["drop"] = (options, options._drop_tables_default)
                 options._drop_tables_default = [*options._drop_tables_default,
                                                 *(t for t in LAYOUT_TABLES if t not in options._drop_tables_default)]
