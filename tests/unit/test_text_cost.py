@@ -16,8 +16,6 @@ from matplotlib.figure import Figure
 from fdsim.report import figures as pl
 from fdsim.report import figure_files, text_cost
 
-pdfium = pytest.importorskip("pypdfium2")
-
 
 def _figure(label: str = r"$f_{1}$") -> Figure:
     """A small figure with plain text, mathtext labels and a log axis (mathtext ticks)."""
@@ -38,6 +36,7 @@ def _write(tmp_path, name: str, lean: bool, label: str = r"$f_{1}$", monkeypatch
 
 
 def _pixels(pdf: bytes) -> np.ndarray:
+    pdfium = pytest.importorskip("pypdfium2")          # in the test extra
     return pdfium.PdfDocument(pdf)[0].render(scale=3).to_numpy()
 
 
