@@ -48,7 +48,7 @@ from fdsim.analysis.core import analyse  # noqa: E402
 from fdsim.simulation.reference import reference_residuals  # noqa: E402
 from fdsim.model.scenario import load_scenario  # noqa: E402
 from fdsim.simulation import engine as engine_module  # noqa: E402
-from fdsim.simulation.engine import block_seeds, make_plan, run, simulate_block  # noqa: E402
+from fdsim.simulation.engine import _burn_in_map, _step_map, block_seeds, make_plan, run, simulate_block  # noqa: E402
 from fdsim.study.core import hybrid_detector  # noqa: E402
 
 
@@ -71,7 +71,7 @@ def products_block(plan, seed, n):
     nothing else: no membership, no tallies.  A healthy, uniform, stationary plan."""
     rng = np.random.Generator(np.random.SFC64(seed))
     n_x, n_y, p_b = plan.n_x, plan.n_y, plan.p_b
-    T = np.hstack([plan.model.A_cl, (plan.c_W - plan.H_W.sum(axis=1))[:, None], 2.0 * plan.H_W])
+    T = _burn_in_map(plan)
     B, Bn = np.empty((n_x + 1 + p_b, n)), np.empty((n_x + 1 + p_b, n))
     B[:n_x] = 0.0
     B[n_x] = Bn[n_x] = 1.0
@@ -85,7 +85,7 @@ def products_block(plan, seed, n):
     X, Xn = np.empty((rows, n)), np.empty((rows, n))
     X[ne] = Xn[ne] = 1.0
     X[n_y:ne] = e
-    fused = np.ascontiguousarray(np.vstack([plan.T_healthy[n_x:], plan.T_healthy[:n_x]]))
+    fused = _step_map(plan.T_healthy, n_x)
     for _ in range(plan.steps):
         rng.random(out=X[ne + 1:ne + 1 + p_b])
         rng.standard_normal(out=X[ne + 1 + p_b:])

@@ -12,7 +12,8 @@ whatever the number of runs.
 ``save_figure`` does, and with matplotlib's own text handling
 (:func:`fdsim.report.text_cost.lean_text` replaced by a context that does
 nothing).  Each pass starts with an empty parse cache, as a fresh figure worker
-does, and the PNG files of both must be the same bytes.
+does; the PNG files of both must be the same bytes.  It also prints the mathtext
+parses of a pass against the requests, and the bytes of the PDF files.
 
     python benchmarks/bench_figures.py [--scenario manipulator] [--runs 2000] [--repeat 3] [--compare]
 """
@@ -29,6 +30,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from matplotlib import mathtext  # noqa: E402
 
 from fdsim.report import figure_files, figures, text_cost  # noqa: E402
 
@@ -69,11 +72,16 @@ def main(argv=None) -> None:
             figures.save_figure(pickle.loads(data), work / "warm", name)
         times = {m: {name: [] for name in kept} for m in modes}
         cpu = {m: [] for m in modes}                       # CPU seconds of each whole pass
+        # Mathtext requests and parses of a pass: fdsim's shared cache, or matplotlib's own
+        # (an lru_cache, which lean_text replaces only while it is open).
+        own_parse = mathtext.MathTextParser._parse_cached
+        parses: dict = {}
         try:
             for rep in range(a.repeat):
                 for mode in (modes if rep % 2 == 0 else modes[::-1]):
                     figure_files.lean_text = lean if mode == "lean" else contextlib.nullcontext
-                    text_cost._shared_parse.cache_clear()
+                    parse_cache = text_cost._shared_parse if mode == "lean" else own_parse
+                    parse_cache.cache_clear()
                     c0 = time.process_time()
                     for name, data in kept.items():
                         fig = pickle.loads(data)
@@ -81,8 +89,11 @@ def main(argv=None) -> None:
                         figures.save_figure(fig, work / mode, name)
                         times[mode][name].append(time.perf_counter() - t0)
                     cpu[mode].append(time.process_time() - c0)
+                    info = parse_cache.cache_info()
+                    parses[mode] = (info.hits + info.misses, info.misses)
         finally:
             figure_files.lean_text = lean
+        pdf_bytes = {m: sum((work / m / f"{n}.pdf").stat().st_size for n in kept) for m in modes}
         if a.compare:
             same = all((work / "lean" / f"{n}.png").read_bytes() == (work / "own" / f"{n}.png").read_bytes()
                        for n in kept)
@@ -96,6 +107,8 @@ def main(argv=None) -> None:
           + f" ({total['lean'] / len(kept):.2f} s per figure)")
     cpu_med = {m: statistics.median(cpu[m]) for m in modes}
     print(f"  {'CPU seconds of a pass':<24} " + " | ".join(f"{cpu_med[m]:5.2f} s" for m in modes))
+    print(f"  {'mathtext parses':<24} " + " | ".join(f"{parses[m][1]} of {parses[m][0]} requests" for m in modes))
+    print(f"  {'PDF files, bytes':<24} " + " | ".join(f"{pdf_bytes[m]}" for m in modes))
     if a.compare:
         print(f"ratio save_figure / matplotlib's own: {total['lean'] / total['own']:.2f} (wall), "
               f"{cpu_med['lean'] / cpu_med['own']:.2f} (CPU); PNG files the same bytes: {same}")

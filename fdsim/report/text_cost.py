@@ -1,10 +1,9 @@
 """Two text costs that matplotlib pays again for every figure, paid once.
 
 :func:`fdsim.report.figure_files.save_figure` lays a figure out and writes it as PNG
-and PDF.  A profile of it on the figures of ``benchmarks/bench_figures.py`` puts
-about two fifths of that time on text, in two places, and :func:`lean_text`
-removes the part of each that repeats (``bench_figures.py --compare`` measures
-it):
+and PDF.  Much of that time goes on text, in two places, and :func:`lean_text`
+removes the part of each that repeats from figure to figure
+(``python benchmarks/bench_figures.py --compare`` measures it):
 
 * **Mathtext parses.**  Matplotlib caches a parsed expression (``$f_{1}$``,
   ``$\\mathdefault{10^{-2}}$``) per parser, in one cache of 50 entries, and
@@ -17,10 +16,10 @@ it):
   parser code on the same inputs, so the bytes written are the same.
 * **Font subsets.**  A PDF with ``pdf.fonttype = 42`` embeds, for each font, a
   subset of its TrueType file, cut by fontTools.  fontTools also subsets the
-  OpenType layout tables (GSUB, GPOS, GDEF) and first decompiles them, which
-  is half its time.  Those tables drive text shaping, which matplotlib has
-  already done when it places each glyph, and a PDF viewer draws an embedded
-  TrueType font's glyphs from its ``glyf`` table by glyph index.  Inside
+  OpenType layout tables (GSUB, GPOS, GDEF), and first decompiles them.  Those
+  tables drive text shaping, which matplotlib has already done when it places
+  each glyph, and a PDF viewer draws an embedded TrueType font's glyphs from its
+  ``glyf`` table by glyph index.  Inside
   :func:`lean_text` they are dropped from the subsets.  The PDF's bytes then
   differ; every glyph's outline and advance are those of the full subset, and
   a page renders to the same pixels (``tests/unit/test_text_cost.py``).

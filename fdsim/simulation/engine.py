@@ -396,6 +396,18 @@ def _draw_bounded(plan: SimulationPlan, rng, out: np.ndarray, k: int, vert: np.n
         out[...] = plan.worst_signs[k][:, vert]
 
 
+def _burn_in_map(plan: SimulationPlan) -> np.ndarray:
+    """``[A_cl | c_W - H_W 1 | 2 H_W]``: one burn-in step (4), ``e <- A_cl e + H_W (2 u - 1)
+    + c_W``, as a product with the stacked ``[e; 1; u]``."""
+    return np.hstack([plan.model.A_cl, (plan.c_W - plan.H_W.sum(axis=1))[:, None], 2.0 * plan.H_W])
+
+
+def _step_map(T: np.ndarray, n_x: int) -> np.ndarray:
+    """``T`` (rows ``[e_next; r]``) with its rows as ``[r; e_next]``: one product with the
+    state rows ``[e; 1; xi; z]`` gives ``[r_k; e_{k+1}]``, (5) and (4)."""
+    return np.ascontiguousarray(np.vstack([T[n_x:], T[:n_x]]))
+
+
 def _initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
     """Initial estimation error (n_x, n): zero, or stationary (e_z inside E_z by a
     bounded burn-in, e_g ~ N(beta_inf, Phi_inf) exactly).
@@ -412,7 +424,7 @@ def _initial_error(plan: SimulationPlan, rng, n: int, vert) -> np.ndarray:
         e += plan.worst_init[:, vert]
     elif plan.burn_in:
         n_x = plan.n_x
-        T = np.hstack([plan.model.A_cl, (plan.c_W - plan.H_W.sum(axis=1))[:, None], 2.0 * plan.H_W])
+        T = _burn_in_map(plan)
         X = np.empty((n_x + 1 + plan.p_b, n))
         Xn = np.empty_like(X)
         X[:n_x] = 0.0
@@ -484,7 +496,7 @@ def simulate_block(plan: SimulationPlan, detectors, seed: np.random.SeedSequence
     b0, b1 = ne + 1, ne + 1 + plan.p_b
     ps = _PlantState(plan, e0, n) if plan.mode == "plant" else None
     if ps is None:
-        fused = [np.ascontiguousarray(np.vstack([T[n_x:], T[:n_x]])) for T in (plan.T_healthy, plan.T_faulty)]
+        fused = [_step_map(T, n_x) for T in (plan.T_healthy, plan.T_faulty)]
     rec = {"r": np.empty((K, n_y, n)), "draws": np.empty((K, rows - b0, n)), "e0": e0.copy()} if record else None
     for k in range(K):                              # step k+1
         _draw_bounded(plan, rng, X[b0:b1], k, vert)
